@@ -1,0 +1,1 @@
+"""The test range: mission files, the runner, scores, figures, replay and campaigns."""
