@@ -166,7 +166,9 @@ def _coerce(tp: Any, value: Any, source: str, key: str, allow_sub: frozenset[str
             return tuple(_coerce(args[0], v, source, f"{key}[{i}]", allow_sub) for i, v in enumerate(value))
         if len(value) != len(args):
             raise MissionFileError(source, key, f"must have {len(args)} elements (got {len(value)})")
-        return tuple(_coerce(a, v, source, f"{key}[{i}]", allow_sub) for i, (a, v) in enumerate(zip(args, value)))
+        return tuple(
+            _coerce(a, v, source, f"{key}[{i}]", allow_sub) for i, (a, v) in enumerate(zip(args, value))
+        )
     if tp is Any:
         return value
     raise TypeError(f"{key}: unsupported field type {tp!r}")

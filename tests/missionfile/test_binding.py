@@ -88,9 +88,9 @@ def test_missing_required_key():
 
 
 def test_missing_file_and_bad_toml(tmp_path):
-    with pytest.raises(MissionFileError, match="nope.toml: mission file not found"):
+    with pytest.raises(MissionFileError, match=r"nope\.toml: mission file not found"):
         load(tmp_path / "nope.toml")
     bad = tmp_path / "bad.toml"
     bad.write_text("[v\n")
-    with pytest.raises(MissionFileError, match="bad.toml: not valid TOML"):
+    with pytest.raises(MissionFileError, match=r"bad\.toml: not valid TOML"):
         load(bad)
