@@ -1,0 +1,84 @@
+"""``python -m companion``: the companion daemon, and ``python -m companion replay``.
+
+python -m companion --connect udpin:127.0.0.1:14540 [--mission FILE] [--log FILE.tlog] [--diag FILE.csv]
+python -m companion replay RUN_DIR/flight.tlog [--mission FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+# pymavlink chooses its wire protocol from this switch when mavutil is first imported;
+# the entry point (not the library) sets it: the project speaks MAVLink 2 only.
+os.environ.setdefault("MAVLINK20", "1")
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    from missionfile import MissionFileError
+
+    try:
+        if argv and argv[0] == "replay":
+            return _replay(argv[1:])
+        return _daemon(argv)
+    except MissionFileError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+
+
+def _mission(path: str | None):
+    from missionfile import load
+
+    return load(path) if path else None
+
+
+def _with_controller(mission, controller: str):
+    from missionfile import Mission
+
+    doc = dict(mission.doc) if mission else {}
+    doc["companion"] = {**doc.get("companion", {}), "controller": controller}
+    return Mission(source=mission.source if mission else "<command line>", doc=doc)
+
+
+def _daemon(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python -m companion", description="Land on the moving platform.")
+    ap.add_argument("--connect", default="udpin:127.0.0.1:14540", help="pymavlink connection string")
+    ap.add_argument("--mission", help="mission TOML file (its [companion] tables)")
+    ap.add_argument("--log", type=Path, help="write every message sent and received to this tlog")
+    ap.add_argument("--diag", type=Path, help="write the flight core's diagnostics to this CSV")
+    ap.add_argument(
+        "--controller", choices=("paper", "paper-literal", "baseline"), help="override [companion] controller"
+    )
+    args = ap.parse_args(argv)
+    from companion.core import load_companion_config
+    from companion.daemon import Daemon, DaemonOptions
+
+    mission = _mission(args.mission)
+    if args.controller:
+        mission = _with_controller(mission, args.controller)
+    cfg = load_companion_config(mission)
+    return Daemon(cfg, DaemonOptions(connect=args.connect, tlog=args.log, diag_csv=args.diag)).run()
+
+
+def _replay(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(prog="python -m companion replay", description="Re-fly a recorded flight.")
+    ap.add_argument("tlog", type=Path)
+    ap.add_argument(
+        "--mission", help="mission TOML for the replayed companion (default: the run's mission.toml)"
+    )
+    args = ap.parse_args(argv)
+    from companion.replay import replay
+
+    mission_path = args.mission
+    if mission_path is None and (args.tlog.parent / "mission.toml").exists():
+        mission_path = str(args.tlog.parent / "mission.toml")
+    result = replay(args.tlog, _mission(mission_path))
+    print(result.describe())
+    return 0 if result.identical or args.mission else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,270 @@
+"""The companion's deterministic core: MAVLink messages in, MAVLink messages out.
+
+:class:`CompanionCore` owns no socket and reads no clock: every decision is a function
+of the messages it has been given, in order, and of the autopilot time they carry. The
+daemon (``companion/daemon.py``) feeds it from the link; the replay
+(``companion/replay.py``) feeds it from a tlog. Both therefore produce the same
+setpoints for the same inputs.
+
+Per ATTITUDE sample of the autopilot it runs one control step and answers with exactly
+one SET_ATTITUDE_TARGET carrying that sample's ``time_boot_ms`` (the lockstep contract,
+docs/CONTRACTS.md), preceded by any command, heartbeat or STATUSTEXT due.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion import inputs as inp
+from companion import sequencer as sq
+from companion.flight import FlightConfig, FlightInputs, flight_step, initial_flight_state, load_flight_config
+from companion.vision import VisionFrontEnd
+from companion.vision_config import VisionConfig, load_vision_config
+from missionfile import Mission, bind
+
+GRAVITY_M_S2 = 9.8
+OUR_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
+
+
+@dataclass(frozen=True, slots=True)
+class CompanionTable:
+    """The daemon's keys of the ``[companion]`` table."""
+
+    controller: str = "paper"  # read by the flight core
+    search_altitude_m: float = 2.5  # take-off height above the deck
+    mass_kg: float = 1.1  # the vehicle's mass: newtons -> normalised thrust
+    hover_thrust: float = 0.5  # fallback for MPC_THR_HOVER when the autopilot does not tell
+    heartbeat_period_s: float = 1.0
+    vision_restart_s: float = 2.0  # re-request the image stream after this long without a frame
+    linger_s: float = 1.0  # keep answering ticks this long after the sequence ends
+
+    def __post_init__(self) -> None:
+        if not self.mass_kg > 0:
+            raise ValueError(f"mass_kg must be > 0 (got {self.mass_kg})")
+        if not 0.0 < self.hover_thrust < 1.0:
+            raise ValueError(f"hover_thrust must be in (0, 1) (got {self.hover_thrust})")
+        if not self.search_altitude_m > 0.5:
+            raise ValueError(
+                f"search_altitude_m must be > 0.5 m above the deck (got {self.search_altitude_m})"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class CompanionConfig:
+    table: CompanionTable = field(default_factory=CompanionTable)
+    sequencer: sq.SequencerConfig = field(default_factory=sq.SequencerConfig)
+    freshness: inp.Freshness = field(default_factory=inp.Freshness)
+    flight: FlightConfig = field(default_factory=FlightConfig)
+    vision: VisionConfig = field(default_factory=VisionConfig)
+
+
+SUBTABLES = frozenset(
+    {"observer", "guidance", "homing", "baseline", "supervisor", "vision", "link", "sequencer"}
+)
+
+
+def load_companion_config(mission: Mission | None) -> CompanionConfig:
+    """Bind the ``[companion]`` tables of a mission file (errors name the file and the key)."""
+    table = bind(mission, "companion", CompanionTable, allow=SUBTABLES)
+    seq_cfg = bind(mission, "companion.sequencer", sq.SequencerConfig)
+    from dataclasses import replace
+
+    seq_cfg = replace(seq_cfg, search_altitude_m=table.search_altitude_m)
+    return CompanionConfig(
+        table=table,
+        sequencer=seq_cfg,
+        freshness=bind(mission, "companion.link", inp.Freshness),
+        flight=load_flight_config(mission),
+        vision=load_vision_config(mission),
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class Setpoint:
+    t_s: float
+    thrust_norm: float
+    rate_frd_rad_s: tuple[float, float, float]
+
+
+class CompanionCore:
+    """Messages in, messages out; see the module docstring."""
+
+    def __init__(self, cfg: CompanionConfig, on_step: Callable[[float, object], None] | None = None) -> None:
+        self.cfg = cfg
+        self.inputs = inp.InputState()
+        self.seq = sq.SequencerState()
+        self.flight_state = None
+        self.flight_output = None
+        self.vision = VisionFrontEnd(cfg.vision)
+        self.on_step = on_step
+        self._fix = None
+        self._last_heartbeat_t_s: float | None = None
+        self._log_sent = 0
+        self._vision_requested_t_s: float | None = None
+        self._last_frame_t_s: float | None = None
+        self._done_t_s: float | None = None
+        self._param_t_s: float | None = None
+        self._param_tries = 0
+        self.setpoints: list[Setpoint] = []
+        self.transitions: list[str] = []
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def outcome(self) -> sq.Outcome | None:
+        return self.seq.outcome
+
+    @property
+    def finished(self) -> bool:
+        """True once the sequence has ended and the linger time has passed."""
+        return self._done_t_s is not None and self.inputs.t_s - self._done_t_s >= self.cfg.table.linger_s
+
+    # ------------------------------------------------------------------ input
+    def handle(self, msg) -> list:
+        """Take one received message; return the messages to send, in order."""
+        if msg.get_type() == "BAD_DATA":
+            return []
+        self.inputs = inp.fold(self.inputs, msg)
+        fix = self.vision.on_message(msg)
+        if fix is not None:
+            self._fix = fix
+            self._last_frame_t_s = self.inputs.t_s
+        kind = msg.get_type()
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "COMMAND_ACK" and src == inp.AUTOPILOT and _for_us(msg):
+            self.seq = sq.on_ack(self.cfg.sequencer, self.seq, self.inputs.t_s, msg.command, msg.result)
+            return []
+        if kind == "ATTITUDE" and src == inp.AUTOPILOT:
+            return self._tick(msg.time_boot_ms)
+        return []
+
+    def stop_messages(self) -> list:
+        """What to send before exiting on SIGTERM: put the vehicle in Hold if it is flying."""
+        if self.inputs.armed and self.inputs.mode not in ("LOITER", "LAND"):
+            return [sq.command_long(sq.set_mode("LOITER", True), 0)]
+        return []
+
+    # ------------------------------------------------------------------ tick
+    def _tick(self, time_boot_ms: int) -> list:
+        t = time_boot_ms / 1000.0
+        out: list = []
+        cfg = self.cfg
+        if self._last_heartbeat_t_s is None or t - self._last_heartbeat_t_s >= cfg.table.heartbeat_period_s:
+            self._last_heartbeat_t_s = t
+            out.append(heartbeat())
+        out.extend(self._vision_requests(t))
+        out.extend(self._param_requests(t))
+
+        flight_done = self.flight_output is not None and self.flight_output.request_disarm
+        flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORTED"
+        platform_fix = self.inputs.platform_fix
+        platform_alt = platform_fix.alt_m if platform_fix is not None else None
+        self.seq, commands = sq.advance(
+            cfg.sequencer, self.seq, self.inputs, platform_alt, flight_done, flight_aborted
+        )
+        out.extend(sq.command_long(c, n) for c, n in commands)
+
+        thrust_norm, rates = self._control(t)
+        out.extend(self._statustexts())
+        if self.seq.outcome is not None and self._done_t_s is None:
+            self._done_t_s = t
+        out.append(attitude_target(time_boot_ms, thrust_norm, rates))
+        self.setpoints.append(Setpoint(t, thrust_norm, rates))
+        return out
+
+    def _control(self, t: float) -> tuple[float, tuple[float, float, float]]:
+        hover = self.inputs.hover_thrust or self.cfg.table.hover_thrust
+        flying = self.seq.stage in (sq.Stage.OFFBOARD, sq.Stage.FLIGHT)
+        if not (self.seq.flight_started and flying):
+            idle = hover if self.inputs.landed_state != inp.LANDED_ON_GROUND else 0.0
+            return idle, (0.0, 0.0, 0.0)
+        fi = self._flight_inputs(t)
+        if self.flight_state is None:
+            self.flight_state = initial_flight_state(self.cfg.flight, fi)
+        self.flight_state, out = flight_step(self.cfg.flight, self.flight_state, fi)
+        self.flight_output = out
+        if self.on_step is not None:
+            self.on_step(t, out)
+        thrust_norm = out.thrust_n / (self.cfg.table.mass_kg * GRAVITY_M_S2) * hover
+        thrust_norm = min(1.0, max(0.0, thrust_norm)) if math.isfinite(thrust_norm) else hover
+        return thrust_norm, tuple(out.rate_frd_rad_s)
+
+    def _flight_inputs(self, t: float) -> FlightInputs:
+        s, fresh = self.inputs, self.cfg.freshness
+        p, v = inp.vehicle_position(s, t)
+        fix, self._fix = self._fix, None
+        return FlightInputs(
+            t_s=t,
+            p_ned_m=p,
+            v_ned_m_s=v,
+            euler_rad=s.euler_rad,
+            rate_frd_rad_s=s.rate_frd_rad_s,
+            p_rel_gps_ned_m=inp.relative_gps_ned_m(s, fresh),
+            v_platform_ned_m_s=inp.platform_velocity_ned_m_s(s, fresh),
+            vision=fix,
+            chi=inp.chi(s, fresh),
+            landed=s.landed_state == inp.LANDED_ON_GROUND,
+            range_m=inp.range_m(s, fresh),
+        )
+
+    def _param_requests(self, t: float) -> list:
+        """Ask for MPC_THR_HOVER (the autopilot's hover thrust) once a second until it answers."""
+        if (
+            self.inputs.hover_thrust is not None
+            or self.inputs.heartbeat_t_s is None
+            or self._param_tries >= 5
+        ):
+            return []
+        if self._param_t_s is not None and t - self._param_t_s < 1.0:
+            return []
+        self._param_t_s = t
+        self._param_tries += 1
+        return [mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1)]
+
+    def _vision_requests(self, t: float) -> list:
+        last = self._last_frame_t_s if self._last_frame_t_s is not None else self._vision_requested_t_s
+        if self.inputs.heartbeat_t_s is None:
+            return []
+        if last is None or t - last >= self.cfg.table.vision_restart_s:
+            self._vision_requested_t_s = t
+            self._last_frame_t_s = None
+            return list(self.vision.start_messages())
+        return []
+
+    def _statustexts(self) -> list:
+        lines = list(self.seq.log[self._log_sent :])
+        self._log_sent = len(self.seq.log)
+        if self.flight_output is not None:
+            lines.extend(f"{tr.to.name}: {tr.reason}" for tr in self.flight_output.transitions)
+        self.transitions.extend(lines)
+        return [statustext(line) for line in lines]
+
+
+def _for_us(msg) -> bool:
+    ts = getattr(msg, "target_system", 0)
+    tc = getattr(msg, "target_component", 0)
+    return ts in (0, 1) and tc in (0, OUR_COMPONENT)
+
+
+def heartbeat() -> mavlink.MAVLink_heartbeat_message:
+    return mavlink.MAVLink_heartbeat_message(
+        mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE, 3
+    )
+
+
+def statustext(text: str) -> mavlink.MAVLink_statustext_message:
+    return mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, text[:50].encode("ascii", "replace"))
+
+
+def attitude_target(
+    time_boot_ms: int, thrust_norm: float, rate_frd_rad_s: tuple[float, float, float]
+) -> mavlink.MAVLink_set_attitude_target_message:
+    """SET_ATTITUDE_TARGET with the attitude ignored: body rates (rad/s, FRD) + normalised thrust."""
+    p, q, r = rate_frd_rad_s
+    return mavlink.MAVLink_set_attitude_target_message(
+        time_boot_ms, 1, 1, ATTITUDE_IGNORE, [1.0, 0.0, 0.0, 0.0], p, q, r, thrust_norm
+    )

@@ -1,0 +1,172 @@
+"""The companion daemon: the imperative shell around :class:`~companion.core.CompanionCore`.
+
+It owns the MAVLink connection (any pymavlink connection string), the tlog, the
+controller log and the signals. The wall clock is used here only for the shell's own
+concerns: discovery heartbeats before the autopilot answers, the link-loss watchdog,
+tlog timestamps and the bounded goodbye on SIGTERM. Every flight decision is the core's,
+in autopilot time.
+"""
+
+from __future__ import annotations
+
+import csv
+import signal
+import struct
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO
+
+from companion.core import OUR_COMPONENT, CompanionConfig, CompanionCore, heartbeat
+from companion.sequencer import Outcome
+
+
+class Tlog:
+    """A standard telemetry log (pymavlink / QGroundControl format): per message a big-endian
+    uint64 of microseconds since the epoch, then the packed MAVLink frame. Readable by
+    ``mavutil.mavlink_connection(path)`` and ``mavlogdump.py``."""
+
+    def __init__(self, path: Path, clock: Callable[[], float]) -> None:
+        self._f: IO[bytes] = open(path, "wb")  # noqa: SIM115 - closed in close()
+        self._clock = clock
+
+    def write(self, msgbuf: bytes) -> None:
+        usec = int(self._clock() * 1e6) & ~3
+        self._f.write(struct.pack(">Q", usec) + bytes(msgbuf))
+
+    def close(self) -> None:
+        self._f.close()
+
+
+class DiagCsv:
+    """One row per control step of the flight core's diagnostics (for the paper's figures)."""
+
+    def __init__(self, path: Path) -> None:
+        self._f = open(path, "w", newline="")  # noqa: SIM115 - closed in close()
+        self._w = csv.writer(self._f)
+        self._header = False
+
+    def __call__(self, t_s: float, out) -> None:
+        diag = out.diag
+        if not self._header:
+            self._w.writerow(["t_s", "phase", "thrust_n", "p_cmd", "q_cmd", "r_cmd", *diag.fields()])
+            self._header = True
+        self._w.writerow([f"{t_s:.3f}", out.phase.name, out.thrust_n, *out.rate_frd_rad_s, *diag.as_row()])
+
+    def close(self) -> None:
+        self._f.close()
+
+
+@dataclass(frozen=True, slots=True)
+class DaemonOptions:
+    connect: str
+    tlog: Path | None = None
+    diag_csv: Path | None = None
+    link_timeout_s: float = 5.0  # wall seconds without an autopilot message: the link is lost
+    discovery_heartbeat_s: float = 1.0
+    goodbye_timeout_s: float = 2.0
+
+
+class Daemon:
+    def __init__(
+        self, cfg: CompanionConfig, opts: DaemonOptions, clock: Callable[[], float] = time.monotonic
+    ) -> None:
+        from pymavlink import mavutil
+
+        self.opts = opts
+        self.clock = clock
+        self.conn = mavutil.mavlink_connection(
+            opts.connect,
+            source_system=1,
+            source_component=OUR_COMPONENT,
+            dialect="common",
+            autoreconnect=True,
+        )
+        self.tlog = Tlog(opts.tlog, time.time) if opts.tlog else None
+        self.diag = DiagCsv(opts.diag_csv) if opts.diag_csv else None
+        self.core = CompanionCore(cfg, on_step=self.diag)
+        self._stop = False
+
+    def request_stop(self, *_args) -> None:
+        self._stop = True
+
+    def send(self, msg) -> None:
+        self.conn.mav.send(msg)
+        if self.tlog is not None:
+            self.tlog.write(msg.get_msgbuf())
+
+    def run(self) -> int:
+        """Fly until the sequence ends, the link is lost or a signal arrives. Returns the exit code."""
+        signal.signal(signal.SIGTERM, self.request_stop)
+        signal.signal(signal.SIGINT, self.request_stop)
+        last_rx = self.clock()
+        last_hb = -1e9
+        heard = False
+        try:
+            while not self._stop:
+                now = self.clock()
+                if not heard and now - last_hb >= self.opts.discovery_heartbeat_s:
+                    last_hb = now
+                    self._send_discovery_heartbeat()
+                msg = self.conn.recv_match(blocking=True, timeout=0.05)
+                if msg is None:
+                    if heard and self.clock() - last_rx > self.opts.link_timeout_s:
+                        log(f"autopilot link lost: nothing for {self.opts.link_timeout_s:.0f} s; stopping")
+                        return 3
+                    continue
+                if msg.get_type() == "BAD_DATA":
+                    continue
+                if self.tlog is not None:
+                    self.tlog.write(msg.get_msgbuf())
+                if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+                    heard = True
+                    last_rx = self.clock()
+                for out in self.core.handle(msg):
+                    self.send(out)
+                for line in self.core.transitions:
+                    log(line)
+                self.core.transitions.clear()
+                if self.core.finished:
+                    return self._report()
+            self._goodbye()
+            return 0
+        finally:
+            self.close()
+
+    def _send_discovery_heartbeat(self) -> None:
+        # Before the autopilot talks there is no autopilot time; this beacon lets it find us.
+        self.send(heartbeat())
+
+    def _goodbye(self) -> None:
+        """On SIGTERM: leave the vehicle in a safe mode (Hold) before exiting, bounded in time."""
+        msgs = self.core.stop_messages()
+        if not msgs:
+            return
+        log("stopping: asking the autopilot for Hold")
+        deadline = self.clock() + self.opts.goodbye_timeout_s
+        for m in msgs:
+            self.send(m)
+        while self.clock() < deadline:
+            ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
+            if ack is not None and ack.command == msgs[0].command:
+                log(f"Hold: {ack.result}")
+                return
+
+    def _report(self) -> int:
+        outcome = self.core.outcome
+        reason = self.core.seq.reason
+        log(f"sequence ended: {outcome.value if outcome else '?'} {reason}")
+        return 0 if outcome is Outcome.LANDED else (1 if outcome is Outcome.ABORTED else 2)
+
+    def close(self) -> None:
+        if self.tlog is not None:
+            self.tlog.close()
+        if self.diag is not None:
+            self.diag.close()
+        self.conn.close()
+
+
+def log(text: str) -> None:
+    print(f"[companion] {text}", file=sys.stderr, flush=True)
