@@ -1,0 +1,280 @@
+"""Contact with the world: the ground plane and the platform box; touchdown, crash, riding along.
+
+Geometry (docs/CONTRACTS.md): the ground is the plane z = ``world.ground_z_m``.  The platform
+is a box ``deck_length_m`` (along its heading) x ``deck_width_m`` whose top is
+``deck_height_m`` above the ground: the deck top is at z = ground_z - deck_height + p_R,z
+(= 0 for the paper), its sides go down to the ground.
+
+Contact model: **one contact point**, the feet, at the CoG offset by ``feet_below_cog_m``
+along body z (a four-legged gear would add roll/pitch moments at contact; we level the
+vehicle on a safe touchdown instead).  The CoG itself is also tested against the box, so a
+heavily tilted vehicle cannot fly its body into the side.  Rotor arms have no collision.
+
+:func:`resolve_contact` is called after *every* physics step (``advance`` does so):
+
+- flying, feet reach the deck top inside the footprint (coming from above: the penetration
+  is at most one step of relative sink plus 2 cm) -> TOUCHDOWN if the relative vertical speed,
+  relative horizontal speed (against the deck point under the feet, including the deck's yaw
+  rate) and the tilt are within ``[world]`` limits, else CRASH;
+- flying, feet or CoG inside the box any deeper -> CRASH "hit the side of the platform";
+- flying, feet reach the ground -> TOUCHDOWN on the GROUND (a normal landing, e.g. AUTO.LAND)
+  within the same limits, else CRASH;
+- landed (on deck or ground): the vehicle rides along, level, at its recorded position in the
+  surface frame with the surface's velocity, until the rotor thrust exceeds the weight and
+  the free step (integrated from the pinned state) moves it up, away from the surface ->
+  LIFTOFF (so a downward disturbance force keeps it down a little longer).
+
+After a CRASH the vehicle is also held on the surface it hit (the run is over; the SITL
+decides what to do with it).  The vehicle boots resting on the ground (:func:`initial_landed`).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from sitl.config import PhysicsConfig
+from sitl.disturbances import disturbance_at
+from sitl.dynamics import (
+    PHYSICS_DT_S,
+    DynamicsParams,
+    Rotor4,
+    Vec3,
+    VehicleState,
+    dynamics_params,
+    euler_from_quat,
+    step,
+)
+from sitl.platform import PlatformState, platform_state
+
+_PENETRATION_TOL_M = 0.02
+
+
+class Surface(enum.Enum):
+    GROUND = "ground"
+    DECK = "deck"
+
+
+class ContactOutcome(enum.Enum):
+    NONE = "none"
+    TOUCHDOWN = "touchdown"  # safe contact: on the DECK (the mission's goal) or on the GROUND
+    CRASH = "crash"
+    LIFTOFF = "liftoff"
+
+
+@dataclass(frozen=True, slots=True)
+class ContactEvent:
+    """What happened at a contact; positions of the feet in the surface frame.
+
+    For the deck: x along the platform heading, y to its right, from the deck top centre;
+    for the ground: NED north/east.  ``v_rel_ned_m_s`` is the vehicle's velocity relative to
+    the surface point under the feet.
+    """
+
+    outcome: ContactOutcome
+    surface: Surface
+    p_surface_m: tuple[float, float]
+    v_rel_ned_m_s: Vec3
+    tilt_rad: float
+    reason: str = ""
+
+
+@dataclass(frozen=True, slots=True)
+class Landed:
+    """The vehicle rests on ``surface`` at (x, y) in the surface frame with relative yaw."""
+
+    surface: Surface
+    x_m: float
+    y_m: float
+    yaw_rel_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class World:
+    """Everything the contact and the physics loop need (build with :func:`make_world`)."""
+
+    cfg: PhysicsConfig
+    params: DynamicsParams
+
+
+@dataclass(frozen=True, slots=True)
+class Advance:
+    """Result of :func:`advance`: the new state, landed status, sim time and contact events."""
+
+    state: VehicleState
+    landed: Landed | None
+    t_s: float
+    events: tuple[tuple[float, ContactEvent], ...]  # (t_s, event)
+
+
+def make_world(cfg: PhysicsConfig) -> World:
+    return World(cfg=cfg, params=dynamics_params(cfg.vehicle, cfg.world))
+
+
+def deck_top_z_m(world: World, plat: PlatformState) -> float:
+    """NED z of the deck top: ground_z - deck_height + p_R,z."""
+    return world.cfg.world.ground_z_m - world.cfg.platform.deck_height_m + plat.p_ned_m[2]
+
+
+def to_deck_frame(plat: PlatformState, p_ned_m: Vec3) -> Vec3:
+    """A NED point in the deck frame: x along the heading, y right, z down, from p_R."""
+    dx, dy, dz = p_ned_m[0] - plat.p_ned_m[0], p_ned_m[1] - plat.p_ned_m[1], p_ned_m[2] - plat.p_ned_m[2]
+    c, s = math.cos(plat.yaw_rad), math.sin(plat.yaw_rad)
+    return (c * dx + s * dy, -s * dx + c * dy, dz)
+
+
+def initial_landed(world: World, state: VehicleState) -> Landed:
+    """The boot condition: resting on the ground where the vehicle stands."""
+    return Landed(Surface.GROUND, state.p_ned_m[0], state.p_ned_m[1], euler_from_quat(state.q)[2])
+
+
+def _level(yaw: float) -> tuple[float, float, float, float]:
+    return (math.cos(0.5 * yaw), 0.0, 0.0, math.sin(0.5 * yaw))
+
+
+def pinned_state(world: World, state: VehicleState, plat: PlatformState, landed: Landed) -> VehicleState:
+    """The vehicle riding on its surface: level, fixed in the surface frame, surface velocity."""
+    feet = world.cfg.vehicle.feet_below_cog_m
+    if landed.surface is Surface.GROUND:
+        return VehicleState(
+            p_ned_m=(landed.x_m, landed.y_m, world.cfg.world.ground_z_m - feet),
+            v_ned_m_s=(0.0, 0.0, 0.0),
+            q=_level(landed.yaw_rel_rad),
+            rate_frd_rad_s=(0.0, 0.0, 0.0),
+            rotor_thrust_n=state.rotor_thrust_n,
+        )
+    c, s = math.cos(plat.yaw_rad), math.sin(plat.yaw_rad)
+    rx, ry = c * landed.x_m - s * landed.y_m, s * landed.x_m + c * landed.y_m
+    r = plat.yaw_rate_rad_s
+    v = plat.v_ned_m_s
+    return VehicleState(
+        p_ned_m=(plat.p_ned_m[0] + rx, plat.p_ned_m[1] + ry, deck_top_z_m(world, plat) - feet),
+        v_ned_m_s=(v[0] - r * ry, v[1] + r * rx, v[2]),
+        q=_level(plat.yaw_rad + landed.yaw_rel_rad),
+        rate_frd_rad_s=(0.0, 0.0, r),
+        rotor_thrust_n=state.rotor_thrust_n,
+    )
+
+
+def _judge(world: World, v_rel: Vec3, tilt: float) -> str:
+    """Empty when the contact is within the touchdown limits, else the reason it is not."""
+    w = world.cfg.world
+    vh = math.hypot(v_rel[0], v_rel[1])
+    reasons = []
+    if v_rel[2] > w.touchdown_max_vz_m_s:
+        reasons.append(f"vertical speed {v_rel[2]:.2f} m/s > {w.touchdown_max_vz_m_s} m/s")
+    if vh > w.touchdown_max_vh_m_s:
+        reasons.append(f"horizontal speed {vh:.2f} m/s > {w.touchdown_max_vh_m_s} m/s")
+    if tilt > math.radians(w.touchdown_max_tilt_deg):
+        reasons.append(f"tilt {math.degrees(tilt):.1f} deg > {w.touchdown_max_tilt_deg} deg")
+    return "; ".join(reasons)
+
+
+def resolve_contact(
+    world: World,
+    state: VehicleState,
+    plat: PlatformState,
+    landed: Landed | None,
+    dt: float = PHYSICS_DT_S,
+) -> tuple[VehicleState, ContactEvent | None, Landed | None]:
+    """Apply ground/deck contact after a physics step: (state, event or None, landed or None).
+
+    ``plat`` is the platform at the state's time; ``dt`` the step just taken (bounds how far the
+    feet may have sunk through the deck top in one step).
+    """
+    if landed is not None:
+        here = pinned_state(world, state, plat, landed)
+        if sum(state.rotor_thrust_n) > world.params.weight_n and state.v_ned_m_s[2] < here.v_ned_m_s[2]:
+            # thrust above the weight and the free step (taken from the pinned state) moved up
+            free = VehicleState(
+                here.p_ned_m, state.v_ned_m_s, state.q, state.rate_frd_rad_s, state.rotor_thrust_n
+            )
+            ev = ContactEvent(
+                ContactOutcome.LIFTOFF, landed.surface, (landed.x_m, landed.y_m), (0.0, 0.0, 0.0), 0.0
+            )
+            return free, ev, None
+        return here, None, landed
+
+    cfg = world.cfg
+    feet_m = cfg.vehicle.feet_below_cog_m
+    qw, qx, qy, qz = state.q
+    bz = (2.0 * (qx * qz + qw * qy), 2.0 * (qy * qz - qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+    p = state.p_ned_m
+    feet = (p[0] + feet_m * bz[0], p[1] + feet_m * bz[1], p[2] + feet_m * bz[2])
+    ground_z = cfg.world.ground_z_m
+    top_z = deck_top_z_m(world, plat)
+    if feet[2] < top_z and p[2] < top_z:
+        return state, None, None  # above everything (the common case, cheap)
+    half_l, half_w = 0.5 * cfg.platform.deck_length_m, 0.5 * cfg.platform.deck_width_m
+    tilt = math.acos(max(-1.0, min(1.0, bz[2])))
+    yaw = euler_from_quat(state.q)[2]
+    fx, fy, _ = to_deck_frame(plat, feet)
+    on_deck = abs(fx) <= half_l and abs(fy) <= half_w and ground_z > top_z
+    if on_deck and feet[2] >= top_z:
+        c, s = math.cos(plat.yaw_rad), math.sin(plat.yaw_rad)
+        rx, ry = c * fx - s * fy, s * fx + c * fy
+        r = plat.yaw_rate_rad_s
+        pv = plat.v_ned_m_s
+        v = state.v_ned_m_s
+        v_rel = (v[0] - (pv[0] - r * ry), v[1] - (pv[1] + r * rx), v[2] - pv[2])
+        depth = feet[2] - top_z
+        landed_here = Landed(Surface.DECK, fx, fy, yaw - plat.yaw_rad)
+        if depth > max(v_rel[2], 0.0) * dt + _PENETRATION_TOL_M:
+            ev = ContactEvent(
+                ContactOutcome.CRASH, Surface.DECK, (fx, fy), v_rel, tilt, "hit the side of the platform"
+            )
+            return pinned_state(world, state, plat, landed_here), ev, landed_here
+        why = _judge(world, v_rel, tilt)
+        outcome = ContactOutcome.CRASH if why else ContactOutcome.TOUCHDOWN
+        ev = ContactEvent(outcome, Surface.DECK, (fx, fy), v_rel, tilt, f"deck contact: {why}" if why else "")
+        return pinned_state(world, state, plat, landed_here), ev, landed_here
+    cx, cy, _ = to_deck_frame(plat, p)
+    if abs(cx) <= half_l and abs(cy) <= half_w and top_z <= p[2] <= ground_z:
+        landed_here = Landed(Surface.DECK, cx, cy, yaw - plat.yaw_rad)
+        ev = ContactEvent(
+            ContactOutcome.CRASH,
+            Surface.DECK,
+            (cx, cy),
+            state.v_ned_m_s,
+            tilt,
+            "hit the side of the platform",
+        )
+        return pinned_state(world, state, plat, landed_here), ev, landed_here
+    if feet[2] >= ground_z:
+        v_rel = state.v_ned_m_s
+        landed_here = Landed(Surface.GROUND, p[0], p[1], yaw)
+        why = _judge(world, v_rel, tilt)
+        outcome = ContactOutcome.CRASH if why else ContactOutcome.TOUCHDOWN
+        ev = ContactEvent(
+            outcome, Surface.GROUND, (feet[0], feet[1]), v_rel, tilt, f"ground contact: {why}" if why else ""
+        )
+        return pinned_state(world, state, plat, landed_here), ev, landed_here
+    return state, None, None
+
+
+def advance(
+    world: World,
+    state: VehicleState,
+    landed: Landed | None,
+    rotor_cmd_n: Rotor4,
+    t_s: float,
+    n: int = 10,
+    dt: float = PHYSICS_DT_S,
+) -> Advance:
+    """``n`` physics steps from sim time ``t_s`` with a held rotor command, contact every step.
+
+    The disturbance is evaluated at each step's midpoint, the platform at each step's end.
+    """
+    events: list[tuple[float, ContactEvent]] = []
+    params = world.params
+    dist_cfg = world.cfg.disturbances
+    plat_cfg = world.cfg.platform
+    for k in range(n):
+        t0 = t_s + k * dt
+        t1 = t_s + (k + 1) * dt
+        state = step(state, rotor_cmd_n, disturbance_at(dist_cfg, t0 + 0.5 * dt), params, dt)
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt)
+        if ev is not None:
+            events.append((t1, ev))
+    return Advance(state=state, landed=landed, t_s=t_s + n * dt, events=tuple(events))
