@@ -160,7 +160,7 @@ class CompanionCore:
         out.extend(self._param_requests(t))
 
         flight_done = self.flight_output is not None and self.flight_output.request_disarm
-        flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORTED"
+        flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORT"
         platform_fix = self.inputs.platform_fix
         platform_alt = platform_fix.alt_m if platform_fix is not None else None
         self.seq, commands = sq.advance(
@@ -239,7 +239,7 @@ class CompanionCore:
         lines = list(self.seq.log[self._log_sent :])
         self._log_sent = len(self.seq.log)
         if self.flight_output is not None:
-            lines.extend(f"{tr.to.name}: {tr.reason}" for tr in self.flight_output.transitions)
+            lines.extend(f"{tr.to_phase.name}: {tr.reason}" for tr in self.flight_output.transitions)
         self.transitions.extend(lines)
         return [statustext(line) for line in lines]
 
