@@ -1,0 +1,569 @@
+"""The companion's flight core: one pure step from the autopilot's sample to thrust + body rates.
+
+``flight_step(cfg, state, inputs)`` is called on every ATTITUDE sample (~100 Hz). Run order
+(PAPER-NOTES section 2): observer (9) -> supervisor (phases, Fig. 2) -> guidance ((2)/(3) or
+(48), (52)-(54)) -> homing controller (17)-(43) (or the PX4-style baseline) -> touchdown ramp;
+then the guidance ODEs advance. The output thrust is in newtons (the daemon normalises it with
+the autopilot's hover thrust); the rates are the setpoint for the autopilot's rate loop.
+
+Measurement routing: vision fixes always correct the observer (with delay compensation); the GPS
+difference corrects it only while no vision fix has arrived for ``vision_lost_timeout_s`` (SEARCH,
+REACQUIRE, HOLD). The platform's broadcast velocity, when fresh, is fused into v_hat_R and gives
+the platform heading psi_t. Without any measurement of the platform for more than
+``blind_hold_s`` the vehicle hovers where it is.
+
+Bad input: a non-finite vehicle state raises ``FlightInputError`` naming the field (the caller
+keeps its last setpoint and skips the sample); a non-finite optional measurement (vision, GPS,
+platform velocity, range) is dropped and counted in ``FlightDiag.rejected_inputs``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
+from companion.guidance import (
+    GuidanceConfig,
+    GuidanceState,
+    SphereMode,
+    YawMode,
+    near_side_target,
+    platform_heading,
+    sphere_advance,
+    sphere_start,
+    sphere_target,
+    zero_motion,
+)
+from companion.homing import (
+    AirframeConfig,
+    ControlCommand,
+    HomingConfig,
+    HomingState,
+    TrackingReference,
+    VehicleSample,
+    homing_start,
+    homing_step,
+    paper_literal_homing,
+)
+from companion.mathutil import Vec3, rotation_zyx
+from companion.measurements import VisionFix
+from companion.observer import (
+    ObserverConfig,
+    ObserverState,
+    observer_correct,
+    observer_correct_delayed,
+    observer_fuse_platform_velocity,
+    observer_predict,
+    observer_start,
+)
+from companion.supervisor import (
+    VISION_PHASES,
+    Phase,
+    SupervisorConfig,
+    SupervisorState,
+    SupervisorView,
+    Transition,
+    supervisor_start,
+    supervisor_step,
+)
+from missionfile import Mission, MissionFileError, bind
+
+__all__ = [
+    "ControllerKind",
+    "FlightConfig",
+    "FlightDiag",
+    "FlightInputError",
+    "FlightInputs",
+    "FlightOutput",
+    "FlightState",
+    "Phase",
+    "Transition",
+    "flight_step",
+    "initial_flight_state",
+    "load_flight_config",
+    "paper_literal_config",
+]
+
+_MAX_DT_S = 0.1  # a longer gap between samples is integrated as this much
+
+
+class ControllerKind(enum.Enum):
+    PAPER = "paper"  # corrected equations, PAPER-NOTES section 7 working set
+    PAPER_LITERAL = "paper-literal"  # corrected equations, printed gains: does not fly
+    BASELINE = "baseline"  # PX4-style cascade
+
+
+class FlightInputError(ValueError):
+    """A sample the flight core cannot use (non-finite vehicle state)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FlightConfig:
+    """Every block's config; defaults are the PAPER-NOTES section 7 working set."""
+
+    controller: ControllerKind = ControllerKind.PAPER
+    airframe: AirframeConfig = field(default_factory=AirframeConfig)
+    observer: ObserverConfig = field(default_factory=ObserverConfig)
+    guidance: GuidanceConfig = field(default_factory=GuidanceConfig)
+    homing: HomingConfig = field(default_factory=HomingConfig)
+    baseline: BaselineConfig = field(default_factory=BaselineConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+
+
+def paper_literal_config() -> FlightConfig:
+    """The 'paper-literal' preset: the printed gains in the corrected equations (homing_literal)."""
+    return FlightConfig(controller=ControllerKind.PAPER_LITERAL, homing=paper_literal_homing())
+
+
+@dataclass(frozen=True, slots=True)
+class _CompanionTable:
+    """The keys of [companion] the flight core reads (mass_kg is shared with the daemon)."""
+
+    controller: ControllerKind = ControllerKind.PAPER
+    mass_kg: float = 1.1
+
+    def __post_init__(self) -> None:
+        if not self.mass_kg > 0.0:
+            raise ValueError(f"mass_kg must be > 0 (got {self.mass_kg})")
+
+
+_MINE = {
+    "observer": ObserverConfig,
+    "guidance": GuidanceConfig,
+    "homing": HomingConfig,
+    "baseline": BaselineConfig,
+    "supervisor": SupervisorConfig,
+}
+
+
+def load_flight_config(mission: Mission | None) -> FlightConfig:
+    """Bind [companion] controller, mass_kg and the [companion.<block>] tables; errors name the key.
+
+    Other keys of [companion] belong to the daemon's and the vision's binders, which judge them.
+    With controller = "paper-literal" the printed gains are the base and any key given in
+    [companion.homing] still overrides them.
+    """
+    others = (
+        frozenset(mission.table("companion")) - {"controller", "mass_kg"}
+        if mission is not None
+        else frozenset()
+    )
+    top = bind(mission, "companion", _CompanionTable, allow=others)
+    base = paper_literal_config() if top.controller is ControllerKind.PAPER_LITERAL else FlightConfig()
+    parts: dict[str, Any] = {
+        "controller": top.controller,
+        "airframe": replace(base.airframe, mass_kg=top.mass_kg),
+    }
+    for name, cls in _MINE.items():
+        table = f"companion.{name}"
+        bound = bind(mission, table, cls)
+        raw = mission.table(table) if mission is not None else {}
+        given = {k: getattr(bound, k) for k in raw}
+        try:
+            parts[name] = replace(getattr(base, name), **given)
+        except ValueError as exc:
+            raise MissionFileError(
+                mission.source if mission else "<defaults>", f"[{table}]", str(exc)
+            ) from None
+    return FlightConfig(**parts)
+
+
+@dataclass(frozen=True, slots=True)
+class FlightInputs:
+    """One sample from the autopilot (and the platform), in the autopilot's clock."""
+
+    t_s: float
+    p_ned_m: Vec3
+    v_ned_m_s: Vec3
+    euler_rad: Vec3  # (roll, pitch, yaw), ZYX
+    rate_frd_rad_s: Vec3
+    p_rel_gps_ned_m: Vec3 | None = None  # platform GPS minus vehicle GPS, NED; None when stale
+    v_platform_ned_m_s: Vec3 | None = None  # the platform's broadcast velocity; None when stale
+    vision: VisionFix | None = None  # a new fix since the last step
+    chi: bool = False  # landing authorisation (fresh)
+    landed: bool = False  # EXTENDED_SYS_STATE ON_GROUND
+    range_m: float | None = None  # vertical distance below from the rangefinder
+
+
+_DIAG_VECTORS = {
+    "p_t_ned_m": 3,
+    "p_e_ned_m": 3,
+    "th_p_m_s": 3,
+    "rb3e": 2,
+    "mu_e_ned_m_s": 3,
+    "mu_star_ned_m_s": 3,
+    "theta_hat_m_s": 9,
+    "sigma_hat_frd_m_s2": 3,
+    "p_hat_ned_m": 3,
+    "v_hat_r_ned_m_s": 3,
+    "a_hat_r_ned_m_s2": 3,
+    "alpha_cmd_rad_s": 3,
+    "rate_sp_frd_rad_s": 3,
+}
+
+
+@dataclass(frozen=True, slots=True)
+class FlightDiag:
+    """The signals of the paper's figures (4-9) and the phase logic, for logs and CSV."""
+
+    t_s: float
+    phase_index: int
+    p_t_ned_m: Vec3
+    p_e_ned_m: Vec3
+    th_p_m_s: Vec3
+    rb3e: tuple[float, float]
+    mu_e_ned_m_s: Vec3
+    mu_star_ned_m_s: Vec3
+    psi_e_rad: float
+    rho_hat_m_s: float
+    theta_hat_m_s: tuple[float, ...]
+    sigma_hat_frd_m_s2: Vec3
+    p_hat_ned_m: Vec3
+    v_hat_r_ned_m_s: Vec3
+    a_hat_r_ned_m_s2: Vec3
+    ell_m: float
+    lambda_t_rad: float
+    rho_t_rad: float
+    psi_t_rad: float
+    chi: float
+    alpha_cmd_rad_s: Vec3
+    rate_sp_frd_rad_s: Vec3
+    thrust_n: float
+    saturated: float
+    rejected_inputs: float
+
+    @staticmethod
+    def fields() -> tuple[str, ...]:
+        """Flat column names matching ``as_row`` (vectors get _0, _1, ... suffixes)."""
+        names: list[str] = []
+        for f in dataclasses.fields(FlightDiag):
+            n = _DIAG_VECTORS.get(f.name)
+            if n is None:
+                names.append(f.name)
+            else:
+                names.extend(f"{f.name}_{i}" for i in range(n))
+        return tuple(names)
+
+    def as_row(self) -> tuple[float, ...]:
+        row: list[float] = []
+        for f in dataclasses.fields(FlightDiag):
+            v = getattr(self, f.name)
+            if isinstance(v, tuple):
+                row.extend(float(x) for x in v)
+            else:
+                row.append(float(v))
+        return tuple(row)
+
+
+_PHASE_INDEX = {p: i for i, p in enumerate(Phase)}
+
+
+@dataclass(frozen=True, slots=True)
+class FlightOutput:
+    thrust_n: float
+    rate_frd_rad_s: Vec3
+    phase: Phase
+    transitions: tuple[Transition, ...]
+    request_disarm: bool
+    diag: FlightDiag
+
+
+@dataclass(frozen=True, slots=True)
+class FlightState:
+    t_s: float
+    phase: Phase
+    sup: SupervisorState
+    obs: ObserverState | None
+    guid: GuidanceState | None
+    ctrl: HomingState | BaselineState
+    yaw_hold_rad: float
+    psi_t_rad: float
+    t_last_platform_s: float  # last time the platform was measured (vision or GPS)
+    hold_p_ned_m: Vec3 | None  # where to hover while blind
+    last_p_e_norm_m: float
+    last_rel_speed_m_s: float
+    last_thrust_n: float
+    touchdown_thrust_n: float
+    rejected_inputs: int
+
+
+def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
+    """The state at OFFBOARD entry: phase SEARCH, observer on the first measurement available."""
+    _check_vehicle(inputs)
+    t = inputs.t_s
+    obs = None
+    p0 = _first_measurement(inputs)
+    if p0 is not None:
+        vp = inputs.v_platform_ned_m_s if _finite3(inputs.v_platform_ned_m_s) else None
+        obs = observer_start(t, p0, inputs.p_ned_m, vp)
+    yaw = inputs.euler_rad[2]
+    ctrl: HomingState | BaselineState
+    ctrl = baseline_start() if cfg.controller is ControllerKind.BASELINE else homing_start(t, yaw)
+    psi_t = yaw
+    if inputs.v_platform_ned_m_s is not None and _finite3(inputs.v_platform_ned_m_s):
+        psi_t, _ = platform_heading(inputs.v_platform_ned_m_s, (0.0, 0.0, 0.0), yaw, 0.0)
+    return FlightState(
+        t_s=t,
+        phase=Phase.SEARCH,
+        sup=supervisor_start(t),
+        obs=obs,
+        guid=None,
+        ctrl=ctrl,
+        yaw_hold_rad=yaw,
+        psi_t_rad=psi_t,
+        t_last_platform_s=t if obs is not None else -math.inf,
+        hold_p_ned_m=None if obs is not None else inputs.p_ned_m,
+        last_p_e_norm_m=math.inf,
+        last_rel_speed_m_s=math.inf,
+        last_thrust_n=cfg.airframe.mass_kg * cfg.airframe.gravity_m_s2,
+        touchdown_thrust_n=0.0,
+        rejected_inputs=0,
+    )
+
+
+def flight_step(
+    cfg: FlightConfig, state: FlightState, inputs: FlightInputs
+) -> tuple[FlightState, FlightOutput]:
+    """One control step (pure). Robust to jitter and repeated t_s (dt = 0 advances nothing)."""
+    _check_vehicle(inputs)
+    t = inputs.t_s
+    dt = t - state.t_s
+    if not dt > 0.0:
+        dt = 0.0
+        t = state.t_s  # never run the clock backwards
+    elif dt > _MAX_DT_S:
+        dt = _MAX_DT_S
+    air = cfg.airframe
+    rejected = state.rejected_inputs
+    # ---- sanitise optional measurements
+    vision = inputs.vision
+    if vision is not None and not (math.isfinite(vision.t_s) and _finite3(vision.p_rel_ned_m)):
+        vision, rejected = None, rejected + 1
+    gps = inputs.p_rel_gps_ned_m
+    if gps is not None and not _finite3(gps):
+        gps, rejected = None, rejected + 1
+    vplat = inputs.v_platform_ned_m_s
+    if vplat is not None and not _finite3(vplat):
+        vplat, rejected = None, rejected + 1
+
+    # ---- observer (9)
+    sup_cfg = cfg.supervisor
+    obs = state.obs
+    t_plat = state.t_last_platform_s
+    vision_recent = t - state.sup.t_last_vision_s <= sup_cfg.vision_lost_timeout_s
+    if obs is None:
+        if vision is not None:
+            obs = observer_start(t, vision.p_rel_ned_m, inputs.p_ned_m, vplat)
+            t_plat = t
+        elif gps is not None:
+            obs = observer_start(t, gps, inputs.p_ned_m, vplat)
+            t_plat = t
+    else:
+        obs = observer_predict(cfg.observer, obs, t, inputs.v_ned_m_s, inputs.p_ned_m)
+        if vision is not None:
+            obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
+            t_plat = t
+        elif gps is not None and not vision_recent:
+            obs = observer_correct(cfg.observer, obs, gps, dt)
+            t_plat = t
+        if vplat is not None:
+            obs = observer_fuse_platform_velocity(cfg.observer, obs, vplat, dt)
+
+    # ---- supervisor
+    height = obs.p_hat_ned_m[2] if obs is not None else math.inf
+    gps_range = math.sqrt(gps[0] ** 2 + gps[1] ** 2 + gps[2] ** 2) if gps is not None else None
+    view = SupervisorView(
+        t_s=t,
+        chi=bool(inputs.chi),
+        landed=bool(inputs.landed),
+        vision_new=vision is not None,
+        gps_range_m=gps_range,
+        p_e_norm_m=state.last_p_e_norm_m,
+        rel_speed_m_s=state.last_rel_speed_m_s,
+        height_above_deck_m=height,
+    )
+    sup, transitions = supervisor_step(sup_cfg, state.sup, view)
+    phase = sup.phase
+
+    # ---- platform heading psi_t
+    psi_t, dpsi_t = state.psi_t_rad, 0.0
+    if obs is not None:
+        v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
+        psi_t, dpsi_t = platform_heading(v_src, obs.a_hat_ned_m_s2, psi_t, cfg.guidance.heading_min_speed_m_s)
+
+    # ---- guidance: p_rt and its derivatives for this phase
+    gcfg = cfg.guidance
+    guid = state.guid
+    max_incl = math.radians(gcfg.max_homing_inclination_deg)
+    blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in VISION_PHASES)
+    hold_p = state.hold_p_ned_m
+    touchdown_thrust = state.touchdown_thrust_n
+    for tr in transitions:
+        if tr.to_phase in (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT):
+            if guid is None and obs is not None:
+                guid = sphere_start(near_side_target(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl), psi_t)
+        elif tr.to_phase in (Phase.SEARCH, Phase.HOMING):
+            guid = None
+        if tr.to_phase is Phase.TOUCHDOWN:
+            touchdown_thrust = state.last_thrust_n
+    rates = (0.0, 0.0, 0.0, 0.0)
+    if blind:
+        if hold_p is None:
+            hold_p = inputs.p_ned_m
+        motion = zero_motion((0.0, 0.0, 0.0))
+        p_e = (inputs.p_ned_m[0] - hold_p[0], inputs.p_ned_m[1] - hold_p[1], inputs.p_ned_m[2] - hold_p[2])
+        v_ff: Vec3 = (0.0, 0.0, 0.0)
+        a_ff: Vec3 = (0.0, 0.0, 0.0)
+    else:
+        hold_p = None
+        assert obs is not None
+        mode = _SPHERE_MODE.get(phase)
+        if mode is None or guid is None:
+            motion = zero_motion(near_side_target(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl))
+        else:
+            motion, rates = sphere_target(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t)
+        ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
+        p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
+        vh, ah = obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2
+        v_ff = (
+            vh[0] + motion.v_rt_ned_m_s[0],
+            vh[1] + motion.v_rt_ned_m_s[1],
+            vh[2] + motion.v_rt_ned_m_s[2],
+        )
+        a_ff = (
+            ah[0] + motion.a_rt_ned_m_s2[0],
+            ah[1] + motion.a_rt_ned_m_s2[1],
+            ah[2] + motion.a_rt_ned_m_s2[2],
+        )
+
+    # ---- controller
+    yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
+    ref = TrackingReference(
+        p_e_ned_m=p_e,
+        v_ff_ned_m_s=v_ff,
+        a_ff_ned_m_s2=a_ff,
+        yaw_ref_rad=yaw_ref,
+        adapt=phase in (Phase.ORBIT, Phase.DESCENT),
+        level=phase is Phase.LANDED,
+    )
+    r_b_i = rotation_zyx(*inputs.euler_rad)
+    veh = VehicleSample(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
+    ctrl: HomingState | BaselineState
+    cmd: ControlCommand
+    if cfg.controller is ControllerKind.BASELINE:
+        assert isinstance(state.ctrl, BaselineState)
+        ctrl, cmd = baseline_step(cfg.baseline, air, state.ctrl, t, dt, ref, veh)
+    else:
+        assert isinstance(state.ctrl, HomingState)
+        ctrl, cmd = homing_step(cfg.homing, air, state.ctrl, t, dt, ref, veh)
+    thrust = cmd.thrust_n
+    rate_sp = cmd.rate_frd_rad_s
+    if phase is Phase.TOUCHDOWN:
+        frac = 1.0 - (t - sup.t_phase_s) / sup_cfg.touchdown_ramp_s
+        thrust = min(thrust, touchdown_thrust * (frac if frac > 0.0 else 0.0))
+    elif phase is Phase.LANDED:
+        thrust, rate_sp = 0.0, (0.0, 0.0, 0.0)
+
+    # ---- advance the guidance ODEs
+    if guid is not None and not blind and dt > 0.0:
+        guid = sphere_advance(gcfg, guid, rates, dt)
+
+    mu = inputs.v_ned_m_s
+    p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
+    rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
+    new_state = FlightState(
+        t_s=t,
+        phase=phase,
+        sup=sup,
+        obs=obs,
+        guid=guid,
+        ctrl=ctrl,
+        yaw_hold_rad=state.yaw_hold_rad,
+        psi_t_rad=psi_t,
+        t_last_platform_s=t_plat,
+        hold_p_ned_m=hold_p,
+        last_p_e_norm_m=p_e_norm,
+        last_rel_speed_m_s=rel_speed,
+        last_thrust_n=thrust,
+        touchdown_thrust_n=touchdown_thrust,
+        rejected_inputs=rejected,
+    )
+    pq = inputs.p_ned_m
+    prt = motion.p_rt_ned_m
+    if obs is not None and not blind:
+        ph = obs.p_hat_ned_m
+        p_t = (pq[0] + ph[0] + prt[0], pq[1] + ph[1] + prt[1], pq[2] + ph[2] + prt[2])
+    else:
+        p_t = (pq[0] - p_e[0], pq[1] - p_e[1], pq[2] - p_e[2])
+    zero3 = (0.0, 0.0, 0.0)
+    if isinstance(ctrl, HomingState):
+        rho_hat, theta_hat, sigma_hat = ctrl.rho_hat_m_s, ctrl.theta_hat, ctrl.sigma_hat_frd_m_s2
+    else:
+        nan = math.nan
+        rho_hat, theta_hat, sigma_hat = nan, (nan,) * 9, (nan, nan, nan)
+    g = guid
+    diag = FlightDiag(
+        t,
+        _PHASE_INDEX[phase],
+        p_t,
+        p_e,
+        cmd.th_p_m_s,
+        cmd.rb3e,
+        cmd.mu_e_ned_m_s,
+        cmd.mu_star_ned_m_s,
+        cmd.psi_e_rad,
+        rho_hat,
+        theta_hat,
+        sigma_hat,
+        obs.p_hat_ned_m if obs is not None else zero3,
+        obs.v_hat_ned_m_s if obs is not None else zero3,
+        obs.a_hat_ned_m_s2 if obs is not None else zero3,
+        g.ell_m if g is not None else math.sqrt(prt[0] ** 2 + prt[1] ** 2 + prt[2] ** 2),
+        g.lam_rad if g is not None else math.nan,
+        g.rho_rad if g is not None else math.nan,
+        psi_t,
+        1.0 if inputs.chi else 0.0,
+        cmd.alpha_cmd_rad_s,
+        rate_sp,
+        thrust,
+        1.0 if cmd.saturated else 0.0,
+        float(rejected),
+    )
+    out = FlightOutput(thrust, rate_sp, phase, transitions, phase is Phase.LANDED, diag)
+    return new_state, out
+
+
+_SPHERE_MODE = {
+    Phase.ORBIT: SphereMode.ORBIT,
+    Phase.DESCENT: SphereMode.DESCEND,
+    Phase.REACQUIRE: SphereMode.CLIMB,
+    Phase.HOLD: SphereMode.CLIMB,
+    Phase.ABORT: SphereMode.CLIMB,
+    Phase.TOUCHDOWN: SphereMode.DESCEND,  # keep pressing toward the deck while the thrust ramps down
+    Phase.LANDED: SphereMode.FREEZE,
+}
+
+
+def _finite3(v: Vec3 | None) -> bool:
+    return v is not None and len(v) == 3 and all(math.isfinite(x) for x in v)
+
+
+def _first_measurement(inputs: FlightInputs) -> Vec3 | None:
+    if inputs.vision is not None and _finite3(inputs.vision.p_rel_ned_m) and math.isfinite(inputs.vision.t_s):
+        return inputs.vision.p_rel_ned_m
+    if inputs.p_rel_gps_ned_m is not None and _finite3(inputs.p_rel_gps_ned_m):
+        return inputs.p_rel_gps_ned_m
+    return None
+
+
+def _check_vehicle(inputs: FlightInputs) -> None:
+    if not math.isfinite(inputs.t_s):
+        raise FlightInputError(f"t_s must be finite (got {inputs.t_s!r})")
+    for name in ("p_ned_m", "v_ned_m_s", "euler_rad", "rate_frd_rad_s"):
+        v = getattr(inputs, name)
+        if not _finite3(v):
+            raise FlightInputError(f"{name} must be three finite numbers (got {v!r}): sample skipped")

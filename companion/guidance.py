@@ -1,0 +1,247 @@
+"""Sphere guidance: the virtual target p_t = p_R + p_rt on the safety sphere around the platform.
+
+Two forms, both NED, p = p_R - p_Q (platform relative to the vehicle):
+
+* Homing, (2)/(3) with the near-side sign (PAPER-NOTES T1): p_rt = -ell p/|p|, the point of the
+  sphere on the line to the vehicle, with its inclination from the platform's vertical clamped to
+  ``max_homing_inclination_deg`` (the upper cap: approaching from the equator would put the vehicle
+  beside the platform).
+* Spherical, (48) in NED (T2): p_rt = ell [s(rho) c(lambda + psi_t), s(rho) s(lambda + psi_t), -c(rho)]
+  with the guidance states (ell, lambda_t, rho_t) driven by (52)-(54) with the corrected signs (T5,
+  T9): before authorisation (chi = 0) lambda_t follows lambda_d = w_orb t, and (our addition) rho_t
+  and ell relax to an explicit orbit inclination and the sphere radius; with chi = 1 lambda_t stops,
+  rho_t -> rho_d, then ell -> ell_d gated by eta_rho. The docking range ell_d defaults to 0: the
+  target lies on the deck surface, so the feet touch (at ell = feet_below_cog) while the target is
+  still moving: touchdown is reached, not approached asymptotically.
+
+dp_rt/dt comes analytically from the chain rule through the state rates; d2p_rt/dt2 likewise,
+treating the state rates as locally constant (it is then exact on a steady orbit or descent).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+
+from companion.mathutil import Vec3, clamp, sat_d, wrap_pi
+
+
+class YawMode(enum.Enum):
+    HOLD = "hold"  # keep the heading at OFFBOARD entry
+    PLATFORM = "platform"  # follow the platform's heading psi_t
+
+
+class SphereMode(enum.Enum):
+    ORBIT = "orbit"  # chi = 0: (52), rho -> orbit inclination, ell -> sphere radius
+    DESCEND = "descend"  # chi = 1: (53)
+    CLIMB = "climb"  # back to the top of the sphere (rho -> 0, ell -> sphere radius), lambda frozen
+    FREEZE = "freeze"  # states held (touchdown)
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceConfig:
+    """Section 7 working set; angles in degrees at the edge, radians inside."""
+
+    sphere_radius_m: float = 1.0  # ell(0)
+    max_homing_inclination_deg: float = 30.0  # homing/search target at least 60 deg above the deck plane
+    orbit_inclination_deg: float = 25.0  # explicit orbit inclination (PAPER-NOTES section 7 pitfall)
+    w_orb_rad_s: float = 0.5  # dlambda_d/dt; 0 = hover-follow (Remark 3.6)
+    w_lam_rad_s: float = 0.5
+    d_lam_rad: float = 0.5
+    w_rho_rad_s: float = 0.5
+    d_rho_tilde_rad: float = 0.3  # width of sat in (53)
+    v_l_m_s: float = 0.6
+    d_l_m: float = 0.5
+    d_pe_m: float = 0.3  # eta_l width (54)
+    d_rho_rad: float = 0.1  # eta_rho width (54)
+    rho_d_deg: float = 0.0
+    docking_range_m: float = 0.0  # ell_d: 0 = the deck surface (contact happens at ell = feet_below_cog)
+    heading_min_speed_m_s: float = 0.2  # psi_t is held below this platform speed
+    yaw_mode: YawMode = YawMode.HOLD  # the yaw reference (an atan2(mu*) reference swings at hover)
+
+    def __post_init__(self) -> None:
+        for name in ("sphere_radius_m", "w_lam_rad_s", "d_lam_rad", "w_rho_rad_s", "d_rho_tilde_rad"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        for name in ("v_l_m_s", "d_l_m", "d_pe_m", "d_rho_rad"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        if not 0.0 < self.max_homing_inclination_deg < 90.0:
+            raise ValueError(
+                f"max_homing_inclination_deg must be in (0, 90) (got {self.max_homing_inclination_deg})"
+            )
+        if not 0.0 <= self.orbit_inclination_deg < 90.0:
+            raise ValueError(f"orbit_inclination_deg must be in [0, 90) (got {self.orbit_inclination_deg})")
+        if not 0.0 <= self.rho_d_deg < 90.0:
+            raise ValueError(f"rho_d_deg must be in [0, 90) (got {self.rho_d_deg})")
+        if not 0.0 <= self.docking_range_m < self.sphere_radius_m:
+            raise ValueError(
+                f"docking_range_m must be in [0, sphere_radius_m) (got {self.docking_range_m}, "
+                f"sphere_radius_m = {self.sphere_radius_m})"
+            )
+        if self.heading_min_speed_m_s < 0.0:
+            raise ValueError(f"heading_min_speed_m_s must be >= 0 (got {self.heading_min_speed_m_s})")
+
+
+@dataclass(frozen=True, slots=True)
+class GuidanceState:
+    """Spherical guidance states: range ell (m), azimuth lambda_t, its reference lambda_d, inclination rho_t."""
+
+    ell_m: float
+    lam_rad: float
+    lam_d_rad: float
+    rho_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class TargetMotion:
+    """The target relative to the platform and its first two time derivatives (NED)."""
+
+    p_rt_ned_m: Vec3
+    v_rt_ned_m_s: Vec3
+    a_rt_ned_m_s2: Vec3
+
+
+_ZERO: Vec3 = (0.0, 0.0, 0.0)
+
+
+def near_side_target(p_rel_ned_m: Vec3, ell_m: float, max_inclination_rad: float) -> Vec3:
+    """Eq. (2)/(3) corrected: p_rt = -ell p/|p|, inclination from the platform's up axis clamped.
+
+    p_rel = p_R - p_Q. The direction from the platform to the vehicle is -p/|p|; its inclination
+    from "up" (-z in NED) is limited to max_inclination_rad while its azimuth is kept. A vehicle
+    right above the platform gets the top of the sphere; a vehicle below the deck plane gets the
+    cap's rim on its side.
+    """
+    dx, dy, dz = -p_rel_ned_m[0], -p_rel_ned_m[1], -p_rel_ned_m[2]
+    horiz = math.hypot(dx, dy)
+    incl = math.atan2(horiz, -dz)  # 0 = straight up, pi/2 = level with the deck
+    if incl > max_inclination_rad:
+        incl = max_inclination_rad
+    if horiz > 1e-9:
+        cx, cy = dx / horiz, dy / horiz
+    else:
+        cx, cy = 1.0, 0.0
+    s = math.sin(incl)
+    return (ell_m * s * cx, ell_m * s * cy, -ell_m * math.cos(incl))
+
+
+def sphere_point(ell_m: float, rho_rad: float, azimuth_rad: float) -> Vec3:
+    """Eq. (48)/(49) in NED (T2, beta_t = 0): ell [s rho c az, s rho s az, -c rho], az = lambda + psi_t."""
+    sr = math.sin(rho_rad)
+    return (
+        ell_m * sr * math.cos(azimuth_rad),
+        ell_m * sr * math.sin(azimuth_rad),
+        -ell_m * math.cos(rho_rad),
+    )
+
+
+def sphere_start(p_rt_ned_m: Vec3, psi_t_rad: float) -> GuidanceState:
+    """Spherical states reproducing a given p_rt (continuity when homing hands over to the orbit)."""
+    x, y, z = p_rt_ned_m
+    ell = math.sqrt(x * x + y * y + z * z)
+    horiz = math.hypot(x, y)
+    rho = math.atan2(horiz, -z)
+    lam = wrap_pi(math.atan2(y, x) - psi_t_rad) if horiz > 1e-9 else 0.0
+    return GuidanceState(ell_m=ell, lam_rad=lam, lam_d_rad=lam, rho_rad=rho)
+
+
+def gate_eta_l(cfg: GuidanceConfig, p_e_norm_m: float) -> float:
+    """Eq. (54): eta_l = 1 - |p_e| / sqrt(|p_e|^2 + D_pe^2): the target waits while the vehicle lags."""
+    return 1.0 - p_e_norm_m / math.sqrt(p_e_norm_m * p_e_norm_m + cfg.d_pe_m * cfg.d_pe_m)
+
+
+def sphere_rates(
+    cfg: GuidanceConfig, st: GuidanceState, mode: SphereMode, p_e_norm_m: float
+) -> tuple[float, float, float, float]:
+    """(dell, dlambda_t, dlambda_d, drho_t) of (52)-(54) (corrected signs; gating by (1 - chi))."""
+    if mode is SphereMode.FREEZE:
+        return 0.0, 0.0, 0.0, 0.0
+    eta_l = gate_eta_l(cfg, p_e_norm_m)
+    radius = cfg.sphere_radius_m
+    if mode is SphereMode.ORBIT:
+        dlam_d = cfg.w_orb_rad_s
+        dlam = -cfg.w_lam_rad_s * sat_d(wrap_pi(st.lam_rad - st.lam_d_rad), cfg.d_lam_rad) * eta_l + dlam_d
+        rho_goal = math.radians(cfg.orbit_inclination_deg)
+        drho = -cfg.w_rho_rad_s * sat_d(st.rho_rad - rho_goal, cfg.d_rho_tilde_rad) * eta_l
+        dell = -cfg.v_l_m_s * sat_d(st.ell_m - radius, cfg.d_l_m) * eta_l
+        return dell, dlam, dlam_d, drho
+    if mode is SphereMode.CLIMB:
+        drho = -cfg.w_rho_rad_s * sat_d(st.rho_rad, cfg.d_rho_tilde_rad) * eta_l
+        dell = -cfg.v_l_m_s * sat_d(st.ell_m - radius, cfg.d_l_m) * eta_l
+        return dell, 0.0, 0.0, drho
+    # DESCEND (chi = 1): (53), lambda stops (its whole right-hand side is gated by 1 - chi)
+    rho_tilde = st.rho_rad - math.radians(cfg.rho_d_deg)
+    drho = -cfg.w_rho_rad_s * sat_d(rho_tilde, cfg.d_rho_tilde_rad) * eta_l
+    eta_rho = 1.0 - abs(rho_tilde) / math.sqrt(rho_tilde * rho_tilde + cfg.d_rho_rad * cfg.d_rho_rad)
+    dell = -cfg.v_l_m_s * sat_d(st.ell_m - cfg.docking_range_m, cfg.d_l_m) * eta_l * eta_rho
+    return dell, 0.0, 0.0, drho
+
+
+def sphere_target(
+    cfg: GuidanceConfig,
+    st: GuidanceState,
+    mode: SphereMode,
+    p_e_norm_m: float,
+    psi_t_rad: float,
+    dpsi_t_rad_s: float,
+) -> tuple[TargetMotion, tuple[float, float, float, float]]:
+    """p_rt of (48) at the current states, with dp_rt/dt and d2p_rt/dt2; also the state rates."""
+    rates = sphere_rates(cfg, st, mode, p_e_norm_m)
+    dell, dlam, _, drho = rates
+    ell = st.ell_m
+    az = st.lam_rad + psi_t_rad
+    daz = dlam + dpsi_t_rad_s if mode is not SphereMode.FREEZE else 0.0
+    sr, cr = math.sin(st.rho_rad), math.cos(st.rho_rad)
+    sa, ca = math.sin(az), math.cos(az)
+    u = (sr * ca, sr * sa, -cr)
+    u_r = (cr * ca, cr * sa, sr)  # du/drho
+    u_a = (-sr * sa, sr * ca, 0.0)  # du/daz
+    u_rr = (-sr * ca, -sr * sa, cr)
+    u_ra = (-cr * sa, cr * ca, 0.0)
+    u_aa = (-sr * ca, -sr * sa, 0.0)
+    p = (ell * u[0], ell * u[1], ell * u[2])
+    v = tuple(dell * u[i] + ell * (drho * u_r[i] + daz * u_a[i]) for i in range(3))
+    a = tuple(
+        2.0 * dell * (drho * u_r[i] + daz * u_a[i])
+        + ell * (drho * drho * u_rr[i] + 2.0 * drho * daz * u_ra[i] + daz * daz * u_aa[i])
+        for i in range(3)
+    )
+    return TargetMotion(p, v, a), rates  # type: ignore[arg-type]
+
+
+def sphere_advance(
+    cfg: GuidanceConfig, st: GuidanceState, rates: tuple[float, float, float, float], dt_s: float
+) -> GuidanceState:
+    """Integrate the guidance states over dt (explicit Euler: the rates are bounded and slow)."""
+    if not dt_s > 0.0:
+        return st
+    dell, dlam, dlam_d, drho = rates
+    ell = clamp(st.ell_m + dell * dt_s, cfg.docking_range_m, max(cfg.sphere_radius_m, st.ell_m))
+    rho = clamp(st.rho_rad + drho * dt_s, 0.0, 0.5 * math.pi)
+    return GuidanceState(
+        ell_m=ell,
+        lam_rad=wrap_pi(st.lam_rad + dlam * dt_s),
+        lam_d_rad=wrap_pi(st.lam_d_rad + dlam_d * dt_s),
+        rho_rad=rho,
+    )
+
+
+def platform_heading(
+    v_platform_ned_m_s: Vec3, a_platform_ned_m_s2: Vec3, psi_prev_rad: float, min_speed_m_s: float
+) -> tuple[float, float]:
+    """psi_t = atan2 of the platform's horizontal velocity and its rate (v x a)_z / |v_h|^2.
+
+    Held (rate 0) when the platform is slower than ``min_speed_m_s``: atan2 is undefined at rest.
+    """
+    vx, vy = v_platform_ned_m_s[0], v_platform_ned_m_s[1]
+    s2 = vx * vx + vy * vy
+    if s2 < min_speed_m_s * min_speed_m_s or s2 <= 0.0:
+        return psi_prev_rad, 0.0
+    return math.atan2(vy, vx), (vx * a_platform_ned_m_s2[1] - vy * a_platform_ned_m_s2[0]) / s2
+
+
+def zero_motion(p_rt_ned_m: Vec3) -> TargetMotion:
+    """A target fixed relative to the platform (homing form: its rates are not fed forward)."""
+    return TargetMotion(p_rt_ned_m, _ZERO, _ZERO)

@@ -1,0 +1,447 @@
+"""Adaptive backstepping + dynamic-surface homing controller: translational (17)-(30), attitude (31)-(43).
+
+Input: the tracking error p_e = p_Q - p_t (NED, m), the feed-forward velocity/acceleration of the
+target (observer v_hat_R, a_hat_R plus the guidance's dp_rt/dt, d2p_rt/dt2), the vehicle's NED
+velocity mu, attitude and body rates. Output: collective thrust T (N) and the body-rate setpoint
+alpha_hat_g = [alpha_hat_R; alpha_hat_r] (rad/s, FRD), the DSC-filtered outputs of (35)/(42), for
+the autopilot's rate loop (PAPER-NOTES section 5, "Where the loops run").
+
+Corrections and decisions (PAPER-NOTES sections 3, 5, 7): near-side target and corrected signs are
+upstream (guidance); (19) with the derivative; (28) with +Lambda Y^T mu_e and Y sigma = R sigma_b
+(f_D in {B}, sigma_b in m/s^2); DSC filter 1 runs on xi (T12); (39)/(41)/(43) with the corrected
+yaw kinematics; h_p(t) = e^{-alpha t} + h_min (T21); Gamma a 9x9 (scalar) matrix (T20); every
+filter discretised exactly (1 - exp(-dt/kappa)) and initialised to its input; saturations of the
+tracking error, velocity feedback, zeta_3, tilt, thrust and rates are applied before use;
+adaptation is gated by the tracking error, frozen while any saturation is active, and leaked.
+dmu*/dt is the known target acceleration plus a dirty derivative of the feedback part of mu*.
+
+Everything is plain floats: this runs at 100 Hz inside Python.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from companion.mathutil import Vec3, lowpass_gain, wrap_pi
+
+_INF = math.inf
+
+
+@dataclass(frozen=True, slots=True)
+class AirframeConfig:
+    """What the controllers assume about the vehicle: [companion] mass_kg (shared with the daemon,
+    which normalises the thrust with it) and g = 9.8 m/s^2 (the paper's value)."""
+
+    mass_kg: float = 1.1
+    gravity_m_s2: float = 9.8
+
+    def __post_init__(self) -> None:
+        if not self.mass_kg > 0.0:
+            raise ValueError(f"mass_kg must be > 0 (got {self.mass_kg})")
+        if not 5.0 < self.gravity_m_s2 < 15.0:
+            raise ValueError(f"gravity_m_s2 must be in (5, 15) (got {self.gravity_m_s2})")
+
+
+@dataclass(frozen=True, slots=True)
+class HomingConfig:
+    """Gains and limits; defaults are the PAPER-NOTES section 7 working set ([companion.homing])."""
+
+    k1_1_s: float = 1.0
+    k2: float = 0.5
+    k_mu_1_s: tuple[float, float, float] = (4.0, 4.0, 4.0)
+    k3_1_s: float = 8.0
+    k4_1_s: float = 3.0
+    kappa1_s: float = 0.05  # DSC filter 1 (xi)
+    kappa2_s: float = 0.02  # DSC filter 2 (alpha_R)
+    kappa3_s: float = 0.2  # yaw reference filter 3
+    kappa4_s: float = 0.02  # DSC filter 4 (alpha_r)
+    mu_star_tau_s: float = 0.1  # dirty derivative of mu*'s feedback part
+    gamma: float = 1.0  # Gamma = gamma I9, (19)
+    theta_max_m_s: float = 2.0  # projection of each Theta_hat entry
+    theta_leak_1_s: float = 0.0
+    lambda_sigma: float = 1.0  # Lambda = lambda I3, (28)
+    sigma_max_m_s2: float = 5.0
+    rho_max_m_s: float = 0.5
+    rho_leak_1_s: float = 0.05
+    h_alpha_1_s: float = 0.1  # h_p(t) = e^{-alpha t} + h_min
+    h_min_m2_s2: float = 0.25
+    adapt_error_m: float = 1.0  # adaptation only while |p_Q - p_t| is below this
+    position_error_cap_m: float = 3.0  # |p_Q - p_t| capped inside th_p
+    max_feedback_speed_m_s: float = 3.0  # |mu* - feed-forward| cap
+    tilt_max_deg: float = 35.0
+    zeta3_min_g: float = 0.2
+    zeta3_max_g: float = 2.0
+    thrust_min_g: float = 0.05  # T in [thrust_min_g, thrust_max_g] m g
+    thrust_max_g: float = 2.0
+    rate_max_rad_s: float = 4.0
+    cross_term_gain: float = 0.0  # scale of the (T/m) mu_e cross term in (37); 1 = as printed (see below)
+    cross_term_max_rad_s: float = 1.0  # clip of that term (T19)
+    basis_w_rad_s: float = 0.2  # Pi(t): w = [sin wt, cos wt, 1]
+    use_basis: bool = True  # Pi^T Theta_hat as a residual corrector
+    use_observer_feedforward: bool = True  # v_hat_R + dp_rt/dt (and accelerations) in mu*
+    use_xi_dot_feedforward: bool = True  # dxi_hat/dt in (37)
+
+    def __post_init__(self) -> None:
+        positive = (
+            "k1_1_s",
+            "k3_1_s",
+            "k4_1_s",
+            "kappa1_s",
+            "kappa2_s",
+            "kappa3_s",
+            "kappa4_s",
+            "mu_star_tau_s",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        for i, k in enumerate(self.k_mu_1_s):
+            if not k > 0.0:
+                raise ValueError(f"k_mu_1_s[{i}] must be > 0 (got {k})")
+        nonneg = (
+            "k2",
+            "gamma",
+            "theta_max_m_s",
+            "theta_leak_1_s",
+            "lambda_sigma",
+            "sigma_max_m_s2",
+            "rho_max_m_s",
+            "rho_leak_1_s",
+            "h_alpha_1_s",
+            "h_min_m2_s2",
+        )
+        for name in nonneg:
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        for name in ("adapt_error_m", "position_error_cap_m", "max_feedback_speed_m_s", "rate_max_rad_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        if not 0.0 < self.tilt_max_deg < 90.0:
+            raise ValueError(f"tilt_max_deg must be in (0, 90) (got {self.tilt_max_deg})")
+        if not 0.0 < self.zeta3_min_g < self.zeta3_max_g:
+            raise ValueError(
+                f"need 0 < zeta3_min_g < zeta3_max_g (got {self.zeta3_min_g}, {self.zeta3_max_g})"
+            )
+        if not 0.0 <= self.thrust_min_g < self.thrust_max_g:
+            raise ValueError(
+                f"need 0 <= thrust_min_g < thrust_max_g (got {self.thrust_min_g}, {self.thrust_max_g})"
+            )
+        if not self.cross_term_gain >= 0.0:
+            raise ValueError(f"cross_term_gain must be >= 0 (got {self.cross_term_gain})")
+        if not self.cross_term_max_rad_s >= 0.0:
+            raise ValueError(f"cross_term_max_rad_s must be >= 0 (got {self.cross_term_max_rad_s})")
+
+
+def paper_literal_homing() -> HomingConfig:
+    """The printed gains of Section IV (k1..k4 = 2, 2, 10, 10; kappa_i = 5 s; K_mu = 10; Gamma = 100;
+    h_p -> 0; no bound or leakage on rho_hat; no gating; no feed-forward but the basis; the (37)
+    cross term unclipped). Only the equations' typo fixes stay. It does not fly (PAPER-NOTES s.7)."""
+    return HomingConfig(
+        k1_1_s=2.0,
+        k2=2.0,
+        k_mu_1_s=(10.0, 10.0, 10.0),
+        k3_1_s=10.0,
+        k4_1_s=10.0,
+        kappa1_s=5.0,
+        kappa2_s=5.0,
+        kappa3_s=5.0,
+        kappa4_s=5.0,
+        gamma=100.0,
+        theta_max_m_s=1e9,
+        rho_max_m_s=1e9,
+        rho_leak_1_s=0.0,
+        h_min_m2_s2=0.0,
+        adapt_error_m=1e9,
+        position_error_cap_m=1e9,
+        max_feedback_speed_m_s=1e9,
+        cross_term_gain=1.0,
+        cross_term_max_rad_s=_INF,
+        use_observer_feedforward=False,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class VehicleSample:
+    """The vehicle as the autopilot reports it: NED velocity mu, ZYX Euler angles, FRD body rates,
+    and R_B^I (row-major 9-tuple, computed once per step from the angles)."""
+
+    mu_ned_m_s: Vec3
+    euler_rad: Vec3
+    rate_frd_rad_s: Vec3
+    r_b_i: tuple[float, ...]
+
+
+@dataclass(frozen=True, slots=True)
+class TrackingReference:
+    """What to track: p_e = p_Q - p_t (NED), target velocity/acceleration feed-forward, yaw reference.
+
+    ``adapt``: adaptation allowed (the supervisor's say); ``level``: hold the attitude level and
+    ignore the translational loop (touchdown: thrust is ramped by the caller)."""
+
+    p_e_ned_m: Vec3
+    v_ff_ned_m_s: Vec3
+    a_ff_ned_m_s2: Vec3
+    yaw_ref_rad: float
+    adapt: bool = True
+    level: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class HomingState:
+    """Filter and adaptive states. ``fresh``: the next step initialises every filter to its input."""
+
+    t0_s: float
+    fresh: bool
+    xi_hat: tuple[float, float]
+    alpha_hat: Vec3
+    psi_hat_c_rad: float
+    fb_f: Vec3  # filtered feedback part of mu* (dirty derivative)
+    rho_hat_m_s: float
+    theta_hat: tuple[float, ...]  # 9 entries: [w1 axis x,y,z, w2 x,y,z, w3 x,y,z]
+    sigma_hat_frd_m_s2: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class ControlCommand:
+    """Controller output plus the internal signals the paper plots (Figs. 5, 7, 8)."""
+
+    thrust_n: float
+    rate_frd_rad_s: Vec3
+    th_p_m_s: Vec3
+    mu_star_ned_m_s: Vec3
+    mu_e_ned_m_s: Vec3
+    rb3e: tuple[float, float]
+    psi_e_rad: float
+    alpha_cmd_rad_s: Vec3  # before filters 2/4
+    saturated: bool
+
+
+def homing_start(t_s: float, yaw_rad: float, previous: HomingState | None = None) -> HomingState:
+    """A controller whose filters initialise on the next step; adaptive estimates carry over if given."""
+    if previous is not None:
+        return HomingState(
+            t_s,
+            True,
+            previous.xi_hat,
+            previous.alpha_hat,
+            previous.psi_hat_c_rad,
+            previous.fb_f,
+            previous.rho_hat_m_s,
+            previous.theta_hat,
+            previous.sigma_hat_frd_m_s2,
+        )
+    return HomingState(
+        t_s, True, (0.0, 0.0), (0.0, 0.0, 0.0), yaw_rad, (0.0, 0.0, 0.0), 0.0, (0.0,) * 9, (0.0, 0.0, 0.0)
+    )
+
+
+def homing_step(
+    cfg: HomingConfig,
+    air: AirframeConfig,
+    st: HomingState,
+    t_s: float,
+    dt_s: float,
+    ref: TrackingReference,
+    veh: VehicleSample,
+) -> tuple[HomingState, ControlCommand]:
+    """One control update: outputs from the current states, then the filters and adaptive laws advance."""
+    m, g = air.mass_kg, air.gravity_m_s2
+    r11, r12, r13, r21, r22, r23, _r31, _r32, r33 = veh.r_b_i
+    phi, theta, psi = veh.euler_rad
+    q_rate = veh.rate_frd_rad_s[1]
+    mux, muy, muz = veh.mu_ned_m_s
+    fresh = st.fresh
+    saturated = False
+
+    # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
+    ex, ey, ez = ref.p_e_ned_m
+    en = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if en > cfg.position_error_cap_m:
+        s = cfg.position_error_cap_m / en
+        ex, ey, ez = ex * s, ey * s, ez * s
+        saturated = True
+    k1 = cfg.k1_1_s
+    thx, thy, thz = k1 * ex, k1 * ey, k1 * ez
+    th2 = thx * thx + thy * thy + thz * thz
+    hp = math.exp(-cfg.h_alpha_1_s * max(t_s - st.t0_s, 0.0)) + cfg.h_min_m2_s2
+    den = math.sqrt(hp + th2)
+    rob = st.rho_hat_m_s / den if den > 0.0 else 0.0
+    # feedback part of mu*: -th_p - rho_hat th_p / sqrt(h_p + |th_p|^2) + Pi^T Theta_hat
+    fx, fy, fz = -(1.0 + rob) * thx, -(1.0 + rob) * thy, -(1.0 + rob) * thz
+    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
+    if fn > cfg.max_feedback_speed_m_s:
+        s = cfg.max_feedback_speed_m_s / fn
+        fx, fy, fz = fx * s, fy * s, fz * s
+        saturated = True
+    wt = cfg.basis_w_rad_s * t_s
+    w1, w2 = math.sin(wt), math.cos(wt)
+    th9 = st.theta_hat
+    if cfg.use_basis:
+        fx += w1 * th9[0] + w2 * th9[3] + th9[6]
+        fy += w1 * th9[1] + w2 * th9[4] + th9[7]
+        fz += w1 * th9[2] + w2 * th9[5] + th9[8]
+    if cfg.use_observer_feedforward:
+        vfx, vfy, vfz = ref.v_ff_ned_m_s
+        afx, afy, afz = ref.a_ff_ned_m_s2
+    else:
+        vfx = vfy = vfz = afx = afy = afz = 0.0
+    msx, msy, msz = vfx + fx, vfy + fy, vfz + fz
+    # dmu*/dt = target acceleration + dirty derivative of the feedback part
+    if fresh:
+        bfx, bfy, bfz = fx, fy, fz
+    else:
+        gd = lowpass_gain(dt_s, cfg.mu_star_tau_s)
+        bx, by, bz = st.fb_f
+        bfx, bfy, bfz = bx + (fx - bx) * gd, by + (fy - by) * gd, bz + (fz - bz) * gd
+    itau = 1.0 / cfg.mu_star_tau_s
+    dmsx, dmsy, dmsz = afx + (fx - bfx) * itau, afy + (fy - bfy) * itau, afz + (fz - bfz) * itau
+
+    # ---- (23)/(27): mu_e and zeta = K_mu mu_e + Y sigma_hat + k1 th_p + g e3, Y sigma = R sigma_b - dmu*/dt
+    mex, mey, mez = mux - msx, muy - msy, muz - msz
+    sbx, sby, sbz = st.sigma_hat_frd_m_s2
+    kmx, kmy, kmz = cfg.k_mu_1_s
+    if ref.level:
+        zx, zy, zz = 0.0, 0.0, g
+    else:
+        zx = kmx * mex + (r11 * sbx + r12 * sby + r13 * sbz) - dmsx + k1 * thx
+        zy = kmy * mey + (r21 * sbx + r22 * sby + r23 * sbz) - dmsy + k1 * thy
+        zz = kmz * mez + (_r31 * sbx + _r32 * sby + r33 * sbz) - dmsz + k1 * thz + g
+    # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (T17)
+    z3min, z3max = cfg.zeta3_min_g * g, cfg.zeta3_max_g * g
+    if zz < z3min:
+        zz, saturated = z3min, True
+    elif zz > z3max:
+        zz, saturated = z3max, True
+    zh = math.sqrt(zx * zx + zy * zy)
+    zh_max = zz * math.tan(math.radians(cfg.tilt_max_deg))
+    if zh > zh_max:
+        s = zh_max / zh
+        zx, zy, saturated = zx * s, zy * s, True
+    # ---- (29): T = m zeta_3 / (c_phi c_theta), measured angles
+    c = r33 if r33 > 0.2 else 0.2
+    thrust = m * zz / c
+    tmin, tmax = cfg.thrust_min_g * m * g, cfg.thrust_max_g * m * g
+    if thrust < tmin:
+        thrust, saturated = tmin, True
+    elif thrust > tmax:
+        thrust, saturated = tmax, True
+    # ---- (30): xi = c_phi c_theta [zeta_1, zeta_2] / zeta_3 (desired R13, R23)
+    xix, xiy = c * zx / zz, c * zy / zz
+    # ---- (26) on xi (T12): kappa1 dxi_hat/dt + xi_hat = xi
+    if fresh:
+        xhx, xhy = xix, xiy
+    else:
+        g1 = lowpass_gain(dt_s, cfg.kappa1_s)
+        xhx, xhy = st.xi_hat[0] + (xix - st.xi_hat[0]) * g1, st.xi_hat[1] + (xiy - st.xi_hat[1]) * g1
+    if cfg.use_xi_dot_feedforward:
+        dxhx, dxhy = (xix - xhx) / cfg.kappa1_s, (xiy - xhy) / cfg.kappa1_s
+    else:
+        dxhx = dxhy = 0.0
+    # ---- (33): Rb3e = [R13, R23] - xi_hat; (37): alpha_R = R_hat^-1 (-k3 Rb3e + dxi_hat + (T/m) mu_e_h)
+    ebx, eby = r13 - xhx, r23 - xhy
+    if ref.level:
+        crx = cry = 0.0
+    else:
+        tm = cfg.cross_term_gain * thrust / m
+        cmax = cfg.cross_term_max_rad_s
+        crx, cry = tm * mex, tm * mey
+        if crx > cmax:
+            crx = cmax
+        elif crx < -cmax:
+            crx = -cmax
+        if cry > cmax:
+            cry = cmax
+        elif cry < -cmax:
+            cry = -cmax
+    k3 = cfg.k3_1_s
+    bx_, by_ = -k3 * ebx + dxhx + crx, -k3 * eby + dxhy + cry
+    det = r11 * r22 - r12 * r21  # = R33 (cofactor), (32)
+    if abs(det) < 0.2:
+        det = 0.2 if det >= 0.0 else -0.2
+    # R_hat = [[-R12, R11], [-R22, R21]] -> inverse = [[R21, -R11], [R22, -R12]] / det
+    apx = (r21 * bx_ - r11 * by_) / det
+    apy = (r22 * bx_ - r12 * by_) / det
+    # ---- (40)-(43): yaw reference filter 3, psi_e, alpha_r
+    psi_d = ref.yaw_ref_rad
+    if fresh:
+        psc = psi_d
+    else:
+        g3 = lowpass_gain(dt_s, cfg.kappa3_s)
+        psc = wrap_pi(st.psi_hat_c_rad + wrap_pi(psi_d - st.psi_hat_c_rad) * g3)
+    dpsc = wrap_pi(psi_d - psc) / cfg.kappa3_s
+    psi_e = wrap_pi(psi - psc)
+    sf, cf = math.sin(phi), math.cos(phi)
+    ct = math.cos(theta)
+    if abs(cf) < 0.2:
+        cf = 0.2 if cf >= 0.0 else -0.2
+    apz = -(sf / cf) * q_rate + (ct / cf) * (-cfg.k4_1_s * psi_e + dpsc)
+    rmax = cfg.rate_max_rad_s
+    apx = -rmax if apx < -rmax else rmax if apx > rmax else apx
+    apy = -rmax if apy < -rmax else rmax if apy > rmax else apy
+    apz = -rmax if apz < -rmax else rmax if apz > rmax else apz
+    # ---- (35)/(42): DSC filters 2 and 4 -> the rate setpoint alpha_hat_g
+    if fresh:
+        ahx, ahy, ahz = apx, apy, apz
+    else:
+        g2 = lowpass_gain(dt_s, cfg.kappa2_s)
+        g4 = lowpass_gain(dt_s, cfg.kappa4_s)
+        a0, a1, a2 = st.alpha_hat
+        ahx, ahy, ahz = a0 + (apx - a0) * g2, a1 + (apy - a1) * g2, a2 + (apz - a2) * g4
+
+    # ---- adaptive laws (18), (19), (28): gated, frozen while saturated, leaked, projected
+    rho, th_new, sig = st.rho_hat_m_s, th9, st.sigma_hat_frd_m_s2
+    if ref.adapt and not ref.level and not saturated and en < cfg.adapt_error_m and dt_s > 0.0:
+        drho = k1 * cfg.k2 * th2 / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
+        rho = min(max(rho + drho * dt_s, 0.0), cfg.rho_max_m_s)
+        if cfg.use_basis and cfg.gamma > 0.0:
+            kg = -k1 * cfg.gamma * dt_s
+            lk = 1.0 - cfg.theta_leak_1_s * dt_s
+            tmx = cfg.theta_max_m_s
+            upd = (
+                w1 * thx,
+                w1 * thy,
+                w1 * thz,
+                w2 * thx,
+                w2 * thy,
+                w2 * thz,
+                thx,
+                thy,
+                thz,
+            )
+            th_new = tuple(min(max(th9[i] * lk + kg * upd[i], -tmx), tmx) for i in range(9))
+        if cfg.lambda_sigma > 0.0:
+            # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2)
+            ls = cfg.lambda_sigma * dt_s
+            s0 = sbx + ls * (r11 * mex + r21 * mey + _r31 * mez)
+            s1 = sby + ls * (r12 * mex + r22 * mey + _r32 * mez)
+            s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
+            sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+            if sn > cfg.sigma_max_m_s2:
+                s = cfg.sigma_max_m_s2 / sn
+                s0, s1, s2 = s0 * s, s1 * s, s2 * s
+            sig = (s0, s1, s2)
+
+    new = HomingState(
+        st.t0_s,
+        False,
+        (xhx, xhy),
+        (ahx, ahy, ahz),
+        psc,
+        (bfx, bfy, bfz),
+        rho,
+        th_new,
+        sig,  # type: ignore[arg-type]
+    )
+    cmd = ControlCommand(
+        thrust,
+        (ahx, ahy, ahz),
+        (thx, thy, thz),
+        (msx, msy, msz),
+        (mex, mey, mez),
+        (ebx, eby),
+        psi_e,
+        (apx, apy, apz),
+        saturated,
+    )
+    return new, cmd

@@ -1,0 +1,260 @@
+"""The landing supervisor: the phases of the paper's Fig. 2 as an explicit state machine.
+
+SEARCH     GPS rendezvous with the point on the sphere, (2), until the target is in sight;
+HOMING     vision homing, (3), until the tracking error and relative speed stay small;
+ORBIT      chi = 0: orbit (or hover-follow) on the sphere above the deck, (52);
+DESCENT    chi = 1: inclination then range shrink toward the deck, (53);
+TOUCHDOWN  contact: the thrust ramps down while attitude control continues, then disarm;
+LANDED     thrust zero, disarm requested.
+
+The ways back: the target lost (no vision fix for ``vision_lost_timeout_s``) in HOMING, ORBIT or
+DESCENT -> REACQUIRE (climb back to the top of the sphere on GPS and wait for the target; bounded
+retries, then ``on_retries_exhausted``: HOLD, a GPS-following safe hold above the platform, or
+ABORT, which tells the daemon to hand over to the autopilot's ``abort_action``); authorisation
+withdrawn (chi = 0, which includes a stale platform link) during DESCENT -> ORBIT unless already
+below ``commit_height_m``; tracking error too large in DESCENT -> ORBIT, in ORBIT -> HOMING.
+Every transition carries its time and a reason.
+
+Pure: the supervisor sees a ``SupervisorView`` of the step and returns its new state and the
+transitions it took (at most one per step).
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, replace
+
+
+class Phase(enum.Enum):
+    SEARCH = "search"
+    HOMING = "homing"
+    ORBIT = "orbit"
+    DESCENT = "descent"
+    TOUCHDOWN = "touchdown"
+    LANDED = "landed"
+    REACQUIRE = "reacquire"
+    HOLD = "hold"
+    ABORT = "abort"
+
+
+VISION_PHASES = frozenset({Phase.HOMING, Phase.ORBIT, Phase.DESCENT})
+
+
+class SafeAction(enum.Enum):
+    """What to do when re-acquisition fails for good."""
+
+    HOLD = "hold"  # the flight core keeps following the platform on GPS at the top of the sphere
+    ABORT = "abort"  # phase ABORT: the daemon hands over to the autopilot (abort_action)
+
+
+class AbortAction(enum.Enum):
+    """The autopilot mode the daemon should command in phase ABORT."""
+
+    HOLD = "hold"  # AUTO.LOITER
+    LAND = "land"  # AUTO.LAND
+    RTL = "rtl"  # AUTO.RTL
+
+
+@dataclass(frozen=True, slots=True)
+class Transition:
+    t_s: float
+    from_phase: Phase
+    to_phase: Phase
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorConfig:
+    """Thresholds of the phase logic ([companion.supervisor]); PAPER-NOTES sections 5 and 7."""
+
+    vision_frames_to_acquire: int = 5
+    vision_gap_s: float = 0.2  # fixes further apart than this do not count as consecutive
+    acquire_max_gps_range_m: float = 3.0
+    vision_lost_timeout_s: float = 0.5
+    homing_error_m: float = 0.25
+    homing_rel_speed_m_s: float = 0.5
+    homing_hold_s: float = 0.5
+    descent_entry_error_m: float = 0.3
+    descent_abort_error_m: float = 0.5
+    rehome_error_m: float = 1.5
+    feet_below_cog_m: float = 0.15  # contact when the CoG is this far (+ margin) above the deck top
+    blind_hold_s: float = 1.0  # without any platform measurement this long, hover in place
+    commit_height_m: float = 0.35  # CoG height above the deck below which a descent is not abandoned
+    contact_margin_m: float = 0.04  # contact when the CoG is within feet_below_cog + this above the deck
+    contact_hold_s: float = 0.1
+    touchdown_ramp_s: float = 1.0
+    max_reacquire_retries: int = 3
+    reacquire_timeout_s: float = 10.0
+    on_retries_exhausted: SafeAction = SafeAction.HOLD
+    abort_action: AbortAction = AbortAction.HOLD
+
+    def __post_init__(self) -> None:
+        if self.vision_frames_to_acquire < 1:
+            raise ValueError(f"vision_frames_to_acquire must be >= 1 (got {self.vision_frames_to_acquire})")
+        if self.max_reacquire_retries < 0:
+            raise ValueError(f"max_reacquire_retries must be >= 0 (got {self.max_reacquire_retries})")
+        positive = (
+            "vision_gap_s",
+            "acquire_max_gps_range_m",
+            "vision_lost_timeout_s",
+            "homing_error_m",
+            "homing_rel_speed_m_s",
+            "descent_entry_error_m",
+            "descent_abort_error_m",
+            "rehome_error_m",
+            "touchdown_ramp_s",
+            "reacquire_timeout_s",
+        )
+        for name in positive:
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        for name in (
+            "feet_below_cog_m",
+            "blind_hold_s",
+            "homing_hold_s",
+            "commit_height_m",
+            "contact_margin_m",
+            "contact_hold_s",
+        ):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        if not self.descent_entry_error_m <= self.descent_abort_error_m:
+            raise ValueError(
+                f"descent_entry_error_m ({self.descent_entry_error_m}) must not exceed descent_abort_error_m "
+                f"({self.descent_abort_error_m})"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorView:
+    """What the supervisor sees of one step (errors are from the previous control step)."""
+
+    t_s: float
+    chi: bool
+    landed: bool
+    vision_new: bool
+    gps_range_m: float | None  # |p_rel_gps|, None when the platform GPS is stale
+    p_e_norm_m: float
+    rel_speed_m_s: float
+    height_above_deck_m: float  # CoG above the deck top, from the observer (p_hat_z)
+
+
+@dataclass(frozen=True, slots=True)
+class SupervisorState:
+    phase: Phase
+    t_phase_s: float  # when the phase was entered
+    vision_count: int  # consecutive fixes
+    t_last_vision_s: float
+    converged_since_s: float | None
+    contact_since_s: float | None
+    retries: int
+
+
+def supervisor_start(t_s: float, phase: Phase = Phase.SEARCH) -> SupervisorState:
+    return SupervisorState(phase, t_s, 0, -math.inf, None, None, 0)
+
+
+def vision_lost(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> bool:
+    """No fix for longer than vision_lost_timeout_s."""
+    return t_s - st.t_last_vision_s > cfg.vision_lost_timeout_s
+
+
+def supervisor_step(
+    cfg: SupervisorConfig, st: SupervisorState, v: SupervisorView
+) -> tuple[SupervisorState, tuple[Transition, ...]]:
+    t = v.t_s
+    if v.vision_new:
+        count = st.vision_count + 1 if t - st.t_last_vision_s <= cfg.vision_gap_s else 1
+        st = replace(st, vision_count=count, t_last_vision_s=t)
+    elif t - st.t_last_vision_s > cfg.vision_gap_s and st.vision_count:
+        st = replace(st, vision_count=0)
+    lost = vision_lost(cfg, st, t)
+    acquired = st.vision_count >= cfg.vision_frames_to_acquire
+    ph = st.phase
+
+    def go(to: Phase, reason: str, **changes: object) -> tuple[SupervisorState, tuple[Transition, ...]]:
+        new = replace(st, phase=to, t_phase_s=t, converged_since_s=None, contact_since_s=None, **changes)
+        return new, (Transition(t, ph, to, reason),)
+
+    def lose_target(why: str) -> tuple[SupervisorState, tuple[Transition, ...]]:
+        if st.retries >= cfg.max_reacquire_retries:
+            return exhausted(f"{why}; {st.retries} re-acquisitions used")
+        return go(
+            Phase.REACQUIRE,
+            f"{why}: climbing back to the sphere (retry {st.retries + 1})",
+            retries=st.retries + 1,
+        )
+
+    def exhausted(why: str) -> tuple[SupervisorState, tuple[Transition, ...]]:
+        if cfg.on_retries_exhausted is SafeAction.HOLD:
+            return go(Phase.HOLD, f"{why}: safe hold above the platform")
+        return go(Phase.ABORT, f"{why}: abort ({cfg.abort_action.value})")
+
+    if ph is Phase.SEARCH:
+        if acquired and (v.gps_range_m is None or v.gps_range_m < cfg.acquire_max_gps_range_m):
+            gps = "no GPS" if v.gps_range_m is None else f"GPS range {v.gps_range_m:.2f} m"
+            return go(Phase.HOMING, f"target in sight: {st.vision_count} consecutive fixes, {gps}")
+        return st, ()
+
+    if ph is Phase.REACQUIRE:
+        if acquired:
+            return go(Phase.HOMING, f"target re-acquired: {st.vision_count} consecutive fixes")
+        if t - st.t_phase_s > cfg.reacquire_timeout_s:
+            return exhausted(f"target not re-acquired within {cfg.reacquire_timeout_s:g} s")
+        return st, ()
+
+    if ph is Phase.HOMING:
+        if lost:
+            return lose_target(f"target lost for {t - st.t_last_vision_s:.2f} s while homing")
+        if v.p_e_norm_m < cfg.homing_error_m and v.rel_speed_m_s < cfg.homing_rel_speed_m_s:
+            since = st.converged_since_s if st.converged_since_s is not None else t
+            if t - since >= cfg.homing_hold_s:
+                return go(
+                    Phase.ORBIT,
+                    f"converged to the homing point: |p_e| = {v.p_e_norm_m:.3f} m, "
+                    f"relative speed {v.rel_speed_m_s:.2f} m/s for {t - since:.2f} s",
+                )
+            return (replace(st, converged_since_s=since) if since != st.converged_since_s else st), ()
+        return (replace(st, converged_since_s=None) if st.converged_since_s is not None else st), ()
+
+    if ph is Phase.ORBIT:
+        if lost:
+            return lose_target(f"target lost for {t - st.t_last_vision_s:.2f} s in orbit")
+        if v.p_e_norm_m > cfg.rehome_error_m:
+            return go(Phase.HOMING, f"tracking error too large in orbit: |p_e| = {v.p_e_norm_m:.2f} m")
+        if v.chi and v.p_e_norm_m < cfg.descent_entry_error_m:
+            return go(Phase.DESCENT, f"landing authorised (chi = 1), |p_e| = {v.p_e_norm_m:.3f} m")
+        return st, ()
+
+    if ph is Phase.DESCENT:
+        contact_h = cfg.feet_below_cog_m + cfg.contact_margin_m
+        if v.landed:
+            return go(Phase.TOUCHDOWN, "contact: the autopilot reports ON_GROUND")
+        if v.height_above_deck_m < contact_h:
+            since = st.contact_since_s if st.contact_since_s is not None else t
+            if t - since >= cfg.contact_hold_s:
+                return go(
+                    Phase.TOUCHDOWN,
+                    f"contact: CoG {v.height_above_deck_m:.3f} m above the deck (feet at {cfg.feet_below_cog_m:g} m)",
+                )
+            st = replace(st, contact_since_s=since)
+        elif st.contact_since_s is not None:
+            st = replace(st, contact_since_s=None)
+        committed = v.height_above_deck_m < cfg.commit_height_m
+        if committed:
+            return st, ()
+        if lost:
+            return lose_target(f"target lost for {t - st.t_last_vision_s:.2f} s during descent")
+        if not v.chi:
+            return go(Phase.ORBIT, f"authorisation withdrawn at {v.height_above_deck_m:.2f} m above the deck")
+        if v.p_e_norm_m > cfg.descent_abort_error_m:
+            return go(Phase.ORBIT, f"tracking error too large in descent: |p_e| = {v.p_e_norm_m:.2f} m")
+        return st, ()
+
+    if ph is Phase.TOUCHDOWN:
+        if t - st.t_phase_s >= cfg.touchdown_ramp_s:
+            return go(Phase.LANDED, f"thrust ramped down over {cfg.touchdown_ramp_s:g} s: disarm")
+        return st, ()
+
+    return st, ()  # LANDED, HOLD, ABORT are final
