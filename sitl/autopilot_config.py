@@ -1,0 +1,224 @@
+"""Configuration of the SITL's PX4-like autopilot shell: ``[autopilot]``, ``[link]``, ``[sitl]``.
+
+Each table binds to one frozen dataclass with :func:`missionfile.bind`; the defaults are
+PX4 1.16's (docs: ../shared/PX4-FACTS.md) and ``missions/paper.toml``'s values.  A bad value
+raises ``ValueError`` naming the key, which ``bind`` turns into a ``MissionFileError`` naming
+the file and the table.  Keys written in capitals are PX4 parameter names: the same values are
+readable and settable at run time through the parameter protocol (sitl/params.py).
+"""
+
+from __future__ import annotations
+
+import enum
+import ipaddress
+import math
+from dataclasses import dataclass, field
+
+from missionfile import Mission, bind
+
+
+class OffboardLossAction(enum.IntEnum):
+    """PX4's ``COM_OBL_RC_ACT`` values that the SITL flies (PX4 numbering)."""
+
+    POSITION = 0  # position hold, the heartbeat shows POSCTL (PX4 1.16 default)
+    LAND = 4  # AUTO.LAND
+    HOLD = 5  # AUTO.LOITER
+
+
+class RateControllerKind(enum.Enum):
+    """Which body-rate controller turns rate setpoints into torques (sitl/ratecontrol.py)."""
+
+    PID = "pid"  # PX4-like PID with feed-forward and anti-windup
+    PAPER46 = "paper46"  # the paper's torque law (46)
+
+
+def _check(cond: bool, key: str, reason: str) -> None:
+    if not cond:
+        raise ValueError(f"{key}: {reason}")
+
+
+def _finite(key: str, value: float) -> None:
+    _check(math.isfinite(value), key, f"must be finite (got {value!r})")
+
+
+# ------------------------------------------------------------------------- [autopilot]
+@dataclass(frozen=True, slots=True)
+class AutopilotConfig:
+    """``[autopilot]``: commander behaviour (PX4 parameter names in capitals).
+
+    - ``COM_OF_LOSS_T``: s without a setpoint in OFFBOARD before the offboard-loss failsafe.
+    - ``COM_OBL_RC_ACT``: its action, PX4 numbering: 0 position hold (POSCTL), 4 land, 5 hold.
+    - ``COM_DISARM_LAND``: s landed before auto-disarm (<= 0: never).
+    - ``COM_DISARM_PRFLT``: s armed on the ground without taking off before auto-disarm (<= 0: never).
+    - ``MIS_TAKEOFF_ALT``: takeoff altitude above home when NAV_TAKEOFF gives none (NaN), m.
+    - ``MPC_THR_HOVER``: normalised hover thrust; absent = 1 / thrust_to_weight (0.5 by default).
+    - ``offboard_stream_s``: how long setpoints must have streamed before OFFBOARD is accepted.
+    - ``offboard_stream_gap_s``: a gap longer than this restarts the stream count.
+    - ``arm_delay_s``: delay between the arm ACK and the armed state (PX4: 0.35-0.7 s).
+    - ``rate_controller``: "pid" | "paper46".
+    """
+
+    COM_OF_LOSS_T: float = 1.0
+    COM_OBL_RC_ACT: int = 0
+    COM_DISARM_LAND: float = 2.0
+    COM_DISARM_PRFLT: float = 10.0
+    MIS_TAKEOFF_ALT: float = 2.5
+    MPC_THR_HOVER: float | None = None
+    offboard_stream_s: float = 1.0
+    offboard_stream_gap_s: float = 0.5
+    arm_delay_s: float = 0.4
+    rate_controller: RateControllerKind = RateControllerKind.PID
+
+    def __post_init__(self) -> None:
+        _finite("COM_OF_LOSS_T", self.COM_OF_LOSS_T)
+        _check(
+            0.0 < self.COM_OF_LOSS_T <= 60.0,
+            "COM_OF_LOSS_T",
+            f"must be in (0, 60] s (got {self.COM_OF_LOSS_T})",
+        )
+        allowed = sorted(int(a) for a in OffboardLossAction)
+        _check(
+            self.COM_OBL_RC_ACT in allowed,
+            "COM_OBL_RC_ACT",
+            f"must be one of {allowed} (0 position hold, 4 land, 5 hold; got {self.COM_OBL_RC_ACT})",
+        )
+        for key in ("COM_DISARM_LAND", "COM_DISARM_PRFLT"):
+            _finite(key, getattr(self, key))
+        _finite("MIS_TAKEOFF_ALT", self.MIS_TAKEOFF_ALT)
+        _check(
+            0.0 < self.MIS_TAKEOFF_ALT <= 100.0,
+            "MIS_TAKEOFF_ALT",
+            f"must be in (0, 100] m (got {self.MIS_TAKEOFF_ALT})",
+        )
+        if self.MPC_THR_HOVER is not None:
+            _finite("MPC_THR_HOVER", self.MPC_THR_HOVER)
+            _check(
+                0.05 <= self.MPC_THR_HOVER <= 0.95,
+                "MPC_THR_HOVER",
+                f"must be in [0.05, 0.95] (got {self.MPC_THR_HOVER})",
+            )
+        for key in ("offboard_stream_s", "offboard_stream_gap_s", "arm_delay_s"):
+            value = getattr(self, key)
+            _finite(key, value)
+            _check(0.0 <= value <= 10.0, key, f"must be in [0, 10] s (got {value})")
+
+    @property
+    def loss_action(self) -> OffboardLossAction:
+        return OffboardLossAction(self.COM_OBL_RC_ACT)
+
+
+# ------------------------------------------------------------------------------ [link]
+@dataclass(frozen=True, slots=True)
+class LinkConfig:
+    """``[link]``: the two UDP links, as PX4 SITL has them.
+
+    The SITL binds ``bind_host:offboard_bind_port`` (14580) and sends to ``host:offboard_port``
+    (14540, the offboard/API link with "onboard" rates), and binds ``gcs_bind_port`` (18570)
+    and sends to ``host:gcs_port`` (14550, the GCS link with "normal" rates), both from boot.
+    Once a datagram arrives on a link, the SITL answers to the address it came from.
+    ``signing_key_hex`` (64 hex digits) enables MAVLink 2 signing: outgoing frames are signed
+    and unsigned or badly signed incoming frames are dropped and counted.
+    """
+
+    host: str = "127.0.0.1"
+    offboard_port: int = 14540
+    gcs_port: int = 14550
+    bind_host: str = "127.0.0.1"
+    offboard_bind_port: int = 14580
+    gcs_bind_port: int = 18570
+    gcs_enabled: bool = True
+    signing_key_hex: str = ""
+
+    def __post_init__(self) -> None:
+        for key in ("host", "bind_host"):
+            value = getattr(self, key)
+            try:
+                ipaddress.ip_address(value)
+            except ValueError:
+                raise ValueError(f"{key}: must be an IP address such as 127.0.0.1 (got {value!r})") from None
+        for key in ("offboard_port", "gcs_port"):
+            value = getattr(self, key)
+            _check(1 <= value <= 65535, key, f"must be a UDP port in [1, 65535] (got {value})")
+        for key in ("offboard_bind_port", "gcs_bind_port"):
+            value = getattr(self, key)
+            _check(0 <= value <= 65535, key, f"must be a UDP port in [0, 65535], 0 = any (got {value})")
+        if self.signing_key_hex:
+            try:
+                key_bytes = bytes.fromhex(self.signing_key_hex)
+            except ValueError:
+                key_bytes = b""
+            _check(len(key_bytes) == 32, "signing_key_hex", "must be 64 hex digits (a 32-byte key) or empty")
+
+    @property
+    def signing_key(self) -> bytes | None:
+        return bytes.fromhex(self.signing_key_hex) if self.signing_key_hex else None
+
+
+# ------------------------------------------------------------------------------ [sitl]
+@dataclass(frozen=True, slots=True)
+class SitlConfig:
+    """``[sitl]``: the simulation loop.
+
+    - ``physics_rate_hz``: integration rate (1 kHz).
+    - ``control_rate_hz``: the autopilot tick (100 Hz); in lockstep the SITL waits for the
+      companion's answer after every tick on which it sent ATTITUDE on the offboard link.
+    - ``lockstep_timeout_s``: wall-clock wait for that answer before the SITL gives up.
+    - ``duration_s``: sim time after which the SITL stops by itself (0 = run until stopped).
+    """
+
+    physics_rate_hz: int = 1000
+    control_rate_hz: int = 100
+    lockstep_timeout_s: float = 10.0
+    duration_s: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check(
+            100 <= self.physics_rate_hz <= 10000,
+            "physics_rate_hz",
+            f"must be in [100, 10000] (got {self.physics_rate_hz})",
+        )
+        _check(
+            10 <= self.control_rate_hz <= self.physics_rate_hz
+            and self.physics_rate_hz % self.control_rate_hz == 0,
+            "control_rate_hz",
+            f"must divide physics_rate_hz ({self.physics_rate_hz}) and be >= 10 (got {self.control_rate_hz})",
+        )
+        _check(
+            1_000_000 % self.control_rate_hz == 0,
+            "control_rate_hz",
+            f"must divide 1e6 so that ticks fall on whole microseconds (got {self.control_rate_hz})",
+        )
+        _finite("lockstep_timeout_s", self.lockstep_timeout_s)
+        _check(
+            self.lockstep_timeout_s > 0.0,
+            "lockstep_timeout_s",
+            f"must be > 0 (got {self.lockstep_timeout_s})",
+        )
+        _finite("duration_s", self.duration_s)
+        _check(self.duration_s >= 0.0, "duration_s", f"must be >= 0 (got {self.duration_s})")
+
+    @property
+    def tick_us(self) -> int:
+        return 1_000_000 // self.control_rate_hz
+
+    @property
+    def substeps(self) -> int:
+        return self.physics_rate_hz // self.control_rate_hz
+
+
+@dataclass(frozen=True, slots=True)
+class ShellConfig:
+    """The three shell tables together."""
+
+    autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
+    link: LinkConfig = field(default_factory=LinkConfig)
+    sitl: SitlConfig = field(default_factory=SitlConfig)
+
+
+def load_shell(mission: Mission | None) -> ShellConfig:
+    """Bind ``[autopilot]``, ``[link]`` and ``[sitl]`` (``None``: the defaults)."""
+    return ShellConfig(
+        autopilot=bind(mission, "autopilot", AutopilotConfig),
+        link=bind(mission, "link", LinkConfig),
+        sitl=bind(mission, "sitl", SitlConfig),
+    )

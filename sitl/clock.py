@@ -1,0 +1,118 @@
+"""The SITL's two clocks: real time, and lockstep exactly as docs/CONTRACTS.md "Lockstep" says.
+
+Sim time is an integer count of microseconds since boot, advanced by the main loop one control
+tick at a time; MAVLink time fields are derived from it (``time_boot_ms = round(t_us / 1000)``).
+What differs between the clocks is only *when* the loop may advance:
+
+- :class:`RealTimePacer` (shell): tick ``k`` starts at wall time ``start + k * tick``; the loop
+  listens for messages until that deadline.
+- :class:`LockstepGate` (pure): the loop holds at t = 0 until a client on the offboard link has
+  sent a HEARTBEAT; afterwards, each time the SITL sends ATTITUDE with ``time_boot_ms = k`` on
+  the offboard link, it processes incoming messages in order until a SET_ATTITUDE_TARGET with
+  ``time_boot_ms >= k`` arrives, and only then integrates to the next tick.  Messages that
+  arrive before that answer act at tick ``k``.  :class:`WallDeadline` (shell) bounds the wait:
+  after ``[sitl] lockstep_timeout_s`` of wall time without an answer the SITL stops with
+  :class:`LockstepTimeout`.
+"""
+
+from __future__ import annotations
+
+import enum
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+
+
+class ClockMode(enum.Enum):
+    REALTIME = "realtime"
+    LOCKSTEP = "lockstep"
+
+
+class LockstepTimeout(RuntimeError):
+    """The lockstep client did not answer a tick in time."""
+
+
+def time_boot_ms(t_us: int) -> int:
+    """MAVLink ``time_boot_ms`` of sim time ``t_us`` (docs/CONTRACTS.md "Time")."""
+    return (t_us + 500) // 1000
+
+
+@dataclass(frozen=True, slots=True)
+class LockstepGate:
+    """Pure lockstep state: has the client shown up, and which tick awaits its answer.
+
+    ``awaiting_ms`` is the ``time_boot_ms`` of the last ATTITUDE sent on the offboard link
+    that has not been answered yet (None: nothing to wait for).
+    """
+
+    client_seen: bool = False
+    awaiting_ms: int | None = None
+
+    @property
+    def holding(self) -> bool:
+        """True while the SITL must hold at t = 0 (no client HEARTBEAT yet)."""
+        return not self.client_seen
+
+    @property
+    def may_advance(self) -> bool:
+        """True when the loop may integrate to the next tick."""
+        return self.client_seen and self.awaiting_ms is None
+
+
+def gate_attitude_sent(gate: LockstepGate, time_boot_ms_k: int) -> LockstepGate:
+    """ATTITUDE with ``time_boot_ms = k`` went out on the offboard link: await its answer."""
+    return replace(gate, awaiting_ms=time_boot_ms_k)
+
+
+def gate_offboard_message(gate: LockstepGate, msg_type: str, msg_time_boot_ms: int | None) -> LockstepGate:
+    """A message arrived on the offboard link (``msg_type`` is pymavlink's name)."""
+    if msg_type == "HEARTBEAT" and not gate.client_seen:
+        return replace(gate, client_seen=True)
+    if (
+        msg_type == "SET_ATTITUDE_TARGET"
+        and gate.awaiting_ms is not None
+        and msg_time_boot_ms is not None
+        and msg_time_boot_ms >= gate.awaiting_ms
+    ):
+        return replace(gate, awaiting_ms=None)
+    return gate
+
+
+class RealTimePacer:
+    """Wall-clock deadlines of the ticks in real-time mode (monotonic clock injected)."""
+
+    def __init__(self, tick_s: float, monotonic: Callable[[], float] = time.monotonic) -> None:
+        self._tick_s = tick_s
+        self._monotonic = monotonic
+        self._start = monotonic()
+
+    def deadline(self, tick: int) -> float:
+        """Wall time (monotonic seconds) at which tick ``tick`` starts."""
+        return self._start + tick * self._tick_s
+
+    def remaining(self, tick: int) -> float:
+        """Seconds until tick ``tick`` starts (negative when late)."""
+        return self.deadline(tick) - self._monotonic()
+
+    def resync(self, tick: int) -> None:
+        """Restart the schedule so that tick ``tick`` is now (after a long stall)."""
+        self._start = self._monotonic() - tick * self._tick_s
+
+
+class WallDeadline:
+    """A wall-clock timeout (monotonic clock injected)."""
+
+    def __init__(self, timeout_s: float, monotonic: Callable[[], float] = time.monotonic) -> None:
+        self._monotonic = monotonic
+        self._timeout_s = timeout_s
+        self._end = monotonic() + timeout_s
+
+    def restart(self) -> None:
+        self._end = self._monotonic() + self._timeout_s
+
+    def remaining(self) -> float:
+        return self._end - self._monotonic()
+
+    @property
+    def expired(self) -> bool:
+        return self.remaining() <= 0.0

@@ -1,0 +1,248 @@
+"""UDP MAVLink 2 endpoints of the SITL, as PX4 SITL has them (thin imperative shell).
+
+One :class:`UdpLink` per link (offboard/API, GCS): a UDP socket bound to the SITL's own
+port that sends to a default remote from boot and, once a valid frame arrives, answers to the
+address it came from.  Framing is pymavlink's: one parser per link (robust mode), one encoder
+per source (sysid, compid) sharing the socket, so that the autopilot (1/1), the camera (1/100)
+and the platform (2/1) each carry their own sequence numbers.
+
+Bad input never raises: garbage, bad CRC, truncated frames (a datagram that ends inside a
+frame), unknown message ids and badly signed frames are dropped and counted in
+:class:`LinkCounters`.  Each datagram is parsed on its own (UDP keeps message boundaries), so a
+truncated frame cannot swallow the next datagram.
+"""
+
+from __future__ import annotations
+
+import enum
+import socket
+import time
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, field
+
+from pymavlink.dialects.v20 import common as mavlink
+
+_MAX_DATAGRAM = 65535
+#: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
+_SIGNING_EPOCH_UNIX_S = 1420070400
+
+
+class LinkName(enum.Enum):
+    """The SITL's two links (PX4: "onboard" rates on the API link, "normal" on the GCS link)."""
+
+    OFFBOARD = "offboard"
+    GCS = "gcs"
+
+
+class BadInput(enum.Enum):
+    """Why a received datagram (or part of it) was dropped."""
+
+    GARBAGE = "garbage"  # bytes that are not a MAVLink frame
+    BAD_CRC = "bad_crc"
+    TRUNCATED = "truncated"  # the datagram ends inside a frame, or the length field lies
+    UNKNOWN_ID = "unknown_id"  # a well-formed frame of a message the common dialect lacks
+    BAD_SIGNATURE = "bad_signature"  # signing is on and the frame is unsigned or badly signed
+    UNDECODABLE = "undecodable"  # pymavlink could not build the message
+
+
+@dataclass(slots=True)
+class LinkCounters:
+    """Traffic and bad-input counts of one link (mutable: owned by its link)."""
+
+    datagrams_in: int = 0
+    frames_in: int = 0
+    frames_out: int = 0
+    bytes_out: int = 0
+    send_errors: int = 0
+    bad: dict[BadInput, int] = field(default_factory=lambda: {b: 0 for b in BadInput})
+
+    def as_dict(self) -> dict[str, int]:
+        out = {
+            "datagrams_in": self.datagrams_in,
+            "frames_in": self.frames_in,
+            "frames_out": self.frames_out,
+            "bytes_out": self.bytes_out,
+            "send_errors": self.send_errors,
+        }
+        out.update({f"bad_{k.value}": v for k, v in self.bad.items()})
+        return out
+
+
+@dataclass(frozen=True, slots=True)
+class Received:
+    """A decoded frame and the link it came in on."""
+
+    link: LinkName
+    msg: mavlink.MAVLink_message
+
+
+def classify_bad(msg: mavlink.MAVLink_message) -> BadInput | None:
+    """The :class:`BadInput` kind of a pymavlink BAD_DATA / UNKNOWN pseudo-message, else None."""
+    if isinstance(msg, mavlink.MAVLink_unknown):
+        return BadInput.UNKNOWN_ID
+    if isinstance(msg, mavlink.MAVLink_bad_data):
+        reason = str(msg.reason)
+        if "CRC" in reason:
+            return BadInput.BAD_CRC
+        if "signature" in reason:
+            return BadInput.BAD_SIGNATURE
+        if "length" in reason or "Unable to unpack" in reason:
+            return BadInput.TRUNCATED
+        if "prefix" in reason:
+            return BadInput.GARBAGE
+        return BadInput.UNDECODABLE
+    return None
+
+
+class FrameParser:
+    """pymavlink's parser in robust mode, fed one datagram at a time."""
+
+    def __init__(self, signing_key: bytes | None = None) -> None:
+        self._mav = mavlink.MAVLink(None)
+        self._mav.robust_parsing = True
+        if signing_key is not None:
+            self._mav.signing.secret_key = signing_key
+            self._mav.signing.allow_unsigned_callback = None
+
+    def parse_datagram(self, data: bytes) -> tuple[list[mavlink.MAVLink_message], list[BadInput]]:
+        """The frames of one datagram and the bad parts found in it."""
+        good: list[mavlink.MAVLink_message] = []
+        bad: list[BadInput] = []
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception:  # pymavlink's robust mode should not raise; never let it crash us
+            msgs = []
+            bad.append(BadInput.UNDECODABLE)
+        for m in msgs:
+            kind = classify_bad(m)
+            if kind is None:
+                good.append(m)
+            else:
+                bad.append(kind)
+        if self._mav.buf_len() > 0:
+            bad.append(BadInput.TRUNCATED)
+        self._reset()
+        return good, bad
+
+    def _reset(self) -> None:
+        self._mav.buf = bytearray()
+        self._mav.buf_index = 0
+        self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+        self._mav.have_prefix_error = False
+
+
+class FrameEncoder:
+    """Packs messages from one source (sysid, compid) with its own sequence numbers."""
+
+    def __init__(
+        self, sysid: int, compid: int, signing_key: bytes | None = None, signing_timestamp: int = 0
+    ) -> None:
+        self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
+        if signing_key is not None:
+            self._mav.signing.secret_key = signing_key
+            self._mav.signing.sign_outgoing = True
+            self._mav.signing.timestamp = signing_timestamp
+
+    def pack(self, msg: mavlink.MAVLink_message) -> bytes:
+        buf = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return bytes(buf)
+
+
+def signing_timestamp_now(unix_s: float) -> int:
+    """MAVLink 2 signing timestamp (10 us units since 2015-01-01) for a Unix time."""
+    return max(0, int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000))
+
+
+class UdpLink:
+    """A bound UDP socket speaking MAVLink 2 to one peer (the last one heard, else the default)."""
+
+    def __init__(
+        self,
+        name: LinkName,
+        bind_addr: tuple[str, int],
+        default_remote: tuple[str, int],
+        *,
+        signing_key: bytes | None = None,
+        unix_time: Callable[[], float] = time.time,
+        on_bad: Callable[[LinkName, BadInput], None] | None = None,
+    ) -> None:
+        self.name = name
+        self.counters = LinkCounters()
+        self.remote: tuple[str, int] = default_remote
+        self.heard_from: tuple[str, int] | None = None
+        self._signing_key = signing_key
+        self._signing_ts = signing_timestamp_now(unix_time()) if signing_key else 0
+        self._encoders: dict[tuple[int, int], FrameEncoder] = {}
+        self._parser = FrameParser(signing_key)
+        self._on_bad = on_bad
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            self._sock.bind(bind_addr)
+        except OSError as exc:
+            self._sock.close()
+            raise OSError(
+                f"{name.value} link: cannot bind UDP {bind_addr[0]}:{bind_addr[1]} ({exc.strerror}); "
+                "is another SITL or PX4 running? Set [link] offboard_bind_port / gcs_bind_port"
+            ) from None
+        self._sock.setblocking(False)
+
+    @property
+    def local_address(self) -> tuple[str, int]:
+        return self._sock.getsockname()
+
+    def fileno(self) -> int:
+        return self._sock.fileno()
+
+    def encoder(self, sysid: int, compid: int) -> FrameEncoder:
+        key = (sysid, compid)
+        enc = self._encoders.get(key)
+        if enc is None:
+            enc = FrameEncoder(sysid, compid, self._signing_key, self._signing_ts)
+            self._encoders[key] = enc
+        return enc
+
+    def send(self, msgs: Iterable[mavlink.MAVLink_message], sysid: int = 1, compid: int = 1) -> None:
+        """Pack and send ``msgs`` from (sysid, compid), one datagram each."""
+        enc = self.encoder(sysid, compid)
+        sock = self._sock
+        remote = self.remote
+        counters = self.counters
+        for msg in msgs:
+            buf = enc.pack(msg)
+            try:
+                sock.sendto(buf, remote)
+            except OSError:
+                counters.send_errors += 1
+                continue
+            counters.frames_out += 1
+            counters.bytes_out += len(buf)
+
+    def receive(self, max_datagrams: int = 256) -> list[Received]:
+        """Every frame waiting on the socket (non-blocking), in arrival order."""
+        out: list[Received] = []
+        for _ in range(max_datagrams):
+            try:
+                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:  # e.g. ICMP port unreachable reported on some platforms
+                self.counters.send_errors += 1
+                continue
+            self.counters.datagrams_in += 1
+            good, bad = self._parser.parse_datagram(data)
+            for kind in bad:
+                self.counters.bad[kind] += 1
+                if self._on_bad is not None:
+                    self._on_bad(self.name, kind)
+            if good:
+                self.remote = addr
+                self.heard_from = addr
+            for m in good:
+                self.counters.frames_in += 1
+                out.append(Received(self.name, m))
+        return out
+
+    def close(self) -> None:
+        self._sock.close()

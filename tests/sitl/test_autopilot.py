@@ -1,0 +1,244 @@
+"""The commander as PX4 1.16 behaves (PX4-FACTS.md): modes, arming, offboard, failsafe, disarm."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl import autopilot as ap
+from sitl.autopilot_config import OffboardLossAction
+from sitl.modes import FlightMode
+
+NAN = math.nan
+S = ap.Settings()
+GROUND = ap.Nav((0.0, 0.0, 0.0), 0.3, landed=True)
+AIR = ap.Nav((1.0, 2.0, -3.0), 0.3, landed=False)
+ACC = mavlink.MAV_RESULT_ACCEPTED
+
+
+def cmd(state, t, command, *params, nav=GROUND, settings=S):
+    p = list(params) + [NAN] * (7 - len(params))
+    return ap.handle_command(settings, state, t, command, tuple(p), nav)
+
+
+def set_mode(state, t, mode: FlightMode, nav=GROUND, settings=S):
+    base, main, sub = mavutil.px4_map[mode.value]
+    return cmd(state, t, mavlink.MAV_CMD_DO_SET_MODE, base, main, sub, nav=nav, settings=settings)
+
+
+def arm(state, t, nav=GROUND):
+    state, fx = cmd(state, t, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0, nav=nav)
+    assert fx.acks == (ACC,)
+    state, _ = ap.tick(S, state, t + S.arm_delay_s, nav)
+    assert state.armed
+    return state
+
+
+def stream(state, t0, t1, rate_hz=50.0, thrust=0.5):
+    t = t0
+    while t <= t1 + 1e-9:
+        state, verdict = ap.handle_setpoint(S, state, t, 128, (0.0, 0.0, 0.0), thrust)
+        assert verdict is ap.SetpointVerdict.ACCEPTED
+        t += 1.0 / rate_hz
+    return state
+
+
+def test_boots_disarmed_in_hold_on_the_ground() -> None:
+    s = ap.AutopilotState()
+    assert s.mode is FlightMode.AUTO_LOITER and not s.armed
+    assert ap.control_demand(s, GROUND).kind is ap.DemandKind.MOTORS_OFF
+    assert ap.landed_state(s, GROUND) is ap.LandedState.ON_GROUND
+    assert ap.system_status(s) == mavlink.MAV_STATE_STANDBY
+
+
+def test_arm_is_acked_at_once_and_takes_effect_later() -> None:
+    s, fx = cmd(ap.AutopilotState(), 1.0, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    assert fx.acks == (ACC,) and not s.armed and s.arming
+    s, fx = ap.tick(S, s, 1.0 + S.arm_delay_s / 2, GROUND)
+    assert not s.armed
+    s, fx = ap.tick(S, s, 1.0 + S.arm_delay_s, GROUND)
+    assert s.armed and [e.kind for e in fx.events] == ["ARMED"]
+    assert ap.system_status(s) == mavlink.MAV_STATE_ACTIVE
+    assert ap.control_demand(s, GROUND).kind is ap.DemandKind.IDLE  # Hold on the ground does not take off
+
+
+def test_do_set_mode_is_acked_twice_accepted_then_the_verdict() -> None:
+    s, fx = set_mode(ap.AutopilotState(), 0.0, FlightMode.POSCTL)
+    assert fx.acks == (ACC, ACC) and s.mode is FlightMode.POSCTL
+    s = arm(ap.AutopilotState(), 0.0)
+    s2, fx = set_mode(s, 1.0, FlightMode.OFFBOARD)  # armed, no setpoints
+    assert fx.acks == (ACC, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
+    assert s2.mode is FlightMode.AUTO_LOITER
+    assert fx.announcements
+
+
+def test_while_disarmed_any_flyable_mode_is_accepted_even_offboard_without_setpoints() -> None:
+    for mode in ap.FLYABLE_MODES:
+        s, fx = set_mode(ap.AutopilotState(), 0.0, mode)
+        assert fx.acks == (ACC, ACC) and s.mode is mode
+
+
+@pytest.mark.parametrize("mode", [FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.AUTO_RTL])
+def test_modes_not_flown_here_are_denied(mode: FlightMode) -> None:
+    s, fx = set_mode(ap.AutopilotState(), 0.0, mode)
+    assert fx.acks == (ACC, mavlink.MAV_RESULT_DENIED) and s.mode is FlightMode.AUTO_LOITER
+
+
+def test_do_set_mode_with_nan_or_without_custom_flag_is_denied() -> None:
+    s0 = ap.AutopilotState()
+    _, fx = cmd(s0, 0.0, mavlink.MAV_CMD_DO_SET_MODE, 1.0, NAN, NAN)
+    assert fx.acks == (ACC, mavlink.MAV_RESULT_DENIED)
+    _, fx = cmd(s0, 0.0, mavlink.MAV_CMD_DO_SET_MODE, 0.0, 6.0, 0.0)
+    assert fx.acks == (ACC, mavlink.MAV_RESULT_DENIED)
+
+
+def test_offboard_needs_about_a_second_of_setpoints() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s = stream(s, 1.0, 1.5)
+    _, fx = set_mode(s, 1.5, FlightMode.OFFBOARD)
+    assert fx.acks[1] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    s = stream(s, 1.52, 2.0)
+    s, fx = set_mode(s, 2.0, FlightMode.OFFBOARD)
+    assert fx.acks == (ACC, ACC) and s.mode is FlightMode.OFFBOARD
+    d = ap.control_demand(s, GROUND)
+    assert d.kind is ap.DemandKind.RATES and d.thrust_norm == 0.5
+
+
+def test_a_gap_in_the_stream_restarts_the_count() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s = stream(s, 1.0, 1.8)
+    s = stream(s, 2.5, 2.9)  # 0.7 s gap > offboard_stream_gap_s
+    _, fx = set_mode(s, 2.9, FlightMode.OFFBOARD)
+    assert fx.acks[1] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+@pytest.mark.parametrize(
+    ("action", "mode"),
+    [
+        (OffboardLossAction.POSITION, FlightMode.POSCTL),
+        (OffboardLossAction.HOLD, FlightMode.AUTO_LOITER),
+        (OffboardLossAction.LAND, FlightMode.AUTO_LAND),
+    ],
+)
+def test_offboard_loss_failsafe_after_com_of_loss_t(action, mode) -> None:
+    settings = ap.Settings(loss_action=action)
+    s = arm(ap.AutopilotState(), 0.0)
+    s = stream(s, 1.0, 2.2)
+    s, _ = set_mode(s, 2.2, FlightMode.OFFBOARD, settings=settings)
+    last = s.setpoint.t_s
+    s, fx = ap.tick(settings, s, last + settings.COM_OF_LOSS_T - 0.01, AIR)
+    assert s.mode is FlightMode.OFFBOARD and not fx.events
+    s, fx = ap.tick(settings, s, last + settings.COM_OF_LOSS_T + 0.01, AIR)
+    assert s.mode is mode and s.armed and s.failsafe
+    assert "FAILSAFE" in [e.kind for e in fx.events]
+    assert any("offboard" in a.text for a in fx.announcements)
+    assert s.target_ned_m == AIR.p_ned_m  # holds (or lands) where it was
+    assert ap.system_status(s) == mavlink.MAV_STATE_CRITICAL
+    kind = ap.control_demand(s, AIR).kind
+    assert kind is (ap.DemandKind.LAND if mode is FlightMode.AUTO_LAND else ap.DemandKind.HOLD)
+
+
+def test_setpoints_outside_offboard_keep_the_stream_but_do_not_fly() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s = stream(s, 1.0, 2.0)
+    assert ap.control_demand(s, AIR).kind is ap.DemandKind.HOLD
+
+
+@pytest.mark.parametrize(
+    ("rates", "thrust", "verdict"),
+    [
+        ((NAN, 0.0, 0.0), 0.5, ap.SetpointVerdict.NOT_FINITE),
+        ((0.0, math.inf, 0.0), 0.5, ap.SetpointVerdict.NOT_FINITE),
+        ((0.0, 0.0, 0.0), NAN, ap.SetpointVerdict.NOT_FINITE),
+        ((0.0, 0.0, 0.0), 5.0, ap.SetpointVerdict.THRUST_OUT_OF_RANGE),
+        ((0.0, 0.0, 0.0), -1.0, ap.SetpointVerdict.THRUST_OUT_OF_RANGE),
+        ((50.0, 0.0, 0.0), 0.5, ap.SetpointVerdict.RATE_OUT_OF_RANGE),
+    ],
+)
+def test_bad_setpoints_are_refused_and_leave_the_state(rates, thrust, verdict) -> None:
+    s0 = stream(ap.AutopilotState(), 0.0, 0.5)
+    s, got = ap.handle_setpoint(S, s0, 0.6, 128, rates, thrust)
+    assert got is verdict and s is s0
+
+
+def test_quaternion_is_not_validated_and_ignored_axes_mean_zero() -> None:
+    s, v = ap.handle_setpoint(S, ap.AutopilotState(), 0.0, 128 | 4, (0.1, 0.2, 9.0), 0.6)
+    assert v is ap.SetpointVerdict.ACCEPTED
+    assert s.setpoint.rate_frd_rad_s == (0.1, 0.2, 0.0)
+    s, v = ap.handle_setpoint(S, s, 0.02, 128 | 64, (0.0, 0.0, 0.0), 0.0)
+    assert s.setpoint.thrust_norm == 0.6  # thrust ignored: keeps the previous
+    _, v = ap.handle_setpoint(S, s, 0.04, 0, (0.0, 0.0, 0.0), 0.5)
+    assert v is ap.SetpointVerdict.ATTITUDE_UNSUPPORTED
+
+
+def test_takeoff_to_mis_takeoff_alt_then_hold() -> None:
+    s = arm(ap.AutopilotState(home_alt_amsl_m=488.0), 0.0)
+    s, fx = cmd(s, 1.0, mavlink.MAV_CMD_NAV_TAKEOFF)  # all NaN: MIS_TAKEOFF_ALT above home
+    assert fx.acks == (ACC,) and s.mode is FlightMode.AUTO_TAKEOFF
+    assert s.target_ned_m == (0.0, 0.0, -2.5)
+    assert ap.control_demand(s, GROUND).kind is ap.DemandKind.TAKEOFF
+    assert ap.landed_state(s, ap.Nav((0.0, 0.0, -1.0), 0.0, False)) is ap.LandedState.TAKEOFF
+    s, fx = ap.tick(S, s, 3.0, ap.Nav((0.0, 0.0, -2.45), 0.3, False))
+    assert s.mode is FlightMode.AUTO_LOITER and s.target_ned_m == (0.0, 0.0, -2.5)
+
+
+def test_takeoff_altitude_is_amsl() -> None:
+    s = arm(ap.AutopilotState(home_alt_amsl_m=488.0), 0.0)
+    s, fx = cmd(s, 1.0, mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 492.0)
+    assert s.target_ned_m[2] == pytest.approx(-4.0)
+    _, fx = cmd(s, 1.0, mavlink.MAV_CMD_NAV_TAKEOFF, NAN, NAN, NAN, NAN, NAN, NAN, 480.0)
+    assert fx.acks == (mavlink.MAV_RESULT_DENIED,)  # below home
+
+
+def test_land_then_auto_disarm_and_return_to_the_user_mode() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s, _ = ap.tick(S, s, 1.0, AIR)  # in the air
+    s, fx = cmd(s, 2.0, mavlink.MAV_CMD_NAV_LAND, nav=AIR)
+    assert fx.acks == (ACC,) and s.mode is FlightMode.AUTO_LAND
+    assert ap.landed_state(s, AIR) is ap.LandedState.LANDING
+    assert ap.control_demand(s, AIR).kind is ap.DemandKind.LAND
+    s, _ = ap.tick(S, s, 5.0, GROUND)  # touchdown
+    assert s.armed
+    s, fx = ap.tick(S, s, 5.0 + S.COM_DISARM_LAND, GROUND)
+    assert not s.armed and "DISARMED" in [e.kind for e in fx.events]
+    assert s.mode is FlightMode.AUTO_LAND  # the last user-selected mode
+
+
+def test_preflight_auto_disarm_when_never_taking_off() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s, _ = ap.tick(S, s, S.arm_delay_s + S.COM_DISARM_PRFLT - 0.1, GROUND)
+    assert s.armed
+    s, _ = ap.tick(S, s, S.arm_delay_s + S.COM_DISARM_PRFLT, GROUND)
+    assert not s.armed
+
+
+def test_disarm_in_the_air_needs_force() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s, _ = ap.tick(S, s, 1.0, AIR)
+    s2, fx = cmd(s, 1.1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, nav=AIR)
+    assert fx.acks == (mavlink.MAV_RESULT_DENIED,) and s2.armed
+    s3, fx = cmd(s, 1.1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0.0, float(ap.FORCE_MAGIC), nav=AIR)
+    assert fx.acks == (ACC,) and not s3.armed
+
+
+def test_arming_in_offboard_without_a_stream_is_denied() -> None:
+    s, _ = set_mode(ap.AutopilotState(), 0.0, FlightMode.OFFBOARD)
+    s2, fx = cmd(s, 0.1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    assert fx.acks == (mavlink.MAV_RESULT_DENIED,) and not s2.arming
+
+
+def test_unknown_commands_are_unsupported() -> None:
+    _, fx = cmd(ap.AutopilotState(), 0.0, 31337)
+    assert fx.acks == (mavlink.MAV_RESULT_UNSUPPORTED,)
+
+
+def test_landed_on_the_deck_reports_on_ground_in_offboard() -> None:
+    s = arm(ap.AutopilotState(), 0.0)
+    s = stream(s, 1.0, 2.2)
+    s, _ = set_mode(s, 2.2, FlightMode.OFFBOARD)
+    deck = ap.Nav((4.0, 2.0, 0.0), 0.0, landed=True)
+    assert ap.landed_state(s, deck) is ap.LandedState.ON_GROUND
+    assert ap.control_demand(s, deck).kind is ap.DemandKind.RATES  # offboard keeps control
