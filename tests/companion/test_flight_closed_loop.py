@@ -1,0 +1,398 @@
+"""The flight core in closed loop with the SITL's own physics (in-process, no sockets).
+
+The companion's ``flight_step`` runs at 100 Hz with a zero-order hold on its thrust + body-rate
+setpoint; the SITL's rigid body (RK4, motor lag, X mixer, contact with deck and ground) runs at
+1 kHz under a PX4-like PI rate loop; the platform follows the paper's trajectory, the paper's
+constant disturbance acts, there is no sensor noise. The vision fix is the true relative position
+at the exposure time, delivered at 30 Hz, 40 ms late, only while the pad centre is inside the
+camera's field of view. These are the paper's Theorem 3.1 / Figs. 4-8 claims, as tests.
+
+One physical change to missions/paper.toml's airframe: its rotor drag torque (0.016 N m per N of
+thrust) gives at most 0.016 * m g = 0.17 N m of yaw torque at hover, less than the paper's constant
+0.2 N m yaw disturbance, so no controller can hold the heading (the vehicle spins up at ~0.8 rad/s^2
+and is lost within ~8 s). The tests use 0.03 N m/N (0.32 N m of yaw authority) instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import pytest
+
+from companion.flight import (
+    ControllerKind,
+    FlightConfig,
+    FlightInputError,
+    FlightInputs,
+    FlightState,
+    flight_step,
+    initial_flight_state,
+    load_flight_config,
+    paper_literal_config,
+)
+from companion.measurements import VisionFix
+from companion.supervisor import Phase
+from missionfile import MissionFileError, loads
+from sitl.config import PhysicsConfig
+from sitl.dynamics import VehicleState, euler_from_quat, quat_from_euler, tilt_rad
+from sitl.mixer import mix
+from sitl.platform import platform_state
+from sitl.world import ContactOutcome, Surface, advance, make_world
+
+pytestmark = pytest.mark.timeout(120)
+
+PHYSICS = replace(PhysicsConfig(), vehicle=replace(PhysicsConfig().vehicle, yaw_moment_per_thrust_m=0.03))
+CAMERA_RATE_HZ = 30.0
+CAMERA_LATENCY_S = 0.04
+HALF_FOV_TAN = (1.0, 0.75)  # 90 deg x 74 deg (640 x 480 at 90 deg horizontal), camera = body axes
+
+
+@dataclass
+class RateLoop:
+    """A PX4-like body-rate PI loop with feed-forward of the gyroscopic term (1 kHz)."""
+
+    inertia: tuple[float, float, float]
+    kp: tuple[float, float, float] = (25.0, 25.0, 10.0)
+    ki: tuple[float, float, float] = (40.0, 40.0, 10.0)
+    integ: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+    def torque(
+        self, sp: tuple[float, float, float], w: tuple[float, float, float], dt: float
+    ) -> tuple[float, ...]:
+        out = []
+        for i in range(3):
+            e = sp[i] - w[i]
+            self.integ[i] = max(-20.0, min(20.0, self.integ[i] + e * dt))
+            out.append(self.inertia[i] * (self.kp[i] * e + self.ki[i] * self.integ[i]))
+        jx, jy, jz = self.inertia
+        wx, wy, wz = w
+        return (out[0] + (jz - jy) * wy * wz, out[1] + (jx - jz) * wz * wx, out[2] + (jy - jx) * wx * wy)
+
+
+@dataclass
+class Flight:
+    """What a closed-loop run produced (100 Hz samples)."""
+
+    t: list[float] = field(default_factory=list)
+    phase: list[Phase] = field(default_factory=list)
+    p_e_norm: list[float] = field(default_factory=list)
+    p_rel: list[tuple[float, float, float]] = field(default_factory=list)  # vehicle minus deck centre
+    tilt_deg: list[float] = field(default_factory=list)
+    ell: list[float] = field(default_factory=list)
+    transitions: list = field(default_factory=list)
+    contacts: list = field(default_factory=list)
+    state: FlightState | None = None
+
+    def phases_in_order(self) -> list[Phase]:
+        seq = [Phase.SEARCH]
+        for tr in self.transitions:
+            seq.append(tr.to_phase)
+        return seq
+
+    def first(self, phase: Phase) -> float:
+        return next(tr.t_s for tr in self.transitions if tr.to_phase is phase)
+
+    def deck_touchdowns(self):
+        return [
+            ev
+            for _, ev in self.contacts
+            if ev.outcome is ContactOutcome.TOUCHDOWN and ev.surface is Surface.DECK
+        ]
+
+    def crashes(self):
+        return [ev for _, ev in self.contacts if ev.outcome is ContactOutcome.CRASH]
+
+
+def fly(
+    cfg: FlightConfig,
+    *,
+    t0_s: float = 0.0,
+    p0_ned_m: tuple[float, float, float] = (-1.0, 1.0, -2.5),
+    duration_s: float = 30.0,
+    chi_from_s: float | None = 15.0,
+    chi_until_s: float = math.inf,
+    vision_blackout_s: tuple[float, float] | None = None,
+    stop_on_landed: bool = True,
+    abort_tilt_deg: float = 150.0,
+) -> Flight:
+    phys = PHYSICS
+    world = make_world(phys)
+    params = world.params
+    hover = params.weight_n / 4.0
+    state = VehicleState(
+        p0_ned_m, (0.0, 0.0, 0.0), quat_from_euler(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (hover,) * 4
+    )
+    landed = None
+    rate_loop = RateLoop(phys.vehicle.inertia_kg_m2)
+    out = Flight()
+    fst = None
+    pending: list[tuple[float, VisionFix]] = []
+    frame_period = 1.0 / CAMERA_RATE_HZ
+    next_frame = t0_s
+    t = t0_s
+    n_ticks = round(duration_s * 100)
+    for _ in range(n_ticks):
+        plat = platform_state(phys.platform, t)
+        euler = euler_from_quat(state.q)
+        p = state.p_ned_m
+        rel = (plat.p_ned_m[0] - p[0], plat.p_ned_m[1] - p[1], plat.p_ned_m[2] - p[2])
+        if t >= next_frame - 1e-9:
+            next_frame += frame_period
+            blackout = vision_blackout_s is not None and vision_blackout_s[0] <= t < vision_blackout_s[1]
+            r = _rows(state.q)
+            xc = r[0][0] * rel[0] + r[1][0] * rel[1] + r[2][0] * rel[2]
+            yc = r[0][1] * rel[0] + r[1][1] * rel[1] + r[2][1] * rel[2]
+            zc = r[0][2] * rel[0] + r[1][2] * rel[1] + r[2][2] * rel[2]
+            in_view = zc > 0.05 and abs(yc / zc) < HALF_FOV_TAN[0] and abs(xc / zc) < HALF_FOV_TAN[1]
+            if in_view and not blackout:
+                pending.append((t + CAMERA_LATENCY_S, VisionFix(t, rel)))
+        fix = None
+        while pending and pending[0][0] <= t + 1e-9:
+            fix = pending.pop(0)[1]
+        chi = chi_from_s is not None and chi_from_s <= t < chi_until_s
+        inputs = FlightInputs(
+            t_s=t,
+            p_ned_m=p,
+            v_ned_m_s=state.v_ned_m_s,
+            euler_rad=euler,
+            rate_frd_rad_s=state.rate_frd_rad_s,
+            p_rel_gps_ned_m=rel,
+            v_platform_ned_m_s=plat.v_ned_m_s,
+            vision=fix,
+            chi=chi,
+            landed=landed is not None and landed.surface is Surface.DECK,
+        )
+        if fst is None:
+            fst = initial_flight_state(cfg, inputs)
+        fst, o = flight_step(cfg, fst, inputs)
+        out.t.append(t)
+        out.phase.append(o.phase)
+        out.p_e_norm.append(math.sqrt(sum(x * x for x in o.diag.p_e_ned_m)))
+        out.p_rel.append((-rel[0], -rel[1], -rel[2]))
+        out.tilt_deg.append(math.degrees(tilt_rad(state.q)))
+        out.ell.append(o.diag.ell_m)
+        out.transitions.extend(o.transitions)
+        if out.tilt_deg[-1] > abort_tilt_deg or (stop_on_landed and o.phase is Phase.LANDED):
+            break
+        for _k in range(10):
+            tau = rate_loop.torque(o.rate_frd_rad_s, state.rate_frd_rad_s, 0.001)
+            rotors = mix(o.thrust_n, tau, params).rotor_thrust_n
+            adv = advance(world, state, landed, rotors, t, n=1)
+            state, landed, t = adv.state, adv.landed, adv.t_s
+            out.contacts.extend(adv.events)
+        t = round(t, 9)
+    out.state = fst
+    return out
+
+
+def _rows(q):
+    w, x, y, z = q
+    return (
+        (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+        (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+        (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)),
+    )
+
+
+@pytest.fixture(scope="module")
+def paper_flight() -> Flight:
+    return fly(FlightConfig(), duration_s=25.0)
+
+
+def test_paper_mission_walks_every_phase_and_touches_down_on_the_deck(paper_flight):
+    f = paper_flight
+    assert f.phases_in_order() == [
+        Phase.SEARCH,
+        Phase.HOMING,
+        Phase.ORBIT,
+        Phase.DESCENT,
+        Phase.TOUCHDOWN,
+        Phase.LANDED,
+    ], [f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions]
+    assert f.first(Phase.DESCENT) >= 15.0  # chi = 1 from t = 15 s
+    assert not f.crashes()
+    (td,) = f.deck_touchdowns()
+    assert math.hypot(*td.p_surface_m) < 0.1  # on the pad centre
+    assert 0.05 < td.v_rel_ned_m_s[2] < 0.5  # it sinks onto the deck: contact is reached
+    assert math.hypot(td.v_rel_ned_m_s[0], td.v_rel_ned_m_s[1]) < 0.1
+    assert f.first(Phase.TOUCHDOWN) - 15.0 < 8.0
+
+
+def test_orbit_tracking_error_stays_below_10_cm_after_convergence(paper_flight):
+    """Theorem 3.1: |p_Q - p_t| ultimately bounded (here < 0.1 m, without noise)."""
+    f = paper_flight
+    t_orbit = f.first(Phase.ORBIT)
+    errs = [e for t, e in zip(f.t, f.p_e_norm) if t_orbit + 2.0 <= t < f.first(Phase.TOUCHDOWN)]
+    assert len(errs) > 500
+    assert max(errs) < 0.1
+    assert max(f.tilt_deg[f.t.index(next(t for t in f.t if t >= t_orbit)) :]) < 35.0
+
+
+def test_orbit_holds_its_inclination_above_the_deck(paper_flight):
+    """Before chi = 1 the vehicle stays at the orbit inclination on the 1 m sphere (Fig. 4)."""
+    f = paper_flight
+    t_orbit = f.first(Phase.ORBIT)
+    heights = [-r[2] for t, r in zip(f.t, f.p_rel) if t_orbit + 4.0 <= t < 15.0]
+    expected = math.cos(math.radians(FlightConfig().guidance.orbit_inclination_deg))
+    assert min(heights) > expected - 0.1
+    assert max(heights) < expected + 0.1
+
+
+def test_without_authorisation_it_never_descends():
+    f = fly(FlightConfig(), duration_s=25.0, chi_from_s=None)
+    assert Phase.DESCENT not in f.phase
+    assert not f.contacts
+    t_orbit = f.first(Phase.ORBIT)
+    assert f.phase[-1] is Phase.ORBIT
+    assert max(e for t, e in zip(f.t, f.p_e_norm) if t > t_orbit + 2.0) < 0.1
+    assert min(-r[2] for t, r in zip(f.t, f.p_rel) if t > t_orbit + 4.0) > 0.75
+
+
+def test_authorisation_withdrawn_during_descent_climbs_back_to_the_orbit():
+    f = fly(FlightConfig(), duration_s=22.0, chi_from_s=12.0, chi_until_s=14.0)
+    seq = f.phases_in_order()
+    assert seq[:5] == [Phase.SEARCH, Phase.HOMING, Phase.ORBIT, Phase.DESCENT, Phase.ORBIT], seq
+    back = next(tr for tr in f.transitions if tr.from_phase is Phase.DESCENT)
+    assert "withdrawn" in back.reason
+    assert not f.contacts
+    ell_late = [e for t, e in zip(f.t, f.ell) if t > 20.0]
+    assert min(ell_late) > 0.95  # back on the sphere
+
+
+def test_target_lost_during_descent_climbs_back_and_lands_after_reacquiring():
+    f = fly(FlightConfig(), duration_s=30.0, chi_from_s=12.0, vision_blackout_s=(14.0, 15.5))
+    seq = f.phases_in_order()
+    i = seq.index(Phase.DESCENT)
+    assert seq[i : i + 3] == [Phase.DESCENT, Phase.REACQUIRE, Phase.HOMING], seq
+    assert seq[-2:] == [Phase.TOUCHDOWN, Phase.LANDED], seq
+    assert len(f.deck_touchdowns()) == 1 and not f.crashes()
+
+
+def test_full_mission_start_after_takeoff_lands():
+    """As in missions/paper.toml: OFFBOARD at t = 7 s, hovering 2.5 m above deck height at [-4, -2]."""
+    f = fly(FlightConfig(), t0_s=7.0, p0_ned_m=(-4.0, -2.0, -2.5), duration_s=25.0)
+    assert f.phases_in_order()[-2:] == [Phase.TOUCHDOWN, Phase.LANDED]
+    assert not f.crashes()
+    (td,) = f.deck_touchdowns()
+    assert math.hypot(*td.p_surface_m) < 0.15
+
+
+def test_baseline_cascade_lands_too():
+    f = fly(replace(FlightConfig(), controller=ControllerKind.BASELINE), duration_s=25.0)
+    assert f.phases_in_order()[-2:] == [Phase.TOUCHDOWN, Phase.LANDED]
+    assert not f.crashes()
+    (td,) = f.deck_touchdowns()
+    assert math.hypot(*td.p_surface_m) < 0.15
+
+
+def test_paper_literal_gains_diverge():
+    """Documents the printed gains (k = 2, 2, 10, 10; kappa = 5 s; K_mu = 10; Gamma = 100): the
+    vehicle does not converge to the homing point; it tilts past 90 degrees or ends far away."""
+    f = fly(paper_literal_config(), duration_s=8.0, abort_tilt_deg=90.0)
+    assert Phase.ORBIT not in f.phase
+    assert max(f.tilt_deg) >= 90.0 or f.crashes() or min(f.p_e_norm[-100:]) > 1.0
+
+
+# ---------------------------------------------------------------- the interface itself
+def _hover_inputs(t: float, **kw) -> FlightInputs:
+    base = dict(
+        t_s=t,
+        p_ned_m=(0.0, 0.0, -1.0),
+        v_ned_m_s=(0.0, 0.0, 0.0),
+        euler_rad=(0.0, 0.0, 0.0),
+        rate_frd_rad_s=(0.0, 0.0, 0.0),
+        p_rel_gps_ned_m=(0.0, 0.0, 1.0),
+        v_platform_ned_m_s=(0.0, 0.0, 0.0),
+    )
+    base.update(kw)
+    return FlightInputs(**base)
+
+
+def test_repeated_timestamp_advances_nothing():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(1.0))
+    st, _ = flight_step(cfg, st, _hover_inputs(1.0))
+    st1, o1 = flight_step(cfg, st, _hover_inputs(1.01))
+    st2, o2 = flight_step(cfg, st1, _hover_inputs(1.01))
+    assert o2.thrust_n == pytest.approx(o1.thrust_n, abs=1e-9)
+    assert st2.ctrl == replace(st1.ctrl)  # filters and adaptation did not move
+    assert st2.obs.p_hat_ned_m == st1.obs.p_hat_ned_m
+
+
+def test_non_finite_vehicle_state_is_refused_with_the_field_named():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(0.0))
+    with pytest.raises(FlightInputError, match="euler_rad"):
+        flight_step(cfg, st, _hover_inputs(0.01, euler_rad=(0.0, math.nan, 0.0)))
+
+
+def test_non_finite_measurements_are_dropped_and_counted():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(0.0))
+    st, o = flight_step(
+        cfg,
+        st,
+        _hover_inputs(
+            0.01,
+            p_rel_gps_ned_m=(math.inf, 0.0, 1.0),
+            vision=VisionFix(0.0, (math.nan, 0.0, 1.0)),
+            v_platform_ned_m_s=(0.0, math.nan, 0.0),
+        ),
+    )
+    assert o.diag.rejected_inputs == 3.0
+    assert all(math.isfinite(x) for x in o.diag.p_hat_ned_m + o.diag.p_e_ned_m)
+    assert math.isfinite(o.thrust_n) and all(math.isfinite(r) for r in o.rate_frd_rad_s)
+
+
+def test_hover_above_the_platform_needs_weight_and_no_rates():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(0.0, p_rel_gps_ned_m=(0.0, 0.0, 1.0)))
+    _, o = flight_step(cfg, st, _hover_inputs(0.01))
+    assert o.thrust_n == pytest.approx(cfg.airframe.mass_kg * cfg.airframe.gravity_m_s2, rel=1e-6)
+    assert o.rate_frd_rad_s == pytest.approx((0.0, 0.0, 0.0), abs=1e-9)
+    assert o.phase is Phase.SEARCH and not o.request_disarm
+
+
+def test_diag_row_matches_its_field_names():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(0.0))
+    _, o = flight_step(cfg, st, _hover_inputs(0.01))
+    assert len(o.diag.fields()) == len(o.diag.as_row())
+    assert len(set(o.diag.fields())) == len(o.diag.fields())
+    assert "theta_hat_m_s_8" in o.diag.fields()
+
+
+def test_mission_file_overrides_and_presets():
+    m = loads(
+        '[companion]\ncontroller = "paper-literal"\nmass_kg = 1.3\nsearch_altitude_m = 2.5\n'
+        "[companion.homing]\nk3_1_s = 7.0\n[companion.guidance]\norbit_inclination_deg = 20\n",
+        "m.toml",
+    )
+    cfg = load_flight_config(m)
+    assert cfg.controller is ControllerKind.PAPER_LITERAL
+    assert cfg.homing.kappa1_s == 5.0 and cfg.homing.k3_1_s == 7.0  # preset, then the override
+    assert cfg.guidance.orbit_inclination_deg == 20.0
+    assert cfg.airframe.mass_kg == 1.3
+    assert load_flight_config(None) == FlightConfig()
+
+
+@pytest.mark.parametrize(
+    ("text", "key"),
+    [
+        ('[companion]\ncontroller = "pid"', "[companion] controller"),
+        ("[companion.homing]\nk1 = 2", "[companion.homing] k1"),
+        ("[companion.homing]\ntilt_max_deg = 95", "[companion.homing]"),
+        ("[companion.observer]\nk_p_1_s = -1", "[companion.observer]"),
+        (
+            "[companion.supervisor]\nmax_reacquire_retries = 1.5",
+            "[companion.supervisor] max_reacquire_retries",
+        ),
+        ('[companion.guidance]\nyaw_mode = "spin"', "[companion.guidance] yaw_mode"),
+    ],
+)
+def test_bad_mission_values_name_the_key(text, key):
+    with pytest.raises(MissionFileError) as exc:
+        load_flight_config(loads(text, "bad.toml"))
+    assert exc.value.source == "bad.toml"
+    assert key in str(exc.value)
