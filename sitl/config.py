@@ -99,7 +99,7 @@ class VehicleConfig:
     thrust_to_weight: float = 2.0
     arm_length_m: float = 0.17
     motor_time_constant_s: float = 0.015
-    yaw_moment_per_thrust_m: float = 0.016
+    yaw_moment_per_thrust_m: float = 0.05  # PX4 CA_ROTOR_KM; yaw authority 0.05 m g > tau_w,z
     drag_linear_n_per_m_s: float = 0.05
     drag_quadratic_n_per_m2_s2: float = 0.03
     feet_below_cog_m: float = 0.15
