@@ -1,0 +1,575 @@
+"""Vision front end: camera frames in, the relative position p of (6) out.
+
+Pipeline per frame (``VisionFrontEnd``):
+
+1. reassembly of the image stream (:mod:`companion.imagelink`) or a local camera
+   (:mod:`companion.camera_source`), then JPEG decode to grey;
+2. ArUco detection of the nested pad (:func:`detect_pad`): the largest visible pad marker is
+   used (the inner one once it is big enough, the outer one from afar);
+3. its centre as the intersection of the marker's diagonals (the projective image of the
+   square's centre, exact under perspective), undistorted into normalised camera coordinates
+   through the intrinsics, then turned through the mounting R_B^C into the paper's camera
+   convention (camera axes = body axes, f = 1) as (u, v) (:func:`paper_uv`);
+4. the attitude at the exposure time, interpolated from the ATTITUDE stream (the fix waits
+   for the first ATTITUDE at or after the exposure, so it is never extrapolated);
+5. the vertical relative height h from the rangefinder's slant range r (DISTANCE_SENSOR,
+   downward): h = r cos(phi) cos(theta) at the range sample's own attitude (PAPER-NOTES
+   T16), interpolated to the exposure time; off the deck edge the ray hits the ground and r
+   jumps by the deck height: the marker's PnP height says which surface was hit
+   (:func:`deck_height`);
+6. eq. (6), p = (h/h_uv) R_C^I [u, v, 1]^T (:func:`companion.measurements.relative_from_image`),
+   corrected for the camera's offset from the body origin; and, side by side, the marker's full
+   pose from its known size (PnP, IPPE_SQUARE).
+
+Which one the supervisor gets: (6) by default (``fix_source = "eq6"``). It is the paper's
+measurement, and its error does not grow with range the way a monocular PnP's depth does
+(about range^2 / (f * marker size) per pixel of corner error): at 10 m the outer marker is
+~45 px wide and PnP depth is good to a few per cent only, while the rangefinder's is centimetres.
+PnP still serves, as the arbiter of the deck-edge jump and as the yaw source when asked for;
+``fix_source = "pnp"`` flies on it (e.g. without a rangefinder).
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import cv2
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+from scipy.spatial.transform import Rotation
+
+from companion.imagelink import ImageReassembler, JpegFrame
+from companion.mathutil import Vec3, rotation_zyx, wrap_pi
+from companion.measurements import MeasurementError, VisionFix, relative_from_image
+from companion.vision_config import CameraIntrinsics, FixSource, PadLayout, VisionConfig
+
+#: R_B^C of the nominal mounting (PAPER-NOTES section 1): camera axes (columns) in FRD body axes.
+R_BODY_CAM_NOMINAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+AUTOPILOT = (1, 1)
+ORIENTATION_DOWN = mavlink.MAV_SENSOR_ROTATION_PITCH_270
+HISTORY = 256
+
+
+class HeightSource(enum.Enum):
+    RANGE_DECK = "range_deck"  # the rangefinder saw the deck
+    RANGE_GROUND = "range_ground"  # it saw the ground beside the deck: minus the deck height
+    PNP = "pnp"  # no usable range: the marker's own height
+
+
+@dataclass(frozen=True, slots=True)
+class GreyFrame:
+    """A decoded image and its exposure time on the autopilot clock."""
+
+    seq: int
+    exposure_t_s: float
+    image: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Detection:
+    """A pad marker in the image: id, corners in pixels (ArUco order), side length (px)."""
+
+    marker_id: int
+    size_m: float
+    corners_px: np.ndarray
+    side_px: float
+
+
+@dataclass(frozen=True, slots=True)
+class VisionReport:
+    """Everything one frame gave, (6) and PnP side by side (for the logs)."""
+
+    t_s: float
+    seq: int
+    marker_id: int
+    centre_px: tuple[float, float]
+    uv: tuple[float, float]
+    h_uv: float
+    h_m: float
+    h_source: HeightSource
+    euler_rad: Vec3
+    p_eq6_ned_m: Vec3 | None
+    yaw_eq6_rad: float | None
+    p_pnp_ned_m: Vec3
+    yaw_pnp_rad: float
+
+
+@dataclass(slots=True)
+class VisionCounters:
+    frames_decoded: int = 0
+    decode_failed: int = 0
+    no_intrinsics: int = 0
+    detections: int = 0
+    no_detection: int = 0
+    no_attitude: int = 0
+    no_height: int = 0
+    rejected: int = 0  # (6) refused: ray too shallow (h_uv < min) or not below the camera
+    fixes: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {name: getattr(self, name) for name in self.__slots__}
+
+
+# ---------------------------------------------------------------------------- pure pieces
+def intrinsics_from_camera_information(msg) -> CameraIntrinsics | None:
+    """K from CAMERA_INFORMATION (focal length and sensor size in mm, resolution in px).
+
+    Square pixels and a centred principal point ((w-1)/2, (h-1)/2) are assumed, as the
+    message cannot say otherwise. None if the message does not define them.
+    """
+    f, sw, sh = msg.focal_length, msg.sensor_size_h, msg.sensor_size_v
+    w, h = int(msg.resolution_h), int(msg.resolution_v)
+    if not all(math.isfinite(x) and x > 0 for x in (f, sw, sh)) or w <= 0 or h <= 0:
+        return None
+    return CameraIntrinsics(f / sw * w, f / sh * h, (w - 1) / 2.0, (h - 1) / 2.0, w, h)
+
+
+def body_to_camera_rotation(mounting_rpy_deg: Vec3) -> np.ndarray:
+    """R_B^C: the nominal down-looking mount turned by the configured roll, pitch, yaw (ZYX)."""
+    roll, pitch, yaw = mounting_rpy_deg
+    return Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True).as_matrix() @ R_BODY_CAM_NOMINAL
+
+
+def camera_matrix(k: CameraIntrinsics) -> np.ndarray:
+    return np.array([[k.fx_px, 0.0, k.cx_px], [0.0, k.fy_px, k.cy_px], [0.0, 0.0, 1.0]])
+
+
+def make_detector(cfg: VisionConfig, width_px: int, height_px: int):
+    """An ArUco detector tuned for the pad: one threshold window, subpixel corners.
+
+    ``minMarkerPerimeterRate`` hides markers smaller than ``min_marker_px``: besides speed,
+    this matters for the nested pad, because OpenCV reports only the inner of two nested
+    candidates, so a tiny (undecodable) inner marker must not hide the outer one.
+    """
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cfg.pad.dictionary))
+    p = cv2.aruco.DetectorParameters()
+    p.adaptiveThreshWinSizeMin = cfg.threshold_window_px
+    p.adaptiveThreshWinSizeMax = cfg.threshold_window_px
+    p.minMarkerPerimeterRate = 4.0 * cfg.min_marker_px / max(width_px, height_px)
+    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+    return cv2.aruco.ArucoDetector(d, p)
+
+
+def detect_pad(detector, image: np.ndarray, pad: PadLayout) -> Detection | None:
+    """The largest pad marker in the image, or None."""
+    corners, ids, _ = detector.detectMarkers(image)
+    if ids is None:
+        return None
+    best: Detection | None = None
+    for c, i in zip(corners, ids.ravel()):
+        size = pad.size_of(int(i))
+        if size is None:
+            continue
+        pts = c.reshape(4, 2).astype(np.float64)
+        side = float(np.min(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+        if best is None or side > best.side_px:
+            best = Detection(int(i), size, pts, side)
+    return best
+
+
+def normalised(points_px: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
+    """Pixels (N, 2) -> normalised camera coordinates x/z, y/z (undistorted when configured)."""
+    if k.distortion:
+        pts = points_px.reshape(-1, 1, 2).astype(np.float64)
+        return cv2.undistortPoints(pts, camera_matrix(k), np.asarray(k.distortion, float)).reshape(-1, 2)
+    return np.column_stack([(points_px[:, 0] - k.cx_px) / k.fx_px, (points_px[:, 1] - k.cy_px) / k.fy_px])
+
+
+def diagonal_centre(corners: np.ndarray) -> np.ndarray:
+    """Intersection of the quadrilateral's diagonals (0-2 and 1-3): the projected square centre."""
+    h = np.hstack([corners, np.ones((4, 1))])
+    d1 = np.cross(h[0], h[2])
+    d2 = np.cross(h[1], h[3])
+    x = np.cross(d1, d2)
+    if abs(x[2]) < 1e-12:
+        return corners.mean(axis=0)
+    return x[:2] / x[2]
+
+
+def paper_uv(xy_cam: np.ndarray, r_body_cam: np.ndarray) -> tuple[float, float] | None:
+    """Normalised camera coordinates -> the paper's (u, v) with camera axes = body axes, f = 1.
+
+    d_B = R_B^C [x, y, 1]^T; (u, v) = (d_B,x / d_B,z, d_B,y / d_B,z), so that R_B^I [u, v, 1]^T
+    is parallel to R_C^I [x, y, 1]^T and (6) applies with R_C^I = R_B^I. None if the ray does
+    not point along +z_B (possible only with a strongly tilted mounting).
+    """
+    d = r_body_cam @ np.array([xy_cam[0], xy_cam[1], 1.0])
+    if d[2] <= 1e-9:
+        return None
+    return float(d[0] / d[2]), float(d[1] / d[2])
+
+
+def h_uv_of(u: float, v: float, euler_rad: Vec3) -> float:
+    """h_uv = e3^T R_B^I [u, v, 1]^T = -u s_theta + v s_phi c_theta + c_phi c_theta (eq. 6)."""
+    r = rotation_zyx(*euler_rad)
+    return r[6] * u + r[7] * v + r[8]
+
+
+def interpolate_euler(t0: float, e0: Vec3, t1: float, e1: Vec3, t: float) -> Vec3:
+    """Linear interpolation of (roll, pitch, yaw) with yaw unwrapped across +/-pi.
+
+    Between ATTITUDE samples 10 ms apart the angles change by a few milliradians, so this
+    equals slerp to well below the attitude noise.
+    """
+    if t1 <= t0:
+        return e1
+    a = (t - t0) / (t1 - t0)
+    yaw = e0[2] + a * wrap_pi(e1[2] - e0[2])
+    return (e0[0] + a * (e1[0] - e0[0]), e0[1] + a * (e1[1] - e0[1]), wrap_pi(yaw))
+
+
+def deck_height(h_vertical_m: float, h_pnp_m: float, deck_height_m: float) -> tuple[float, HeightSource]:
+    """Vertical height of the camera above the deck top from the rangefinder, deck edge handled.
+
+    The rangefinder returns whatever is below: the deck (h = h_vertical) or, past the deck
+    edge, the ground (h = h_vertical - deck_height). The marker's PnP height (good to a few
+    per cent, far better than the 1.5 m between the two) picks the hypothesis; if neither is
+    within max(0.3 m, 25 %) of it, the range saw something else and the PnP height is used.
+    """
+    candidates = [(h_vertical_m, HeightSource.RANGE_DECK)]
+    if h_vertical_m - deck_height_m > 0:
+        candidates.append((h_vertical_m - deck_height_m, HeightSource.RANGE_GROUND))
+    h, src = min(candidates, key=lambda c: abs(c[0] - h_pnp_m))
+    if abs(h - h_pnp_m) > max(0.3, 0.25 * h_pnp_m):
+        return h_pnp_m, HeightSource.PNP
+    return h, src
+
+
+def _yaw_of(forward_ned: np.ndarray) -> float:
+    return math.atan2(float(forward_ned[1]), float(forward_ned[0]))
+
+
+def pnp_pose(det: Detection, k: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray] | None:
+    """Marker pose in the camera frame: (R_cam_marker, t_cam_m) by IPPE_SQUARE, or None.
+
+    Marker frame: x to the right of its top edge, y towards its top edge (the deck's forward),
+    z out of the face (up); t is the marker centre.
+    """
+    s = det.size_m / 2.0
+    obj = np.array([[-s, s, 0.0], [s, s, 0.0], [s, -s, 0.0], [-s, -s, 0.0]])
+    dist = np.asarray(k.distortion, float) if k.distortion else np.zeros(4)
+    ok, rvec, tvec = cv2.solvePnP(obj, det.corners_px, camera_matrix(k), dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+    if not ok:
+        return None
+    rot, _ = cv2.Rodrigues(rvec)
+    return rot, tvec.reshape(3)
+
+
+# ---------------------------------------------------------------------------- the front end
+@dataclass(slots=True)
+class _Pending:
+    frame_seq: int
+    t_s: float
+    det: Detection
+    xy_centre: np.ndarray
+    xy_corners: np.ndarray
+    pnp: tuple[np.ndarray, np.ndarray]
+
+
+@dataclass(slots=True)
+class _History:
+    t: list[float] = field(default_factory=list)
+    v: list = field(default_factory=list)
+
+    def add(self, t: float, value) -> None:
+        if self.t and t < self.t[-1]:
+            self.t.clear()  # the autopilot clock went back: a restart
+            self.v.clear()
+        if self.t and t == self.t[-1]:
+            self.v[-1] = value
+            return
+        self.t.append(t)
+        self.v.append(value)
+        if len(self.t) > 2 * HISTORY:
+            del self.t[:HISTORY]
+            del self.v[:HISTORY]
+
+    def bracket(self, t: float) -> tuple[int, int] | None:
+        """Indices (i, j) with t_i <= t <= t_j (i == j on an exact hit); None outside the history."""
+        if not self.t or t < self.t[0] or t > self.t[-1]:
+            return None
+        j = bisect.bisect_left(self.t, t)
+        if self.t[j] == t:
+            return j, j
+        return j - 1, j
+
+
+class VisionFrontEnd:
+    """Feed every received MAVLink message; get a VisionFix at the ATTITUDE that completes one.
+
+    ``start_messages()`` gives the stream request and the CAMERA_INFORMATION request (to 1/100).
+    Local frames (OpenCV VideoCapture, :mod:`companion.camera_source`) go in by
+    :meth:`on_grey_frame`. ``counters``, ``link`` (reassembly counters) and ``last_report``
+    (eq. 6 and PnP side by side) are for the logs.
+    """
+
+    def __init__(self, cfg: VisionConfig, on_report: Callable[[VisionReport], None] | None = None) -> None:
+        self.cfg = cfg
+        self.on_report = on_report
+        self.reassembler = ImageReassembler(
+            cfg.max_frame_bytes, cfg.camera_system_id, cfg.camera_component_id
+        )
+        self.intrinsics: CameraIntrinsics | None = cfg.intrinsics
+        self.r_body_cam = body_to_camera_rotation(cfg.mounting_rpy_deg)
+        self.offset_frd_m = np.asarray(cfg.offset_frd_m, float)
+        self.counters = VisionCounters()
+        self.last_report: VisionReport | None = None
+        self._attitude = _History()
+        self._range = _History()
+        self._pending: deque[_Pending] = deque()
+        self._detector = None
+        self._detector_size: tuple[int, int] | None = None
+
+    @property
+    def link(self):
+        return self.reassembler.stats
+
+    # ------------------------------------------------------------------ wire
+    def start_messages(self) -> list:
+        """Ask 1/100 for the image stream and (until known) for CAMERA_INFORMATION."""
+        out: list = [
+            mavlink.MAVLink_data_transmission_handshake_message(
+                mavlink.MAVLINK_DATA_STREAM_IMG_JPEG, 0, 0, 0, 0, 253, 0
+            )
+        ]
+        if self.intrinsics is None:
+            out.append(
+                mavlink.MAVLink_command_long_message(
+                    self.cfg.camera_system_id,
+                    self.cfg.camera_component_id,
+                    mavlink.MAV_CMD_REQUEST_MESSAGE,
+                    0,
+                    float(mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION),
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                    0.0,
+                )
+            )
+        return out
+
+    def on_message(self, msg) -> VisionFix | None:
+        """Consume one message; a fix comes out when its exposure attitude becomes known."""
+        kind = msg.get_type()
+        if kind == "ATTITUDE":
+            if (msg.get_srcSystem(), msg.get_srcComponent()) == AUTOPILOT:
+                euler = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+                if all(math.isfinite(a) for a in euler):
+                    self._attitude.add(msg.time_boot_ms / 1000.0, euler)
+                    return self._resolve(msg.time_boot_ms / 1000.0)
+            return None
+        if kind == "DISTANCE_SENSOR":
+            self._on_range(msg)
+            return None
+        if kind == "CAMERA_INFORMATION":
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            if self.cfg.intrinsics is None and src == (
+                self.cfg.camera_system_id,
+                self.cfg.camera_component_id,
+            ):
+                k = intrinsics_from_camera_information(msg)
+                if k is not None:
+                    self.intrinsics = k
+            return None
+        if kind in ("ENCAPSULATED_DATA", "DATA_TRANSMISSION_HANDSHAKE", "CAMERA_TRIGGER"):
+            frame = self.reassembler.on_message(msg)
+            if frame is not None:
+                return self.on_jpeg(frame)
+        return None
+
+    def _on_range(self, msg) -> None:
+        if msg.get_srcSystem() != AUTOPILOT[0] or msg.orientation != ORIENTATION_DOWN:
+            return
+        d, lo, hi = msg.current_distance, msg.min_distance, msg.max_distance
+        if not (lo <= d <= hi) or d <= 0:
+            self._range.add(msg.time_boot_ms / 1000.0, None)
+            return
+        self._range.add(msg.time_boot_ms / 1000.0, d / 100.0)
+
+    # ------------------------------------------------------------------ frames
+    def on_jpeg(self, frame: JpegFrame) -> VisionFix | None:
+        """Decode a whole JPEG frame and detect the pad (see :meth:`on_grey_frame`)."""
+        img = cv2.imdecode(np.frombuffer(frame.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        if img is None or img.shape != (frame.height_px, frame.width_px):
+            self.counters.decode_failed += 1
+            return None
+        self.counters.frames_decoded += 1
+        return self.on_grey_frame(GreyFrame(frame.seq, frame.exposure_t_s, img))
+
+    def on_grey_frame(self, frame: GreyFrame) -> VisionFix | None:
+        """Detect the pad in a grey frame; its fix follows once the exposure attitude is known.
+
+        Returns the fix at once when the attitude history already covers the exposure time
+        (the local-camera case); otherwise it comes out of a later :meth:`on_message`.
+        """
+        k = self.intrinsics
+        h, w = frame.image.shape[:2]
+        if k is None or (k.width_px, k.height_px) != (w, h):
+            self.counters.no_intrinsics += 1
+            return None
+        if self._detector_size != (w, h):
+            self._detector = make_detector(self.cfg, w, h)
+            self._detector_size = (w, h)
+        det = detect_pad(self._detector, frame.image, self.cfg.pad)
+        if det is None:
+            self.counters.no_detection += 1
+            return None
+        self.counters.detections += 1
+        pnp = pnp_pose(det, k)
+        if pnp is None:
+            self.counters.rejected += 1
+            return None
+        xy = normalised(det.corners_px, k)
+        self._pending.append(_Pending(frame.seq, frame.exposure_t_s, det, diagonal_centre(xy), xy, pnp))
+        if self._attitude.t:
+            return self._resolve(self._attitude.t[-1])
+        return None
+
+    def _resolve(self, now_s: float) -> VisionFix | None:
+        fix = None
+        while self._pending:
+            p = self._pending[0]
+            if p.t_s > now_s:
+                if p.t_s - now_s > self.cfg.max_wait_s:  # exposure far in the future: clock mismatch
+                    self._pending.popleft()
+                    self.counters.no_attitude += 1
+                    continue
+                break
+            self._pending.popleft()
+            f = self._fix(p)
+            if f is not None:
+                fix = f
+        return fix
+
+    def _attitude_at(self, t: float) -> Vec3 | None:
+        b = self._attitude.bracket(t)
+        if b is None:
+            return None
+        i, j = b
+        if self._attitude.t[j] - self._attitude.t[i] > self.cfg.attitude_max_gap_s:
+            return None
+        return interpolate_euler(
+            self._attitude.t[i], self._attitude.v[i], self._attitude.t[j], self._attitude.v[j], t
+        )
+
+    def _vertical_range_at(self, t: float) -> float | None:
+        """Rangefinder height h = r cos(phi) cos(theta) of the body origin at t (any surface)."""
+        rt, rv = self._range.t, self._range.v
+        if not rt:
+            return None
+        samples: list[tuple[float, float]] = []
+        for idx in self._range_indices(t):
+            r = rv[idx]
+            if r is None or abs(rt[idx] - t) > self.cfg.range_max_age_s:
+                continue
+            e = self._attitude_at(rt[idx]) or self._nearest_attitude(rt[idx])
+            if e is None:
+                continue
+            samples.append((rt[idx], r * math.cos(e[0]) * math.cos(e[1])))
+        if not samples:
+            return None
+        if len(samples) == 2:
+            (t0, h0), (t1, h1) = samples
+            if abs(h1 - h0) < 0.5 * self.cfg.deck_height_m and t1 > t0:
+                return h0 + (t - t0) / (t1 - t0) * (h1 - h0)
+        return min(samples, key=lambda s: abs(s[0] - t))[1]
+
+    def _range_indices(self, t: float) -> list[int]:
+        rt = self._range.t
+        j = bisect.bisect_left(rt, t)
+        if j < len(rt) and rt[j] == t:
+            return [j]
+        return [i for i in (j - 1, j) if 0 <= i < len(rt)]
+
+    def _nearest_attitude(self, t: float) -> Vec3 | None:
+        at = self._attitude.t
+        if not at:
+            return None
+        j = bisect.bisect_left(at, t)
+        j = min((i for i in (j - 1, j) if 0 <= i < len(at)), key=lambda i: abs(at[i] - t))
+        if abs(at[j] - t) > self.cfg.attitude_max_gap_s:
+            return None
+        return self._attitude.v[j]
+
+    def _fix(self, p: _Pending) -> VisionFix | None:
+        euler = self._attitude_at(p.t_s)
+        if euler is None:
+            self.counters.no_attitude += 1
+            return None
+        r = np.array(rotation_zyx(*euler)).reshape(3, 3)
+        offset_ned = r @ self.offset_frd_m
+        r_ned_cam = r @ self.r_body_cam
+        rot_m, t_m = p.pnp
+        p_pnp = r_ned_cam @ t_m + offset_ned
+        yaw_pnp = _yaw_of(r_ned_cam @ rot_m[:, 1])
+        h_range = self._vertical_range_at(p.t_s)
+        if h_range is None:
+            if self.cfg.fix_source is FixSource.EQ6:
+                self.counters.no_height += 1
+                return None
+            h_body, h_src = float(p_pnp[2]), HeightSource.PNP
+        else:
+            h_body, h_src = deck_height(h_range, float(p_pnp[2]), self.cfg.deck_height_m)
+        h_cam = h_body - float(offset_ned[2])
+        uv = paper_uv(p.xy_centre, self.r_body_cam)
+        p_eq6 = yaw_eq6 = None
+        h_uv = float("nan")
+        if uv is not None and h_cam > 0:
+            h_uv = h_uv_of(uv[0], uv[1], euler)
+            if h_uv >= self.cfg.min_h_uv:
+                try:
+                    rel = relative_from_image(uv[0], uv[1], h_cam, euler)
+                except MeasurementError:
+                    rel = None
+                if rel is not None:
+                    p_eq6 = (rel[0] + offset_ned[0], rel[1] + offset_ned[1], rel[2] + offset_ned[2])
+                    yaw_eq6 = self._yaw_eq6(p.xy_corners, h_cam, euler)
+        centre_px = tuple(float(c) for c in p.det.corners_px.mean(axis=0))
+        report = VisionReport(
+            t_s=p.t_s,
+            seq=p.frame_seq,
+            marker_id=p.det.marker_id,
+            centre_px=(centre_px[0], centre_px[1]),
+            uv=uv if uv is not None else (float("nan"), float("nan")),
+            h_uv=h_uv,
+            h_m=h_cam,
+            h_source=h_src,
+            euler_rad=euler,
+            p_eq6_ned_m=p_eq6,
+            yaw_eq6_rad=yaw_eq6,
+            p_pnp_ned_m=(float(p_pnp[0]), float(p_pnp[1]), float(p_pnp[2])),
+            yaw_pnp_rad=yaw_pnp,
+        )
+        self.last_report = report
+        if self.on_report is not None:
+            self.on_report(report)
+        if self.cfg.fix_source is FixSource.PNP:
+            self.counters.fixes += 1
+            return VisionFix(p.t_s, report.p_pnp_ned_m, wrap_pi(yaw_pnp - euler[2]))
+        if p_eq6 is None:
+            self.counters.rejected += 1
+            return None
+        self.counters.fixes += 1
+        yaw_rel = wrap_pi(yaw_eq6 - euler[2]) if yaw_eq6 is not None else None
+        return VisionFix(p.t_s, p_eq6, yaw_rel)
+
+    def _yaw_eq6(self, xy_corners: np.ndarray, h_cam: float, euler: Vec3) -> float | None:
+        """Pad heading from its four corners, each put on the deck plane by (6) with the same h."""
+        pts = []
+        for xy in xy_corners:
+            uv = paper_uv(xy, self.r_body_cam)
+            if uv is None:
+                return None
+            try:
+                pts.append(np.array(relative_from_image(uv[0], uv[1], h_cam, euler)))
+            except MeasurementError:
+                return None
+        forward = (pts[0] - pts[3]) + (pts[1] - pts[2])
+        return _yaw_of(forward)
