@@ -152,7 +152,8 @@ class SupervisorState:
 
 
 def supervisor_start(t_s: float, phase: Phase = Phase.SEARCH) -> SupervisorState:
-    return SupervisorState(phase, t_s, 0, -math.inf, None, None, 0)
+    """A supervisor entering ``phase`` at t_s (a vision phase counts the target as just seen)."""
+    return SupervisorState(phase, t_s, 0, t_s if phase in VISION_PHASES else -math.inf, None, None, 0)
 
 
 def vision_lost(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> bool:

@@ -1,0 +1,213 @@
+"""The homing controller (17)-(43): equilibria, signs, exact filters, saturations, adaptation gates."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
+
+from companion.homing import (
+    AirframeConfig,
+    HomingConfig,
+    TrackingReference,
+    VehicleSample,
+    homing_start,
+    homing_step,
+    paper_literal_homing,
+)
+from companion.mathutil import rotation_zyx, wrap_pi
+
+pytestmark = pytest.mark.timeout(60)
+
+CFG = HomingConfig()
+AIR = AirframeConfig()
+MG = AIR.mass_kg * AIR.gravity_m_s2
+
+
+def _veh(mu=(0.0, 0.0, 0.0), euler=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
+    return VehicleSample(mu, euler, rates, rotation_zyx(*euler))
+
+
+def _ref(p_e=(0.0, 0.0, 0.0), v_ff=(0.0, 0.0, 0.0), a_ff=(0.0, 0.0, 0.0), yaw=0.0, **kw):
+    return TrackingReference(p_e, v_ff, a_ff, yaw, **kw)
+
+
+def test_rotation_matches_scipy_zyx():
+    e = (0.3, -0.2, 2.5)
+    r = Rotation.from_euler("ZYX", [e[2], e[1], e[0]]).as_matrix()
+    assert rotation_zyx(*e) == pytest.approx(tuple(r.flatten()), abs=1e-12)
+
+
+def test_hover_on_target_needs_the_weight_and_no_rates():
+    st0 = homing_start(0.0, 0.0)
+    st1, cmd = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(), _veh())
+    assert cmd.thrust_n == pytest.approx(MG)
+    assert cmd.rate_frd_rad_s == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
+    _, cmd2 = homing_step(CFG, AIR, st1, 0.01, 0.01, _ref(), _veh())
+    assert cmd2.thrust_n == pytest.approx(MG) and cmd2.rate_frd_rad_s == pytest.approx((0, 0, 0), abs=1e-12)
+
+
+def test_target_ahead_pitches_the_nose_down_and_target_above_adds_thrust():
+    """p_e = p_Q - p_t: a target 1 m north gives mu* north, zeta_1 < 0, xi_1 < 0: a nose-down pitch rate."""
+    st0 = homing_start(0.0, 0.0)
+    _, cmd = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(-1.0, 0.0, 0.0)), _veh())
+    assert cmd.mu_star_ned_m_s[0] > 0.0
+    assert cmd.rate_frd_rad_s[1] < 0.0  # q < 0: pitch down, thrust tilts north
+    assert abs(cmd.rate_frd_rad_s[0]) < 1e-9
+    _, up = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(0.0, 0.0, 0.5)), _veh())  # vehicle below target
+    assert up.thrust_n > MG
+    _, east = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(0.0, -1.0, 0.0)), _veh())
+    assert east.rate_frd_rad_s[0] > 0.0  # target east: roll right
+
+
+@settings(max_examples=50, deadline=None)
+@given(
+    roll=st.floats(-1.2, 1.2),
+    pitch=st.floats(-1.2, 1.2),
+    yaw=st.floats(-3.1, 3.1),
+    p=st.floats(-3, 3),
+    q=st.floats(-3, 3),
+)
+def test_eq32_thrust_axis_kinematics(roll, pitch, yaw, p, q):
+    """d/dt [R13, R23] = R_hat [p, q], R_hat = [[-R12, R11], [-R22, R21]], det R_hat = R33."""
+    r = Rotation.from_euler("ZYX", [yaw, pitch, roll])
+    h = 1e-6
+    r2 = r * Rotation.from_rotvec(np.array([p, q, 0.0]) * h)
+    m1, m2 = r.as_matrix(), r2.as_matrix()
+    d = ((m2[0, 2] - m1[0, 2]) / h, (m2[1, 2] - m1[1, 2]) / h)
+    r_hat = np.array([[-m1[0, 1], m1[0, 0]], [-m1[1, 1], m1[1, 0]]])
+    assert d == pytest.approx(tuple(r_hat @ [p, q]), abs=1e-4)
+    assert np.linalg.det(r_hat) == pytest.approx(m1[2, 2], abs=1e-12)
+
+
+def test_yaw_reference_filter_matches_its_exact_discrete_response():
+    """(40): kappa3 dpsi_hat_c/dt + psi_hat_c = psi_d, discretised exactly: 1 - exp(-k dt / kappa3)."""
+    dt = 0.01
+    st_ = homing_start(0.0, 0.0)
+    st_, _ = homing_step(CFG, AIR, st_, 0.0, 0.0, _ref(yaw=0.0), _veh())  # initialise at 0
+    for k in range(1, 40):
+        st_, cmd = homing_step(CFG, AIR, st_, k * dt, dt, _ref(yaw=0.5), _veh())
+        expected = 0.5 * (1.0 - math.exp(-k * dt / CFG.kappa3_s))
+        assert st_.psi_hat_c_rad == pytest.approx(expected, abs=1e-12)
+        assert cmd.psi_e_rad == pytest.approx(-expected, abs=1e-12)  # psi = 0
+
+
+def test_yaw_filter_and_error_wrap_across_pi():
+    st_ = homing_start(0.0, math.pi - 0.05)
+    st_, _ = homing_step(
+        CFG, AIR, st_, 0.0, 0.0, _ref(yaw=math.pi - 0.05), _veh(euler=(0.0, 0.0, math.pi - 0.05))
+    )
+    for k in range(1, 200):
+        st_, cmd = homing_step(
+            CFG, AIR, st_, k * 0.01, 0.01, _ref(yaw=-math.pi + 0.05), _veh(euler=(0.0, 0.0, math.pi - 0.05))
+        )
+        assert abs(cmd.psi_e_rad) <= 0.1 + 1e-9  # never the long way round
+    assert wrap_pi(st_.psi_hat_c_rad - (-math.pi + 0.05)) == pytest.approx(0.0, abs=1e-4)
+    assert cmd.rate_frd_rad_s[2] > 0.0  # turn through pi, the short way
+
+
+def test_filters_start_at_their_inputs():
+    """Every filter state starts at its input (no initial filter transient)."""
+    st0 = homing_start(0.0, 0.3)
+    st1, cmd = homing_step(CFG, AIR, st0, 0.0, 0.01, _ref(p_e=(-0.2, 0.1, 0.0), yaw=0.3), _veh())
+    assert st1.alpha_hat == pytest.approx(cmd.alpha_cmd_rad_s)
+    assert st1.psi_hat_c_rad == 0.3
+    assert not st1.fresh
+
+
+extreme = st.floats(-1e6, 1e6)
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    p_e=st.tuples(extreme, extreme, extreme),
+    v_ff=st.tuples(extreme, extreme, extreme),
+    mu=st.tuples(st.floats(-100, 100), st.floats(-100, 100), st.floats(-100, 100)),
+    euler=st.tuples(st.floats(-3.1, 3.1), st.floats(-1.5, 1.5), st.floats(-3.1, 3.1)),
+    rates=st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-20, 20)),
+)
+def test_saturations_hold_under_extreme_inputs(p_e, v_ff, mu, euler, rates):
+    st_ = homing_start(0.0, 0.0)
+    for k in range(3):
+        st_, cmd = homing_step(CFG, AIR, st_, k * 0.01, 0.01, _ref(p_e, v_ff, v_ff), _veh(mu, euler, rates))
+        assert CFG.thrust_min_g * MG - 1e-9 <= cmd.thrust_n <= CFG.thrust_max_g * MG + 1e-9
+        assert all(abs(r) <= CFG.rate_max_rad_s + 1e-9 for r in cmd.rate_frd_rad_s)
+        assert all(math.isfinite(x) for x in (*cmd.rate_frd_rad_s, *st_.theta_hat, *st_.sigma_hat_frd_m_s2))
+        assert 0.0 <= st_.rho_hat_m_s <= CFG.rho_max_m_s
+
+
+def test_tilt_demand_is_limited_before_use():
+    st0 = homing_start(0.0, 0.0)
+    _, cmd = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(-100.0, 0.0, 0.0)), _veh())
+    # xi = c_phi c_theta zeta_h / zeta_3 (level: c = 1): its size is the tilt limit's tangent
+    xi = -cmd.rb3e[0]  # Rb3e = R13 - xi_hat with R13 = 0
+    assert xi < 0.0  # target north: thrust axis tilted north (R13 < 0)
+    assert abs(xi) == pytest.approx(math.tan(math.radians(CFG.tilt_max_deg)), rel=1e-9)
+    assert cmd.saturated
+
+
+def test_adaptation_is_gated_by_the_error_and_frozen_while_saturated():
+    st0 = homing_start(0.0, 0.0)
+    st_, _ = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(), _veh())
+    small = _ref(p_e=(0.2, 0.0, 0.0))
+    big = _ref(p_e=(2.0, 0.0, 0.0))
+    s_small, _ = homing_step(CFG, AIR, st_, 0.01, 0.01, small, _veh())
+    assert s_small.rho_hat_m_s > 0.0 and s_small.theta_hat[6] < 0.0  # (18) grows, (19) opposes th_p
+    s_big, _ = homing_step(CFG, AIR, st_, 0.01, 0.01, big, _veh())
+    assert s_big.rho_hat_m_s == 0.0 and s_big.theta_hat == st_.theta_hat  # |e| > adapt_error_m
+    s_off, _ = homing_step(CFG, AIR, st_, 0.01, 0.01, replace(small, adapt=False), _veh())
+    assert s_off.theta_hat == st_.theta_hat
+
+
+def test_eq28_sigma_hat_integrates_plus_lambda_y_transpose_mu_e():
+    """dsigma_hat/dt = +Lambda Y^T mu_e with Y = R: a vehicle sinking faster than wanted raises sigma_z."""
+    st0 = homing_start(0.0, 0.0)
+    st_, _ = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(), _veh(mu=(0.0, 0.0, 0.1)))
+    st1, cmd = homing_step(CFG, AIR, st_, 0.01, 0.01, _ref(), _veh(mu=(0.0, 0.0, 0.1)))
+    assert cmd.mu_e_ned_m_s[2] == pytest.approx(0.1)
+    assert st1.sigma_hat_frd_m_s2[2] == pytest.approx(CFG.lambda_sigma * 0.1 * 0.01)
+    # yawed 90 deg: a north velocity error is the body's -y axis
+    yawed = _veh(mu=(0.1, 0.0, 0.0), euler=(0.0, 0.0, math.pi / 2))
+    st2, _ = homing_step(CFG, AIR, homing_start(0.0, math.pi / 2), 0.0, 0.0, _ref(yaw=math.pi / 2), yawed)
+    st3, _ = homing_step(CFG, AIR, st2, 0.01, 0.01, _ref(yaw=math.pi / 2), yawed)
+    assert st3.sigma_hat_frd_m_s2[1] == pytest.approx(-0.1 * 0.01, abs=1e-12)
+
+
+def test_robust_gain_is_capped_and_leaks():
+    cfg = replace(CFG, rho_max_m_s=0.05)
+    st_ = homing_start(0.0, 0.0)
+    for k in range(300):
+        st_, _ = homing_step(cfg, AIR, st_, k * 0.01, 0.01, _ref(p_e=(0.5, 0.0, 0.0)), _veh())
+    assert st_.rho_hat_m_s == pytest.approx(0.05)
+    for k in range(300, 400):
+        st_, _ = homing_step(cfg, AIR, st_, k * 0.01, 0.01, _ref(), _veh())
+    assert st_.rho_hat_m_s == pytest.approx(0.05 * (1 - 0.01 * CFG.rho_leak_1_s) ** 99, rel=1e-3)
+
+
+def test_paper_literal_preset_keeps_the_printed_gains():
+    lit = paper_literal_homing()
+    assert (lit.k1_1_s, lit.k2, lit.k3_1_s, lit.k4_1_s) == (2.0, 2.0, 10.0, 10.0)
+    assert (lit.kappa1_s, lit.kappa2_s, lit.kappa3_s, lit.kappa4_s) == (5.0, 5.0, 5.0, 5.0)
+    assert lit.k_mu_1_s == (10.0, 10.0, 10.0) and lit.gamma == 100.0
+    assert lit.h_min_m2_s2 == 0.0 and lit.cross_term_gain == 1.0
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"k1_1_s": 0.0}, "k1_1_s"),
+        ({"kappa2_s": -0.1}, "kappa2_s"),
+        ({"k_mu_1_s": (4.0, 0.0, 4.0)}, r"k_mu_1_s\[1\]"),
+        ({"tilt_max_deg": 90.0}, "tilt_max_deg"),
+        ({"thrust_min_g": 2.0}, "thrust_min_g"),
+        ({"gamma": -1.0}, "gamma"),
+    ],
+)
+def test_bad_gains_are_refused(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        HomingConfig(**kwargs)
