@@ -33,6 +33,7 @@ from __future__ import annotations
 import enum
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 from sitl.config import PhysicsConfig
 from sitl.disturbances import disturbance_at
@@ -46,7 +47,12 @@ from sitl.dynamics import (
     euler_from_quat,
     step,
 )
+
+if TYPE_CHECKING:
+    import numpy as np
+from sitl.mixer import MixerResult, mix
 from sitl.platform import PlatformState, platform_state
+from sitl.ratecontrol import RateController, RateControlState
 
 _PENETRATION_TOL_M = 0.02
 
@@ -278,3 +284,60 @@ def advance(
         if ev is not None:
             events.append((t1, ev))
     return Advance(state=state, landed=landed, t_s=t_s + n * dt, events=tuple(events))
+
+
+@dataclass(frozen=True, slots=True)
+class RateLoopResult:
+    """Result of :func:`advance_rate_controlled`."""
+
+    state: VehicleState
+    landed: Landed | None
+    t_s: float
+    events: tuple[tuple[float, ContactEvent], ...]
+    ctl_state: RateControlState
+    mixer: MixerResult  # the last step's allocation (its deficit feeds the next call)
+
+
+def advance_rate_controlled(
+    world: World,
+    state: VehicleState,
+    landed: Landed | None,
+    ctl: RateController,
+    ctl_state: RateControlState,
+    rate_sp_frd_rad_s: Vec3,
+    thrust_n: float,
+    t_s: float,
+    rng: np.random.Generator,
+    n: int = 10,
+    dt: float = PHYSICS_DT_S,
+    deficit_frd_n_m: Vec3 = (0.0, 0.0, 0.0),
+) -> RateLoopResult:
+    """The autopilot's inner loop for ``n`` physics steps: every step a noisy gyro sample
+    (``[sensors] gyro_sigma_rad_s``, drawn from ``rng`` in one batch), the rate controller,
+    the mixer (collective ``thrust_n`` held), one RK4 step and the contact check.
+    ``deficit_frd_n_m`` is the previous call's ``mixer.torque_deficit_frd_n_m`` (anti-windup)."""
+    sigma = world.cfg.sensors.gyro_sigma_rad_s
+    noise = rng.normal(0.0, sigma, (n, 3)).tolist() if sigma > 0.0 else [(0.0, 0.0, 0.0)] * n
+    params = world.params
+    dist_cfg = world.cfg.disturbances
+    plat_cfg = world.cfg.platform
+    events: list[tuple[float, ContactEvent]] = []
+    deficit = deficit_frd_n_m
+    m: MixerResult | None = None
+    for k in range(n):
+        t0 = t_s + k * dt
+        t1 = t0 + dt
+        w = state.rate_frd_rad_s
+        nz = noise[k]
+        ctl_state, torque = ctl.update(
+            ctl_state, rate_sp_frd_rad_s, (w[0] + nz[0], w[1] + nz[1], w[2] + nz[2]), dt, deficit
+        )
+        m = mix(thrust_n, torque, params)
+        deficit = m.torque_deficit_frd_n_m
+        state = step(state, m.rotor_thrust_n, disturbance_at(dist_cfg, t0 + 0.5 * dt), params, dt)
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt)
+        if ev is not None:
+            events.append((t1, ev))
+    if m is None:
+        m = mix(thrust_n, (0.0, 0.0, 0.0), params)
+    return RateLoopResult(state, landed, t_s + n * dt, tuple(events), ctl_state, m)
