@@ -242,7 +242,7 @@ def _enter(
     )
     if mode is state.mode:
         return new, NO_EFFECTS
-    return new, Effects(events=(_event("MODE", mode=mode.px4_name, previous=state.mode.px4_name, t_s=t_s),))
+    return new, Effects(events=(_event("MODE", mode=mode.px4_name, previous=state.mode.px4_name),))
 
 
 def _disarm(state: AutopilotState, nav: Nav, t_s: float, reason: str) -> tuple[AutopilotState, Effects]:

@@ -23,6 +23,8 @@ from dataclasses import dataclass, field
 from pymavlink.dialects.v20 import common as mavlink
 
 _MAX_DATAGRAM = 65535
+#: Frames sent together share a datagram up to this size (as PX4 does; fits an Ethernet MTU).
+MAX_DATAGRAM_PAYLOAD = 1472
 #: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH_UNIX_S = 1420070400
 
@@ -204,20 +206,38 @@ class UdpLink:
         return enc
 
     def send(self, msgs: Iterable[mavlink.MAVLink_message], sysid: int = 1, compid: int = 1) -> None:
-        """Pack and send ``msgs`` from (sysid, compid), one datagram each."""
-        enc = self.encoder(sysid, compid)
-        sock = self._sock
-        remote = self.remote
-        counters = self.counters
-        for msg in msgs:
-            buf = enc.pack(msg)
-            try:
-                sock.sendto(buf, remote)
-            except OSError:
-                counters.send_errors += 1
-                continue
-            counters.frames_out += 1
-            counters.bytes_out += len(buf)
+        """Pack ``msgs`` from (sysid, compid) and send them in order.
+
+        Consecutive frames share a datagram up to :data:`MAX_DATAGRAM_PAYLOAD` bytes (PX4
+        batches the same way; pymavlink and MAVSDK parse several frames per datagram).
+        """
+        self.send_groups(((msgs, sysid, compid),))
+
+    def send_groups(self, groups: Iterable[tuple[Iterable[mavlink.MAVLink_message], int, int]]) -> None:
+        """Like :meth:`send` for several sources at once: ``(msgs, sysid, compid)`` in order."""
+        batch = bytearray()
+        frames = 0
+        for msgs, sysid, compid in groups:
+            enc = self.encoder(sysid, compid)
+            for msg in msgs:
+                buf = enc.pack(msg)
+                if batch and len(batch) + len(buf) > MAX_DATAGRAM_PAYLOAD:
+                    self._sendto(batch, frames)
+                    batch = bytearray()
+                    frames = 0
+                batch += buf
+                frames += 1
+        if batch:
+            self._sendto(batch, frames)
+
+    def _sendto(self, data: bytes | bytearray, frames: int) -> None:
+        try:
+            self._sock.sendto(data, self.remote)
+        except OSError:
+            self.counters.send_errors += 1
+            return
+        self.counters.frames_out += frames
+        self.counters.bytes_out += len(data)
 
     def receive(self, max_datagrams: int = 256) -> list[Received]:
         """Every frame waiting on the socket (non-blocking), in arrival order."""

@@ -1,0 +1,78 @@
+"""``python -m sitl [MISSION] [--lockstep] [--out DIR] [--seed N]``: run the SITL.
+
+Boots on the ground, disarmed, in AUTO.LOITER (Hold), as PX4 does; binds UDP 14580 (sending to
+14540, the offboard/API link) and 18570 (sending to 14550, the GCS link) unless the mission's
+``[link]`` table says otherwise.  Ctrl-C or SIGTERM stop it cleanly (logs flushed, exit 0).
+A lockstep client that stops answering ends it with exit code 3; a bad mission file with 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import signal
+import sys
+from pathlib import Path
+
+from missionfile import MissionFileError, load
+from sitl.app import SitlApp
+from sitl.clock import LockstepTimeout
+
+EXIT_OK = 0
+EXIT_BAD_MISSION = 2
+EXIT_LOCKSTEP_TIMEOUT = 3
+EXIT_BIND_FAILED = 4
+
+
+def default_mission() -> Path:
+    return Path(__file__).resolve().parent.parent / "missions" / "paper.toml"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m sitl", description="PX4-like SITL of a quadrotor and a moving platform"
+    )
+    parser.add_argument(
+        "mission", nargs="?", default=None, help="mission TOML (default: missions/paper.toml)"
+    )
+    parser.add_argument(
+        "--lockstep", action="store_true", help="advance only when the offboard client answers each tick"
+    )
+    parser.add_argument(
+        "--out", default=None, help="run folder for truth.csv and events.jsonl (default: none)"
+    )
+    parser.add_argument("--seed", type=int, default=None, help="RNG seed (default: [mission] seed)")
+    parser.add_argument("-v", "--verbose", action="store_true", help="log mode changes and events")
+    args = parser.parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="sitl: %(message)s")
+
+    path = Path(args.mission) if args.mission else default_mission()
+    try:
+        mission = load(path)
+        app = SitlApp(mission, lockstep=args.lockstep, out_dir=args.out, seed=args.seed)
+    except MissionFileError as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return EXIT_BAD_MISSION
+    except OSError as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        return EXIT_BIND_FAILED
+
+    def on_signal(signum: int, _frame: object) -> None:
+        app.stop()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    code = EXIT_OK
+    try:
+        reason = app.run()
+        logging.getLogger("sitl").info("stopped (%s) at t = %.2f s", reason, app.t_s)
+    except LockstepTimeout as exc:
+        print(f"sitl: {exc}", file=sys.stderr)
+        code = EXIT_LOCKSTEP_TIMEOUT
+    finally:
+        app.close()
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,973 @@
+"""The SITL main loop: links, clock, autopilot, controllers, physics, telemetry, truth log.
+
+One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
+
+1. truth row of the state at t_k; the commander's time-driven transitions (arming delay,
+   offboard loss, takeoff done, auto-disarm);
+2. telemetry due at t_k on each link (PX4 default rates, SET_MESSAGE_INTERVAL), the tick
+   participants' messages (platform system, camera), and on the offboard link ATTITUDE last;
+3. receive: in lockstep, process messages in order until the SET_ATTITUDE_TARGET answering
+   that ATTITUDE arrives (docs/CONTRACTS.md "Lockstep"); in real time, until the tick's wall
+   deadline.  Commands, setpoints, parameter and mission requests are answered at once;
+4. control: the mode decides the controller (offboard rate setpoint, or internal position
+   control for TAKEOFF / Hold / POSCTL / LAND) -> rate controller -> mixer -> rotor commands,
+   integrated at ``physics_rate_hz`` with contact checked at every step (sitl.world).
+
+Tick participants (the platform system, the camera) are objects with ``sysid``, ``compid``,
+``on_tick(t_s, world) -> list[MAVLink_message]`` and ``handle(msg) -> list | None``; ``world``
+is a :class:`WorldSnapshot`.  Their messages go out on the offboard link with their own
+source ids (and on the GCS link too if the participant has ``gcs = True``); messages
+addressed to their (sysid, compid) are handed to ``handle`` and the replies sent back on the
+link the request came from.  Register one with :meth:`SitlApp.add_participant`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import select
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+
+from missionfile import Mission
+from sitl import autopilot as ap
+from sitl import poscontrol as pc
+from sitl import sensors
+from sitl import telemetry as tm
+from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell
+from sitl.clock import (
+    ClockMode,
+    LockstepGate,
+    LockstepTimeout,
+    RealTimePacer,
+    WallDeadline,
+    gate_attitude_sent,
+    gate_offboard_message,
+    time_boot_ms,
+)
+from sitl.config import DisturbanceKind, PhysicsConfig, load_physics
+from sitl.disturbances import disturbance_at
+from sitl.dynamics import Rotor4, VehicleState, acceleration_ned, euler_from_quat, initial_state
+from sitl.dynamics import step as dyn_step
+from sitl.link import BadInput, LinkName, Received, UdpLink
+from sitl.mixer import mix
+from sitl.params import (
+    ParamStore,
+    SetOutcome,
+    decode_wire,
+    make_store,
+    param_id_text,
+    param_value_message,
+    set_param,
+    sitl_param_specs,
+)
+from sitl.platform import PlatformState, auth_at, platform_state
+from sitl.platform_system import PlatformSystem
+from sitl.ratecontrol import make_rate_controller
+from sitl.truthlog import TruthLog, TruthRow
+from sitl.world import ContactEvent, ContactOutcome, Landed, initial_landed, make_world, resolve_contact
+
+log = logging.getLogger("sitl")
+
+_AUTOPILOT = (1, 1)
+_GCS_TYPE = mavlink.MAV_TYPE_GCS
+
+
+# ----------------------------------------------------------------------------- snapshots
+@dataclass(frozen=True, slots=True)
+class VehicleTruth:
+    """The vehicle's true state (world NED; q body FRD -> NED)."""
+
+    p_ned_m: tuple[float, float, float]
+    q_wxyz: tuple[float, float, float, float]
+    v_ned_m_s: tuple[float, float, float]
+    rate_frd_rad_s: tuple[float, float, float]
+
+    @property
+    def q(self) -> tuple[float, float, float, float]:
+        return self.q_wxyz
+
+
+@dataclass(frozen=True, slots=True)
+class WorldSnapshot:
+    """What tick participants see: sim time, vehicle truth, platform state."""
+
+    t_s: float
+    vehicle: VehicleTruth
+    platform: PlatformState
+
+
+class TickParticipant(Protocol):
+    sysid: int
+    compid: int
+
+    def on_tick(self, t_s: float, world: WorldSnapshot) -> list[mavlink.MAVLink_message]: ...
+
+    def handle(self, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message] | None: ...
+
+
+class ExitReason:
+    STOPPED = "stopped"
+    DURATION = "duration"
+
+
+# ------------------------------------------------------------------- estimate and control
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """The autopilot's state estimate at one tick: the truth seen through the sensor models.
+
+    Attitude (AHRS noise), gyro, accelerometer and baro are sampled every tick; GPS at
+    ``[sensors] gps_rate_hz`` with its error held between fixes, so position and velocity are
+    the truth plus a piecewise-constant GPS error (what a GPS-aided EKF delivers); the
+    rangefinder at 20 Hz, held.  ``p_local_ned_m`` is relative to home (the boot position).
+    """
+
+    t_us: int
+    q_wxyz: tuple[float, float, float, float]
+    euler_rad: tuple[float, float, float]
+    rate_frd_rad_s: tuple[float, float, float]
+    p_local_ned_m: tuple[float, float, float]
+    v_ned_m_s: tuple[float, float, float]
+    gps_p_world_ned_m: tuple[float, float, float]
+    gps_v_ned_m_s: tuple[float, float, float]
+    accel_frd_m_s2: tuple[float, float, float]
+    gyro_frd_rad_s: tuple[float, float, float]
+    baro_alt_m: float
+    range_m: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class AdvanceResult:
+    state: VehicleState
+    landed: Landed | None
+    thrust_cmd_n: float
+    events: tuple[tuple[float, ContactEvent], ...]
+
+
+_POS_MODE = {
+    ap.DemandKind.TAKEOFF: pc.PosMode.TAKEOFF,
+    ap.DemandKind.HOLD: pc.PosMode.HOLD,
+    ap.DemandKind.LAND: pc.PosMode.LAND,
+}
+
+
+class FlightControl:
+    """Sensors -> estimate, and demand -> (position control) -> rate control -> mixer -> physics.
+
+    Holds the controllers' states and the held sensor samples; everything it calls is pure.
+    """
+
+    RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
+
+    def __init__(
+        self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore, seed: int
+    ) -> None:
+        self.physics = physics
+        self.autopilot_cfg = autopilot_cfg
+        self.world = make_world(physics)
+        self.params = params
+        self._gps_period_us = round(1e6 / physics.sensors.gps_rate_hz)
+        self._next_gps_us = 0
+        self._gps_dp: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._gps_dv: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._next_range_us = 0
+        self._range_m: float | None = None
+        self.home_world_ned_m = physics.vehicle.initial_position_ned_m
+        self.last_estimate: Estimate | None = None
+        self._init_controllers()
+
+    def set_params(self, params: ParamStore) -> None:
+        self.params = params
+
+    def estimate(
+        self, t_us: int, vehicle: VehicleState, landed: Landed | None, rng: np.random.Generator
+    ) -> Estimate:
+        """Sample the sensors at ``t_us`` (each call consumes the RNG: call once per tick)."""
+        if self.last_estimate is not None and self.last_estimate.t_us == t_us:
+            return self.last_estimate
+        cfg = self.physics
+        sc = cfg.sensors
+        p, v, q = vehicle.p_ned_m, vehicle.v_ned_m_s, vehicle.q
+        if t_us >= self._next_gps_us:
+            fix = sensors.gps(p, v, rng, sc)
+            self._gps_dp = (fix.p_ned_m[0] - p[0], fix.p_ned_m[1] - p[1], fix.p_ned_m[2] - p[2])
+            self._gps_dv = (fix.v_ned_m_s[0] - v[0], fix.v_ned_m_s[1] - v[1], fix.v_ned_m_s[2] - v[2])
+            self._next_gps_us += self._gps_period_us
+            if self._next_gps_us <= t_us:
+                self._next_gps_us = t_us + self._gps_period_us
+        plat = platform_state(cfg.platform, t_us / 1e6)
+        if t_us >= self._next_range_us:
+            rs = sensors.rangefinder(self.world, p, q, plat, rng, sc)
+            self._range_m = rs.distance_m if rs.valid else None
+            self._next_range_us = t_us + self.RANGE_PERIOD_US
+        att = sensors.attitude(q, rng, sc)
+        gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
+        wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
+        a_ned = (
+            (0.0, 0.0, 0.0) if landed is not None else acceleration_ned(vehicle, wrench, self.world.params)
+        )
+        accel = sensors.accelerometer(a_ned, q, cfg.world.gravity_m_s2, rng, sc)
+        baro = sensors.baro(p, cfg.world.origin_alt_m, rng, sc)
+        h = self.home_world_ned_m
+        dp, dv = self._gps_dp, self._gps_dv
+        p_est = (p[0] + dp[0] - h[0], p[1] + dp[1] - h[1], p[2] + dp[2] - h[2])
+        v_est = (v[0] + dv[0], v[1] + dv[1], v[2] + dv[2])
+        est = Estimate(
+            t_us=t_us,
+            q_wxyz=att.q,
+            euler_rad=(att.roll_rad, att.pitch_rad, att.yaw_rad),
+            rate_frd_rad_s=gyro,
+            p_local_ned_m=p_est,
+            v_ned_m_s=v_est,
+            gps_p_world_ned_m=(p[0] + dp[0], p[1] + dp[1], p[2] + dp[2]),
+            gps_v_ned_m_s=v_est,
+            accel_frd_m_s2=accel,
+            gyro_frd_rad_s=gyro,
+            baro_alt_m=baro,
+            range_m=self._range_m,
+        )
+        self.last_estimate = est
+        return est
+
+    # ---------------------------------------------------------------- control
+    def _init_controllers(self) -> None:
+        cfg = self.physics
+        self.rate_ctl = make_rate_controller(self.autopilot_cfg.rate_controller, cfg.vehicle.inertia_kg_m2)
+        self.rate_state = self.rate_ctl.initial_state()
+        self.pos_cfg = pc.PosControlConfig()
+        self.pos_state: pc.PosControlState | None = None
+        self._deficit: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        time_invariant = cfg.disturbances.kind in (DisturbanceKind.OFF, DisturbanceKind.CONSTANT)
+        self._const_wrench = disturbance_at(cfg.disturbances, 0.0) if time_invariant else None
+
+    def _reset_controllers(self) -> None:
+        self.rate_state = self.rate_ctl.initial_state()
+        self.pos_state = None
+        self._deficit = (0.0, 0.0, 0.0)
+
+    def advance(
+        self,
+        t_us: int,
+        tick_us: int,
+        substeps: int,
+        rate_divider: int,
+        vehicle: VehicleState,
+        landed: Landed | None,
+        demand: ap.ControlDemand,
+        est: Estimate,
+        rng: np.random.Generator,
+    ) -> AdvanceResult:
+        """Integrate one tick: ``substeps`` physics steps, the rate loop every ``rate_divider``."""
+        world = self.world
+        t_s = t_us / 1e6
+        dt = tick_us / 1e6 / substeps
+        kind = demand.kind
+        if kind is ap.DemandKind.MOTORS_OFF or kind is ap.DemandKind.IDLE:
+            self._reset_controllers()
+            vehicle, landed, events = self._integrate(
+                vehicle, landed, (0.0, 0.0, 0.0, 0.0), t_s, substeps, dt
+            )
+            return AdvanceResult(vehicle, landed, 0.0, tuple(events))
+        if kind is ap.DemandKind.RATES:
+            self.pos_state = None
+            rate_sp, thrust_norm = demand.rate_frd_rad_s, demand.thrust_norm
+        else:
+            rate_sp, thrust_norm = self._position_control(demand, est, landed, tick_us / 1e6)
+        thrust_n = thrust_norm * world.params.thrust_max_n
+        events: list[tuple[float, ContactEvent]] = []
+        sc = self.physics.sensors
+        rate_dt = dt * rate_divider
+        k = 0
+        while k < substeps:
+            n = min(rate_divider, substeps - k)
+            gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
+            self.rate_state, torque = self.rate_ctl.update(
+                self.rate_state, rate_sp, gyro, rate_dt, self._deficit
+            )
+            mixed = mix(thrust_n, torque, world.params)
+            self._deficit = mixed.torque_deficit_frd_n_m
+            vehicle, landed, evs = self._integrate(vehicle, landed, mixed.rotor_thrust_n, t_s + k * dt, n, dt)
+            events.extend(evs)
+            k += n
+        return AdvanceResult(vehicle, landed, thrust_n, tuple(events))
+
+    def _integrate(
+        self,
+        vehicle: VehicleState,
+        landed: Landed | None,
+        rotor_cmd_n: Rotor4,
+        t0_s: float,
+        n: int,
+        dt: float,
+    ) -> tuple[VehicleState, Landed | None, list[tuple[float, ContactEvent]]]:
+        """``n`` physics steps with a held rotor command, contact after every step.
+
+        The same as ``sitl.world.advance`` (disturbance at each step's midpoint, platform at its
+        end), with a time-invariant disturbance evaluated once.
+        """
+        world = self.world
+        params = world.params
+        plat_cfg = self.physics.platform
+        const = self._const_wrench
+        dist = self.physics.disturbances
+        events: list[tuple[float, ContactEvent]] = []
+        for k in range(n):
+            t1 = t0_s + (k + 1) * dt
+            wrench = const if const is not None else disturbance_at(dist, t0_s + (k + 0.5) * dt)
+            vehicle = dyn_step(vehicle, rotor_cmd_n, wrench, params, dt)
+            vehicle, ev, landed = resolve_contact(world, vehicle, platform_state(plat_cfg, t1), landed, dt)
+            if ev is not None:
+                events.append((t1, ev))
+        return vehicle, landed, events
+
+    def _position_control(
+        self, demand: ap.ControlDemand, est: Estimate, landed: Landed | None, dt: float
+    ) -> tuple[tuple[float, float, float], float]:
+        """Internal position control (TAKEOFF / Hold / POSCTL / LAND) -> rate setpoint, thrust 0..1."""
+        mode = _POS_MODE[demand.kind]
+        pos_est = pc.Estimate(est.p_local_ned_m, est.v_ned_m_s, est.q_wxyz, est.range_m)
+        sp = pc.PositionSetpoint(mode, demand.target_ned_m, demand.yaw_rad)
+        if self.pos_state is None:
+            self.pos_state = pc.PosControlState()
+        self.pos_state, rates, thrust = pc.update(
+            self.pos_cfg, self.world.params, pos_est, sp, self.pos_state, dt
+        )
+        return rates, thrust
+
+
+# ------------------------------------------------------------------------------- the app
+class SitlApp:
+    """The SITL process: build with a mission, then :meth:`run` until stopped."""
+
+    def __init__(
+        self,
+        mission: Mission | None = None,
+        *,
+        lockstep: bool = False,
+        out_dir: str | Path | None = None,
+        seed: int | None = None,
+        shell: ShellConfig | None = None,
+        physics: PhysicsConfig | None = None,
+        monotonic: Callable[[], float] = time.monotonic,
+        unix_time: Callable[[], float] = time.time,
+    ) -> None:
+        self.physics = physics if physics is not None else load_physics(mission)
+        self.shell = shell if shell is not None else load_shell(mission)
+        if seed is None:
+            seed = int(mission.doc.get("mission", {}).get("seed", 1)) if mission is not None else 1
+        self.seed = seed
+        self.clock_mode = ClockMode.LOCKSTEP if lockstep else ClockMode.REALTIME
+        self._monotonic = monotonic
+        self._unix_time = unix_time
+        self._boot_unix_us = int(unix_time() * 1e6)
+        self._stop = threading.Event()
+
+        cfg = self.physics
+        self.world = make_world(cfg)
+        self.vehicle = initial_state(cfg.vehicle)
+        self.landed = initial_landed(self.world, self.vehicle)
+        self.home_world_ned_m = cfg.vehicle.initial_position_ned_m
+        self.geo = tm.LocalGeodetic(
+            cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
+        )
+        self.home_geo = self.geo.to_geodetic(self.home_world_ned_m)
+        self.params: ParamStore = make_store(sitl_param_specs(self.shell.autopilot, cfg))
+        self.settings = ap.settings_from(self.shell.autopilot, self.params)
+        self.state = ap.AutopilotState(home_alt_amsl_m=self.home_geo[2])
+        self.control = FlightControl(cfg, self.shell.autopilot, self.params, seed)
+        self.rng = np.random.default_rng([seed, 1])
+
+        self.tick_us = self.shell.sitl.tick_us
+        self.tick_index = 0
+        self.gate = LockstepGate()
+        self.schedules = {
+            LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
+            LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
+        }
+        self._gcs_type_seen: set[LinkName] = set()
+        self._pending: deque[Received] = deque()
+        self.participants: list[Any] = [PlatformSystem(cfg.platform, cfg.sensors, self.geo, seed)]
+        self._chi = False
+        self._thrust_cmd_n = 0.0
+        self.bad_input: dict[str, int] = {}
+
+        link_cfg = self.shell.link
+        key = link_cfg.signing_key
+        self.links: dict[LinkName, UdpLink] = {}
+        try:
+            self.links[LinkName.OFFBOARD] = UdpLink(
+                LinkName.OFFBOARD,
+                (link_cfg.bind_host, link_cfg.offboard_bind_port),
+                (link_cfg.host, link_cfg.offboard_port),
+                signing_key=key,
+                unix_time=unix_time,
+                on_bad=self._on_bad_frame,
+            )
+            if link_cfg.gcs_enabled:
+                self.links[LinkName.GCS] = UdpLink(
+                    LinkName.GCS,
+                    (link_cfg.bind_host, link_cfg.gcs_bind_port),
+                    (link_cfg.host, link_cfg.gcs_port),
+                    signing_key=key,
+                    unix_time=unix_time,
+                    on_bad=self._on_bad_frame,
+                )
+        except OSError:
+            for link in self.links.values():
+                link.close()
+            raise
+        self.truth = TruthLog(out_dir) if out_dir is not None else None
+        self._event(0.0, "BOOT", mode=self.state.mode.px4_name, clock=self.clock_mode.value, seed=seed)
+
+    # ------------------------------------------------------------------ public API
+    def add_participant(self, participant: Any) -> None:
+        """Register a tick participant (see the module docstring)."""
+        self.participants.append(participant)
+
+    def stop(self) -> None:
+        """Ask :meth:`run` to return at the next opportunity (thread-safe)."""
+        self._stop.set()
+
+    @property
+    def t_us(self) -> int:
+        return self.tick_index * self.tick_us
+
+    @property
+    def t_s(self) -> float:
+        return self.t_us / 1e6
+
+    def run(self, max_ticks: int | None = None) -> str:
+        """Run until stopped (or ``[sitl] duration_s`` / ``max_ticks``); returns the reason.
+
+        Raises :class:`LockstepTimeout` if a lockstep client stops answering.
+        """
+        duration_ticks = (
+            round(self.shell.sitl.duration_s * 1e6 / self.tick_us) if self.shell.sitl.duration_s else 0
+        )
+        pacer = RealTimePacer(self.tick_us / 1e6, self._monotonic)
+        if self.clock_mode is ClockMode.LOCKSTEP:
+            self._hold_for_client()
+        ticks = 0
+        while not self._stop.is_set():
+            if max_ticks is not None and ticks >= max_ticks:
+                return ExitReason.DURATION
+            if duration_ticks and self.tick_index >= duration_ticks:
+                return ExitReason.DURATION
+            self._tick(pacer)
+            ticks += 1
+        return ExitReason.STOPPED
+
+    def close(self) -> None:
+        """Close the sockets and flush the truth log (idempotent)."""
+        counters = {name.value: link.counters.as_dict() for name, link in self.links.items()}
+        if self.truth is not None:
+            self._event(self.t_s, "STOP", links=counters, bad_input=dict(self.bad_input))
+            self.truth.close()
+            self.truth = None
+        for link in self.links.values():
+            link.close()
+        self.links = {}
+
+    # ------------------------------------------------------------------ the tick
+    def _tick(self, pacer: RealTimePacer) -> None:
+        t_us = self.t_us
+        t_s = t_us / 1e6
+        plat = platform_state(self.physics.platform, t_s)
+        chi = auth_at(self.physics.platform, t_s)
+        if chi != self._chi or self.tick_index == 0:
+            self._chi = chi
+            self._event(t_s, "AUTH", chi=int(chi))
+        est = self.control.estimate(t_us, self.vehicle, self.landed, self.rng)
+        nav = self._nav(est)
+        self._log_row(t_s, plat)
+        self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s, None)
+
+        # telemetry, participants, ATTITUDE last on the offboard link
+        frame = None
+        world_snap = WorldSnapshot(
+            t_s,
+            VehicleTruth(
+                self.vehicle.p_ned_m, self.vehicle.q, self.vehicle.v_ned_m_s, self.vehicle.rate_frd_rad_s
+            ),
+            plat,
+        )
+        attitude_sent_ms = None
+        self._participant_cache: dict[int, list[mavlink.MAVLink_message]] = {}
+        for name, link in self.links.items():
+            sched, ids = tm.due(self.schedules[name], t_us)
+            self.schedules[name] = sched
+            if frame is None and ids:
+                frame = self._frame(t_us, est, nav)
+            groups: list[tuple[list[mavlink.MAVLink_message], int, int]] = [
+                ([tm.build(i, frame) for i in ids if i != tm.ID_ATTITUDE], *_AUTOPILOT)
+            ]
+            for p in self.participants:
+                if name is LinkName.OFFBOARD or getattr(p, "gcs", False):
+                    msgs = self._participant_tick(p, t_s, world_snap)
+                    if msgs:
+                        groups.append((msgs, p.sysid, p.compid))
+            if ids and ids[-1] == tm.ID_ATTITUDE:
+                groups.append(([tm.build(tm.ID_ATTITUDE, frame)], *_AUTOPILOT))
+                if name is LinkName.OFFBOARD:
+                    attitude_sent_ms = time_boot_ms(t_us)
+            link.send_groups(groups)
+
+        # receive
+        if self.clock_mode is ClockMode.LOCKSTEP:
+            if attitude_sent_ms is not None:
+                self.gate = gate_attitude_sent(self.gate, attitude_sent_ms)
+            self._lockstep_wait(t_s, nav)
+        else:
+            self._realtime_wait(pacer, t_s, nav)
+
+        # control + physics to t_{k+1}
+        nav = self._nav(est)
+        demand = ap.control_demand(self.state, nav)
+        result = self.control.advance(
+            t_us,
+            self.tick_us,
+            self.shell.sitl.substeps,
+            self.shell.sitl.rate_divider,
+            self.vehicle,
+            self.landed,
+            demand,
+            est,
+            self.rng,
+        )
+        self.vehicle, self.landed, self._thrust_cmd_n = result.state, result.landed, result.thrust_cmd_n
+        for t_ev, ev in result.events:
+            self._contact_event(t_ev, ev, nav)
+        self.tick_index += 1
+
+    # ------------------------------------------------------------------ receive phases
+    def _hold_for_client(self) -> None:
+        """Lockstep: hold at t = 0 until a HEARTBEAT arrives on the offboard link."""
+        last_hb = -math.inf
+        frame = None
+        while not self._stop.is_set() and self.gate.holding:
+            now = self._monotonic()
+            if now - last_hb >= 1.0:
+                last_hb = now
+                est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
+                frame = self._frame(0, est, self._nav(est))
+                for link in self.links.values():
+                    link.send([tm.heartbeat(frame)], *_AUTOPILOT)
+            self._poll(0.1)
+            while self._pending and self.gate.holding:
+                rx = self._pending.popleft()
+                est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
+                self._handle(rx, 0.0, self._nav(est))
+
+    def _lockstep_wait(self, t_s: float, nav: ap.Nav) -> None:
+        deadline = WallDeadline(self.shell.sitl.lockstep_timeout_s, self._monotonic)
+        while True:
+            while self._pending:
+                rx = self._pending.popleft()
+                self._handle(rx, t_s, nav)
+                if self.gate.may_advance:
+                    return
+            if self.gate.may_advance:
+                return
+            if self._stop.is_set():
+                return
+            remaining = deadline.remaining()
+            if remaining <= 0.0:
+                raise LockstepTimeout(
+                    f"lockstep: no SET_ATTITUDE_TARGET answering ATTITUDE time_boot_ms={self.gate.awaiting_ms} "
+                    f"within {self.shell.sitl.lockstep_timeout_s} s of wall time; the companion must answer every "
+                    "ATTITUDE on the offboard link (docs/CONTRACTS.md 'Lockstep'). Stopping."
+                )
+            self._poll(min(remaining, 0.1))
+
+    def _realtime_wait(self, pacer: RealTimePacer, t_s: float, nav: ap.Nav) -> None:
+        nxt = self.tick_index + 1
+        if pacer.remaining(nxt) < -0.5:  # stalled (debugger, overload): do not try to catch up
+            pacer.resync(nxt)
+        while True:
+            while self._pending:
+                self._handle(self._pending.popleft(), t_s, nav)
+            remaining = pacer.remaining(nxt)
+            if remaining <= 0.0 or self._stop.is_set():
+                return
+            self._poll(remaining)
+
+    def _poll(self, timeout_s: float) -> None:
+        """Wait up to ``timeout_s`` for datagrams and queue their frames in arrival order."""
+        socks = list(self.links.values())
+        try:
+            ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
+        except (InterruptedError, ValueError):
+            return
+        for link in ready:
+            self._pending.extend(link.receive())
+
+    # ------------------------------------------------------------------ message handling
+    def _handle(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        mtype = msg.get_type()
+        if rx.link is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
+            self.gate = gate_offboard_message(self.gate, mtype, getattr(msg, "time_boot_ms", None))
+        if mtype == "HEARTBEAT":
+            if msg.type == _GCS_TYPE:
+                self._gcs_type_seen.add(rx.link)
+            return
+        target_sys = getattr(msg, "target_system", None)
+        target_comp = getattr(msg, "target_component", None)
+        if target_sys is not None and target_sys not in (0, 1):
+            for p in self.participants:
+                if p.sysid == target_sys and target_comp in (0, p.compid):
+                    self._to_participant(p, rx)
+                    return
+            self._bad(t_s, "message for another system", msg=mtype, target_system=target_sys)
+            return
+        if target_comp is not None and target_comp not in (0, 1):
+            handled = False
+            for p in self.participants:
+                if p.sysid == 1 and p.compid == target_comp:
+                    self._to_participant(p, rx)
+                    handled = True
+            if not handled and mtype in ("COMMAND_LONG", "COMMAND_INT"):
+                pass  # no such component: PX4 stays silent too
+            return
+        if target_comp == 0 or (target_sys is None and mtype == "DATA_TRANSMISSION_HANDSHAKE"):
+            # broadcasts, and the image-stream request (a message without target fields), go
+            # to this system's components (the camera, 1/100)
+            for p in self.participants:
+                if p.sysid == 1:
+                    self._to_participant(p, rx)
+        handler = _HANDLERS.get(mtype)
+        if handler is not None:
+            handler(self, rx, t_s, nav)
+
+    def _participant_tick(self, p: Any, t_s: float, world: WorldSnapshot) -> list[mavlink.MAVLink_message]:
+        """A participant's messages for this tick (computed once per tick, shared by links)."""
+        cache = self._participant_cache
+        key = id(p)
+        if key not in cache:
+            try:
+                cache[key] = list(p.on_tick(t_s, world) or [])
+            except Exception:  # a participant's bug must not stop the autopilot
+                log.exception("tick participant %s/%s failed at t = %.3f s", p.sysid, p.compid, t_s)
+                cache[key] = []
+        return cache[key]
+
+    def _to_participant(self, p: Any, rx: Received) -> None:
+        try:
+            replies = p.handle(rx.msg)
+        except Exception:  # a participant's bug must not stop the autopilot
+            log.exception("tick participant %s/%s failed on %s", p.sysid, p.compid, rx.msg.get_type())
+            return
+        if replies:
+            self.links[rx.link].send(replies, p.sysid, p.compid)
+
+    def _on_command(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        if msg.get_type() == "COMMAND_INT":
+            x, y = msg.x, msg.y
+            if msg.frame in _GLOBAL_FRAMES:
+                x, y = x / 1e7, y / 1e7
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(x), float(y), msg.z)
+        else:
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        command = msg.command
+        link = self.links[rx.link]
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        after: list[mavlink.MAVLink_message] = []
+        if command in ap.COMMANDS:
+            new_state, fx = ap.handle_command(self.settings, self.state, t_s, command, params, nav)
+            results = fx.acks
+            self._send_acks(link, command, results, src)
+            self._apply(new_state, replace(fx, acks=()), t_s, None)
+            return
+        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+            mid = params[0]
+            if not math.isfinite(mid) or not math.isfinite(params[1]):
+                result = mavlink.MAV_RESULT_DENIED
+            else:
+                sched, result = tm.set_interval(self.schedules[rx.link], int(mid), params[1], self.t_us)
+                self.schedules[rx.link] = sched
+        elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
+            mid = int(params[0]) if math.isfinite(params[0]) else -1
+            if mid in tm.REQUESTABLE_IDS:
+                result = mavlink.MAV_RESULT_ACCEPTED
+                after.append(tm.build(mid, self._frame(self.t_us, self.control.last_estimate, nav)))
+            else:
+                result = mavlink.MAV_RESULT_DENIED
+        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            result = mavlink.MAV_RESULT_ACCEPTED
+            after.append(
+                tm.build(tm.ID_AUTOPILOT_VERSION, self._frame(self.t_us, self.control.last_estimate, nav))
+            )
+        elif command == mavlink.MAV_CMD_GET_HOME_POSITION:
+            result = mavlink.MAV_RESULT_ACCEPTED
+            after.append(
+                tm.build(tm.ID_HOME_POSITION, self._frame(self.t_us, self.control.last_estimate, nav))
+            )
+        else:
+            result = mavlink.MAV_RESULT_UNSUPPORTED
+        self._send_acks(link, command, (result,), src)
+        if after:
+            link.send(after, *_AUTOPILOT)
+
+    def _send_acks(self, link: UdpLink, command: int, results: Iterable[int], src: tuple[int, int]) -> None:
+        link.send(
+            [mavlink.MAVLink_command_ack_message(command, r, 0, 0, src[0], src[1]) for r in results],
+            *_AUTOPILOT,
+        )
+
+    def _on_setpoint(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        new_state, verdict = ap.handle_setpoint(
+            self.settings,
+            self.state,
+            t_s,
+            msg.type_mask,
+            (msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate),
+            msg.thrust,
+        )
+        if verdict is ap.SetpointVerdict.ACCEPTED:
+            self.state = new_state
+        else:
+            self._bad(t_s, f"SET_ATTITUDE_TARGET refused: {verdict.value}")
+
+    def _on_param_request_list(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        self.links[rx.link].send(
+            [param_value_message(self.params, i) for i in range(len(self.params))], *_AUTOPILOT
+        )
+
+    def _on_param_request_read(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        idx = msg.param_index
+        if idx < 0:
+            found = self.params.index_of(param_id_text(msg.param_id))
+            if found is None:
+                return
+            idx = found
+        if 0 <= idx < len(self.params):
+            self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
+
+    def _on_param_set(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        name = param_id_text(msg.param_id)
+        spec = self.params.spec(name)
+        if spec is None:
+            self._bad(t_s, "PARAM_SET for an unknown parameter", name=name)
+            return
+        value = decode_wire(spec, msg.param_value, msg.param_type)
+        store, outcome = set_param(self.params, name, value)
+        if outcome is SetOutcome.ACCEPTED:
+            self.params = store
+            self.settings = ap.settings_from(self.shell.autopilot, self.params)
+            self.control.set_params(self.params)
+            self._event(t_s, "PARAM", name=name, value=value)
+        else:
+            self._bad(t_s, f"PARAM_SET refused: {outcome.value}", name=name)
+        idx = self.params.index_of(name)
+        assert idx is not None
+        self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
+
+    def _on_mission_request_list(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        self.links[rx.link].send(
+            [
+                mavlink.MAVLink_mission_count_message(
+                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type, 0
+                )
+            ],
+            *_AUTOPILOT,
+        )
+
+    def _on_mission_other(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        mtype = msg.get_type()
+        result = (
+            mavlink.MAV_MISSION_ACCEPTED if mtype == "MISSION_CLEAR_ALL" else mavlink.MAV_MISSION_UNSUPPORTED
+        )
+        self.links[rx.link].send(
+            [
+                mavlink.MAVLink_mission_ack_message(
+                    msg.get_srcSystem(), msg.get_srcComponent(), result, getattr(msg, "mission_type", 0), 0
+                )
+            ],
+            *_AUTOPILOT,
+        )
+
+    def _on_timesync(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        msg = rx.msg
+        if msg.tc1 == 0:
+            self.links[rx.link].send(
+                [
+                    mavlink.MAVLink_timesync_message(
+                        self.t_us * 1000, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
+                    )
+                ],
+                *_AUTOPILOT,
+            )
+
+    # ------------------------------------------------------------------ effects and logs
+    def _apply(self, new_state: ap.AutopilotState, fx: ap.Effects, t_s: float, _unused: None) -> None:
+        old = self.state
+        self.state = new_state
+        for ev in fx.events:
+            self._event(t_s, ev.kind, **dict(ev.data))
+        for a in fx.announcements:
+            self._statustext(a.severity, a.text)
+        if old.mode is not new_state.mode or old.armed != new_state.armed:
+            log.info(
+                "t=%.2f s: %s %s", t_s, new_state.mode.px4_name, "armed" if new_state.armed else "disarmed"
+            )
+
+    def _statustext(self, severity: int, text: str) -> None:
+        msg = tm.statustext(severity, text)
+        for name, link in self.links.items():
+            if name is LinkName.GCS or name in self._gcs_type_seen:
+                link.send([msg], *_AUTOPILOT)
+
+    def _contact_event(self, t_s: float, ev: Any, nav: ap.Nav) -> None:
+        data = {
+            "surface": ev.surface.value,
+            "p_surface_m": list(ev.p_surface_m),
+            "v_rel_ned_m_s": list(ev.v_rel_ned_m_s),
+            "tilt_deg": math.degrees(ev.tilt_rad),
+        }
+        if ev.reason:
+            data["reason"] = ev.reason
+        kind = {
+            ContactOutcome.TOUCHDOWN: "TOUCHDOWN",
+            ContactOutcome.CRASH: "CRASH",
+            ContactOutcome.LIFTOFF: "LIFTOFF",
+        }.get(ev.outcome)
+        if kind is None:
+            return
+        self._event(t_s, kind, **data)
+        if ev.outcome is ContactOutcome.CRASH and self.state.arming:
+            self._statustext(mavlink.MAV_SEVERITY_CRITICAL, f"Crash detected: {ev.reason}"[:50])
+            new_state, fx = ap.handle_command(
+                self.settings,
+                self.state,
+                t_s,
+                mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                (0.0, float(ap.FORCE_MAGIC), math.nan, math.nan, math.nan, math.nan, math.nan),
+                nav,
+            )
+            self._apply(new_state, replace(fx, acks=()), t_s, None)
+
+    def _event(self, t_s: float, kind: str, **data: Any) -> None:
+        if self.truth is not None:
+            self.truth.event(t_s, kind, **data)
+
+    def _bad(self, t_s: float, what: str, **data: Any) -> None:
+        self.bad_input[what] = self.bad_input.get(what, 0) + 1
+        self._event(t_s, "BAD_INPUT", what=what, **data)
+
+    def _on_bad_frame(self, link: LinkName, kind: BadInput) -> None:
+        self._bad(self.t_s, f"frame dropped: {kind.value}", link=link.value)
+
+    def _log_row(self, t_s: float, plat: PlatformState) -> None:
+        if self.truth is None:
+            return
+        v = self.vehicle
+        nav_landed = self.landed is not None
+        state = self.state
+        landed_name = ap.landed_state(state, ap.Nav(v.p_ned_m, 0.0, nav_landed)).name
+        self.truth.row(
+            TruthRow(
+                t_s=t_s,
+                p_ned_m=v.p_ned_m,
+                v_ned_m_s=v.v_ned_m_s,
+                q_wxyz=v.q,
+                euler_rad=euler_from_quat(v.q),
+                rate_frd_rad_s=v.rate_frd_rad_s,
+                rotor_thrust_n=v.rotor_thrust_n,
+                thrust_cmd_n=self._thrust_cmd_n,
+                plat_p_ned_m=plat.p_ned_m,
+                plat_v_ned_m_s=plat.v_ned_m_s,
+                plat_yaw_rad=plat.yaw_rad,
+                chi=self._chi,
+                mode=state.mode.px4_name,
+                armed=state.armed,
+                landed_state=landed_name,
+                contact="none" if self.landed is None else self.landed.surface.value,
+            )
+        )
+
+    # ------------------------------------------------------------------ estimate views
+    def _nav(self, est: Any) -> ap.Nav:
+        return ap.Nav(est.p_local_ned_m, est.euler_rad[2], self.landed is not None)
+
+    def _frame(self, t_us: int, est: Any, nav: ap.Nav) -> tm.TelemetryFrame:
+        h = self.home_world_ned_m
+        p_world = (est.p_local_ned_m[0] + h[0], est.p_local_ned_m[1] + h[1], est.p_local_ned_m[2] + h[2])
+        lat, lon, alt = self.geo.to_geodetic(p_world)
+        g = est.gps_p_world_ned_m
+        glat, glon, galt = self.geo.to_geodetic(g)
+        battery = max(0.0, 100.0 - 100.0 * (t_us / 1e6) / 1800.0)
+        return tm.TelemetryFrame(
+            t_us=t_us,
+            armed=self.state.armed,
+            mode=self.state.mode,
+            system_status=ap.system_status(self.state),
+            landed_state=int(ap.landed_state(self.state, nav)),
+            q_wxyz=est.q_wxyz,
+            euler_rad=est.euler_rad,
+            rate_frd_rad_s=est.rate_frd_rad_s,
+            p_local_ned_m=est.p_local_ned_m,
+            v_ned_m_s=est.v_ned_m_s,
+            lat_deg=lat,
+            lon_deg=lon,
+            alt_amsl_m=alt,
+            home_lat_deg=self.home_geo[0],
+            home_lon_deg=self.home_geo[1],
+            home_alt_amsl_m=self.home_geo[2],
+            gps=tm.GpsFix(glat, glon, galt, est.gps_v_ned_m_s),
+            accel_frd_m_s2=est.accel_frd_m_s2,
+            gyro_frd_rad_s=est.gyro_frd_rad_s,
+            baro_alt_m=est.baro_alt_m,
+            range_m=est.range_m,
+            range_min_m=self.physics.sensors.range_min_m,
+            range_max_m=self.physics.sensors.range_max_m,
+            battery_remaining_pct=round(battery),
+            battery_voltage_v=14.8 + 2.0 * battery / 100.0,
+            prearm_ok=True,
+            time_unix_us=self._boot_unix_us + t_us,
+        )
+
+
+_GLOBAL_FRAMES = frozenset(
+    {
+        mavlink.MAV_FRAME_GLOBAL,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+        mavlink.MAV_FRAME_GLOBAL_INT,
+        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
+    }
+)
+
+_HANDLERS: dict[str, Callable[[SitlApp, Received, float, ap.Nav], None]] = {
+    "COMMAND_LONG": SitlApp._on_command,
+    "COMMAND_INT": SitlApp._on_command,
+    "SET_ATTITUDE_TARGET": SitlApp._on_setpoint,
+    "PARAM_REQUEST_LIST": SitlApp._on_param_request_list,
+    "PARAM_REQUEST_READ": SitlApp._on_param_request_read,
+    "PARAM_SET": SitlApp._on_param_set,
+    "MISSION_REQUEST_LIST": SitlApp._on_mission_request_list,
+    "MISSION_COUNT": SitlApp._on_mission_other,
+    "MISSION_CLEAR_ALL": SitlApp._on_mission_other,
+    "TIMESYNC": SitlApp._on_timesync,
+}
+
+
+def run_in_thread(app: SitlApp) -> threading.Thread:
+    """Start ``app.run()`` on a daemon thread (tests); stop with ``app.stop()`` then ``join()``."""
+    th = threading.Thread(target=app.run, name="sitl", daemon=True)
+    th.start()
+    return th
