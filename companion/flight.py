@@ -399,7 +399,7 @@ def flight_step(
     gcfg = cfg.guidance
     guid = state.guid
     max_incl = math.radians(gcfg.max_homing_inclination_deg)
-    blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in VISION_PHASES)
+    blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in _VISION_PHASES)
     hold_p = state.hold_p_ned_m
     touchdown_thrust = state.touchdown_thrust_n
     for tr in transitions:
@@ -537,6 +537,7 @@ def flight_step(
     return new_state, out
 
 
+_VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
 _SPHERE_MODE = {
     Phase.ORBIT: SphereMode.ORBIT,
     Phase.DESCENT: SphereMode.DESCEND,
@@ -549,7 +550,11 @@ _SPHERE_MODE = {
 
 
 def _finite3(v: Vec3 | None) -> bool:
-    return v is not None and len(v) == 3 and all(math.isfinite(x) for x in v)
+    # a sum of finite floats is finite (barring overflow beyond 1e308, refused too); nan/inf propagate
+    try:
+        return v is not None and len(v) == 3 and math.isfinite(v[0] + v[1] + v[2])
+    except TypeError:
+        return False
 
 
 def _first_measurement(inputs: FlightInputs) -> Vec3 | None:
@@ -563,7 +568,14 @@ def _first_measurement(inputs: FlightInputs) -> Vec3 | None:
 def _check_vehicle(inputs: FlightInputs) -> None:
     if not math.isfinite(inputs.t_s):
         raise FlightInputError(f"t_s must be finite (got {inputs.t_s!r})")
-    for name in ("p_ned_m", "v_ned_m_s", "euler_rad", "rate_frd_rad_s"):
-        v = getattr(inputs, name)
-        if not _finite3(v):
-            raise FlightInputError(f"{name} must be three finite numbers (got {v!r}): sample skipped")
+    p, v, e, w = inputs.p_ned_m, inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s
+    try:
+        ok = math.isfinite(p[0] + p[1] + p[2] + v[0] + v[1] + v[2] + e[0] + e[1] + e[2] + w[0] + w[1] + w[2])
+        ok = ok and len(p) == len(v) == len(e) == len(w) == 3
+    except (TypeError, IndexError):
+        ok = False
+    if not ok:
+        for name in ("p_ned_m", "v_ned_m_s", "euler_rad", "rate_frd_rad_s"):
+            x = getattr(inputs, name)
+            if not _finite3(x):
+                raise FlightInputError(f"{name} must be three finite numbers (got {x!r}): sample skipped")

@@ -398,18 +398,18 @@ def homing_step(
             kg = -k1 * cfg.gamma * dt_s
             lk = 1.0 - cfg.theta_leak_1_s * dt_s
             tmx = cfg.theta_max_m_s
-            upd = (
-                w1 * thx,
-                w1 * thy,
-                w1 * thz,
-                w2 * thx,
-                w2 * thy,
-                w2 * thz,
-                thx,
-                thy,
-                thz,
+            ga, gb = kg * w1, kg * w2
+            th_new = (
+                _proj(th9[0] * lk + ga * thx, tmx),
+                _proj(th9[1] * lk + ga * thy, tmx),
+                _proj(th9[2] * lk + ga * thz, tmx),
+                _proj(th9[3] * lk + gb * thx, tmx),
+                _proj(th9[4] * lk + gb * thy, tmx),
+                _proj(th9[5] * lk + gb * thz, tmx),
+                _proj(th9[6] * lk + kg * thx, tmx),
+                _proj(th9[7] * lk + kg * thy, tmx),
+                _proj(th9[8] * lk + kg * thz, tmx),
             )
-            th_new = tuple(min(max(th9[i] * lk + kg * upd[i], -tmx), tmx) for i in range(9))
         if cfg.lambda_sigma > 0.0:
             # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2)
             ls = cfg.lambda_sigma * dt_s
@@ -445,3 +445,8 @@ def homing_step(
         saturated,
     )
     return new, cmd
+
+
+def _proj(x: float, limit: float) -> float:
+    """Projection of one Theta_hat entry onto [-limit, limit]."""
+    return -limit if x < -limit else limit if x > limit else x

@@ -149,8 +149,8 @@ def observer_predict(
     if len(hist) >= _HISTORY_LEN:
         hist = hist[1:]
     hist = (*hist, (t_s, p_vehicle_ned_m[0], p_vehicle_ned_m[1], p_vehicle_ned_m[2]))
-    return replace(
-        st, t_s=t_s, p_hat_ned_m=(px, py, pz), v_hat_ned_m_s=_cap_speed(cfg, (vx, vy, vz)), history=hist
+    return ObserverState(
+        t_s, (px, py, pz), _cap_speed(cfg, (vx, vy, vz)), st.a_hat_ned_m_s2, st.t_last_fix_s, hist, st.resets
     )
 
 
@@ -210,13 +210,13 @@ def observer_fuse_platform_velocity(
         return st
     g = lowpass_gain(dt_s, cfg.platform_velocity_tau_s)
     v = st.v_hat_ned_m_s
-    return replace(
-        st,
-        v_hat_ned_m_s=(
-            v[0] + (v_platform_ned_m_s[0] - v[0]) * g,
-            v[1] + (v_platform_ned_m_s[1] - v[1]) * g,
-            v[2] + (v_platform_ned_m_s[2] - v[2]) * g,
-        ),
+    v_new = (
+        v[0] + (v_platform_ned_m_s[0] - v[0]) * g,
+        v[1] + (v_platform_ned_m_s[1] - v[1]) * g,
+        v[2] + (v_platform_ned_m_s[2] - v[2]) * g,
+    )
+    return ObserverState(
+        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets
     )
 
 
@@ -240,7 +240,7 @@ def _apply_innovation(
             a_new = (a_new[0] * s, a_new[1] * s, a_new[2] * s)
     else:
         a_new = a
-    return replace(st, p_hat_ned_m=p_new, v_hat_ned_m_s=v_new, a_hat_ned_m_s2=a_new)
+    return ObserverState(st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets)
 
 
 def _cap_speed(cfg: ObserverConfig, v: Vec3) -> Vec3:

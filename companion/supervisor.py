@@ -167,8 +167,10 @@ def supervisor_step(
     t = v.t_s
     if v.vision_new:
         count = st.vision_count + 1 if t - st.t_last_vision_s <= cfg.vision_gap_s else 1
-        st = replace(st, vision_count=count, t_last_vision_s=t)
-    elif t - st.t_last_vision_s > cfg.vision_gap_s and st.vision_count:
+        st = SupervisorState(
+            st.phase, st.t_phase_s, count, t, st.converged_since_s, st.contact_since_s, st.retries
+        )
+    elif st.vision_count and t - st.t_last_vision_s > cfg.vision_gap_s:
         st = replace(st, vision_count=0)
     lost = vision_lost(cfg, st, t)
     acquired = st.vision_count >= cfg.vision_frames_to_acquire
