@@ -20,13 +20,14 @@ air-relative velocity v_air = v_ned - wind.  Gravity g = 9.8 m/s^2 as in the pap
 Integration: classic RK4 on (p, v, q, omega) with the rotor thrusts taken from the *exact*
 solution of the lag ODE at the RK4 stage times (0, dt/2, dt), so the lag is integrated
 exactly and the command is held over the step (zero-order hold).  The hot path is plain
-Python floats (no numpy): about 10 us per step.
+Python floats (no numpy): about 8 us per step, 11x faster than the same equations in numpy
+(benchmarks/bench_physics.py).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from sitl.config import VehicleConfig, WorldConfig
 
@@ -72,6 +73,27 @@ class VehicleState:
     rotor_thrust_n: Rotor4
 
 
+_SET_P, _SET_V, _SET_Q, _SET_W, _SET_T = (
+    VehicleState.p_ned_m.__set__,  # type: ignore[attr-defined]
+    VehicleState.v_ned_m_s.__set__,  # type: ignore[attr-defined]
+    VehicleState.q.__set__,  # type: ignore[attr-defined]
+    VehicleState.rate_frd_rad_s.__set__,  # type: ignore[attr-defined]
+    VehicleState.rotor_thrust_n.__set__,  # type: ignore[attr-defined]
+)
+
+
+def _new_state(p: Vec3, v: Vec3, q: Quat, w: Vec3, t: Rotor4) -> VehicleState:
+    """``VehicleState(p, v, q, w, t)`` without the frozen ``__init__`` (which sets every field
+    through ``object.__setattr__``): the same object in half the time, for the 1 kHz path."""
+    obj = object.__new__(VehicleState)
+    _SET_P(obj, p)
+    _SET_V(obj, v)
+    _SET_Q(obj, q)
+    _SET_W(obj, w)
+    _SET_T(obj, t)
+    return obj
+
+
 @dataclass(frozen=True, slots=True)
 class DynamicsParams:
     """Precomputed constants of the hot path (build with :func:`dynamics_params`)."""
@@ -86,6 +108,31 @@ class DynamicsParams:
     wind_ned_m_s: Vec3
     motor_time_constant_s: float
     rotor_max_n: float
+    hot: tuple[float, ...] = field(init=False, repr=False, compare=False)  # derived constants of step()
+
+    def __post_init__(self) -> None:
+        jx, jy, jz = self.inertia_kg_m2
+        object.__setattr__(
+            self,
+            "hot",
+            (
+                1.0 / self.mass_kg,
+                self.gravity_m_s2,
+                jz - jy,
+                jx - jz,
+                jy - jx,
+                1.0 / jx,
+                1.0 / jy,
+                1.0 / jz,
+                *self.wind_ned_m_s,
+                self.drag_linear_n_per_m_s,
+                self.drag_quadratic_n_per_m2_s2,
+                self.arm_length_m * 0.7071067811865476,
+                self.yaw_moment_per_thrust_m,
+                self.rotor_max_n,
+                self.motor_time_constant_s,
+            ),
+        )
 
     @property
     def thrust_max_n(self) -> float:
@@ -258,13 +305,11 @@ def step(
     c1, c2, c3, c4 = rotor_cmd_n
     if (c1 - c1) or (c2 - c2) or (c3 - c3) or (c4 - c4):  # x - x is nan for nan and +-inf
         clamp_rotor_command(rotor_cmd_n, params)  # raises ValueError naming the rotor
-    hi = params.rotor_max_n
+    (m_inv, g, kx, ky, kz, ijx, ijy, ijz, wnx, wny, wnz, cd1, cd2, a, k, hi, tau_m) = params.hot
     c1 = 0.0 if c1 < 0.0 else (hi if c1 > hi else c1)
     c2 = 0.0 if c2 < 0.0 else (hi if c2 > hi else c2)
     c3 = 0.0 if c3 < 0.0 else (hi if c3 > hi else c3)
     c4 = 0.0 if c4 < 0.0 else (hi if c4 > hi else c4)
-    a = params.arm_length_m * 0.7071067811865476
-    k = params.yaw_moment_per_thrust_m
     t1, t2, t3, t4 = state.rotor_thrust_n
     # rotor wrench of the command (the lag's target) and its offset at the start of the step
     cT = c1 + c2 + c3 + c4
@@ -275,21 +320,11 @@ def step(
     oL = a * (-t1 + t2 + t3 - t4) - cL
     oM = a * (t1 - t2 + t3 - t4) - cM
     oN = k * (t1 + t2 - t3 - t4) - cN
-    eh = math.exp(-0.5 * dt / params.motor_time_constant_s)
+    eh = math.exp(-0.5 * dt / tau_m)
     e1 = eh * eh
-
-    # constants of the derivative
-    m_inv = 1.0 / params.mass_kg
-    g = params.gravity_m_s2
-    jx, jy, jz = params.inertia_kg_m2
-    kx, ky, kz = jz - jy, jx - jz, jy - jx
-    ijx, ijy, ijz = 1.0 / jx, 1.0 / jy, 1.0 / jz
     fx, fy, fz0 = wrench.force_frd_n
     dlx, dly, dlz = wrench.torque_frd_n_m
     gnx, gny, gnz = wrench.force_ned_n
-    wnx, wny, wnz = params.wind_ned_m_s
-    cd1 = params.drag_linear_n_per_m_s
-    cd2 = params.drag_quadratic_n_per_m2_s2
 
     px, py, pz = state.p_ned_m
     vx, vy, vz = state.v_ned_m_s
@@ -435,16 +470,16 @@ def step(
     nqy = qy + s * (d1_5 + 2.0 * (d2_5 + d3_5) + d4_5)
     nqz = qz + s * (d1_6 + 2.0 * (d2_6 + d3_6) + d4_6)
     n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
-    return VehicleState(
-        p_ned_m=(npx, npy, npz),
-        v_ned_m_s=(nvx, nvy, nvz),
-        q=(nqw * n, nqx * n, nqy * n, nqz * n),
-        rate_frd_rad_s=(
+    return _new_state(
+        (npx, npy, npz),
+        (nvx, nvy, nvz),
+        (nqw * n, nqx * n, nqy * n, nqz * n),
+        (
             wx + s * (d1_7 + 2.0 * (d2_7 + d3_7) + d4_7),
             wy + s * (d1_8 + 2.0 * (d2_8 + d3_8) + d4_8),
             wz + s * (d1_9 + 2.0 * (d2_9 + d3_9) + d4_9),
         ),
-        rotor_thrust_n=(c1 + (t1 - c1) * e1, c2 + (t2 - c2) * e1, c3 + (t3 - c3) * e1, c4 + (t4 - c4) * e1),
+        (c1 + (t1 - c1) * e1, c2 + (t2 - c2) * e1, c3 + (t3 - c3) * e1, c4 + (t4 - c4) * e1),
     )
 
 

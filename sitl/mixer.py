@@ -26,7 +26,6 @@ achieved), which the rate controller uses for directional anti-windup.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from sitl.dynamics import DynamicsParams, Rotor4, Vec3
@@ -45,13 +44,31 @@ class MixerResult:
     saturated: bool  # any reduction of roll/pitch/yaw/thrust took place
 
 
+_SETTERS = tuple(
+    getattr(MixerResult, name).__set__
+    for name in ("rotor_thrust_n", "thrust_n", "torque_frd_n_m", "torque_deficit_frd_n_m", "saturated")
+)
+
+
+def _new_result(rotors: Rotor4, thrust: float, torque: Vec3, deficit: Vec3, saturated: bool) -> MixerResult:
+    """``MixerResult(...)`` without the frozen ``__init__`` (same object, half the time; 1 kHz path)."""
+    obj = object.__new__(MixerResult)
+    s_r, s_t, s_q, s_d, s_s = _SETTERS
+    s_r(obj, rotors)
+    s_t(obj, thrust)
+    s_q(obj, torque)
+    s_d(obj, deficit)
+    s_s(obj, saturated)
+    return obj
+
+
 def mix(thrust_n: float, torque_frd_n_m: Vec3, params: DynamicsParams) -> MixerResult:
     """Rotor thrusts for a collective thrust and body torque, desaturated as described above.
 
     Non-finite inputs raise ``ValueError`` (the caller should refuse the setpoint).
     """
     L, M, N = torque_frd_n_m
-    if not (math.isfinite(thrust_n) and math.isfinite(L) and math.isfinite(M) and math.isfinite(N)):
+    if (thrust_n - thrust_n) or (L - L) or (M - M) or (N - N):  # x - x is nan for nan and +-inf
         raise ValueError(f"mixer input is not finite (thrust {thrust_n!r} N, torque {torque_frd_n_m!r} N m)")
     hi = params.rotor_max_n
     a4 = 4.0 * params.arm_length_m * _SQRT_HALF
@@ -106,10 +123,6 @@ def mix(thrust_n: float, torque_frd_n_m: Vec3, params: DynamicsParams) -> MixerR
     m_ach = a * (u1 - u2 + u3 - u4)
     n_ach = k * (u1 + u2 - u3 - u4)
     saturated = s < 1.0 or sy < 1.0 or c != c_dem
-    return MixerResult(
-        rotor_thrust_n=(u1, u2, u3, u4),
-        thrust_n=t_ach,
-        torque_frd_n_m=(l_ach, m_ach, n_ach),
-        torque_deficit_frd_n_m=(L - l_ach, M - m_ach, N - n_ach),
-        saturated=saturated,
+    return _new_result(
+        (u1, u2, u3, u4), t_ach, (l_ach, m_ach, n_ach), (L - l_ach, M - m_ach, N - n_ach), saturated
     )

@@ -119,6 +119,24 @@ class RateControlState:
     tau_hat_n_m: float = 0.0  # (46) adaptive robust gain
 
 
+_STATE_SETTERS = tuple(
+    getattr(RateControlState, name).__set__
+    for name in ("integral_rad", "d_filt_rad_s2", "prev_meas_rad_s", "sp_filt_rad_s", "tau_hat_n_m")
+)
+
+
+def _new_state(integral: Vec3, d_filt: Vec3, prev: Vec3, sp_filt: Vec3, tau_hat: float) -> RateControlState:
+    """``RateControlState(...)`` without the frozen ``__init__`` (same object, half the time)."""
+    obj = object.__new__(RateControlState)
+    s_i, s_d, s_p, s_f, s_t = _STATE_SETTERS
+    s_i(obj, integral)
+    s_d(obj, d_filt)
+    s_p(obj, prev)
+    s_f(obj, sp_filt)
+    s_t(obj, tau_hat)
+    return obj
+
+
 @dataclass(frozen=True, slots=True)
 class RateController:
     """One interface for both laws: ``update(state, sp, meas, dt, deficit) -> (state, torque)``."""
@@ -142,12 +160,13 @@ class RateController:
     ) -> tuple[RateControlState, Vec3]:
         """Torque for this step.  ``torque_deficit_frd_n_m`` is the last mixer result's
         demanded - achieved torque (anti-windup); ``h_gamma_frd`` is (46)'s H gamma_e (paper46)."""
-        for v in (*rate_sp_frd_rad_s, *rate_frd_rad_s):
-            if not math.isfinite(v):
-                raise ValueError(
-                    f"rate controller input is not finite (sp {rate_sp_frd_rad_s}, meas {rate_frd_rad_s})"
-                )
-        if not (math.isfinite(dt) and dt > 0.0):
+        a0, a1, a2 = rate_sp_frd_rad_s
+        b0, b1, b2 = rate_frd_rad_s
+        if (a0 - a0) or (a1 - a1) or (a2 - a2) or (b0 - b0) or (b1 - b1) or (b2 - b2):  # nan or inf
+            raise ValueError(
+                f"rate controller input is not finite (sp {rate_sp_frd_rad_s}, meas {rate_frd_rad_s})"
+            )
+        if not (dt > 0.0 and dt - dt == 0.0):
             raise ValueError(f"dt must be > 0 (got {dt!r})")
         if self.law is RateLaw.PID:
             return _pid(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt, torque_deficit_frd_n_m)
@@ -194,37 +213,62 @@ def _sp_derivative(sp: Vec3, sp_filt: Vec3 | None, tau: float, dt: float) -> tup
 def _pid(
     ctl: RateController, st: RateControlState, sp: Vec3, meas: Vec3, dt: float, deficit: Vec3
 ) -> tuple[RateControlState, Vec3]:
+    """The PID law (unrolled over the three axes: this runs at 1 kHz)."""
     cfg = ctl.pid
-    j = ctl.inertia_kg_m2
-    prev = st.prev_meas_rad_s if st.prev_meas_rad_s is not None else meas
-    sp_f, sp_dot = _sp_derivative(sp, st.sp_filt_rad_s, cfg.ff_tau_s, dt)
+    j0, j1, j2 = ctl.inertia_kg_m2
+    m0, m1, m2 = meas
+    p0, p1, p2 = st.prev_meas_rad_s if st.prev_meas_rad_s is not None else meas
+    inv_dt = 1.0 / dt
+    tau = cfg.ff_tau_s
+    inv_tau = 1.0 / tau
+    if st.sp_filt_rad_s is None:
+        f0, f1, f2 = sp
+    else:
+        a = 1.0 - math.exp(-dt * inv_tau)
+        q0, q1, q2 = st.sp_filt_rad_s
+        f0, f1, f2 = q0 + a * (sp[0] - q0), q1 + a * (sp[1] - q1), q2 + a * (sp[2] - q2)
     alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.d_cutoff_hz * dt)
-    gyro = _gyro_term(j, meas) if cfg.gyroscopic else _ZERO3
-    integral = list(st.integral_rad)
-    d_filt = list(st.d_filt_rad_s2)
-    torque = [0.0, 0.0, 0.0]
-    for i in range(3):
-        e = sp_f[i] - meas[i]  # error against the reference model (the filtered setpoint)
-        d_filt[i] += alpha * ((meas[i] - prev[i]) / dt - d_filt[i])
-        ki = cfg.ki_s2[i]
-        if ki > 0.0:
-            # conditional integration: freeze while the mixer cannot deliver more in e's direction
-            if not (deficit[i] * e > 0.0):
-                integral[i] += e * dt
-            lim = cfg.integrator_limit_n_m[i] / (j[i] * ki)
-            integral[i] = -lim if integral[i] < -lim else (lim if integral[i] > lim else integral[i])
-        torque[i] = (
-            j[i] * (cfg.kp_s[i] * e + ki * integral[i] - cfg.kd_s[i] * d_filt[i] + cfg.kff[i] * sp_dot[i])
-            + gyro[i]
-        )
-    new = RateControlState(
-        integral_rad=(integral[0], integral[1], integral[2]),
-        d_filt_rad_s2=(d_filt[0], d_filt[1], d_filt[2]),
-        prev_meas_rad_s=meas,
-        sp_filt_rad_s=sp_f,
-        tau_hat_n_m=st.tau_hat_n_m,
-    )
-    return new, (torque[0], torque[1], torque[2])
+    if cfg.gyroscopic:
+        g0, g1, g2 = (j2 - j1) * m1 * m2, (j0 - j2) * m2 * m0, (j1 - j0) * m0 * m1
+    else:
+        g0 = g1 = g2 = 0.0
+    st_i = st.integral_rad
+    st_d = st.d_filt_rad_s2
+    kp, ki_s2, kd, kff, i_lim = cfg.kp_s, cfg.ki_s2, cfg.kd_s, cfg.kff, cfg.integrator_limit_n_m
+    # axis 0
+    e0 = f0 - m0  # error against the reference model (the filtered setpoint)
+    d0 = st_d[0] + alpha * ((m0 - p0) * inv_dt - st_d[0])
+    i0 = st_i[0]
+    ki = ki_s2[0]
+    if ki > 0.0:
+        if not (deficit[0] * e0 > 0.0):  # conditional integration (anti-windup)
+            i0 += e0 * dt
+        lim = i_lim[0] / (j0 * ki)
+        i0 = -lim if i0 < -lim else (lim if i0 > lim else i0)
+    t0 = j0 * (kp[0] * e0 + ki * i0 - kd[0] * d0 + kff[0] * (sp[0] - f0) * inv_tau) + g0
+    # axis 1
+    e1 = f1 - m1  # error against the reference model (the filtered setpoint)
+    d1 = st_d[1] + alpha * ((m1 - p1) * inv_dt - st_d[1])
+    i1 = st_i[1]
+    ki = ki_s2[1]
+    if ki > 0.0:
+        if not (deficit[1] * e1 > 0.0):  # conditional integration (anti-windup)
+            i1 += e1 * dt
+        lim = i_lim[1] / (j1 * ki)
+        i1 = -lim if i1 < -lim else (lim if i1 > lim else i1)
+    t1 = j1 * (kp[1] * e1 + ki * i1 - kd[1] * d1 + kff[1] * (sp[1] - f1) * inv_tau) + g1
+    # axis 2
+    e2 = f2 - m2  # error against the reference model (the filtered setpoint)
+    d2 = st_d[2] + alpha * ((m2 - p2) * inv_dt - st_d[2])
+    i2 = st_i[2]
+    ki = ki_s2[2]
+    if ki > 0.0:
+        if not (deficit[2] * e2 > 0.0):  # conditional integration (anti-windup)
+            i2 += e2 * dt
+        lim = i_lim[2] / (j2 * ki)
+        i2 = -lim if i2 < -lim else (lim if i2 > lim else i2)
+    t2 = j2 * (kp[2] * e2 + ki * i2 - kd[2] * d2 + kff[2] * (sp[2] - f2) * inv_tau) + g2
+    return _new_state((i0, i1, i2), (d0, d1, d2), meas, (f0, f1, f2), st.tau_hat_n_m), (t0, t1, t2)
 
 
 def _paper46(

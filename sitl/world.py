@@ -32,10 +32,11 @@ from __future__ import annotations
 
 import enum
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from sitl.config import PhysicsConfig
+from sitl.config import DisturbanceKind, PhysicsConfig, Trajectory
 from sitl.disturbances import disturbance_at
 from sitl.dynamics import (
     PHYSICS_DT_S,
@@ -43,6 +44,7 @@ from sitl.dynamics import (
     Rotor4,
     Vec3,
     VehicleState,
+    Wrench,
     dynamics_params,
     euler_from_quat,
     step,
@@ -259,6 +261,30 @@ def resolve_contact(
     return state, None, None
 
 
+def lowest_deck_top_z_m(world: World) -> float:
+    """The deck top's z for every t (the trajectories keep p_R,z constant: 0 for "paper",
+    ``start_ned_m`` z otherwise)."""
+    plat = world.cfg.platform
+    z0 = 0.0 if plat.trajectory is Trajectory.PAPER else plat.start_ned_m[2]
+    return world.cfg.world.ground_z_m - plat.deck_height_m + z0
+
+
+def _clear_above(state: VehicleState, feet_m: float, top_z: float) -> bool:
+    """True when neither the CoG nor the feet can touch anything (both above the deck top)."""
+    pz = state.p_ned_m[2]
+    _, qx, qy, _ = state.q
+    return pz < top_z and pz + feet_m * (1.0 - 2.0 * (qx * qx + qy * qy)) < top_z
+
+
+def _disturbance_source(world: World) -> Callable[[float], Wrench]:
+    """The disturbance as a function of t, evaluated once when it does not depend on t."""
+    cfg = world.cfg.disturbances
+    if cfg.kind is DisturbanceKind.SINUSOIDAL:
+        return lambda t: disturbance_at(cfg, t)
+    fixed = disturbance_at(cfg, 0.0)
+    return lambda t: fixed
+
+
 def advance(
     world: World,
     state: VehicleState,
@@ -274,12 +300,15 @@ def advance(
     """
     events: list[tuple[float, ContactEvent]] = []
     params = world.params
-    dist_cfg = world.cfg.disturbances
     plat_cfg = world.cfg.platform
+    wrench_at = _disturbance_source(world)
+    feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     for k in range(n):
         t0 = t_s + k * dt
         t1 = t_s + (k + 1) * dt
-        state = step(state, rotor_cmd_n, disturbance_at(dist_cfg, t0 + 0.5 * dt), params, dt)
+        state = step(state, rotor_cmd_n, wrench_at(t0 + 0.5 * dt), params, dt)
+        if landed is None and _clear_above(state, feet_m, top_z):
+            continue
         state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt)
         if ev is not None:
             events.append((t1, ev))
@@ -319,11 +348,12 @@ def advance_rate_controlled(
     sigma = world.cfg.sensors.gyro_sigma_rad_s
     noise = rng.normal(0.0, sigma, (n, 3)).tolist() if sigma > 0.0 else [(0.0, 0.0, 0.0)] * n
     params = world.params
-    dist_cfg = world.cfg.disturbances
     plat_cfg = world.cfg.platform
     events: list[tuple[float, ContactEvent]] = []
     deficit = deficit_frd_n_m
     m: MixerResult | None = None
+    wrench_at = _disturbance_source(world)
+    feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     for k in range(n):
         t0 = t_s + k * dt
         t1 = t0 + dt
@@ -334,7 +364,9 @@ def advance_rate_controlled(
         )
         m = mix(thrust_n, torque, params)
         deficit = m.torque_deficit_frd_n_m
-        state = step(state, m.rotor_thrust_n, disturbance_at(dist_cfg, t0 + 0.5 * dt), params, dt)
+        state = step(state, m.rotor_thrust_n, wrench_at(t0 + 0.5 * dt), params, dt)
+        if landed is None and _clear_above(state, feet_m, top_z):
+            continue
         state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt)
         if ev is not None:
             events.append((t1, ev))
