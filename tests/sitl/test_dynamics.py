@@ -207,3 +207,18 @@ def test_disturbances_follow_the_paper_section_iv():
     assert sin.torque_frd_n_m == pytest.approx((fast, fast + slow, fast), abs=1e-15)
     ned = disturbance_at(DisturbanceConfig(force_frame=ForceFrame.NED), 1.0)
     assert ned.force_ned_n == (0.1, 0.1, 0.1) and ned.force_frd_n == ZERO3
+
+
+def test_the_fast_path_builds_ordinary_frozen_states():
+    s = step(at_rest(v=(1.0, 0.0, 0.0)), (1.0, 2.0, 3.0, 4.0), ZERO_WRENCH, PARAMS, DT)
+    same = VehicleState(s.p_ned_m, s.v_ned_m_s, s.q, s.rate_frd_rad_s, s.rotor_thrust_n)
+    assert s == same and hash(s) == hash(same) and type(s) is VehicleState
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.p_ned_m = ZERO3  # type: ignore[misc]
+
+
+def test_derived_constants_follow_a_replaced_parameter():
+    heavy = dataclasses.replace(NO_DRAG, mass_kg=2.2)
+    thrust = PARAMS.mass_kg * G / 4.0  # hover thrust of the 1.1 kg vehicle: half of 2.2 kg's weight
+    s = run(at_rest(rotors=(thrust,) * 4), (thrust,) * 4, 1.0, params=heavy)
+    assert s.p_ned_m[2] == pytest.approx(0.5 * (G / 2.0), abs=1e-9)

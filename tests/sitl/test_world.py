@@ -6,7 +6,7 @@ import math
 import pytest
 
 from sitl.config import DisturbanceConfig, DisturbanceKind, PhysicsConfig, PlatformConfig, Trajectory
-from sitl.dynamics import VehicleState, body_z_ned, initial_state, quat_from_euler
+from sitl.dynamics import ZERO_WRENCH, VehicleState, body_z_ned, initial_state, quat_from_euler
 from sitl.platform import platform_state
 from sitl.world import (
     ContactOutcome,
@@ -14,6 +14,7 @@ from sitl.world import (
     advance,
     deck_top_z_m,
     initial_landed,
+    lowest_deck_top_z_m,
     make_world,
     resolve_contact,
     to_deck_frame,
@@ -155,3 +156,22 @@ def test_resolve_contact_leaves_a_vehicle_in_the_air_alone():
     s = above_deck(WORLD, 0.0, (0.0, 0.0, -1.0), (0.0, 0.0, 0.5))
     out, ev, landed = resolve_contact(WORLD, s, platform_state(LINE, 0.0), None)
     assert out is s and ev is None and landed is None
+
+
+def test_advance_equals_checking_contact_after_every_single_step():
+    from sitl.dynamics import step
+
+    s0 = above_deck(WORLD, 1.0, (0.2, 0.1, -0.1), (0.0, 0.0, 0.3))
+    cmd = (2.0, 2.0, 2.0, 2.0)
+    fast = advance(WORLD, s0, None, cmd, 1.0, n=600)
+    s, landed, events = s0, None, []
+    for k in range(600):
+        s = step(s, cmd, ZERO_WRENCH, WORLD.params, 0.001)
+        t1 = 1.0 + (k + 1) * 0.001
+        s, ev, landed = resolve_contact(WORLD, s, platform_state(LINE, t1), landed, 0.001)
+        if ev is not None:
+            events.append((t1, ev))
+    assert fast.state == s and fast.landed == landed
+    assert [(round(t, 9), e) for t, e in fast.events] == [(round(t, 9), e) for t, e in events]
+    assert [e.outcome for _, e in events] == [ContactOutcome.TOUCHDOWN]
+    assert lowest_deck_top_z_m(WORLD) == 0.0
