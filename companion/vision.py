@@ -155,21 +155,57 @@ def make_detector(cfg: VisionConfig, width_px: int, height_px: int):
     return cv2.aruco.ArucoDetector(d, p)
 
 
-def detect_pad(detector, image: np.ndarray, pad: PadLayout) -> Detection | None:
-    """The largest pad marker in the image, or None."""
+def _pad_markers(detector, image: np.ndarray, pad: PadLayout, offset=(0.0, 0.0)) -> list[Detection]:
     corners, ids, _ = detector.detectMarkers(image)
     if ids is None:
-        return None
-    best: Detection | None = None
+        return []
+    out = []
     for c, i in zip(corners, ids.ravel()):
         size = pad.size_of(int(i))
         if size is None:
             continue
-        pts = c.reshape(4, 2).astype(np.float64)
+        pts = c.reshape(4, 2).astype(np.float64) + np.asarray(offset)
         side = float(np.min(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
-        if best is None or side > best.side_px:
-            best = Detection(int(i), size, pts, side)
+        out.append(Detection(int(i), size, pts, side))
+    return out
+
+
+def detect_pad(
+    detector, image: np.ndarray, pad: PadLayout, reveal_below_px: float = 60.0
+) -> Detection | None:
+    """The largest pad marker in the image, or None.
+
+    OpenCV reports only the inner of two nested markers. When that inner marker is small
+    (side < ``reveal_below_px``) the outer one, ten times larger, is usually in view and far
+    more precise: it is looked for again in a window around the inner one, with the inner
+    marker painted over (its cell of the outer marker is white, see the SITL's pad).
+    """
+    found = _pad_markers(detector, image, pad)
+    best = max(found, key=lambda d: d.side_px, default=None)
+    if best is not None and best.marker_id == pad.inner_id and best.side_px < reveal_below_px:
+        outer = _reveal_outer(detector, image, best, pad)
+        if outer is not None:
+            return outer
     return best
+
+
+def _reveal_outer(detector, image: np.ndarray, inner: Detection, pad: PadLayout) -> Detection | None:
+    cells = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, pad.dictionary)).markerSize + 2
+    centre = diagonal_centre(inner.corners_px)
+    ratio = pad.outer_size_m / pad.inner_size_m
+    half = 1.3 * ratio * float(np.max(np.linalg.norm(inner.corners_px - centre, axis=1)))
+    h, w = image.shape[:2]
+    x0, y0 = max(0, int(centre[0] - half)), max(0, int(centre[1] - half))
+    x1, y1 = min(w, int(centre[0] + half) + 1), min(h, int(centre[1] + half) + 1)
+    if x1 - x0 < 16 or y1 - y0 < 16:
+        return None
+    roi = image[y0:y1, x0:x1].copy()
+    # the inner marker plus most of its white ring, up to just inside its cell of the outer marker
+    grow = 0.9 * (pad.outer_size_m / cells) / pad.inner_size_m
+    quad = centre + grow * (inner.corners_px - centre) - np.array([x0, y0])
+    cv2.fillConvexPoly(roi, np.rint(quad).astype(np.int32), 255)
+    outer = [d for d in _pad_markers(detector, roi, pad, (x0, y0)) if d.marker_id == pad.outer_id]
+    return outer[0] if outer else None
 
 
 def normalised(points_px: np.ndarray, k: CameraIntrinsics) -> np.ndarray:

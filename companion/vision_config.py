@@ -118,7 +118,7 @@ class VisionConfig:
     attitude_max_gap_s: float = 0.1
     range_max_age_s: float = 0.15
     max_wait_s: float = 0.3
-    min_marker_px: float = 16.0
+    min_marker_px: float = 12.0
     threshold_window_px: int = 13
     max_frame_bytes: int = 1_000_000
     camera_system_id: int = 1

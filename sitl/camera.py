@@ -43,6 +43,8 @@ MARKER_BLACK = 20
 SKY_GREY = 200
 NOISE_BANK = 3
 NOISE_MARGIN_PX = 64
+#: half-resolution pixel coordinates from full-resolution ones (pixel centres: full = 2 half + 0.5)
+_HALF_FROM_FULL = np.array([[0.5, 0.0, -0.25], [0.0, 0.5, -0.25], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -388,16 +390,19 @@ def render(
         else:
             corners_px = None  # part of the deck is behind the camera: draw it over the whole image
     if not deck_covers_all and cam_z < geo.ground_z_m - 1e-4:
+        # the ground is low-frequency: drawn at half resolution, then scaled up (a quarter of the warp)
         level = _mip_level(
-            GROUND_TEXEL_M, _centre_depth(pose, geo.ground_z_m), k.fx_px, len(scene.ground_levels)
+            GROUND_TEXEL_M, _centre_depth(pose, geo.ground_z_m), k.fx_px / 2, len(scene.ground_levels)
         )
         north, east = np.array([1.0, 0.0, 0.0]), np.array([0.0, 1.0, 0.0])
         hg = plane_homography(k, pose, (0.0, 0.0, geo.ground_z_m), north, east)
         tex = scene.ground_levels[level]
         h_tex = _centre_tile(hg @ _texture_map(GROUND_TEXEL_M, level, 0.0, 0.0, -1.0), tex.shape[0] // 3, k)
-        cv2.warpPerspective(
-            tex, h_tex, size, dst=img, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
+        half = (k.width_px // 2, k.height_px // 2)
+        small = cv2.warpPerspective(
+            tex, _HALF_FROM_FULL @ h_tex, half, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
+        cv2.resize(small, size, dst=img, interpolation=cv2.INTER_LINEAR)
     if cam_z < deck_z - 1e-4:
         level = _mip_level(DECK_TEXEL_M, _centre_depth(pose, deck_z), k.fx_px, len(scene.deck_levels))
         m = _texture_map(DECK_TEXEL_M, level, geo.deck_length_m / 2, -geo.deck_width_m / 2, -1.0)

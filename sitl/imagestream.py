@@ -34,8 +34,9 @@ import cv2
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from missionfile import Mission
 from sitl.camera import Scene, SceneGeometry, make_scene, render
-from sitl.camera_config import CameraConfig
+from sitl.camera_config import CameraConfig, load_camera_config
 
 PAYLOAD_BYTES = 253
 COM_TAG = b"DLK1"
@@ -246,3 +247,21 @@ class CameraParticipant:
 
 def _finite(x: float) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)
+
+
+def camera_participant(mission: Mission | None, physics: Any = None, seed: int = 1) -> CameraParticipant:
+    """The camera of a mission: ``[camera]`` plus the deck and ground geometry of the world.
+
+    ``physics`` is the SITL's PhysicsConfig (``.platform.deck_length_m``, ``deck_width_m``,
+    ``deck_height_m``, ``.world.ground_z_m``); without it the paper's geometry is used.
+    Register the result with ``SitlApp.add_participant``.
+    """
+    geometry = SceneGeometry()
+    if physics is not None:
+        geometry = SceneGeometry(
+            deck_length_m=physics.platform.deck_length_m,
+            deck_width_m=physics.platform.deck_width_m,
+            ground_z_m=physics.world.ground_z_m,
+            deck_height_m=physics.platform.deck_height_m,
+        )
+    return CameraParticipant(load_camera_config(mission), geometry, seed=seed)

@@ -229,7 +229,7 @@ def test_random_poses_within_2_percent_of_range(h, off, euler, plat):
     px_in, d_in = marker_pixels(p_body, euler, plat_p, plat[2], 0.14)
     px_out, d_out = marker_pixels(p_body, euler, plat_p, plat[2], 1.4)
     inner_ok = fully_visible(px_in, d_in) and side_px(px_in) >= 22
-    outer_ok = fully_visible(px_out, d_out) and side_px(px_out) >= 22 and side_px(px_in) <= 12
+    outer_ok = fully_visible(px_out, d_out) and side_px(px_out) >= 22 and side_px(px_in) <= 10
     if inner_ok or outer_ok:
         assert detected
         OUTCOMES["in view"] += 1

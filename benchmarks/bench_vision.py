@@ -1,0 +1,144 @@
+"""Per-frame cost of the vision path at 640x480, on one core (OpenCV limited to one thread).
+
+Companion: reassemble (parsed ENCAPSULATED_DATA etc. into VisionFrontEnd.on_message) +
+JPEG decode + ArUco detection + eq. (6) and PnP. Baseline in the same run: cv2.imdecode +
+detectMarkers with OpenCV's default detector parameters on the same JPEG files.
+
+SITL: render + JPEG encode + framing into messages + pymavlink packing (what the SITL link
+does with the participant's messages). Baseline in the same run: cv2.imencode alone of the
+same images.
+
+Also shown: pymavlink parsing of a frame's datagrams (the companion link's cost, outside the
+vision budget). Frames follow a descent from 10 m to 0.3 m over the pad with a slow orbit and
+tilts up to 0.3 rad.
+
+    python benchmarks/bench_vision.py [--frames N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+
+import cv2
+import numpy as np
+from pymavlink.dialects.v20 import common as mavlink
+from scipy.spatial.transform import Rotation
+
+from companion.vision import VisionFrontEnd
+from companion.vision_config import VisionConfig
+from sitl.camera import render
+from sitl.camera_config import CameraConfig
+from sitl.imagestream import CameraParticipant, encode_jpeg, frame_messages
+
+
+def stats(name: str, samples_s: list[float], baseline_s: list[float] | None = None) -> None:
+    a = np.asarray(samples_s) * 1e3
+    line = f"{name:48s} median {np.median(a):6.3f} ms   p99 {np.percentile(a, 99):6.3f} ms"
+    if baseline_s is not None:
+        line += f"   ratio to baseline {np.median(a) / (np.median(baseline_s) * 1e3):5.2f}"
+    print(line)
+
+
+def poses(n: int):
+    for i in range(n):
+        s = i / max(1, n - 1)
+        h = 10.0 * (0.03**s)  # 10 m -> 0.3 m, geometric
+        ang = 2 * math.pi * 2 * s
+        r = 0.25 * h
+        euler = (0.3 * math.sin(5 * ang), 0.3 * math.cos(3 * ang), ang)
+        yield (r * math.cos(ang), r * math.sin(ang), -h), euler
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=300)
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+
+    cam_cfg = CameraConfig()
+    cam = CameraParticipant(cam_cfg, seed=1)
+    fe = VisionFrontEnd(VisionConfig())
+    cam_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=100)
+    ap_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
+    parser = mavlink.MAVLink(None)
+    for m in fe.start_messages():
+        for r in cam.handle(m) or []:
+            for p in parser.parse_buffer(r.pack(cam_mav)):
+                fe.on_message(p)
+            cam_mav.seq = (cam_mav.seq + 1) % 256
+
+    sitl_t, enc_t, comp_t, base_t, parse_t, sizes = [], [], [], [], [], []
+    jpegs = []
+    fixes = 0
+    default_det = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_5X5_50), cv2.aruco.DetectorParameters()
+    )
+    for i, (p_body, euler) in enumerate(poses(args.frames)):
+        t_s = 1.0 + i / 30.0
+        q = tuple(Rotation.from_euler("ZYX", euler[::-1]).as_quat(scalar_first=True))
+        plat = (0.0, 0.0, 0.0)
+        # --- SITL: render + encode + frame + pack
+        t0 = time.perf_counter()
+        img = render(cam.scene, p_body, q, plat, 0.3, i)
+        usec = round(t_s * 1e6)
+        jpeg = encode_jpeg(img, cam_cfg.jpeg_quality, i, usec)
+        msgs = frame_messages(jpeg, 640, 480, cam_cfg.jpeg_quality, usec, i)
+        datagrams = []
+        for m in msgs:
+            datagrams.append(m.pack(cam_mav))
+            cam_mav.seq = (cam_mav.seq + 1) % 256
+        sitl_t.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, cam_cfg.jpeg_quality])
+        enc_t.append(time.perf_counter() - t0)
+        sizes.append(len(jpeg))
+        jpegs.append(jpeg)
+        # --- link: parse (not part of the vision budget)
+        t0 = time.perf_counter()
+        parsed = []
+        for d in datagrams:
+            parsed.extend(parser.parse_buffer(d))
+        parse_t.append(time.perf_counter() - t0)
+        # rangefinder + the attitude at exposure (the companion has them before the frame)
+        rot = Rotation.from_euler("ZYX", euler[::-1]).as_matrix()
+        rng_m = -p_body[2] / rot[2, 2]
+        ms = round(t_s * 1000)
+        for m in (
+            mavlink.MAVLink_distance_sensor_message(ms, 10, 4000, round(rng_m * 100), 0, 0, 25, 0),
+            mavlink.MAVLink_attitude_message(ms, *euler, 0, 0, 0),
+        ):
+            for pm in parser.parse_buffer(m.pack(ap_mav)):
+                fe.on_message(pm)
+            ap_mav.seq = (ap_mav.seq + 1) % 256
+        # --- companion: reassemble + decode + detect + (6)
+        t0 = time.perf_counter()
+        for pm in parsed:
+            if fe.on_message(pm) is not None:
+                fixes += 1
+        comp_t.append(time.perf_counter() - t0)
+        # --- baseline: decode + default detection
+        t0 = time.perf_counter()
+        g = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+        default_det.detectMarkers(g)
+        base_t.append(time.perf_counter() - t0)
+
+    n = args.frames
+    print(f"vision path, {n} frames 640x480 (10 m -> 0.3 m), one OpenCV thread; fixes {fixes}/{n}")
+    print(
+        f"JPEG q{cam_cfg.jpeg_quality}: median {np.median(sizes) / 1000:.1f} kB, "
+        f"max {max(sizes) / 1000:.1f} kB, median {np.median([math.ceil(s / 253) for s in sizes]):.0f} chunks"
+    )
+    stats("SITL render + encode + frame + pack", sitl_t, enc_t)
+    stats("  baseline: cv2.imencode alone", enc_t)
+    stats("companion reassemble + decode + detect + (6)", comp_t, base_t)
+    stats("  baseline: imdecode + default detectMarkers", base_t)
+    stats("link: pymavlink parse of a frame (not vision)", parse_t)
+    print(
+        f"counters: {fe.counters.as_dict()}  link: frames_ok={fe.link.frames_ok} dropped={fe.link.frames_dropped}"
+    )
+
+
+if __name__ == "__main__":
+    main()
