@@ -299,7 +299,7 @@ def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState
     p0 = _first_measurement(inputs)
     if p0 is not None:
         vp = inputs.v_platform_ned_m_s if _finite3(inputs.v_platform_ned_m_s) else None
-        obs = observer_start(t, p0, inputs.p_ned_m, vp)
+        obs = observer_start(t, p0, vp)
     yaw = inputs.euler_rad[2]
     ctrl: HomingState | BaselineState
     ctrl = baseline_start() if cfg.controller is ControllerKind.BASELINE else homing_start(t, yaw)
@@ -357,13 +357,13 @@ def flight_step(
     vision_recent = t - state.sup.t_last_vision_s <= sup_cfg.vision_lost_timeout_s
     if obs is None:
         if vision is not None:
-            obs = observer_start(t, vision.p_rel_ned_m, inputs.p_ned_m, vplat)
+            obs = observer_start(t, vision.p_rel_ned_m, vplat)
             t_plat = t
         elif gps is not None:
-            obs = observer_start(t, gps, inputs.p_ned_m, vplat)
+            obs = observer_start(t, gps, vplat)
             t_plat = t
     else:
-        obs = observer_predict(cfg.observer, obs, t, inputs.v_ned_m_s, inputs.p_ned_m)
+        obs = observer_predict(cfg.observer, obs, t, inputs.v_ned_m_s)
         if vision is not None:
             obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
             t_plat = t

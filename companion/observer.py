@@ -16,8 +16,9 @@ measurement of p is an innovation e = p - p_hat applied as K e T, where T is the
 (the interval since the previous measurement of the same source, capped so that K_p T <= 1): the
 Euler step of (9) with the innovation held over the interval. Continuous sources (GPS difference,
 given every step) use T = dt. A vision fix is taken at its exposure time: its innovation is formed
-against p_hat propagated back to that time (using the vehicle's own recorded displacement), then
-applied now (delay compensation). The platform's broadcast GPS velocity, when fresh, pulls v_hat_R
+against p_hat propagated back to that time (the vehicle's displacement since then is its
+velocity integrated over the recorded steps: smooth, unlike differences of noisy GPS positions),
+then applied now (delay compensation). The platform's broadcast GPS velocity, when fresh, pulls v_hat_R
 toward it with a first-order time constant (fusion).
 """
 
@@ -99,14 +100,12 @@ class ObserverState:
     v_hat_ned_m_s: Vec3
     a_hat_ned_m_s2: Vec3
     t_last_fix_s: float  # exposure time of the last accepted vision fix (-inf: none yet)
-    # the vehicle's recent NED positions (t, n, e, d), newest last, for delay compensation
+    # the vehicle's recent dead-reckoned displacement (t, n, e, d) = integral of mu, newest last
     history: tuple[tuple[float, float, float, float], ...]
     resets: int = 0
 
 
-def observer_start(
-    t_s: float, p_rel_ned_m: Vec3, p_vehicle_ned_m: Vec3, v_platform_ned_m_s: Vec3 | None = None
-) -> ObserverState:
+def observer_start(t_s: float, p_rel_ned_m: Vec3, v_platform_ned_m_s: Vec3 | None = None) -> ObserverState:
     """Start the observer at a measurement of p (v_hat_R from the platform's velocity if known, else 0)."""
     v = v_platform_ned_m_s if v_platform_ned_m_s is not None else (0.0, 0.0, 0.0)
     return ObserverState(
@@ -115,13 +114,11 @@ def observer_start(
         v_hat_ned_m_s=v,
         a_hat_ned_m_s2=(0.0, 0.0, 0.0),
         t_last_fix_s=-math.inf,
-        history=((t_s, *p_vehicle_ned_m),),
+        history=((t_s, 0.0, 0.0, 0.0),),
     )
 
 
-def observer_predict(
-    cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_m_s: Vec3, p_vehicle_ned_m: Vec3
-) -> ObserverState:
+def observer_predict(cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_m_s: Vec3) -> ObserverState:
     """Integrate the model part of (9) from st.t_s to t_s: dp = v_R - mu, dv_R = a_R, da_R = 0.
 
     The vehicle velocity mu is held over the step (zero-order hold). A non-increasing t_s leaves the
@@ -146,9 +143,10 @@ def observer_predict(
         py += (vy - mu_ned_m_s[1]) * dt
         pz += (vz - mu_ned_m_s[2]) * dt
     hist = st.history
+    _, sx, sy, sz = hist[-1]
     if len(hist) >= _HISTORY_LEN:
         hist = hist[1:]
-    hist = (*hist, (t_s, p_vehicle_ned_m[0], p_vehicle_ned_m[1], p_vehicle_ned_m[2]))
+    hist = (*hist, (t_s, sx + mu_ned_m_s[0] * dt, sy + mu_ned_m_s[1] * dt, sz + mu_ned_m_s[2] * dt))
     return ObserverState(
         t_s, (px, py, pz), _cap_speed(cfg, (vx, vy, vz)), st.a_hat_ned_m_s2, st.t_last_fix_s, hist, st.resets
     )

@@ -16,6 +16,7 @@ and is lost within ~8 s). The tests use 0.03 N m/N (0.32 N m of yaw authority) i
 from __future__ import annotations
 
 import math
+import random
 from dataclasses import dataclass, field, replace
 
 import pytest
@@ -115,7 +116,18 @@ def fly(
     vision_blackout_s: tuple[float, float] | None = None,
     stop_on_landed: bool = True,
     abort_tilt_deg: float = 150.0,
+    noise_seed: int | None = None,
 ) -> Flight:
+    """Fly ``cfg`` from hover at p0 (level, at rest). With ``noise_seed`` the paper's sensor noise
+    (PAPER-NOTES section 4) is added: GPS 0.02 m / 0.02 m/s, attitude 5.2e-4 / 1.75e-3 rad, gyro
+    0.003 rad/s, and a vision fix whose height comes from a rangefinder with sigma 0.09 m (the
+    whole of (6) scales with h) plus sigma_uv = 0.002 on the image coordinates."""
+    rng = random.Random(noise_seed)
+    noisy = noise_seed is not None
+
+    def n(sigma: float) -> float:
+        return rng.gauss(0.0, sigma) if noisy else 0.0
+
     phys = PHYSICS
     world = make_world(phys)
     params = world.params
@@ -146,19 +158,42 @@ def fly(
             zc = r[0][2] * rel[0] + r[1][2] * rel[1] + r[2][2] * rel[2]
             in_view = zc > 0.05 and abs(yc / zc) < HALF_FOV_TAN[0] and abs(xc / zc) < HALF_FOV_TAN[1]
             if in_view and not blackout:
-                pending.append((t + CAMERA_LATENCY_S, VisionFix(t, rel)))
+                if noisy:
+                    k_h = 1.0 + n(0.09) / rel[2]
+                    meas = (rel[0] * k_h + rel[2] * n(0.002), rel[1] * k_h + rel[2] * n(0.002), rel[2] * k_h)
+                else:
+                    meas = rel
+                pending.append((t + CAMERA_LATENCY_S, VisionFix(t, meas)))
         fix = None
         while pending and pending[0][0] <= t + 1e-9:
             fix = pending.pop(0)[1]
         chi = chi_from_s is not None and chi_from_s <= t < chi_until_s
+        if noisy:
+            gps_err = (n(0.02), n(0.02), n(0.02))
+            p_meas = (p[0] + gps_err[0], p[1] + gps_err[1], p[2] + gps_err[2])
+            v = state.v_ned_m_s
+            v_meas = (v[0] + n(0.02), v[1] + n(0.02), v[2] + n(0.02))
+            e_meas = (euler[0] + n(5.2e-4), euler[1] + n(5.2e-4), euler[2] + n(1.75e-3))
+            w = state.rate_frd_rad_s
+            w_meas = (w[0] + n(0.003), w[1] + n(0.003), w[2] + n(0.003))
+            rel_gps = (
+                rel[0] - gps_err[0] + n(0.02),
+                rel[1] - gps_err[1] + n(0.02),
+                rel[2] - gps_err[2] + n(0.02),
+            )
+            vp = plat.v_ned_m_s
+            vp_meas = (vp[0] + n(0.02), vp[1] + n(0.02), vp[2] + n(0.02))
+        else:
+            p_meas, v_meas, e_meas, w_meas = p, state.v_ned_m_s, euler, state.rate_frd_rad_s
+            rel_gps, vp_meas = rel, plat.v_ned_m_s
         inputs = FlightInputs(
             t_s=t,
-            p_ned_m=p,
-            v_ned_m_s=state.v_ned_m_s,
-            euler_rad=euler,
-            rate_frd_rad_s=state.rate_frd_rad_s,
-            p_rel_gps_ned_m=rel,
-            v_platform_ned_m_s=plat.v_ned_m_s,
+            p_ned_m=p_meas,
+            v_ned_m_s=v_meas,
+            euler_rad=e_meas,
+            rate_frd_rad_s=w_meas,
+            p_rel_gps_ned_m=rel_gps,
+            v_platform_ned_m_s=vp_meas,
             vision=fix,
             chi=chi,
             landed=landed is not None and landed.surface is Surface.DECK,
@@ -396,3 +431,23 @@ def test_bad_mission_values_name_the_key(text, key):
         load_flight_config(loads(text, "bad.toml"))
     assert exc.value.source == "bad.toml"
     assert key in str(exc.value)
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test_with_the_papers_sensor_noise_it_still_lands(seed):
+    """Section IV noise (GPS, attitude, gyro, and a vision height from a 0.09 m rangefinder)."""
+    f = fly(FlightConfig(), duration_s=25.0, noise_seed=seed)
+    assert f.phases_in_order() == [
+        Phase.SEARCH,
+        Phase.HOMING,
+        Phase.ORBIT,
+        Phase.DESCENT,
+        Phase.TOUCHDOWN,
+        Phase.LANDED,
+    ], [f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions]
+    assert not f.crashes()
+    td = f.deck_touchdowns()[0]
+    assert math.hypot(*td.p_surface_m) < 0.1
+    t_orbit = f.first(Phase.ORBIT)
+    errs = [e for t, e in zip(f.t, f.p_e_norm) if t_orbit + 2.0 <= t < 15.0]
+    assert math.sqrt(sum(e * e for e in errs) / len(errs)) < 0.1

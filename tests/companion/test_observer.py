@@ -78,7 +78,7 @@ def _run_continuous(
     a_true = np.zeros(3) if a_r is None else np.array(a_r, float)
     mu = np.array(mu)
     q = np.zeros(3)
-    st_ = observer_start(0.0, tuple(p_true - e_p0), tuple(q), tuple(v_true - e_v0))
+    st_ = observer_start(0.0, tuple(p_true - e_p0), tuple(v_true - e_v0))
     ts, eps, evs = [], [], []
     t = 0.0
     for _ in range(round(seconds / dt)):
@@ -86,7 +86,7 @@ def _run_continuous(
         p_true = p_true + (v_true - mu) * dt + 0.5 * a_true * dt * dt
         v_true = v_true + a_true * dt
         q = q + mu * dt
-        st_ = observer_predict(cfg, st_, t, tuple(mu), tuple(q))
+        st_ = observer_predict(cfg, st_, t, tuple(mu))
         st_ = observer_correct(cfg, st_, tuple(p_true), dt)
         ts.append(t)
         eps.append(p_true - np.array(st_.p_hat_ned_m))
@@ -137,11 +137,11 @@ def _vision_run(cfg, *, latency_s, compensate, seconds=6.0):
     v_r = np.array([1.0, 0.5, 0.0])
     mu = np.array([-1.5, 0.8, 0.2])  # vehicle moving too: its displacement matters
     p0 = np.array([1.0, 1.0, 3.0])
-    st_ = observer_start(0.0, tuple(p0), (0.0, 0.0, 0.0), None)
+    st_ = observer_start(0.0, tuple(p0), None)
     errs = []
     for k in range(1, round(seconds * 100) + 1):
         t = k * 0.01
-        st_ = observer_predict(cfg, st_, t, tuple(mu), tuple(mu * t))
+        st_ = observer_predict(cfg, st_, t, tuple(mu))
         if k % 3 == 0:
             t_exp = t - latency_s
             p_exp = p0 + (v_r - mu) * t_exp
@@ -165,7 +165,7 @@ def test_vision_latency_is_compensated():
 
 def test_stale_future_and_repeated_fixes_are_refused():
     cfg = ObserverConfig()
-    st0 = observer_start(1.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0))
+    st0 = observer_start(1.0, (0.0, 0.0, 2.0))
     assert observer_correct_delayed(cfg, st0, 0.5, (1.0, 0.0, 2.0)) == st0  # older than max_latency_s
     assert observer_correct_delayed(cfg, st0, 1.2, (1.0, 0.0, 2.0)) == st0  # from the future
     st1 = observer_correct_delayed(cfg, st0, 0.98, (0.1, 0.0, 2.0))
@@ -175,7 +175,7 @@ def test_stale_future_and_repeated_fixes_are_refused():
 
 def test_an_outlier_beyond_the_gate_reinitialises_the_position():
     cfg = ObserverConfig(innovation_gate_m=1.0)
-    st0 = observer_start(0.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (0.5, 0.0, 0.0))
+    st0 = observer_start(0.0, (0.0, 0.0, 2.0), (0.5, 0.0, 0.0))
     st1 = observer_correct(cfg, st0, (5.0, 0.0, 2.0), 0.01)
     assert st1.p_hat_ned_m == (5.0, 0.0, 2.0)
     assert st1.v_hat_ned_m_s == (0.5, 0.0, 0.0)
@@ -184,7 +184,7 @@ def test_an_outlier_beyond_the_gate_reinitialises_the_position():
 
 def test_broadcast_platform_velocity_is_fused_with_its_time_constant():
     cfg = ObserverConfig(platform_velocity_tau_s=0.2)
-    st_ = observer_start(0.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0))
+    st_ = observer_start(0.0, (0.0, 0.0, 2.0))
     for _ in range(20):
         st_ = observer_fuse_platform_velocity(cfg, st_, (1.0, 0.0, 0.0), 0.01)
     assert st_.v_hat_ned_m_s[0] == pytest.approx(1.0 - math.exp(-0.2 / 0.2), abs=1e-12)
@@ -194,9 +194,9 @@ def test_broadcast_platform_velocity_is_fused_with_its_time_constant():
 
 def test_repeated_timestamp_predicts_nothing():
     cfg = ObserverConfig()
-    st0 = observer_start(1.0, (0.0, 0.0, 2.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0))
-    assert observer_predict(cfg, st0, 1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) == st0
-    assert observer_predict(cfg, st0, 0.9, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)) == st0
+    st0 = observer_start(1.0, (0.0, 0.0, 2.0), (1.0, 0.0, 0.0))
+    assert observer_predict(cfg, st0, 1.0, (0.0, 0.0, 0.0)) == st0
+    assert observer_predict(cfg, st0, 0.9, (0.0, 0.0, 0.0)) == st0
 
 
 @pytest.mark.parametrize(
