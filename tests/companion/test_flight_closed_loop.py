@@ -7,10 +7,8 @@ constant disturbance acts, there is no sensor noise. The vision fix is the true 
 at the exposure time, delivered at 30 Hz, 40 ms late, only while the pad centre is inside the
 camera's field of view. These are the paper's Theorem 3.1 / Figs. 4-8 claims, as tests.
 
-One physical change to missions/paper.toml's airframe: its rotor drag torque (0.016 N m per N of
-thrust) gives at most 0.016 * m g = 0.17 N m of yaw torque at hover, less than the paper's constant
-0.2 N m yaw disturbance, so no controller can hold the heading (the vehicle spins up at ~0.8 rad/s^2
-and is lost within ~8 s). The tests use 0.03 N m/N (0.32 N m of yaw authority) instead.
+The rate loop is the SITL's own (sitl/ratecontrol.py: the PX4-like PID by default, the paper's
+(46) as an option), fed the mixer's torque deficit for its anti-windup, as the SITL does.
 """
 
 from __future__ import annotations
@@ -39,36 +37,15 @@ from sitl.config import PhysicsConfig
 from sitl.dynamics import VehicleState, euler_from_quat, quat_from_euler, tilt_rad
 from sitl.mixer import mix
 from sitl.platform import platform_state
+from sitl.ratecontrol import RateLaw, make_rate_controller
 from sitl.world import ContactOutcome, Surface, advance, make_world
 
 pytestmark = pytest.mark.timeout(120)
 
-PHYSICS = replace(PhysicsConfig(), vehicle=replace(PhysicsConfig().vehicle, yaw_moment_per_thrust_m=0.03))
+PHYSICS = PhysicsConfig()  # = missions/paper.toml's physical tables
 CAMERA_RATE_HZ = 30.0
 CAMERA_LATENCY_S = 0.04
 HALF_FOV_TAN = (1.0, 0.75)  # 90 deg x 74 deg (640 x 480 at 90 deg horizontal), camera = body axes
-
-
-@dataclass
-class RateLoop:
-    """A PX4-like body-rate PI loop with feed-forward of the gyroscopic term (1 kHz)."""
-
-    inertia: tuple[float, float, float]
-    kp: tuple[float, float, float] = (25.0, 25.0, 10.0)
-    ki: tuple[float, float, float] = (40.0, 40.0, 10.0)
-    integ: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-
-    def torque(
-        self, sp: tuple[float, float, float], w: tuple[float, float, float], dt: float
-    ) -> tuple[float, ...]:
-        out = []
-        for i in range(3):
-            e = sp[i] - w[i]
-            self.integ[i] = max(-20.0, min(20.0, self.integ[i] + e * dt))
-            out.append(self.inertia[i] * (self.kp[i] * e + self.ki[i] * self.integ[i]))
-        jx, jy, jz = self.inertia
-        wx, wy, wz = w
-        return (out[0] + (jz - jy) * wy * wz, out[1] + (jx - jz) * wz * wx, out[2] + (jy - jx) * wx * wy)
 
 
 @dataclass
@@ -117,6 +94,7 @@ def fly(
     stop_on_landed: bool = True,
     abort_tilt_deg: float = 150.0,
     noise_seed: int | None = None,
+    rate_law: RateLaw = RateLaw.PID,
 ) -> Flight:
     """Fly ``cfg`` from hover at p0 (level, at rest). With ``noise_seed`` the paper's sensor noise
     (PAPER-NOTES section 4) is added: GPS 0.02 m / 0.02 m/s, attitude 5.2e-4 / 1.75e-3 rad, gyro
@@ -136,7 +114,9 @@ def fly(
         p0_ned_m, (0.0, 0.0, 0.0), quat_from_euler(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (hover,) * 4
     )
     landed = None
-    rate_loop = RateLoop(phys.vehicle.inertia_kg_m2)
+    rate_ctl = make_rate_controller(rate_law, phys.vehicle.inertia_kg_m2)
+    rate_st = rate_ctl.initial_state()
+    deficit = (0.0, 0.0, 0.0)
     out = Flight()
     fst = None
     pending: list[tuple[float, VisionFix]] = []
@@ -211,9 +191,10 @@ def fly(
         if out.tilt_deg[-1] > abort_tilt_deg or (stop_on_landed and o.phase is Phase.LANDED):
             break
         for _k in range(10):
-            tau = rate_loop.torque(o.rate_frd_rad_s, state.rate_frd_rad_s, 0.001)
-            rotors = mix(o.thrust_n, tau, params).rotor_thrust_n
-            adv = advance(world, state, landed, rotors, t, n=1)
+            rate_st, tau = rate_ctl.update(rate_st, o.rate_frd_rad_s, state.rate_frd_rad_s, 0.001, deficit)
+            mixed = mix(o.thrust_n, tau, params)
+            deficit = mixed.torque_deficit_frd_n_m
+            adv = advance(world, state, landed, mixed.rotor_thrust_n, t, n=1)
             state, landed, t = adv.state, adv.landed, adv.t_s
             out.contacts.extend(adv.events)
         t = round(t, 9)
@@ -307,6 +288,14 @@ def test_target_lost_during_descent_climbs_back_and_lands_after_reacquiring():
 def test_full_mission_start_after_takeoff_lands():
     """As in missions/paper.toml: OFFBOARD at t = 7 s, hovering 2.5 m above deck height at [-4, -2]."""
     f = fly(FlightConfig(), t0_s=7.0, p0_ned_m=(-4.0, -2.0, -2.5), duration_s=25.0)
+    assert f.phases_in_order()[-2:] == [Phase.TOUCHDOWN, Phase.LANDED]
+    assert not f.crashes()
+    (td,) = f.deck_touchdowns()
+    assert math.hypot(*td.p_surface_m) < 0.15
+
+
+def test_it_lands_with_the_papers_torque_law_46_as_the_rate_loop():
+    f = fly(FlightConfig(), duration_s=25.0, rate_law=RateLaw.PAPER46)
     assert f.phases_in_order()[-2:] == [Phase.TOUCHDOWN, Phase.LANDED]
     assert not f.crashes()
     (td,) = f.deck_touchdowns()
