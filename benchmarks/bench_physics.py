@@ -3,14 +3,15 @@
 Times, each over ``samples`` (default 10,000) individually timed repetitions:
 
 1. one physics step: RK4 rigid body + mixer + contact check (sitl.dynamics.step, sitl.mixer.mix,
-   sitl.world.resolve_contact with the platform state), in flight above the deck;
+   sitl.world.resolve_contact with the platform state), in flight above the deck; and the RK4
+   step alone;
 2. one 10 ms control tick: sitl.world.advance_rate_controlled with n = 10 (per step: gyro noise,
    PID rate controller, mixer, disturbance, RK4, platform, contact);
 3. the baseline measured in the same run: a naive numpy implementation of the same derivative
    (3-vectors, 3x3 rotation matrix, quaternion as arrays) integrated by the same RK4 scheme.
 
 Prints median and p99 (microseconds), the physics real-time factor (1 ms / median step,
-10 ms / median tick) and the ratio baseline / plain-float step.  The numpy step is checked to
+10 ms / median tick) and the ratio baseline / plain-float RK4 step.  The numpy step is checked to
 agree with sitl.dynamics.step (printed max difference).
 """
 
@@ -112,6 +113,18 @@ def main(samples: int = 10_000) -> None:
             s = s0  # stay in the air, above the deck
     step_med, step_p99 = _percentiles(times)
 
+    # 1b. the RK4 step alone (like for like with the baseline)
+    s = s0
+    times = []
+    cmd_t = m.rotor_thrust_n
+    for k in range(samples):
+        start = clock()
+        s = step(s, cmd_t, wrench, prm, dt)
+        times.append(clock() - start)
+        if k % 500 == 499:
+            s = s0
+    rk4_med, rk4_p99 = _percentiles(times)
+
     # 2. control tick: 10 x (gyro noise + rate PID + mixer + disturbance + RK4 + platform + contact)
     ctl = make_rate_controller("pid", prm.inertia_kg_m2)
     cs = ctl.initial_state()
@@ -129,7 +142,7 @@ def main(samples: int = 10_000) -> None:
 
     # 3. baseline: naive numpy derivative in the same RK4
     cmd = np.array(m.rotor_thrust_n)
-    n_base = max(1000, samples // 5)
+    n_base = samples
     s = s0
     times = []
     for k in range(n_base):
@@ -150,15 +163,16 @@ def main(samples: int = 10_000) -> None:
         for x, y in zip(fa, fb)
     )
 
-    print(f"samples: {samples} (baseline {n_base}); python {sys.version.split()[0]}")
+    print(f"samples: {samples} each; python {sys.version.split()[0]}")
     print(f"physics step (RK4 + mixer + contact): median {step_med:7.2f} us  p99 {step_p99:7.2f} us")
     print(
         f"control tick (10 x rate PID + mixer + RK4 + contact): median {tick_med:7.1f} us  p99 {tick_p99:7.1f} us"
     )
+    print(f"RK4 step alone (plain floats):        median {rk4_med:7.2f} us  p99 {rk4_p99:7.2f} us")
     print(f"numpy baseline step (RK4 only):       median {base_med:7.2f} us  p99 {base_p99:7.2f} us")
     print(f"real-time factor: physics {1000.0 / step_med:6.1f}x, control tick {10_000.0 / tick_med:6.1f}x")
     print(
-        f"ratio baseline / plain-float step: {base_med / step_med:5.1f}x (median), {base_p99 / step_p99:5.1f}x (p99)"
+        f"ratio numpy baseline / plain-float RK4: {base_med / rk4_med:5.1f}x (median), {base_p99 / rk4_p99:5.1f}x (p99)"
     )
     print(f"numpy and plain-float step agree to {diff:.1e}")
 

@@ -13,8 +13,8 @@ All gains are normalised by the inertia J, so one set of numbers serves any airf
 the rate-loop crossover (rad/s) and ki/kp the integral corner.  Defaults: roll/pitch kp = 35
 s^-1, ki = 175 s^-2, kd = 0.003 s (derivative on the measurement, low-passed at 40 Hz); yaw
 kp = 20, ki = 100, kd = 0.  With the 15 ms motor lag and one step of delay the roll/pitch loop
-crosses over at about 32 rad/s with about 56 deg of phase margin (yaw: 20 rad/s, 58 deg),
-i.e. well damped at 1 kHz and still at 500 Hz.  Measured with the real dynamics, mixer and
+crosses over at 32 rad/s with 54 deg of phase margin (yaw: 20 rad/s, 58 deg; 52 and 57 deg
+at 500 Hz), i.e. well damped at 1 kHz and at 500 Hz.  Measured with the real dynamics, mixer and
 gyro noise (tests/sitl/test_ratecontrol.py): a 1 rad/s step settles to 5 % within 0.1 s on
 roll/pitch (0.075 s, < 3 % overshoot) and 0.15 s on yaw (0.10 s); the paper's constant
 0.2 N m disturbance is rejected by the integral action (peak 0.4 rad/s on roll, back within
