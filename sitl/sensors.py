@@ -11,7 +11,9 @@ Gaussian with the configured 1-sigma.  Rates are the caller's business (the conf
 - :func:`accelerometer`: specific force in FRD, R^T (a - g e3), + noise (HIGHRES_IMU).
 - :func:`rangefinder`: distance along body +z (down) from the CoG to the first surface: the
   platform box (top or side, exact ray/box slab test) or the ground; valid only within
-  [range_min_m, range_max_m]; the measured value is clamped to that interval.
+  [range_min_m, range_max_m]; the measured value is clamped to that interval.  This is the
+  *slant* range; the paper's h in (5)/(6) is the vertical relative altitude, roughly
+  range * cos(phi) cos(theta) over flat ground (PAPER-NOTES T16): the consumer converts.
 - :func:`baro`: altitude AMSL = origin_alt - z + noise.
 """
 

@@ -29,7 +29,7 @@ def test_positive_roll_raises_the_left_rotors():
     assert t2 == t3 > t1 == t4
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     st.floats(0.6, 1.4).map(lambda k: k * WEIGHT),
     st.floats(-0.1, 0.1),
@@ -46,7 +46,7 @@ def test_feasible_demands_are_met_exactly(thrust, roll, pitch, yaw):
     assert r.torque_deficit_frd_n_m == pytest.approx((0.0, 0.0, 0.0), abs=1e-12)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=300, deadline=None, derandomize=True)
 @given(st.floats(-50.0, 50.0), st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(-2.0, 2.0))
 def test_every_rotor_stays_within_its_limits(thrust, roll, pitch, yaw):
     r = mix(thrust, (roll, pitch, yaw), PARAMS)
