@@ -14,7 +14,8 @@ Pipeline per frame (``VisionFrontEnd``):
    for the first ATTITUDE at or after the exposure, so it is never extrapolated);
 5. the vertical relative height h from the rangefinder's slant range r (DISTANCE_SENSOR,
    downward): h = r cos(phi) cos(theta) at the range sample's own attitude (PAPER-NOTES
-   T16), interpolated to the exposure time; off the deck edge the ray hits the ground and r
+   T16), interpolated to the exposure time (or, with only a sample before it, carried there
+   with the vertical speed of LOCAL_POSITION_NED); off the deck edge the ray hits the ground and r
    jumps by the deck height: the marker's PnP height says which surface was hit
    (:func:`deck_height`);
 6. eq. (6), p = (h/h_uv) R_C^I [u, v, 1]^T (:func:`companion.measurements.relative_from_image`),
@@ -357,6 +358,7 @@ class VisionFrontEnd:
         self.last_report: VisionReport | None = None
         self._attitude = _History()
         self._range = _History()
+        self._vz = _History()
         self._pending: deque[_Pending] = deque()
         self._detector = None
         self._detector_size: tuple[int, int] | None = None
@@ -403,6 +405,10 @@ class VisionFrontEnd:
             return None
         if kind == "DISTANCE_SENSOR":
             self._on_range(msg)
+            return None
+        if kind == "LOCAL_POSITION_NED":
+            if (msg.get_srcSystem(), msg.get_srcComponent()) == AUTOPILOT and math.isfinite(msg.vz):
+                self._vz.add(msg.time_boot_ms / 1000.0, float(msg.vz))
             return None
         if kind == "CAMERA_INFORMATION":
             src = (msg.get_srcSystem(), msg.get_srcComponent())
@@ -515,7 +521,19 @@ class VisionFrontEnd:
             (t0, h0), (t1, h1) = samples
             if abs(h1 - h0) < 0.5 * self.cfg.deck_height_m and t1 > t0:
                 return h0 + (t - t0) / (t1 - t0) * (h1 - h0)
-        return min(samples, key=lambda s: abs(s[0] - t))[1]
+        t_r, h_r = min(samples, key=lambda s: abs(s[0] - t))
+        # a lone sample (the range comes at ~10 Hz): carry it to t with the vehicle's vertical
+        # speed (LOCAL_POSITION_NED; the deck is taken to move level): h = p_R,z - p_Q,z
+        vz = self._vz_at(t)
+        return h_r - vz * (t - t_r) if vz is not None else h_r
+
+    def _vz_at(self, t: float) -> float | None:
+        vt = self._vz.t
+        if not vt:
+            return None
+        j = min(len(vt) - 1, bisect.bisect_left(vt, t))
+        j = min((i for i in (j - 1, j) if 0 <= i < len(vt)), key=lambda i: abs(vt[i] - t))
+        return self._vz.v[j] if abs(vt[j] - t) <= self.cfg.range_max_age_s else None
 
     def _range_indices(self, t: float) -> list[int]:
         rt = self._range.t

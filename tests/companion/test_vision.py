@@ -80,7 +80,7 @@ class Chain:
                     self.fixes.append(f)
             mav.seq = (mav.seq + 1) % 256
 
-    def tick(self, t_s, p_body, euler, plat_p=(0.0, 0.0, 0.0), plat_yaw=0.0, range_m="truth"):
+    def tick(self, t_s, p_body, euler, plat_p=(0.0, 0.0, 0.0), plat_yaw=0.0, range_m="truth", vz=None):
         roll, pitch, yaw = euler
         rot = Rotation.from_euler("ZYX", [yaw, pitch, roll])
         q = tuple(rot.as_quat(scalar_first=True))
@@ -95,6 +95,8 @@ class Chain:
         if r is not None:
             cm = min(4000, max(0, round(r * 100)))
             out.append(mavlink.MAVLink_distance_sensor_message(ms, 10, 4000, cm, 0, 0, 25, 0))
+        if vz is not None:
+            out.append(mavlink.MAVLink_local_position_ned_message(ms, *p_body, 0.0, 0.0, vz))
         out.append(mavlink.MAVLink_attitude_message(ms, roll, pitch, yaw, 0, 0, 0))
         self._wire(out, self.ap_mav)
 
@@ -324,3 +326,24 @@ def test_bad_attitude_and_range_messages_are_refused_cleanly():
         for p in parser.parse_buffer(m.pack(ap)):
             assert fe.on_message(p) is None
     assert fe._attitude.t == [] and fe._range.v in ([], [None])
+
+
+def test_a_10_hz_rangefinder_is_carried_to_the_exposure_by_the_vertical_speed():
+    """Descending at 1.2 m/s with DISTANCE_SENSOR at 10 Hz: the range sample before an exposure
+    is up to 70 ms old here, 8 cm stale, more than the 6 cm bound at 3 m; LOCAL_POSITION_NED's
+    vz carries it to the exposure."""
+    chain = Chain()
+    v_down = 1.2
+    errors = []
+    for k in range(60):
+        t = 1.0 + 0.01 * k
+        p_body = (0.1, -0.1, -3.0 + v_down * (t - 1.0))
+        before = len(chain.fixes)
+        rng = "truth" if k % 10 == 0 else None
+        chain.tick(t, p_body, (0.02, -0.03, 0.5), range_m=rng, vz=v_down if k % 3 == 0 else None)
+        for fix in chain.fixes[before:]:
+            p_true = -np.array([0.1, -0.1, -3.0 + v_down * (fix.t_s - 1.0)])
+            errors.append(np.linalg.norm(np.asarray(fix.p_rel_ned_m) - p_true) / bound_m(p_true))
+    assert len(errors) >= 15
+    assert max(errors) <= 1.0
+    assert v_down * 0.07 > 0.02 * 3.0
