@@ -240,13 +240,10 @@ def resolve_contact(
     cx, cy, _ = to_deck_frame(plat, p)
     if abs(cx) <= half_l and abs(cy) <= half_w and top_z <= p[2] <= ground_z:
         landed_here = Landed(Surface.DECK, cx, cy, yaw - plat.yaw_rad)
+        v, pv = state.v_ned_m_s, plat.v_ned_m_s
+        v_rel = (v[0] - pv[0], v[1] - pv[1], v[2] - pv[2])
         ev = ContactEvent(
-            ContactOutcome.CRASH,
-            Surface.DECK,
-            (cx, cy),
-            state.v_ned_m_s,
-            tilt,
-            "hit the side of the platform",
+            ContactOutcome.CRASH, Surface.DECK, (cx, cy), v_rel, tilt, "hit the side of the platform"
         )
         return pinned_state(world, state, plat, landed_here), ev, landed_here
     if feet[2] >= ground_z:
