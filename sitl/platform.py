@@ -39,6 +39,25 @@ class PlatformState:
     yaw_rate_rad_s: float
 
 
+_SETTERS = tuple(
+    getattr(PlatformState, name).__set__
+    for name in ("p_ned_m", "v_ned_m_s", "a_ned_m_s2", "yaw_rad", "yaw_rate_rad_s")
+)
+
+
+def _new(p: Vec3, v: Vec3, a: Vec3, yaw: float, yaw_rate: float) -> PlatformState:
+    """``PlatformState(...)`` without the frozen ``__init__`` (same object, half the time; the
+    SITL evaluates the platform at every 1 kHz physics step)."""
+    obj = object.__new__(PlatformState)
+    s_p, s_v, s_a, s_y, s_r = _SETTERS
+    s_p(obj, p)
+    s_v(obj, v)
+    s_a(obj, a)
+    s_y(obj, yaw)
+    s_r(obj, yaw_rate)
+    return obj
+
+
 def platform_state(cfg: PlatformConfig, t_s: float) -> PlatformState:
     """The platform's state at sim time ``t_s`` (exact closed forms, see the module docstring)."""
     kind = cfg.trajectory
@@ -70,12 +89,12 @@ def _paper(t: float) -> PlatformState:
     s, c = math.sin(0.2 * t), math.cos(0.2 * t)
     vx, vy = 0.5, 0.4 * (c - s)
     ax, ay = 0.0, -0.08 * (s + c)
-    return PlatformState(
-        p_ned_m=(0.5 * t, 2.0 * (s + c), 0.0),
-        v_ned_m_s=(vx, vy, 0.0),
-        a_ned_m_s2=(ax, ay, 0.0),
-        yaw_rad=math.atan2(vy, vx),
-        yaw_rate_rad_s=(vx * ay - vy * ax) / (vx * vx + vy * vy),
+    return _new(
+        (0.5 * t, 2.0 * (s + c), 0.0),
+        (vx, vy, 0.0),
+        (ax, ay, 0.0),
+        math.atan2(vy, vx),
+        vx * ay / (vx * vx + vy * vy),
     )
 
 
@@ -88,12 +107,12 @@ def _arc(p0: Vec3, psi0: float, speed: float, rate: float, t: float) -> Platform
     else:
         k = speed / rate
         dx, dy = k * (s - math.sin(psi0)), k * (math.cos(psi0) - c)
-    return PlatformState(
-        p_ned_m=(p0[0] + dx, p0[1] + dy, p0[2]),
-        v_ned_m_s=(speed * c, speed * s, 0.0),
-        a_ned_m_s2=(-speed * rate * s, speed * rate * c, 0.0),
-        yaw_rad=psi,
-        yaw_rate_rad_s=rate,
+    return _new(
+        (p0[0] + dx, p0[1] + dy, p0[2]),
+        (speed * c, speed * s, 0.0),
+        (-speed * rate * s, speed * rate * c, 0.0),
+        psi,
+        rate,
     )
 
 
