@@ -121,13 +121,16 @@ def intrinsics_from_camera_information(msg) -> CameraIntrinsics | None:
     """K from CAMERA_INFORMATION (focal length and sensor size in mm, resolution in px).
 
     Square pixels and a centred principal point ((w-1)/2, (h-1)/2) are assumed, as the
-    message cannot say otherwise. None if the message does not define them.
+    message cannot say otherwise. None if the message does not define them plausibly.
     """
     f, sw, sh = msg.focal_length, msg.sensor_size_h, msg.sensor_size_v
     w, h = int(msg.resolution_h), int(msg.resolution_v)
     if not all(math.isfinite(x) and x > 0 for x in (f, sw, sh)) or w <= 0 or h <= 0:
         return None
-    return CameraIntrinsics(f / sw * w, f / sh * h, (w - 1) / 2.0, (h - 1) / 2.0, w, h)
+    fx, fy = f / sw * w, f / sh * h
+    if not (0.05 * w < fx < 100.0 * w and 0.05 * h < fy < 100.0 * h):
+        return None  # not a plausible lens (about 0.6 to 170 deg of field of view)
+    return CameraIntrinsics(fx, fy, (w - 1) / 2.0, (h - 1) / 2.0, w, h)
 
 
 def body_to_camera_rotation(mounting_rpy_deg: Vec3) -> np.ndarray:
@@ -366,6 +369,19 @@ class VisionFrontEnd:
     @property
     def link(self):
         return self.reassembler.stats
+
+    def stats(self) -> dict[str, int]:
+        """Flat counters for the logs: frames ok/dropped (by reason), detections, fixes, refusals."""
+        link = self.reassembler.stats
+        out = {
+            "frames_ok": link.frames_ok,
+            "frames_dropped": link.frames_dropped,
+            "frames_missing": link.frames_missing,
+            "chunks_garbage": link.chunks_garbage,
+        }
+        out.update({f"dropped_{k}": v for k, v in link.drops.items()})
+        out.update(self.counters.as_dict())
+        return out
 
     # ------------------------------------------------------------------ wire
     def start_messages(self) -> list:

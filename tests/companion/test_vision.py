@@ -347,3 +347,35 @@ def test_a_10_hz_rangefinder_is_carried_to_the_exposure_by_the_vertical_speed():
     assert len(errors) >= 15
     assert max(errors) <= 1.0
     assert v_down * 0.07 > 0.02 * 3.0
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(
+    kind=st.sampled_from(
+        ["ATTITUDE", "DISTANCE_SENSOR", "CAMERA_INFORMATION", "LOCAL_POSITION_NED", "TRIGGER"]
+    ),
+    t_ms=st.integers(0, 2**32 - 1),
+    x=st.floats(allow_nan=True, allow_infinity=True, width=32),
+    n=st.integers(0, 65535),
+)
+def test_hostile_field_values_are_refused_without_a_crash(kind, t_ms, x, n):
+    fe = HOSTILE
+    build = {
+        "ATTITUDE": lambda: mavlink.MAVLink_attitude_message(t_ms, x, x, x, x, x, x),
+        "DISTANCE_SENSOR": lambda: mavlink.MAVLink_distance_sensor_message(t_ms, n, n // 2, n, 0, 0, 25, 0),
+        "CAMERA_INFORMATION": lambda: mavlink.MAVLink_camera_information_message(
+            t_ms, [0] * 32, [0] * 32, 0, x, x, x, n, n, 0, 0, 0, b"", 0, 0
+        ),
+        "LOCAL_POSITION_NED": lambda: mavlink.MAVLink_local_position_ned_message(t_ms, x, x, x, x, x, x),
+        "TRIGGER": lambda: mavlink.MAVLink_camera_trigger_message(t_ms * 1000, n),
+    }
+    src = 100 if kind in ("CAMERA_INFORMATION", "TRIGGER") else 1
+    mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=src)
+    for m in mavlink.MAVLink(None).parse_buffer(build[kind]().pack(mav)):
+        fe.on_message(m)
+    k = fe.intrinsics
+    assert k is None or (k.fx_px > 0 and math.isfinite(k.fx_px))
+    assert all(isinstance(v, int) for v in fe.stats().values())
+
+
+HOSTILE = VisionFrontEnd(VisionConfig())
