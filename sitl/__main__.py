@@ -12,11 +12,14 @@ import argparse
 import logging
 import signal
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from missionfile import MissionFileError, load
 from sitl.app import SitlApp
+from sitl.autopilot_config import load_shell
 from sitl.clock import LockstepTimeout
+from sitl.imagestream import camera_participant
 
 EXIT_OK = 0
 EXIT_BAD_MISSION = 2
@@ -26,6 +29,20 @@ EXIT_BIND_FAILED = 4
 
 def default_mission() -> Path:
     return Path(__file__).resolve().parent.parent / "missions" / "paper.toml"
+
+
+def _shell(mission, args: argparse.Namespace):
+    """The mission's shell tables with the command line's link and duration overrides."""
+    shell = load_shell(mission)
+    overrides = {
+        "offboard_port": args.offboard_port,
+        "gcs_port": args.gcs_port,
+        "offboard_bind_port": args.bind_offboard_port,
+        "gcs_bind_port": args.bind_gcs_port,
+    }
+    link = replace(shell.link, **{k: v for k, v in overrides.items() if v is not None})
+    sitl = replace(shell.sitl, duration_s=args.duration) if args.duration else shell.sitl
+    return replace(shell, link=link, sitl=sitl)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,14 +59,23 @@ def main(argv: list[str] | None = None) -> int:
         "--out", default=None, help="run folder for truth.csv and events.jsonl (default: none)"
     )
     parser.add_argument("--seed", type=int, default=None, help="RNG seed (default: [mission] seed)")
+    parser.add_argument("--no-camera", action="store_true", help="run without the camera (component 100)")
     parser.add_argument("-v", "--verbose", action="store_true", help="log mode changes and events")
+    ports = parser.add_argument_group("link overrides (default: the mission's [link] table)")
+    ports.add_argument("--offboard-port", type=int, help="send the offboard/API link here (PX4: 14540)")
+    ports.add_argument("--gcs-port", type=int, help="send the GCS link here (PX4: 14550)")
+    ports.add_argument("--bind-offboard-port", type=int, help="bind the offboard link here (PX4: 14580)")
+    ports.add_argument("--bind-gcs-port", type=int, help="bind the GCS link here (PX4: 18570)")
+    parser.add_argument("--duration", type=float, help="stop after this much sim time (s)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="sitl: %(message)s")
 
     path = Path(args.mission) if args.mission else default_mission()
     try:
         mission = load(path)
-        app = SitlApp(mission, lockstep=args.lockstep, out_dir=args.out, seed=args.seed)
+        app = SitlApp(mission, lockstep=args.lockstep, out_dir=args.out, seed=args.seed, shell=_shell(mission, args))
+        if not args.no_camera:
+            app.add_participant(camera_participant(mission, app.physics, seed=app.seed))
     except MissionFileError as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return EXIT_BAD_MISSION

@@ -26,6 +26,7 @@ from __future__ import annotations
 import logging
 import math
 import select
+import struct
 import threading
 import time
 from collections import deque
@@ -645,7 +646,11 @@ class SitlApp:
                     self._to_participant(p, rx)
         handler = _HANDLERS.get(mtype)
         if handler is not None:
-            handler(self, rx, t_s, nav)
+            try:
+                handler(self, rx, t_s, nav)
+            except (ValueError, TypeError, OverflowError, struct.error) as exc:
+                # a well-framed message with values we cannot use: refuse it, never crash
+                self._bad(t_s, f"{mtype} refused: {type(exc).__name__}: {exc}"[:120])
 
     def _participant_tick(self, p: Any, t_s: float, world: WorldSnapshot) -> list[mavlink.MAVLink_message]:
         """A participant's messages for this tick (computed once per tick, shared by links)."""
@@ -665,6 +670,13 @@ class SitlApp:
         except Exception:  # a participant's bug must not stop the autopilot
             log.exception("tick participant %s/%s failed on %s", p.sysid, p.compid, rx.msg.get_type())
             return
+        if replies and getattr(rx.msg, "target_component", None) == 0:
+            # a broadcast command: only the components that know it answer (no UNSUPPORTED noise)
+            replies = [
+                r
+                for r in replies
+                if not (r.get_type() == "COMMAND_ACK" and r.result == mavlink.MAV_RESULT_UNSUPPORTED)
+            ]
         if replies:
             self.links[rx.link].send(replies, p.sysid, p.compid)
 
@@ -779,7 +791,7 @@ class SitlApp:
         self.links[rx.link].send(
             [
                 mavlink.MAVLink_mission_count_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type, 0
+                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
                 )
             ],
             *_AUTOPILOT,
@@ -794,7 +806,7 @@ class SitlApp:
         self.links[rx.link].send(
             [
                 mavlink.MAVLink_mission_ack_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), result, getattr(msg, "mission_type", 0), 0
+                    msg.get_srcSystem(), msg.get_srcComponent(), result, getattr(msg, "mission_type", 0)
                 )
             ],
             *_AUTOPILOT,
@@ -803,14 +815,8 @@ class SitlApp:
     def _on_timesync(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
         if msg.tc1 == 0:
-            self.links[rx.link].send(
-                [
-                    mavlink.MAVLink_timesync_message(
-                        self.t_us * 1000, msg.ts1, msg.get_srcSystem(), msg.get_srcComponent()
-                    )
-                ],
-                *_AUTOPILOT,
-            )
+            tc1 = max(1, self.t_us * 1000)  # ns since boot; 0 would read as a request
+            self.links[rx.link].send([mavlink.MAVLink_timesync_message(tc1, msg.ts1)], *_AUTOPILOT)
 
     # ------------------------------------------------------------------ effects and logs
     def _apply(self, new_state: ap.AutopilotState, fx: ap.Effects, t_s: float, _unused: None) -> None:
