@@ -34,6 +34,7 @@ class BaselineConfig:
     vel_d_tau_s: float = 0.05  # low-pass on the velocity-error derivative
     integrator_max_m_s2: float = 3.0
     max_speed_m_s: float = 3.0  # cap of the position loop's velocity correction
+    search_speed_m_s: float = 5.0  # the same cap while searching on GPS
     tilt_max_deg: float = 35.0
     att_p_rp_1_s: float = 6.5
     att_p_yaw_1_s: float = 2.8
@@ -62,8 +63,9 @@ class BaselineConfig:
         ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
-        if not self.max_speed_m_s > 0.0 or not self.rate_max_rad_s > 0.0:
-            raise ValueError("max_speed_m_s and rate_max_rad_s must be > 0")
+        for name in ("max_speed_m_s", "search_speed_m_s", "rate_max_rad_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not 0.0 < self.tilt_max_deg < 90.0:
             raise ValueError(f"tilt_max_deg must be in (0, 90) (got {self.tilt_max_deg})")
         if not 0.0 <= self.thrust_min_g < self.thrust_max_g:
@@ -100,8 +102,9 @@ def baseline_step(
     cx, cy, cz = -cfg.pos_p_xy_1_s * ex, -cfg.pos_p_xy_1_s * ey, -cfg.pos_p_z_1_s * ez
     cn = math.sqrt(cx * cx + cy * cy + cz * cz)
     saturated = False
-    if cn > cfg.max_speed_m_s:
-        s = cfg.max_speed_m_s / cn
+    vcap = cfg.search_speed_m_s if ref.search else cfg.max_speed_m_s
+    if cn > vcap:
+        s = vcap / cn
         cx, cy, cz, saturated = cx * s, cy * s, cz * s, True
     vf, af = ref.v_ff_ned_m_s, ref.a_ff_ned_m_s2
     vsx, vsy, vsz = vf[0] + cx, vf[1] + cy, vf[2] + cz

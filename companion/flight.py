@@ -449,6 +449,7 @@ def flight_step(
         yaw_ref_rad=yaw_ref,
         adapt=phase in (Phase.ORBIT, Phase.DESCENT),
         level=phase is Phase.LANDED,
+        search=phase is Phase.SEARCH,
     )
     r_b_i = rotation_zyx(*inputs.euler_rad)
     veh = VehicleSample(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)

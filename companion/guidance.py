@@ -44,7 +44,9 @@ class GuidanceConfig:
     """Section 7 working set; angles in degrees at the edge, radians inside."""
 
     sphere_radius_m: float = 1.0  # ell(0)
-    max_homing_inclination_deg: float = 30.0  # homing/search target at least 60 deg above the deck plane
+    # homing/search target at most this far from the platform's vertical: with the camera's 37 deg
+    # half-FOV along the body x axis and ~10-15 deg of tilt when chasing, 20 deg keeps the pad in view
+    max_homing_inclination_deg: float = 20.0
     orbit_inclination_deg: float = 25.0  # explicit orbit inclination (PAPER-NOTES section 7 pitfall)
     w_orb_rad_s: float = 0.5  # dlambda_d/dt; 0 = hover-follow (Remark 3.6)
     w_lam_rad_s: float = 0.5

@@ -67,8 +67,9 @@ class HomingConfig:
     h_alpha_1_s: float = 0.1  # h_p(t) = e^{-alpha t} + h_min
     h_min_m2_s2: float = 0.25
     adapt_error_m: float = 1.0  # adaptation only while |p_Q - p_t| is below this
-    position_error_cap_m: float = 3.0  # |p_Q - p_t| capped inside th_p
+    position_error_cap_m: float = 5.0  # |p_Q - p_t| capped inside th_p
     max_feedback_speed_m_s: float = 3.0  # |mu* - feed-forward| cap
+    search_feedback_speed_m_s: float = 5.0  # the same cap while searching on GPS (ref.search)
     tilt_max_deg: float = 35.0
     zeta3_min_g: float = 0.2
     zeta3_max_g: float = 2.0
@@ -114,7 +115,13 @@ class HomingConfig:
         for name in nonneg:
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
-        for name in ("adapt_error_m", "position_error_cap_m", "max_feedback_speed_m_s", "rate_max_rad_s"):
+        for name in (
+            "adapt_error_m",
+            "position_error_cap_m",
+            "max_feedback_speed_m_s",
+            "search_feedback_speed_m_s",
+            "rate_max_rad_s",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not 0.0 < self.tilt_max_deg < 90.0:
@@ -155,6 +162,7 @@ def paper_literal_homing() -> HomingConfig:
         adapt_error_m=1e9,
         position_error_cap_m=1e9,
         max_feedback_speed_m_s=1e9,
+        search_feedback_speed_m_s=1e9,
         cross_term_gain=1.0,
         cross_term_max_rad_s=_INF,
         use_observer_feedforward=False,
@@ -176,8 +184,10 @@ class VehicleSample:
 class TrackingReference:
     """What to track: p_e = p_Q - p_t (NED), target velocity/acceleration feed-forward, yaw reference.
 
-    ``adapt``: adaptation allowed (the supervisor's say); ``level``: hold the attitude level and
-    ignore the translational loop (touchdown: thrust is ramped by the caller)."""
+    ``adapt``: the path adaptation (rho_hat (18), Theta_hat (19)) allowed (the supervisor's say: it
+    winds up while homing); the disturbance estimate sigma_hat (28) adapts in every phase, within the
+    same error/saturation gate. ``level``: hold the attitude level and ignore the translational
+    loop (landed). ``search``: far from the platform on GPS (the faster speed cap applies)."""
 
     p_e_ned_m: Vec3
     v_ff_ned_m_s: Vec3
@@ -185,6 +195,7 @@ class TrackingReference:
     yaw_ref_rad: float
     adapt: bool = True
     level: bool = False
+    search: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -270,8 +281,9 @@ def homing_step(
     # feedback part of mu*: -th_p - rho_hat th_p / sqrt(h_p + |th_p|^2) + Pi^T Theta_hat
     fx, fy, fz = -(1.0 + rob) * thx, -(1.0 + rob) * thy, -(1.0 + rob) * thz
     fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-    if fn > cfg.max_feedback_speed_m_s:
-        s = cfg.max_feedback_speed_m_s / fn
+    vcap = cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s
+    if fn > vcap:
+        s = vcap / fn
         fx, fy, fz = fx * s, fy * s, fz * s
         saturated = True
     wt = cfg.basis_w_rad_s * t_s
@@ -391,7 +403,8 @@ def homing_step(
 
     # ---- adaptive laws (18), (19), (28): gated, frozen while saturated, leaked, projected
     rho, th_new, sig = st.rho_hat_m_s, th9, st.sigma_hat_frd_m_s2
-    if ref.adapt and not ref.level and not saturated and en < cfg.adapt_error_m and dt_s > 0.0:
+    gate = not ref.level and not saturated and en < cfg.adapt_error_m and dt_s > 0.0
+    if gate and ref.adapt:
         drho = k1 * cfg.k2 * th2 / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
         rho = min(max(rho + drho * dt_s, 0.0), cfg.rho_max_m_s)
         if cfg.use_basis and cfg.gamma > 0.0:
@@ -410,17 +423,17 @@ def homing_step(
                 _proj(th9[7] * lk + kg * thy, tmx),
                 _proj(th9[8] * lk + kg * thz, tmx),
             )
-        if cfg.lambda_sigma > 0.0:
-            # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2)
-            ls = cfg.lambda_sigma * dt_s
-            s0 = sbx + ls * (r11 * mex + r21 * mey + _r31 * mez)
-            s1 = sby + ls * (r12 * mex + r22 * mey + _r32 * mez)
-            s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
-            sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-            if sn > cfg.sigma_max_m_s2:
-                s = cfg.sigma_max_m_s2 / sn
-                s0, s1, s2 = s0 * s, s1 * s, s2 * s
-            sig = (s0, s1, s2)
+    if gate and cfg.lambda_sigma > 0.0:
+        # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2); in every phase
+        ls = cfg.lambda_sigma * dt_s
+        s0 = sbx + ls * (r11 * mex + r21 * mey + _r31 * mez)
+        s1 = sby + ls * (r12 * mex + r22 * mey + _r32 * mez)
+        s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
+        sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        if sn > cfg.sigma_max_m_s2:
+            s = cfg.sigma_max_m_s2 / sn
+            s0, s1, s2 = s0 * s, s1 * s, s2 * s
+        sig = (s0, s1, s2)
 
     new = HomingState(
         st.t0_s,

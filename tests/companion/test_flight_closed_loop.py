@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 
 import pytest
 
@@ -32,8 +33,8 @@ from companion.flight import (
 )
 from companion.measurements import VisionFix
 from companion.supervisor import Phase
-from missionfile import MissionFileError, loads
-from sitl.config import PhysicsConfig
+from missionfile import MissionFileError, load, loads
+from sitl.config import PhysicsConfig, load_physics
 from sitl.dynamics import VehicleState, euler_from_quat, quat_from_euler, tilt_rad
 from sitl.mixer import mix
 from sitl.platform import platform_state
@@ -42,6 +43,7 @@ from sitl.world import ContactOutcome, Surface, advance, make_world
 
 pytestmark = pytest.mark.timeout(120)
 
+MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 PHYSICS = PhysicsConfig()  # = missions/paper.toml's physical tables
 CAMERA_RATE_HZ = 30.0
 CAMERA_LATENCY_S = 0.04
@@ -95,6 +97,7 @@ def fly(
     abort_tilt_deg: float = 150.0,
     noise_seed: int | None = None,
     rate_law: RateLaw = RateLaw.PID,
+    phys: PhysicsConfig = PHYSICS,
 ) -> Flight:
     """Fly ``cfg`` from hover at p0 (level, at rest). With ``noise_seed`` the paper's sensor noise
     (PAPER-NOTES section 4) is added: GPS 0.02 m / 0.02 m/s, attitude 5.2e-4 / 1.75e-3 rad, gyro
@@ -106,7 +109,6 @@ def fly(
     def n(sigma: float) -> float:
         return rng.gauss(0.0, sigma) if noisy else 0.0
 
-    phys = PHYSICS
     world = make_world(phys)
     params = world.params
     hover = params.weight_n / 4.0
@@ -440,3 +442,28 @@ def test_with_the_papers_sensor_noise_it_still_lands(seed):
     t_orbit = f.first(Phase.ORBIT)
     errs = [e for t, e in zip(f.t, f.p_e_norm) if t_orbit + 2.0 <= t < 15.0]
     assert math.sqrt(sum(e * e for e in errs) / len(errs)) < 0.1
+
+
+@pytest.mark.parametrize(
+    ("mission", "chi_s", "pad_m"),
+    [("paper-tv", 15.0, 0.1), ("line-5ms", 25.0, 0.1), ("turn-5ms", 25.0, 0.15), ("stop-and-go", 20.0, 0.15)],
+)
+def test_it_lands_on_the_other_missions_platforms(mission, chi_s, pad_m):
+    """Fig. 9's time-varying disturbances, a 5 m/s straight line, a 0.3 rad/s turn at 5 m/s, and a
+    stop-and-go platform (physics from missions/<name>.toml), from the full mission's start."""
+    phys = load_physics(load(MISSIONS / f"{mission}.toml"))
+    f = fly(
+        FlightConfig(),
+        t0_s=7.0,
+        p0_ned_m=(-4.0, -2.0, -2.5),
+        duration_s=chi_s + 8.0 - 7.0,
+        chi_from_s=chi_s,
+        phys=phys,
+    )
+    assert f.phases_in_order()[-2:] == [Phase.TOUCHDOWN, Phase.LANDED], [
+        f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions
+    ]
+    assert not f.crashes()
+    td = f.deck_touchdowns()[0]
+    assert math.hypot(*td.p_surface_m) < pad_m
+    assert math.hypot(td.v_rel_ned_m_s[0], td.v_rel_ned_m_s[1]) < 0.3
