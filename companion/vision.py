@@ -54,6 +54,7 @@ R_BODY_CAM_NOMINAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0
 AUTOPILOT = (1, 1)
 ORIENTATION_DOWN = mavlink.MAV_SENSOR_ROTATION_PITCH_270
 HISTORY = 256
+MAX_PENDING = 8  # detections waiting for their exposure attitude
 
 
 class HeightSource(enum.Enum):
@@ -485,6 +486,9 @@ class VisionFrontEnd:
             self.counters.rejected += 1
             return None
         xy = normalised(det.corners_px, k)
+        if len(self._pending) >= MAX_PENDING:  # no attitude for a while: keep the newest only
+            self._pending.popleft()
+            self.counters.no_attitude += 1
         self._pending.append(_Pending(frame.seq, frame.exposure_t_s, det, diagonal_centre(xy), xy, pnp))
         if self._attitude.t:
             return self._resolve(self._attitude.t[-1])

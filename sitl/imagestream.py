@@ -16,7 +16,7 @@ Protocol (MAVLink image transmission, common dialect):
 - REQUEST_MESSAGE (512) for CAMERA_INFORMATION (259), or the legacy
   REQUEST_CAMERA_INFORMATION (521), gets a COMMAND_ACK and CAMERA_INFORMATION (focal length
   and sensor size in mm, resolution); any other command addressed to 1/100 is acknowledged
-  UNSUPPORTED. A HEARTBEAT (MAV_TYPE_CAMERA) goes out at 1 Hz.
+  UNSUPPORTED (an unknown broadcast one is left to the components that know it). A HEARTBEAT (MAV_TYPE_CAMERA) goes out at 1 Hz.
 
 The participant is a tick participant of the SITL main loop: ``on_tick(t_s, world)`` returns
 the messages to send now, ``handle(msg)`` the replies to a message addressed to it.
@@ -190,6 +190,8 @@ class CameraParticipant:
             and _finite(msg.param1)
             and int(msg.param1) == mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION
         )
+        if not wants_info and getattr(msg, "target_component", 0) == 0:
+            return []  # a broadcast command we do not know: the components that do will answer
         result = MAV_RESULT_ACCEPTED if wants_info else MAV_RESULT_UNSUPPORTED
         ack = mavlink.MAVLink_command_ack_message(cmd, result, 0, 0, src_sys, src_comp)
         return [ack, camera_information(self.cfg, self._t_s)] if wants_info else [ack]

@@ -152,3 +152,68 @@ def test_fixes_over_udp_match_the_truth_at_exposure(tmp_path):
         roll_rates.append(abs(0.3 * 2 * math.pi * math.cos(2 * math.pi * fix.t_s)))
     # the manoeuvre was real: taking the attitude at arrival would have been 0.05 s * rate off
     assert max(roll_rates) > 1.5
+
+
+def _free_udp_ports(n):
+    socks = [socket.socket(socket.AF_INET, socket.SOCK_DGRAM) for _ in range(n)]
+    try:
+        for s in socks:
+            s.bind(("127.0.0.1", 0))
+        return [s.getsockname()[1] for s in socks]
+    finally:
+        for s in socks:
+            s.close()
+
+
+def test_the_sitl_process_streams_its_camera_to_the_front_end():
+    """``python -m sitl --lockstep``: the request reaches 1/100 through the SITL's routing, and
+    CAMERA_INFORMATION and whole frames come back on the offboard link (vehicle on the ground)."""
+    from companion.vision import VisionFrontEnd
+    from companion.vision_config import VisionConfig
+
+    offboard, bind_off, gcs, bind_gcs = _free_udp_ports(4)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+    sock.bind(("127.0.0.1", offboard))
+    sock.settimeout(10.0)
+    cmd = [sys.executable, "-m", "sitl", "--lockstep", "--duration", "1.5"]
+    cmd += ["--offboard-port", str(offboard), "--bind-offboard-port", str(bind_off)]
+    cmd += ["--gcs-port", str(gcs), "--bind-gcs-port", str(bind_gcs)]
+    proc = subprocess.Popen(cmd, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    fe = VisionFrontEnd(VisionConfig())
+    me = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
+    parser = mavlink.MAVLink(None)
+
+    def send(m, addr):
+        sock.sendto(m.pack(me), addr)
+        me.seq = (me.seq + 1) % 256
+
+    try:
+        addr, last_ms = None, 0
+        while last_ms < 1400:
+            data, addr = sock.recvfrom(65535)
+            if me.seq == 0:
+                send(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3), addr)
+                for m in fe.start_messages():
+                    send(m, addr)
+            for m in parser.parse_buffer(data) or []:
+                fe.on_message(m)
+                if m.get_type() == "ATTITUDE" and m.get_srcComponent() == 1:
+                    last_ms = m.time_boot_ms
+                    send(
+                        mavlink.MAVLink_set_attitude_target_message(
+                            last_ms, 1, 1, 128, [0, 0, 0, 0], 0, 0, 0, 0.0
+                        ),
+                        addr,
+                    )
+    finally:
+        sock.close()
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(timeout=5)
+    assert fe.intrinsics is not None and fe.intrinsics.width_px == 640
+    assert fe.link.frames_ok >= 35 and fe.link.frames_dropped == 0  # 30 Hz for ~1.4 s
+    assert fe.counters.frames_decoded == fe.link.frames_ok

@@ -173,8 +173,11 @@ def test_other_commands_get_unsupported_and_nan_params_are_tolerated(wire):
     wire.to_camera(cam, cmds)
     acks = wire.received(3)
     assert [(a.command, a.result) for a in acks] == [(2000, 3), (512, 3), (512, 3)]
-    # a command for another component is not ours to answer
+    # a command for another component is not ours to answer, nor an unknown broadcast one
     assert cam.handle(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)) is None
+    assert cam.handle(mavlink.MAVLink_command_long_message(1, 0, 400, 0, 1, 0, 0, 0, 0, 0, 0)) == []
+    info = cam.handle(mavlink.MAVLink_command_long_message(1, 0, 512, 0, 259.0, 0, 0, 0, 0, 0, 0))
+    assert [m.get_type() for m in info] == ["COMMAND_ACK", "CAMERA_INFORMATION"]
 
 
 def test_drop_probability_skips_frames_but_not_their_numbers(wire):
