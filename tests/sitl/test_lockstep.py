@@ -1,0 +1,198 @@
+"""Lockstep exactly as docs/CONTRACTS.md "Lockstep" says, and deterministic runs."""
+
+from __future__ import annotations
+
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink.dialects.v20 import common as mavlink
+
+from sitl.app import SitlApp
+from sitl.autopilot_config import LinkConfig, ShellConfig, SitlConfig
+from sitl.clock import LockstepTimeout
+from tests.sitl.test_protocol_udp import Client, running_app
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def next_attitude(client: Client, timeout: float = 2.0) -> tuple[mavlink.MAVLink_message | None, list]:
+    """(the next ATTITUDE from 1/1, the messages before it)."""
+    before = []
+    end = time.monotonic() + timeout
+    while (left := end - time.monotonic()) > 0:
+        for m in client.recv(left):
+            if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1:
+                return m, before
+            before.append(m)
+    return None, before
+
+
+def test_holds_at_zero_until_a_client_heartbeat() -> None:
+    with running_app(lockstep=True) as (app, off, _gcs):
+        msgs = off.collect(1.3)
+        types = {m.get_type() for _, m in msgs}
+        assert "HEARTBEAT" in types, "heartbeats on the wall clock so that the client can find it"
+        assert "ATTITUDE" not in types and app.t_us == 0
+        off.heartbeat()
+        att, _ = next_attitude(off)
+        assert att is not None and att.time_boot_ms == 0
+
+
+def test_each_tick_waits_for_the_answer_to_its_attitude() -> None:
+    with running_app(lockstep=True) as (app, off, _gcs):
+        off.connect()
+        att, before = next_attitude(off)
+        k = att.time_boot_ms
+        off.setpoint(0.0, time_boot_ms=k)
+        att, before = next_attitude(off)
+        assert att.time_boot_ms == k + 10
+        off.setpoint(0.0, time_boot_ms=k + 10)
+        att, before = next_attitude(off)
+        assert att.time_boot_ms == k + 20  # the 50 Hz streams are due at this tick too
+        # every other message of the tick came before ATTITUDE, in the same tick
+        stamped = [m for m in before if hasattr(m, "time_boot_ms") and m.get_srcSystem() == 1]
+        assert stamped and all(m.time_boot_ms == att.time_boot_ms for m in stamped)
+        k = att.time_boot_ms
+        # no answer: the SITL does not move on
+        assert next_attitude(off, 0.4)[0] is None and app.t_us == k * 1000
+        off.setpoint(0.0, time_boot_ms=k - 10)  # an answer to an older tick does not count
+        assert next_attitude(off, 0.4)[0] is None
+        # what arrives before the answer acts at tick k
+        off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        off.setpoint(0.0, time_boot_ms=k)
+        att, before = next_attitude(off)
+        assert att.time_boot_ms == k + 10
+        acks = [m for m in before if m.get_type() == "COMMAND_ACK"]
+        assert [a.result for a in acks] == [mavlink.MAV_RESULT_ACCEPTED]
+        assert app.state.arm_at_s == pytest.approx(k / 1000 + app.settings.arm_delay_s)
+
+
+def test_a_silent_client_ends_the_run_with_a_clear_error() -> None:
+    off = Client()
+    shell = ShellConfig(
+        link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
+        sitl=SitlConfig(lockstep_timeout_s=0.5),
+    )
+    app = SitlApp(None, lockstep=True, shell=shell)
+    result: list[BaseException] = []
+    th = threading.Thread(target=lambda: _run_catching(app, result), daemon=True)
+    th.start()
+    try:
+        off.connect()
+        th.join(timeout=5)
+        assert not th.is_alive()
+        assert len(result) == 1 and isinstance(result[0], LockstepTimeout)
+        assert "time_boot_ms=0" in str(result[0]) and "SET_ATTITUDE_TARGET" in str(result[0])
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+
+
+def _run_catching(app: SitlApp, out: list[BaseException]) -> None:
+    try:
+        app.run()
+    except BaseException as exc:
+        out.append(exc)
+
+
+def scripted_flight(out_dir: Path, seed: int = 3) -> tuple[str, str]:
+    """A lockstep run driven by a scripted client; returns (truth.csv, events.jsonl)."""
+    off = Client()
+    shell = ShellConfig(
+        link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
+        sitl=SitlConfig(duration_s=4.0),
+    )
+    app = SitlApp(None, lockstep=True, shell=shell, out_dir=out_dir, seed=seed)
+    errors: list[BaseException] = []
+    th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
+    th.start()
+    try:
+        off.connect()
+        while True:
+            att, _ = next_attitude(off, 3.0)
+            if att is None:
+                break
+            t_ms = att.time_boot_ms
+            if t_ms == 300:
+                off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if t_ms == 1500:
+                off.set_mode("OFFBOARD")
+            thrust = 0.62 if 1500 <= t_ms < 3000 else 0.47
+            off.setpoint(thrust, rates=(0.05 if 2500 <= t_ms < 2700 else 0.0, 0.0, 0.0), time_boot_ms=t_ms)
+            if t_ms >= 3990:  # the last tick before duration_s
+                break
+        th.join(timeout=10)
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+    assert not errors, errors
+    return (out_dir / "truth.csv").read_text(), (out_dir / "events.jsonl").read_text()
+
+
+def test_two_lockstep_runs_give_identical_truth_logs(tmp_path: Path) -> None:
+    truth1, events1 = scripted_flight(tmp_path / "a")
+    truth2, events2 = scripted_flight(tmp_path / "b")
+    rows = truth1.splitlines()
+    assert len(rows) == 1 + 400  # header + 100 Hz for 4 s
+    assert truth1 == truth2
+    assert events1 == events2
+    kinds = [line.split('"kind":"')[1].split('"')[0] for line in events1.splitlines()]
+    assert kinds[:2] == ["BOOT", "AUTH"] and "ARMED" in kinds and "LIFTOFF" in kinds and kinds[-1] == "STOP"
+    assert ",OFFBOARD,1," in truth1
+    # a different seed changes the sensor noise, hence the flight
+    truth3, _ = scripted_flight(tmp_path / "c", seed=4)
+    assert truth3 != truth1
+
+
+def test_takeoff_hold_land_and_auto_disarm_over_the_wire(tmp_path: Path) -> None:
+    """NAV_TAKEOFF (NaN altitude: MIS_TAKEOFF_ALT) -> Hold -> NAV_LAND -> landed -> auto-disarm."""
+    nan = float("nan")
+    with running_app(lockstep=True, out_dir=tmp_path) as (app, off, _gcs):
+        off.connect()
+        seen_landed: list[int] = []
+        modes: list[int] = []
+        acks: dict[int, list[int]] = {}
+        t_ms = 0
+        while t_ms < 20_000:
+            att, before = next_attitude(off)
+            assert att is not None
+            t_ms = att.time_boot_ms
+            for m in before:
+                is_ext = m.get_type() == "EXTENDED_SYS_STATE" and m.get_srcSystem() == 1
+                if is_ext and (not seen_landed or seen_landed[-1] != m.landed_state):
+                    seen_landed.append(m.landed_state)
+                if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1:
+                    modes.append(m.custom_mode)
+                if m.get_type() == "COMMAND_ACK":
+                    acks.setdefault(m.command, []).append(m.result)
+            if t_ms == 200:
+                off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if t_ms == 1000:
+                off.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan)
+            if t_ms == 6000:
+                assert app.vehicle.p_ned_m[2] == pytest.approx(app.home_world_ned_m[2] - 2.5, abs=0.2)
+                off.command(mavlink.MAV_CMD_NAV_LAND)
+            off.setpoint(0.0, time_boot_ms=t_ms)
+            if t_ms > 7000 and not app.state.armed:
+                break
+        assert not app.state.armed, "auto-disarmed after landing"
+    assert acks[mavlink.MAV_CMD_NAV_TAKEOFF] == [mavlink.MAV_RESULT_ACCEPTED]
+    assert acks[mavlink.MAV_CMD_NAV_LAND] == [mavlink.MAV_RESULT_ACCEPTED]
+    on_ground, in_air, takeoff, landing = (
+        mavlink.MAV_LANDED_STATE_ON_GROUND,
+        mavlink.MAV_LANDED_STATE_IN_AIR,
+        mavlink.MAV_LANDED_STATE_TAKEOFF,
+        mavlink.MAV_LANDED_STATE_LANDING,
+    )
+    assert seen_landed[0] == on_ground and takeoff in seen_landed and in_air in seen_landed
+    assert seen_landed[-2:] == [landing, on_ground]
+    for custom in (0x02040000, 0x03040000, 0x06040000):  # TAKEOFF, LOITER (Hold), LAND
+        assert custom in modes
+    events = (tmp_path / "events.jsonl").read_text()
+    assert '"kind":"TOUCHDOWN","surface":"ground"' in events and '"reason":"landing"' in events
