@@ -84,13 +84,6 @@ def load_companion_config(mission: Mission | None) -> CompanionConfig:
     )
 
 
-@dataclass(frozen=True, slots=True)
-class Setpoint:
-    t_s: float
-    thrust_norm: float
-    rate_frd_rad_s: tuple[float, float, float]
-
-
 class CompanionCore:
     """Messages in, messages out; see the module docstring."""
 
@@ -110,7 +103,7 @@ class CompanionCore:
         self._done_t_s: float | None = None
         self._param_t_s: float | None = None
         self._param_tries = 0
-        self.setpoints: list[Setpoint] = []
+        self._new_transitions: list = []
         self.transitions: list[str] = []
 
     # ------------------------------------------------------------------ queries
@@ -173,7 +166,6 @@ class CompanionCore:
         if self.seq.outcome is not None and self._done_t_s is None:
             self._done_t_s = t
         out.append(attitude_target(time_boot_ms, thrust_norm, rates))
-        self.setpoints.append(Setpoint(t, thrust_norm, rates))
         return out
 
     def _control(self, t: float) -> tuple[float, tuple[float, float, float]]:
@@ -187,6 +179,7 @@ class CompanionCore:
             self.flight_state = initial_flight_state(self.cfg.flight, fi)
         self.flight_state, out = flight_step(self.cfg.flight, self.flight_state, fi)
         self.flight_output = out
+        self._new_transitions.extend(out.transitions)
         if self.on_step is not None:
             self.on_step(t, out)
         thrust_norm = out.thrust_n / (self.cfg.table.mass_kg * GRAVITY_M_S2) * hover
@@ -238,8 +231,8 @@ class CompanionCore:
     def _statustexts(self) -> list:
         lines = list(self.seq.log[self._log_sent :])
         self._log_sent = len(self.seq.log)
-        if self.flight_output is not None:
-            lines.extend(f"{tr.to_phase.name}: {tr.reason}" for tr in self.flight_output.transitions)
+        lines.extend(f"{tr.to_phase.name}: {tr.reason}" for tr in self._new_transitions)
+        self._new_transitions.clear()
         self.transitions.extend(lines)
         return [statustext(line) for line in lines]
 

@@ -107,7 +107,8 @@ class Daemon:
         try:
             while not self._stop:
                 now = self.clock()
-                if not heard and now - last_hb >= self.opts.discovery_heartbeat_s:
+                ticking = self.core.inputs.attitude_t_s is not None
+                if not ticking and now - last_hb >= self.opts.discovery_heartbeat_s:
                     last_hb = now
                     self._send_discovery_heartbeat()
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
@@ -136,7 +137,8 @@ class Daemon:
             self.close()
 
     def _send_discovery_heartbeat(self) -> None:
-        # Before the autopilot talks there is no autopilot time; this beacon lets it find us.
+        # Until the autopilot's attitude stream (and with it autopilot time) starts, this wall-clock
+        # beacon lets it find us; a lockstep SITL holds at t = 0 until it hears one.
         self.send(heartbeat())
 
     def _goodbye(self) -> None:

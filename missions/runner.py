@@ -175,7 +175,7 @@ def _progress(row: dict[str, str], companion_log: str) -> None:
                 phase = line[len("[companion] ") :].split(":", 1)[0]
                 break
     try:
-        d = [float(row[f"p{a}_m"]) - float(row[f"platform_p{a}_m"]) for a in "ned"]
+        d = [float(row[f"p_{a}_m"]) - float(row[f"plat_p_{a}_m"]) for a in "ned"]
         dist = (d[0] ** 2 + d[1] ** 2 + d[2] ** 2) ** 0.5
     except (KeyError, ValueError):
         dist = float("nan")

@@ -73,7 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     path = Path(args.mission) if args.mission else default_mission()
     try:
         mission = load(path)
-        app = SitlApp(mission, lockstep=args.lockstep, out_dir=args.out, seed=args.seed, shell=_shell(mission, args))
+        app = SitlApp(
+            mission, lockstep=args.lockstep, out_dir=args.out, seed=args.seed, shell=_shell(mission, args)
+        )
         if not args.no_camera:
             app.add_participant(camera_participant(mission, app.physics, seed=app.seed))
     except MissionFileError as exc:
