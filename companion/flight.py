@@ -49,7 +49,7 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
-from companion.mathutil import Vec3, rotation_zyx
+from companion.mathutil import Vec3, frozen_maker, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
     ObserverConfig,
@@ -376,15 +376,15 @@ def flight_step(
     # ---- supervisor
     height = obs.p_hat_ned_m[2] if obs is not None else math.inf
     gps_range = math.sqrt(gps[0] ** 2 + gps[1] ** 2 + gps[2] ** 2) if gps is not None else None
-    view = SupervisorView(
-        t_s=t,
-        chi=bool(inputs.chi),
-        landed=bool(inputs.landed),
-        vision_new=vision is not None,
-        gps_range_m=gps_range,
-        p_e_norm_m=state.last_p_e_norm_m,
-        rel_speed_m_s=state.last_rel_speed_m_s,
-        height_above_deck_m=height,
+    view = _make_view(
+        t,
+        bool(inputs.chi),
+        bool(inputs.landed),
+        vision is not None,
+        gps_range,
+        state.last_p_e_norm_m,
+        state.last_rel_speed_m_s,
+        height,
     )
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
     phase = sup.phase
@@ -442,17 +442,17 @@ def flight_step(
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
-    ref = TrackingReference(
-        p_e_ned_m=p_e,
-        v_ff_ned_m_s=v_ff,
-        a_ff_ned_m_s2=a_ff,
-        yaw_ref_rad=yaw_ref,
-        adapt=phase in (Phase.ORBIT, Phase.DESCENT),
-        level=phase is Phase.LANDED,
-        search=phase is Phase.SEARCH,
+    ref = _make_ref(  # TrackingReference
+        p_e,
+        v_ff,
+        a_ff,
+        yaw_ref,
+        phase is Phase.ORBIT or phase is Phase.DESCENT,  # adapt
+        phase is Phase.LANDED,  # level
+        phase is Phase.SEARCH,  # search
     )
     r_b_i = rotation_zyx(*inputs.euler_rad)
-    veh = VehicleSample(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
+    veh = _make_veh(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
     ctrl: HomingState | BaselineState
     cmd: ControlCommand
     if cfg.controller is ControllerKind.BASELINE:
@@ -476,22 +476,22 @@ def flight_step(
     mu = inputs.v_ned_m_s
     p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
-    new_state = FlightState(
-        t_s=t,
-        phase=phase,
-        sup=sup,
-        obs=obs,
-        guid=guid,
-        ctrl=ctrl,
-        yaw_hold_rad=state.yaw_hold_rad,
-        psi_t_rad=psi_t,
-        t_last_platform_s=t_plat,
-        hold_p_ned_m=hold_p,
-        last_p_e_norm_m=p_e_norm,
-        last_rel_speed_m_s=rel_speed,
-        last_thrust_n=thrust,
-        touchdown_thrust_n=touchdown_thrust,
-        rejected_inputs=rejected,
+    new_state = _make_state(  # FlightState, in field order
+        t,
+        phase,
+        sup,
+        obs,
+        guid,
+        ctrl,
+        state.yaw_hold_rad,
+        psi_t,
+        t_plat,
+        hold_p,
+        p_e_norm,
+        rel_speed,
+        thrust,
+        touchdown_thrust,
+        rejected,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m
@@ -507,7 +507,7 @@ def flight_step(
         nan = math.nan
         rho_hat, theta_hat, sigma_hat = nan, (nan,) * 9, (nan, nan, nan)
     g = guid
-    diag = FlightDiag(
+    diag = _make_diag(  # FlightDiag, in field order
         t,
         _PHASE_INDEX[phase],
         p_t,
@@ -534,8 +534,17 @@ def flight_step(
         1.0 if cmd.saturated else 0.0,
         float(rejected),
     )
-    out = FlightOutput(thrust, rate_sp, phase, transitions, phase is Phase.LANDED, diag)
+    out = _make_output(thrust, rate_sp, phase, transitions, phase is Phase.LANDED, diag)
     return new_state, out
+
+
+# positional constructors of the objects rebuilt every step (the same frozen objects, half the cost)
+_make_view = frozen_maker(SupervisorView)
+_make_ref = frozen_maker(TrackingReference)
+_make_veh = frozen_maker(VehicleSample)
+_make_state = frozen_maker(FlightState)
+_make_diag = frozen_maker(FlightDiag)
+_make_output = frozen_maker(FlightOutput)
 
 
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)

@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.mathutil import Vec3, lowpass_gain, wrap_pi
+from companion.mathutil import Vec3, frozen_maker, lowpass_gain, wrap_pi
 
 _INF = math.inf
 
@@ -435,7 +435,7 @@ def homing_step(
             s0, s1, s2 = s0 * s, s1 * s, s2 * s
         sig = (s0, s1, s2)
 
-    new = HomingState(
+    new = _make_state(  # HomingState
         st.t0_s,
         False,
         (xhx, xhy),
@@ -446,7 +446,7 @@ def homing_step(
         th_new,
         sig,  # type: ignore[arg-type]
     )
-    cmd = ControlCommand(
+    cmd = _make_cmd(  # ControlCommand
         thrust,
         (ahx, ahy, ahz),
         (thx, thy, thz),
@@ -458,6 +458,10 @@ def homing_step(
         saturated,
     )
     return new, cmd
+
+
+_make_state = frozen_maker(HomingState)
+_make_cmd = frozen_maker(ControlCommand)
 
 
 def _proj(x: float, limit: float) -> float:

@@ -7,7 +7,10 @@ controller works on tuples of floats and these helpers.
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
+from typing import Any
 
 Vec3 = tuple[float, float, float]
 
@@ -75,3 +78,22 @@ def rotation_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[flo
 def all_finite(values: tuple[float, ...]) -> bool:
     """True when every element is a finite float (NaN/inf refuse the input)."""
     return all(math.isfinite(v) for v in values)
+
+
+def frozen_maker(cls: type) -> Callable[..., Any]:
+    """A positional constructor for a frozen, slotted dataclass that skips its generated __init__.
+
+    The frozen __init__ assigns every field through object.__setattr__ (about 0.18 us a field here);
+    setting the slots through their member descriptors directly builds the very same object in about
+    half the time. Used for the few state objects rebuilt on every 100 Hz step. No validation runs:
+    only for classes without __post_init__.
+    """
+    names = [f.name for f in dataclasses.fields(cls)]
+    if hasattr(cls, "__post_init__"):
+        raise TypeError(f"{cls.__name__} validates in __post_init__: build it normally")
+    env: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
+    env.update({f"_s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)})
+    args = ", ".join(f"a{i}" for i in range(len(names)))
+    body = "".join(f"    _s{i}(o, a{i})\n" for i in range(len(names)))
+    exec(f"def make({args}):\n    o = _new(_cls)\n{body}    return o\n", env)
+    return env["make"]

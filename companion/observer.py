@@ -28,7 +28,7 @@ import enum
 import math
 from dataclasses import dataclass, replace
 
-from companion.mathutil import Vec3, lowpass_gain
+from companion.mathutil import Vec3, frozen_maker, lowpass_gain
 
 _HISTORY_LEN = 32
 
@@ -105,6 +105,9 @@ class ObserverState:
     resets: int = 0
 
 
+_make_state = frozen_maker(ObserverState)  # ObserverState(...) without the frozen __init__'s cost
+
+
 def observer_start(t_s: float, p_rel_ned_m: Vec3, v_platform_ned_m_s: Vec3 | None = None) -> ObserverState:
     """Start the observer at a measurement of p (v_hat_R from the platform's velocity if known, else 0)."""
     v = v_platform_ned_m_s if v_platform_ned_m_s is not None else (0.0, 0.0, 0.0)
@@ -147,7 +150,7 @@ def observer_predict(cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_
     if len(hist) >= _HISTORY_LEN:
         hist = hist[1:]
     hist = (*hist, (t_s, sx + mu_ned_m_s[0] * dt, sy + mu_ned_m_s[1] * dt, sz + mu_ned_m_s[2] * dt))
-    return ObserverState(
+    return _make_state(
         t_s, (px, py, pz), _cap_speed(cfg, (vx, vy, vz)), st.a_hat_ned_m_s2, st.t_last_fix_s, hist, st.resets
     )
 
@@ -213,7 +216,7 @@ def observer_fuse_platform_velocity(
         v[1] + (v_platform_ned_m_s[1] - v[1]) * g,
         v[2] + (v_platform_ned_m_s[2] - v[2]) * g,
     )
-    return ObserverState(
+    return _make_state(
         st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets
     )
 
@@ -238,7 +241,7 @@ def _apply_innovation(
             a_new = (a_new[0] * s, a_new[1] * s, a_new[2] * s)
     else:
         a_new = a
-    return ObserverState(st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets)
+    return _make_state(st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets)
 
 
 def _cap_speed(cfg: ObserverConfig, v: Vec3) -> Vec3:

@@ -467,3 +467,7 @@ def test_it_lands_on_the_other_missions_platforms(mission, chi_s, pad_m):
     td = f.deck_touchdowns()[0]
     assert math.hypot(*td.p_surface_m) < pad_m
     assert math.hypot(td.v_rel_ned_m_s[0], td.v_rel_ned_m_s[1]) < 0.3
+
+
+def test_the_paper_mission_file_states_the_working_set():
+    assert load_flight_config(load(MISSIONS / "paper.toml")) == FlightConfig()

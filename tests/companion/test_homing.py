@@ -211,3 +211,24 @@ def test_paper_literal_preset_keeps_the_printed_gains():
 def test_bad_gains_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         HomingConfig(**kwargs)
+
+
+def test_fast_positional_constructors_build_the_same_frozen_objects():
+    """mathutil.frozen_maker: used for the per-step states; identical to the dataclass __init__."""
+    import dataclasses
+
+    from companion.homing import ControlCommand, HomingState
+    from companion.mathutil import frozen_maker
+
+    args = (1.0, False, (0.1, 0.2), (0.0, 1.0, 2.0), 0.3, (0.0, 0.0, 0.0), 0.2, (0.5,) * 9, (0.1, 0.2, 0.3))
+    a, b = HomingState(*args), frozen_maker(HomingState)(*args)
+    assert a == b and type(b) is HomingState
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        b.rho_hat_m_s = 1.0  # type: ignore[misc]
+    assert dataclasses.replace(b, rho_hat_m_s=0.4).rho_hat_m_s == 0.4
+    c = frozen_maker(ControlCommand)(
+        1.0, (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0), 0.0, (0, 0, 0), False
+    )
+    assert c == ControlCommand(1.0, (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0, 0), (0, 0), 0.0, (0, 0, 0), False)
+    with pytest.raises(TypeError, match="__post_init__"):
+        frozen_maker(HomingConfig)
