@@ -197,20 +197,24 @@ def sphere_target(
     daz = dlam + dpsi_t_rad_s if mode is not SphereMode.FREEZE else 0.0
     sr, cr = math.sin(st.rho_rad), math.cos(st.rho_rad)
     sa, ca = math.sin(az), math.cos(az)
-    u = (sr * ca, sr * sa, -cr)
-    u_r = (cr * ca, cr * sa, sr)  # du/drho
-    u_a = (-sr * sa, sr * ca, 0.0)  # du/daz
-    u_rr = (-sr * ca, -sr * sa, cr)
-    u_ra = (-cr * sa, cr * ca, 0.0)
-    u_aa = (-sr * ca, -sr * sa, 0.0)
-    p = (ell * u[0], ell * u[1], ell * u[2])
-    v = tuple(dell * u[i] + ell * (drho * u_r[i] + daz * u_a[i]) for i in range(3))
-    a = tuple(
-        2.0 * dell * (drho * u_r[i] + daz * u_a[i])
-        + ell * (drho * drho * u_rr[i] + 2.0 * drho * daz * u_ra[i] + daz * daz * u_aa[i])
-        for i in range(3)
+    # u = [sr ca, sr sa, -cr]; partial derivatives by rho (r) and azimuth (a), unrolled
+    ux, uy, uz = sr * ca, sr * sa, -cr
+    urx, ury, urz = cr * ca, cr * sa, sr  # du/drho
+    uax, uay = -sr * sa, sr * ca  # du/daz (z: 0)
+    # d2u: rr = [-sr ca, -sr sa, cr], ra = [-cr sa, cr ca, 0], aa = [-sr ca, -sr sa, 0]
+    p = (ell * ux, ell * uy, ell * uz)
+    v = (
+        dell * ux + ell * (drho * urx + daz * uax),
+        dell * uy + ell * (drho * ury + daz * uay),
+        dell * uz + ell * drho * urz,
     )
-    return TargetMotion(p, v, a), rates  # type: ignore[arg-type]
+    rr, ra, aa = drho * drho, 2.0 * drho * daz, daz * daz
+    a = (
+        2.0 * dell * (drho * urx + daz * uax) + ell * (-rr * ux - ra * cr * sa - aa * ux),
+        2.0 * dell * (drho * ury + daz * uay) + ell * (-rr * uy + ra * cr * ca - aa * uy),
+        2.0 * dell * drho * urz + ell * rr * cr,
+    )
+    return TargetMotion(p, v, a), rates
 
 
 def sphere_advance(

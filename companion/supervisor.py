@@ -161,6 +161,33 @@ def vision_lost(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> bool:
     return t_s - st.t_last_vision_s > cfg.vision_lost_timeout_s
 
 
+def _go(
+    st: SupervisorState, t: float, to: Phase, reason: str, retries: int | None = None
+) -> tuple[SupervisorState, tuple[Transition, ...]]:
+    new = SupervisorState(
+        to, t, st.vision_count, st.t_last_vision_s, None, None, st.retries if retries is None else retries
+    )
+    return new, (Transition(t, st.phase, to, reason),)
+
+
+def _lose_target(
+    cfg: SupervisorConfig, st: SupervisorState, t: float, why: str
+) -> tuple[SupervisorState, tuple[Transition, ...]]:
+    if st.retries >= cfg.max_reacquire_retries:
+        return _exhausted(cfg, st, t, f"{why}; {st.retries} re-acquisitions used")
+    return _go(
+        st, t, Phase.REACQUIRE, f"{why}: climbing back to the sphere (retry {st.retries + 1})", st.retries + 1
+    )
+
+
+def _exhausted(
+    cfg: SupervisorConfig, st: SupervisorState, t: float, why: str
+) -> tuple[SupervisorState, tuple[Transition, ...]]:
+    if cfg.on_retries_exhausted is SafeAction.HOLD:
+        return _go(st, t, Phase.HOLD, f"{why}: safe hold above the platform")
+    return _go(st, t, Phase.ABORT, f"{why}: abort ({cfg.abort_action.value})")
+
+
 def supervisor_step(
     cfg: SupervisorConfig, st: SupervisorState, v: SupervisorView
 ) -> tuple[SupervisorState, tuple[Transition, ...]]:
@@ -176,44 +203,28 @@ def supervisor_step(
     acquired = st.vision_count >= cfg.vision_frames_to_acquire
     ph = st.phase
 
-    def go(to: Phase, reason: str, **changes: object) -> tuple[SupervisorState, tuple[Transition, ...]]:
-        new = replace(st, phase=to, t_phase_s=t, converged_since_s=None, contact_since_s=None, **changes)
-        return new, (Transition(t, ph, to, reason),)
-
-    def lose_target(why: str) -> tuple[SupervisorState, tuple[Transition, ...]]:
-        if st.retries >= cfg.max_reacquire_retries:
-            return exhausted(f"{why}; {st.retries} re-acquisitions used")
-        return go(
-            Phase.REACQUIRE,
-            f"{why}: climbing back to the sphere (retry {st.retries + 1})",
-            retries=st.retries + 1,
-        )
-
-    def exhausted(why: str) -> tuple[SupervisorState, tuple[Transition, ...]]:
-        if cfg.on_retries_exhausted is SafeAction.HOLD:
-            return go(Phase.HOLD, f"{why}: safe hold above the platform")
-        return go(Phase.ABORT, f"{why}: abort ({cfg.abort_action.value})")
-
     if ph is Phase.SEARCH:
         if acquired and (v.gps_range_m is None or v.gps_range_m < cfg.acquire_max_gps_range_m):
             gps = "no GPS" if v.gps_range_m is None else f"GPS range {v.gps_range_m:.2f} m"
-            return go(Phase.HOMING, f"target in sight: {st.vision_count} consecutive fixes, {gps}")
+            return _go(st, t, Phase.HOMING, f"target in sight: {st.vision_count} consecutive fixes, {gps}")
         return st, ()
 
     if ph is Phase.REACQUIRE:
         if acquired:
-            return go(Phase.HOMING, f"target re-acquired: {st.vision_count} consecutive fixes")
+            return _go(st, t, Phase.HOMING, f"target re-acquired: {st.vision_count} consecutive fixes")
         if t - st.t_phase_s > cfg.reacquire_timeout_s:
-            return exhausted(f"target not re-acquired within {cfg.reacquire_timeout_s:g} s")
+            return _exhausted(cfg, st, t, f"target not re-acquired within {cfg.reacquire_timeout_s:g} s")
         return st, ()
 
     if ph is Phase.HOMING:
         if lost:
-            return lose_target(f"target lost for {t - st.t_last_vision_s:.2f} s while homing")
+            return _lose_target(cfg, st, t, f"target lost for {t - st.t_last_vision_s:.2f} s while homing")
         if v.p_e_norm_m < cfg.homing_error_m and v.rel_speed_m_s < cfg.homing_rel_speed_m_s:
             since = st.converged_since_s if st.converged_since_s is not None else t
             if t - since >= cfg.homing_hold_s:
-                return go(
+                return _go(
+                    st,
+                    t,
                     Phase.ORBIT,
                     f"converged to the homing point: |p_e| = {v.p_e_norm_m:.3f} m, "
                     f"relative speed {v.rel_speed_m_s:.2f} m/s for {t - since:.2f} s",
@@ -223,21 +234,25 @@ def supervisor_step(
 
     if ph is Phase.ORBIT:
         if lost:
-            return lose_target(f"target lost for {t - st.t_last_vision_s:.2f} s in orbit")
+            return _lose_target(cfg, st, t, f"target lost for {t - st.t_last_vision_s:.2f} s in orbit")
         if v.p_e_norm_m > cfg.rehome_error_m:
-            return go(Phase.HOMING, f"tracking error too large in orbit: |p_e| = {v.p_e_norm_m:.2f} m")
+            return _go(
+                st, t, Phase.HOMING, f"tracking error too large in orbit: |p_e| = {v.p_e_norm_m:.2f} m"
+            )
         if v.chi and v.p_e_norm_m < cfg.descent_entry_error_m:
-            return go(Phase.DESCENT, f"landing authorised (chi = 1), |p_e| = {v.p_e_norm_m:.3f} m")
+            return _go(st, t, Phase.DESCENT, f"landing authorised (chi = 1), |p_e| = {v.p_e_norm_m:.3f} m")
         return st, ()
 
     if ph is Phase.DESCENT:
         contact_h = cfg.feet_below_cog_m + cfg.contact_margin_m
         if v.landed:
-            return go(Phase.TOUCHDOWN, "contact: the autopilot reports ON_GROUND")
+            return _go(st, t, Phase.TOUCHDOWN, "contact: the autopilot reports ON_GROUND")
         if v.height_above_deck_m < contact_h:
             since = st.contact_since_s if st.contact_since_s is not None else t
             if t - since >= cfg.contact_hold_s:
-                return go(
+                return _go(
+                    st,
+                    t,
                     Phase.TOUCHDOWN,
                     f"contact: CoG {v.height_above_deck_m:.3f} m above the deck (feet at {cfg.feet_below_cog_m:g} m)",
                 )
@@ -248,16 +263,20 @@ def supervisor_step(
         if committed:
             return st, ()
         if lost:
-            return lose_target(f"target lost for {t - st.t_last_vision_s:.2f} s during descent")
+            return _lose_target(cfg, st, t, f"target lost for {t - st.t_last_vision_s:.2f} s during descent")
         if not v.chi:
-            return go(Phase.ORBIT, f"authorisation withdrawn at {v.height_above_deck_m:.2f} m above the deck")
+            return _go(
+                st, t, Phase.ORBIT, f"authorisation withdrawn at {v.height_above_deck_m:.2f} m above the deck"
+            )
         if v.p_e_norm_m > cfg.descent_abort_error_m:
-            return go(Phase.ORBIT, f"tracking error too large in descent: |p_e| = {v.p_e_norm_m:.2f} m")
+            return _go(
+                st, t, Phase.ORBIT, f"tracking error too large in descent: |p_e| = {v.p_e_norm_m:.2f} m"
+            )
         return st, ()
 
     if ph is Phase.TOUCHDOWN:
         if t - st.t_phase_s >= cfg.touchdown_ramp_s:
-            return go(Phase.LANDED, f"thrust ramped down over {cfg.touchdown_ramp_s:g} s: disarm")
+            return _go(st, t, Phase.LANDED, f"thrust ramped down over {cfg.touchdown_ramp_s:g} s: disarm")
         return st, ()
 
     return st, ()  # LANDED, HOLD, ABORT are final
