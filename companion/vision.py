@@ -22,12 +22,16 @@ Pipeline per frame (``VisionFrontEnd``):
    corrected for the camera's offset from the body origin; and, side by side, the marker's full
    pose from its known size (PnP, IPPE_SQUARE).
 
-Which one the supervisor gets: (6) by default (``fix_source = "eq6"``). It is the paper's
-measurement, and its error does not grow with range the way a monocular PnP's depth does
-(about range^2 / (f * marker size) per pixel of corner error): at 10 m the outer marker is
-~45 px wide and PnP depth is good to a few per cent only, while the rangefinder's is centimetres.
-PnP still serves, as the arbiter of the deck-edge jump and as the yaw source when asked for;
-``fix_source = "pnp"`` flies on it (e.g. without a rangefinder).
+Which one the supervisor gets (``fix_source``): by default (6), with h the inverse-variance
+mean of the rangefinder's height and the marker's PnP height (:func:`fuse_heights`). The two
+heights fail in opposite places: a monocular PnP depth degrades as range^2 / (f * marker
+size) (about 7 cm at 10 m on the outer marker, under 1 cm below 2 m), while the rangefinder is
+range-independent but noisy (the paper's sigma_h = 9 cm) and sees the ground past the deck
+edge. Measured on the paper mission (lockstep run, replayed): (6) with the rangefinder alone
+was off by 5 cm median / 17 cm p95 at 0.5-1.5 m, PnP by 3 mm / 6 mm. So the fused h keeps
+(6)'s structure (image ray, exposure attitude, a height) and gets the better height wherever
+it is. ``eq6-range`` is the paper as printed (rangefinder only; no range, no fix); ``pnp``
+hands on the PnP position itself.
 """
 
 from __future__ import annotations
@@ -92,8 +96,10 @@ class VisionReport:
     centre_px: tuple[float, float]
     uv: tuple[float, float]
     h_uv: float
-    h_m: float
-    h_source: HeightSource
+    h_m: float  # the h used in (6): camera above the deck top
+    h_source: HeightSource  # what the rangefinder saw (PNP: no usable range)
+    h_range_m: float | None  # rangefinder height of the body origin above the deck, if usable
+    h_pnp_m: float  # the marker's PnP height of the body origin above the deck
     euler_rad: Vec3
     p_eq6_ned_m: Vec3 | None
     yaw_eq6_rad: float | None
@@ -281,6 +287,18 @@ def deck_height(h_vertical_m: float, h_pnp_m: float, deck_height_m: float) -> tu
     return h, src
 
 
+def pnp_height_sigma_m(depth_m: float, size_m: float, f_px: float, corner_sigma_px: float) -> float:
+    """Standard deviation of a square marker's PnP depth: Z = f s / L, so sigma_Z = Z^2 sigma_L / (f s)."""
+    return depth_m * depth_m * corner_sigma_px / (f_px * size_m)
+
+
+def fuse_heights(h_range_m: float, sigma_range_m: float, h_pnp_m: float, sigma_pnp_m: float) -> float:
+    """Inverse-variance mean of the rangefinder's and the marker's heights above the deck."""
+    wr = 1.0 / (sigma_range_m * sigma_range_m)
+    wp = 1.0 / max(sigma_pnp_m * sigma_pnp_m, 1e-12)
+    return (wr * h_range_m + wp * h_pnp_m) / (wr + wp)
+
+
 def _yaw_of(forward_ned: np.ndarray) -> float:
     return math.atan2(float(forward_ned[1]), float(forward_ned[0]))
 
@@ -366,6 +384,7 @@ class VisionFrontEnd:
         self._pending: deque[_Pending] = deque()
         self._detector = None
         self._detector_size: tuple[int, int] | None = None
+        self._f_px = 1.0
 
     @property
     def link(self):
@@ -482,6 +501,7 @@ class VisionFrontEnd:
             return None
         self.counters.detections += 1
         pnp = pnp_pose(det, k)
+        self._f_px = 0.5 * (k.fx_px + k.fy_px)
         if pnp is None:
             self.counters.rejected += 1
             return None
@@ -583,14 +603,24 @@ class VisionFrontEnd:
         rot_m, t_m = p.pnp
         p_pnp = r_ned_cam @ t_m + offset_ned
         yaw_pnp = _yaw_of(r_ned_cam @ rot_m[:, 1])
+        h_pnp = float(p_pnp[2])
+        sigma_pnp = pnp_height_sigma_m(float(t_m[2]), p.det.size_m, self._f_px, self.cfg.corner_sigma_px)
         h_range = self._vertical_range_at(p.t_s)
-        if h_range is None:
-            if self.cfg.fix_source is FixSource.EQ6:
+        h_src = HeightSource.PNP
+        h_r = None
+        if h_range is not None:
+            h_r, h_src = deck_height(h_range, h_pnp, self.cfg.deck_height_m)
+            if h_src is HeightSource.PNP:
+                h_r = None
+        if self.cfg.fix_source is FixSource.EQ6_RANGE:
+            if h_r is None:
                 self.counters.no_height += 1
                 return None
-            h_body, h_src = float(p_pnp[2]), HeightSource.PNP
+            h_body = h_r
+        elif h_r is None:
+            h_body = h_pnp
         else:
-            h_body, h_src = deck_height(h_range, float(p_pnp[2]), self.cfg.deck_height_m)
+            h_body = fuse_heights(h_r, self.cfg.range_sigma_m, h_pnp, sigma_pnp)
         h_cam = h_body - float(offset_ned[2])
         uv = paper_uv(p.xy_centre, self.r_body_cam)
         p_eq6 = yaw_eq6 = None
@@ -615,6 +645,8 @@ class VisionFrontEnd:
             h_uv=h_uv,
             h_m=h_cam,
             h_source=h_src,
+            h_range_m=h_r,
+            h_pnp_m=h_pnp,
             euler_rad=euler,
             p_eq6_ned_m=p_eq6,
             yaw_eq6_rad=yaw_eq6,

@@ -28,7 +28,8 @@ def _check(ok: bool, message: str) -> None:
 class FixSource(enum.Enum):
     """Which relative position goes to the flight core as the VisionFix."""
 
-    EQ6 = "eq6"  # the paper's (6): image ray + rangefinder height (default)
+    EQ6 = "eq6"  # (6) with h = rangefinder and marker (PnP) heights fused by variance (default)
+    EQ6_RANGE = "eq6-range"  # (6) with the rangefinder's h alone, as the paper has it
     PNP = "pnp"  # the marker's full pose from its known size
 
 
@@ -97,7 +98,10 @@ class VisionConfig:
       from the body origin (where the rangefinder is assumed to be).
     - ``deck_height_m``: deck top above the ground, used to recognise a rangefinder reading
       taken off the deck edge (the range then jumps by this much).
-    - ``fix_source``: ``eq6`` (default) or ``pnp``; both are computed and logged side by side.
+    - ``fix_source``: ``eq6`` (default: (6) with the rangefinder's and the marker's heights
+      fused), ``eq6-range`` ((6) with the rangefinder alone, as printed) or ``pnp``; (6) and
+      PnP are computed and logged side by side. ``range_sigma_m`` (the rangefinder's noise)
+      and ``corner_sigma_px`` (marker corner noise) weight the fusion.
     - ``min_h_uv``: (6) is refused below this ray inclination (PAPER-NOTES section 5: 0.5).
     - ``attitude_max_gap_s``: largest gap between the two ATTITUDE samples used to interpolate
       the exposure attitude; ``range_max_age_s``: oldest rangefinder sample usable at exposure;
@@ -114,6 +118,8 @@ class VisionConfig:
     offset_frd_m: Vec3 = (0.0, 0.0, 0.0)
     deck_height_m: float = 1.5
     fix_source: FixSource = FixSource.EQ6
+    range_sigma_m: float = 0.09
+    corner_sigma_px: float = 0.5
     min_h_uv: float = 0.5
     attitude_max_gap_s: float = 0.1
     range_max_age_s: float = 0.15
@@ -135,6 +141,8 @@ class VisionConfig:
         )
         for name in (
             "deck_height_m",
+            "range_sigma_m",
+            "corner_sigma_px",
             "attitude_max_gap_s",
             "range_max_age_s",
         ):

@@ -56,7 +56,7 @@ def feed_autopilot(fe, t_s, p, euler, mav, parser):
 
 def test_video_file_frames_give_fixes_on_the_file_clock(video):
     k = CameraIntrinsics(320.0, 320.0, 319.5, 239.5, 640, 480)
-    fe = VisionFrontEnd(VisionConfig(intrinsics=k))
+    fe = VisionFrontEnd(VisionConfig(intrinsics=k, range_sigma_m=0.01))
     mav, parser = mavlink.MAVLink(None, srcSystem=1, srcComponent=1), mavlink.MAVLink(None)
     fixes = []
     with VideoCaptureSource(str(video), start_t_s=10.0) as src:

@@ -64,7 +64,7 @@ class Chain:
 
     def __init__(self, cfg=None, cam_cfg=CAM_CFG):
         self.cam = CameraParticipant(cam_cfg, seed=2, scene=SCENE if cam_cfg is CAM_CFG else None)
-        self.fe = VisionFrontEnd(cfg or VisionConfig())
+        self.fe = VisionFrontEnd(cfg or EXACT_RANGE)
         self.cam_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=100)
         self.ap_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
         self.parser = mavlink.MAVLink(None)
@@ -122,6 +122,10 @@ def fully_visible(px, depth, margin=3.0):
 
 def side_px(px):
     return float(np.min(np.linalg.norm(px - np.roll(px, 1, axis=0), axis=1)))
+
+
+#: the harness's rangefinder is exact to its 1 cm resolution: the front end is told so
+EXACT_RANGE = VisionConfig(range_sigma_m=0.01)
 
 
 def bound_m(p_true):
@@ -295,7 +299,7 @@ def test_rangefinder_off_the_deck_edge_sees_the_ground():
 
 
 def test_pnp_is_reported_side_by_side_and_can_be_chosen():
-    chain = Chain(VisionConfig(fix_source=FixSource.PNP))
+    chain = Chain(VisionConfig(fix_source=FixSource.PNP, range_sigma_m=0.01))
     p_body, euler = (0.3, -0.2, -4.0), (0.05, -0.1, 1.0)
     fix = fly_static(chain, 1.0, p_body, euler)
     rep = chain.fe.last_report
@@ -305,11 +309,39 @@ def test_pnp_is_reported_side_by_side_and_can_be_chosen():
     assert np.linalg.norm(np.asarray(rep.p_pnp_ned_m) - p_true) <= 2 * bound_m(p_true)
 
 
-def test_without_a_range_eq6_gives_no_fix():
-    chain = Chain()
-    for k in range(5):
-        chain.tick(1.0 + 0.01 * k, (0.0, 0.0, -3.0), (0.0, 0.0, 0.0), range_m=None)
-    assert chain.fixes == [] and chain.fe.counters.no_height >= 1 and chain.fe.counters.detections >= 1
+def test_without_a_range_the_marker_gives_h_unless_the_paper_form_is_asked_for():
+    for source, expect_fix in ((FixSource.EQ6_RANGE, False), (FixSource.EQ6, True)):
+        chain = Chain(VisionConfig(fix_source=source, range_sigma_m=0.01))
+        for k in range(5):
+            chain.tick(1.0 + 0.01 * k, (0.0, 0.0, -3.0), (0.0, 0.0, 0.0), range_m=None)
+        assert chain.fe.counters.detections >= 1
+        assert bool(chain.fixes) is expect_fix
+        if expect_fix:
+            assert chain.fe.last_report.h_source is HeightSource.PNP
+            assert np.linalg.norm(np.asarray(chain.fixes[-1].p_rel_ned_m) - (0, 0, 3.0)) < 0.06
+        else:
+            assert chain.fe.counters.no_height >= 1
+
+
+def test_fused_height_beats_the_noisy_rangefinder():
+    """With the paper's 9 cm rangefinder noise, (6) on the range alone misses the 2 %/5 cm bound
+    often at 1 m; with the marker's height fused in it does not."""
+    rng = np.random.default_rng(8)
+    errs = {}
+    for source in (FixSource.EQ6_RANGE, FixSource.EQ6):
+        chain = Chain(VisionConfig(fix_source=source))
+        e = []
+        for k in range(120):
+            t = 1.0 + 0.01 * k
+            p_body, euler = (0.05, -0.1, -1.0), (0.03, -0.02, 0.2)
+            r = slant_range_m(p_body, Rotation.from_euler("ZYX", euler[::-1]).as_matrix(), (0, 0, 0), 0.0)
+            before = len(chain.fixes)
+            chain.tick(t, p_body, euler, range_m=r + rng.normal(0.0, 0.09))
+            e += [np.linalg.norm(np.asarray(f.p_rel_ned_m) - (-0.05, 0.1, 1.0)) for f in chain.fixes[before:]]
+        errs[source] = np.array(e)
+    assert len(errs[FixSource.EQ6]) >= 30
+    assert np.max(errs[FixSource.EQ6]) <= 0.05
+    assert np.mean(errs[FixSource.EQ6_RANGE] > 0.05) > 0.3
 
 
 def test_bad_attitude_and_range_messages_are_refused_cleanly():

@@ -111,7 +111,7 @@ def test_fixes_over_udp_match_the_truth_at_exposure(tmp_path):
         sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         sock.bind(("127.0.0.1", 0))
         sock.settimeout(10.0)
-        fe = VisionFrontEnd(VisionConfig())
+        fe = VisionFrontEnd(VisionConfig(range_sigma_m=0.01))  # the stand-in's range is exact
         me = mavlink.MAVLink(None, srcSystem=1, srcComponent=191)
         parser = mavlink.MAVLink(None)
         # CAMERA_INFORMATION first, then the stream
