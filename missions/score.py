@@ -173,14 +173,14 @@ def _touchdown_scores(touch: dict | None, truth: dict[str, np.ndarray]) -> dict[
         return dict.fromkeys(keys)
     xy = touch.get("p_surface_m") or touch.get("deck_xy_m")
     v = touch.get("v_rel_ned_m_s")
-    tilt = touch.get("tilt_rad")
+    tilt_deg = touch.get("tilt_deg")
     return {
         "touchdown_t_s": _f(touch["t_s"]),
         "touchdown_deck_xy_m": [_f(xy[0]), _f(xy[1])] if xy else None,
         "pad_distance_m": _f(math.hypot(xy[0], xy[1])) if xy else None,
         "touchdown_v_z_m_s": _f(v[2]) if v else None,
         "touchdown_v_h_m_s": _f(math.hypot(v[0], v[1])) if v else None,
-        "touchdown_tilt_deg": _f(math.degrees(tilt)) if tilt is not None else None,
+        "touchdown_tilt_deg": _f(tilt_deg),
     }
 
 
