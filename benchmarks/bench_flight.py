@@ -13,6 +13,7 @@ The ratio is against the cascade baseline measured in the same run. Aim (issue 3
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 from dataclasses import replace
@@ -74,9 +75,8 @@ def record(steps: int) -> list[FlightInputs]:
     return out
 
 
-def time_steps(cfg: FlightConfig, inputs: list[FlightInputs]) -> list[float]:
+def time_steps(cfg: FlightConfig, inputs: list[FlightInputs], clock=time.perf_counter_ns) -> list[float]:
     fst = initial_flight_state(cfg, inputs[0])
-    clock = time.perf_counter_ns
     dts = []
     for fi in inputs:
         t0 = clock()
@@ -98,22 +98,26 @@ def main() -> int:
     inputs = record(args.steps)
     paper = FlightConfig()
     base = replace(FlightConfig(), controller=ControllerKind.BASELINE)
-    res: dict[str, tuple[list[float], list[float]]] = {"paper": ([], []), "baseline": ([], [])}
-    for _ in range(args.repeats):  # interleaved, so both see the same machine load
-        for name, cfg in (("paper", paper), ("baseline", base)):
-            d = time_steps(cfg, inputs)
-            res[name][0].append(statistics.median(d))
-            res[name][1].append(pct(d, 0.99))
-    med = {k: statistics.median(v[0]) for k, v in res.items()}
-    p99 = {k: statistics.median(v[1]) for k, v in res.items()}
-    print(f"flight_step over {args.steps} steps x {args.repeats} repeats (median of repeats)")
-    for k in ("paper", "baseline"):
-        print(f"  {k:9s} median {med[k]:6.1f} us   p99 {p99[k]:6.1f} us")
-    print(
-        f"  ratio paper / baseline: median {med['paper'] / med['baseline']:.2f}, p99 {p99['paper'] / p99['baseline']:.2f}"
-    )
-    ok = med["paper"] <= 50.0 and p99["paper"] <= 150.0
-    print(f"  aim <= 50 us median, <= 150 us p99: {'met' if ok else 'NOT met'}")
+    print(f"flight_step over {args.steps} steps x {args.repeats} repeats (median of repeats), "
+          f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores")  # fmt: skip
+    # wall: perf_counter, includes being descheduled by other load on the machine;
+    # cpu: this thread's CPU time, the cost of the code itself
+    for clock_name, clock in (("wall", time.perf_counter_ns), ("cpu", time.thread_time_ns)):
+        res: dict[str, tuple[list[float], list[float]]] = {"paper": ([], []), "baseline": ([], [])}
+        for _ in range(args.repeats):  # interleaved, so both see the same machine load
+            for name, cfg in (("paper", paper), ("baseline", base)):
+                d = time_steps(cfg, inputs, clock)
+                res[name][0].append(statistics.median(d))
+                res[name][1].append(pct(d, 0.99))
+        med = {k: statistics.median(v[0]) for k, v in res.items()}
+        p99 = {k: statistics.median(v[1]) for k, v in res.items()}
+        for k in ("paper", "baseline"):
+            print(f"  {clock_name:4s} {k:9s} median {med[k]:6.1f} us   p99 {p99[k]:6.1f} us")
+        print(f"  {clock_name:4s} ratio paper / baseline: median {med['paper'] / med['baseline']:.2f}, "
+              f"p99 {p99['paper'] / p99['baseline']:.2f}")  # fmt: skip
+        ok = med["paper"] <= 50.0 and p99["paper"] <= 150.0
+        print(f"  {clock_name:4s} aim for the paper controller (<= 50 us median, <= 150 us p99): "
+              f"{'met' if ok else 'NOT met'}")  # fmt: skip
     return 0
 
 
