@@ -8,7 +8,8 @@ SITL: render + JPEG encode + framing into messages + pymavlink packing (what the
 does with the participant's messages). Baseline in the same run: cv2.imencode alone of the
 same images.
 
-Also shown: pymavlink parsing of a frame's datagrams (the companion link's cost, outside the
+Times are this thread's CPU time (``time.thread_time``), so other processes on a shared
+machine do not inflate them. Also shown: pymavlink parsing of a frame's datagrams (the companion link's cost, outside the
 vision budget). Frames follow a descent from 10 m to 0.3 m over the pad with a slow orbit and
 tilts up to 0.3 rad.
 
@@ -31,6 +32,10 @@ from companion.vision_config import VisionConfig
 from sitl.camera import render
 from sitl.camera_config import CameraConfig
 from sitl.imagestream import CameraParticipant, encode_jpeg, frame_messages
+
+#: CPU time of this thread: OpenCV runs on this one thread (setNumThreads(1)), and time while
+#: the scheduler runs other processes (the machine is shared) is not counted.
+clock = time.thread_time
 
 
 def stats(name: str, samples_s: list[float], baseline_s: list[float] | None = None) -> None:
@@ -76,11 +81,11 @@ def main() -> None:
         cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_5X5_50), cv2.aruco.DetectorParameters()
     )
     for i, (p_body, euler) in enumerate(poses(args.frames)):
-        t_s = 1.0 + i / 30.0
+        t_s = (1000 + round(i * 1000 / 30)) / 1000.0  # exposures on the 1 ms autopilot clock
         q = tuple(Rotation.from_euler("ZYX", euler[::-1]).as_quat(scalar_first=True))
         plat = (0.0, 0.0, 0.0)
         # --- SITL: render + encode + frame + pack
-        t0 = time.perf_counter()
+        t0 = clock()
         img = render(cam.scene, p_body, q, plat, 0.3, i)
         usec = round(t_s * 1e6)
         jpeg = encode_jpeg(img, cam_cfg.jpeg_quality, i, usec)
@@ -89,18 +94,18 @@ def main() -> None:
         for m in msgs:
             datagrams.append(m.pack(cam_mav))
             cam_mav.seq = (cam_mav.seq + 1) % 256
-        sitl_t.append(time.perf_counter() - t0)
-        t0 = time.perf_counter()
+        sitl_t.append(clock() - t0)
+        t0 = clock()
         cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, cam_cfg.jpeg_quality])
-        enc_t.append(time.perf_counter() - t0)
+        enc_t.append(clock() - t0)
         sizes.append(len(jpeg))
         jpegs.append(jpeg)
         # --- link: parse (not part of the vision budget)
-        t0 = time.perf_counter()
+        t0 = clock()
         parsed = []
         for d in datagrams:
             parsed.extend(parser.parse_buffer(d))
-        parse_t.append(time.perf_counter() - t0)
+        parse_t.append(clock() - t0)
         # rangefinder + the attitude at exposure (the companion has them before the frame)
         rot = Rotation.from_euler("ZYX", euler[::-1]).as_matrix()
         rng_m = -p_body[2] / rot[2, 2]
@@ -113,16 +118,16 @@ def main() -> None:
                 fe.on_message(pm)
             ap_mav.seq = (ap_mav.seq + 1) % 256
         # --- companion: reassemble + decode + detect + (6)
-        t0 = time.perf_counter()
+        t0 = clock()
         for pm in parsed:
             if fe.on_message(pm) is not None:
                 fixes += 1
-        comp_t.append(time.perf_counter() - t0)
+        comp_t.append(clock() - t0)
         # --- baseline: decode + default detection
-        t0 = time.perf_counter()
+        t0 = clock()
         g = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
         default_det.detectMarkers(g)
-        base_t.append(time.perf_counter() - t0)
+        base_t.append(clock() - t0)
 
     n = args.frames
     print(f"vision path, {n} frames 640x480 (10 m -> 0.3 m), one OpenCV thread; fixes {fixes}/{n}")

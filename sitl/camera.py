@@ -323,6 +323,34 @@ def _centre_depth(pose: CameraPose, plane_z_m: float) -> float:
     return (plane_z_m - pose.p_cam_ned_m[2]) / axis[2]
 
 
+NEAR_M = 0.01
+
+
+def _visible_polygon_px(scene: Scene, pose: CameraPose, polygon_ned_m: np.ndarray) -> np.ndarray | None:
+    """Pixels of a convex planar polygon's part in front of the camera (clipped at z_c = 1 cm).
+
+    The part behind the camera is invisible; clipping it first keeps the projected polygon
+    exact (an unclipped vertex behind the camera would project to the wrong side), so the
+    deck's bounding box and its covering test stay tight at low height and high tilt.
+    """
+    pc = (np.asarray(polygon_ned_m, float) - pose.p_cam_ned_m) @ pose.r_ned_cam
+    out = []
+    n = len(pc)
+    for i in range(n):
+        a, b = pc[i], pc[(i + 1) % n]
+        a_in, b_in = a[2] >= NEAR_M, b[2] >= NEAR_M
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            t = (NEAR_M - a[2]) / (b[2] - a[2])
+            out.append(a + t * (b - a))
+    if len(out) < 3:
+        return None
+    q = np.array(out)
+    k = scene.intrinsics
+    return np.column_stack([k.fx_px * q[:, 0] / q[:, 2] + k.cx_px, k.fy_px * q[:, 1] / q[:, 2] + k.cy_px])
+
+
 def _sky_polygon(scene: Scene, pose: CameraPose) -> np.ndarray | None:
     """The image region whose rays point at or above the horizon (a clipped half-plane), or None."""
     k = scene.intrinsics
@@ -368,6 +396,7 @@ def render(
     img = np.full((k.height_px, k.width_px), SKY_GREY, np.uint8)
     deck_z = float(platform_p_ned_m[2])
     deck_covers_all = False
+    deck_visible = True
     corners_px = None
     if cam_z < deck_z - 1e-4:
         hd = deck_homography(scene, pose, platform_p_ned_m, platform_yaw_rad)
@@ -377,8 +406,8 @@ def render(
         corners = np.array(
             [o + hl * ax - hw * ay, o + hl * ax + hw * ay, o - hl * ax + hw * ay, o - hl * ax - hw * ay]
         )
-        corners_px, depth = project_ned(scene, pose, corners)
-        if np.all(depth > 1e-3):
+        corners_px = _visible_polygon_px(scene, pose, corners)
+        if corners_px is not None:
             poly = corners_px.astype(np.float32).reshape(-1, 1, 2)
             img_corners = [
                 (0, 0),
@@ -388,7 +417,7 @@ def render(
             ]
             deck_covers_all = all(cv2.pointPolygonTest(poly, pt, False) >= 0 for pt in img_corners)
         else:
-            corners_px = None  # part of the deck is behind the camera: draw it over the whole image
+            deck_visible = False  # wholly behind the camera
     if not deck_covers_all and cam_z < geo.ground_z_m - 1e-4:
         # the ground is low-frequency: drawn at half resolution, then scaled up (a quarter of the warp)
         level = _mip_level(
@@ -403,7 +432,7 @@ def render(
             tex, _HALF_FROM_FULL @ h_tex, half, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
         cv2.resize(small, size, dst=img, interpolation=cv2.INTER_LINEAR)
-    if cam_z < deck_z - 1e-4:
+    if cam_z < deck_z - 1e-4 and deck_visible:
         level = _mip_level(DECK_TEXEL_M, _centre_depth(pose, deck_z), k.fx_px, len(scene.deck_levels))
         m = _texture_map(DECK_TEXEL_M, level, geo.deck_length_m / 2, -geo.deck_width_m / 2, -1.0)
         h_tex = hd @ m

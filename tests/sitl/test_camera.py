@@ -168,3 +168,19 @@ def test_mounting_rotation_turns_the_image():
     c = corners[0].reshape(4, 2)
     top = c[1] - c[0]  # the marker's top edge, along the deck's y
     assert abs(top[0]) < 1.0 and abs(top[1]) > 100  # vertical in the turned image
+
+
+def test_deck_partly_behind_the_camera_is_still_exact():
+    """Low and pitched 35 deg: the deck's far corners lie behind the camera (clipped at the near
+    plane); the pad still lands where the pinhole puts it."""
+    p_body, q = (-0.15, 0.0, -0.4), q_of(0.0, math.radians(35), 0.0)
+    pose = camera_pose(SCENE, p_body, q)
+    corners = pad_corners_ned(SCENE, (0, 0, 0), 0.0, 4.0)  # a 4 m square around p_R: beyond the deck
+    depth = (corners - pose.p_cam_ned_m) @ pose.r_ned_cam[:, 2]
+    assert np.any(depth < 0)
+    img = render(SCENE, p_body, q, (0, 0, 0), 0.0, 0)
+    corners_px, ids, _ = detector().detectMarkers(img)
+    assert ids is not None and 3 in ids.ravel()
+    found = corners_px[list(ids.ravel()).index(3)].reshape(4, 2)
+    truth = reference_pixels(pad_corners_ned(SCENE, (0, 0, 0), 0.0, 0.14), p_body, q)
+    assert np.max(np.linalg.norm(found - truth, axis=1)) < 0.6
