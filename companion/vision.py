@@ -4,8 +4,9 @@ Pipeline per frame (``VisionFrontEnd``):
 
 1. reassembly of the image stream (:mod:`companion.imagelink`) or a local camera
    (:mod:`companion.camera_source`), then JPEG decode to grey;
-2. ArUco detection of the nested pad (:func:`detect_pad`): the largest visible pad marker is
-   used (the inner one once it is big enough, the outer one from afar);
+2. ArUco detection of the nested pad (:class:`PadDetector`): the largest visible pad marker is
+   used (the inner one once it is big enough, the outer one from afar), searched first in a
+   window around last frame's marker (:func:`search_window`), then in the whole frame;
 3. its centre as the intersection of the marker's diagonals (the projective image of the
    square's centre, exact under perspective), undistorted into normalised camera coordinates
    through the intrinsics, then turned through the mounting R_B^C into the paper's camera
@@ -51,7 +52,7 @@ from scipy.spatial.transform import Rotation
 from companion.imagelink import ImageReassembler, JpegFrame
 from companion.mathutil import Vec3, rotation_zyx, wrap_pi
 from companion.measurements import MeasurementError, VisionFix, relative_from_image
-from companion.vision_config import CameraIntrinsics, FixSource, PadLayout, VisionConfig
+from companion.vision_config import CameraIntrinsics, FixSource, VisionConfig
 
 #: R_B^C of the nominal mounting (PAPER-NOTES section 1): camera axes (columns) in FRD body axes.
 R_BODY_CAM_NOMINAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
@@ -59,6 +60,7 @@ AUTOPILOT = (1, 1)
 ORIENTATION_DOWN = mavlink.MAV_SENSOR_ROTATION_PITCH_270
 HISTORY = 256
 MAX_PENDING = 8  # detections waiting for their exposure attitude
+TRACK_MAX_AGE_S = 0.2  # search near last frame's marker if it was seen this recently
 
 
 class HeightSource(enum.Enum):
@@ -150,73 +152,101 @@ def camera_matrix(k: CameraIntrinsics) -> np.ndarray:
     return np.array([[k.fx_px, 0.0, k.cx_px], [0.0, k.fy_px, k.cy_px], [0.0, 0.0, 1.0]])
 
 
-def make_detector(cfg: VisionConfig, width_px: int, height_px: int):
-    """An ArUco detector tuned for the pad: one threshold window, subpixel corners.
+class PadDetector:
+    """ArUco detection of the nested pad: one threshold window, subpixel corners.
 
-    ``minMarkerPerimeterRate`` hides markers smaller than ``min_marker_px``: besides speed,
-    this matters for the nested pad, because OpenCV reports only the inner of two nested
-    candidates, so a tiny (undecodable) inner marker must not hide the outer one.
+    Markers smaller than ``min_marker_px`` (side) are not searched for (``minMarkerPerimeterRate``
+    is set for each image searched, whole frame or window). Besides speed this matters for the
+    nested pad: OpenCV reports only the inner of two nested candidates, so a tiny, undecodable
+    inner marker must not hide the outer one.
     """
-    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cfg.pad.dictionary))
-    p = cv2.aruco.DetectorParameters()
-    p.adaptiveThreshWinSizeMin = cfg.threshold_window_px
-    p.adaptiveThreshWinSizeMax = cfg.threshold_window_px
-    p.minMarkerPerimeterRate = 4.0 * cfg.min_marker_px / max(width_px, height_px)
-    p.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
-    return cv2.aruco.ArucoDetector(d, p)
+
+    def __init__(self, cfg: VisionConfig) -> None:
+        self.pad = cfg.pad
+        self._dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, cfg.pad.dictionary))
+        self._cells = self._dictionary.markerSize + 2
+        self._params = cv2.aruco.DetectorParameters()
+        self._params.adaptiveThreshWinSizeMin = cfg.threshold_window_px
+        self._params.adaptiveThreshWinSizeMax = cfg.threshold_window_px
+        self._params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
+        self._min_perimeter_px = 4.0 * cfg.min_marker_px
+        self._detector = cv2.aruco.ArucoDetector(self._dictionary, self._params)
+        self._rate_for: int | None = None
+
+    def markers(self, image: np.ndarray, offset=(0, 0)) -> list[Detection]:
+        """Pad markers in ``image`` (corners shifted by ``offset``, the image's origin)."""
+        size = max(image.shape[:2])
+        if size != self._rate_for:
+            self._params.minMarkerPerimeterRate = min(4.0, self._min_perimeter_px / size)
+            self._detector.setDetectorParameters(self._params)
+            self._rate_for = size
+        corners, ids, _ = self._detector.detectMarkers(image)
+        if ids is None:
+            return []
+        out = []
+        for c, i in zip(corners, ids.ravel()):
+            size_m = self.pad.size_of(int(i))
+            if size_m is None:
+                continue
+            pts = c.reshape(4, 2).astype(np.float64) + np.asarray(offset, float)
+            side = float(np.min(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+            out.append(Detection(int(i), size_m, pts, side))
+        return out
+
+    def detect(
+        self,
+        image: np.ndarray,
+        window: tuple[int, int, int, int] | None = None,
+        reveal_below_px: float = 60.0,
+    ) -> Detection | None:
+        """The largest pad marker in ``image`` (or in ``window`` = (x0, y0, x1, y1) of it), or None.
+
+        When only the inner marker is reported and it is small (side < ``reveal_below_px``),
+        the outer one, ten times larger, is usually in view and far more precise: it is looked
+        for again around the inner one with the inner marker painted over (its cell of the
+        outer marker is white, see the SITL's pad).
+        """
+        if window is None:
+            found = self.markers(image)
+        else:
+            x0, y0, x1, y1 = window
+            found = self.markers(image[y0:y1, x0:x1], (x0, y0))
+        best = max(found, key=lambda d: d.side_px, default=None)
+        if best is not None and best.marker_id == self.pad.inner_id and best.side_px < reveal_below_px:
+            outer = self._reveal_outer(image, best)
+            if outer is not None:
+                return outer
+        return best
+
+    def _reveal_outer(self, image: np.ndarray, inner: Detection) -> Detection | None:
+        pad = self.pad
+        centre = diagonal_centre(inner.corners_px)
+        ratio = pad.outer_size_m / pad.inner_size_m
+        half = 1.3 * ratio * float(np.max(np.linalg.norm(inner.corners_px - centre, axis=1)))
+        h, w = image.shape[:2]
+        x0, y0 = max(0, int(centre[0] - half)), max(0, int(centre[1] - half))
+        x1, y1 = min(w, int(centre[0] + half) + 1), min(h, int(centre[1] + half) + 1)
+        if x1 - x0 < 16 or y1 - y0 < 16:
+            return None
+        roi = image[y0:y1, x0:x1].copy()
+        # the inner marker and most of its white ring, up to just inside its cell of the outer one
+        grow = 0.9 * (pad.outer_size_m / self._cells) / pad.inner_size_m
+        quad = centre + grow * (inner.corners_px - centre) - np.array([x0, y0])
+        cv2.fillConvexPoly(roi, np.rint(quad).astype(np.int32), 255)
+        outer = [d for d in self.markers(roi, (x0, y0)) if d.marker_id == pad.outer_id]
+        return outer[0] if outer else None
 
 
-def _pad_markers(detector, image: np.ndarray, pad: PadLayout, offset=(0.0, 0.0)) -> list[Detection]:
-    corners, ids, _ = detector.detectMarkers(image)
-    if ids is None:
-        return []
-    out = []
-    for c, i in zip(corners, ids.ravel()):
-        size = pad.size_of(int(i))
-        if size is None:
-            continue
-        pts = c.reshape(4, 2).astype(np.float64) + np.asarray(offset)
-        side = float(np.min(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
-        out.append(Detection(int(i), size, pts, side))
-    return out
-
-
-def detect_pad(
-    detector, image: np.ndarray, pad: PadLayout, reveal_below_px: float = 60.0
-) -> Detection | None:
-    """The largest pad marker in the image, or None.
-
-    OpenCV reports only the inner of two nested markers. When that inner marker is small
-    (side < ``reveal_below_px``) the outer one, ten times larger, is usually in view and far
-    more precise: it is looked for again in a window around the inner one, with the inner
-    marker painted over (its cell of the outer marker is white, see the SITL's pad).
-    """
-    found = _pad_markers(detector, image, pad)
-    best = max(found, key=lambda d: d.side_px, default=None)
-    if best is not None and best.marker_id == pad.inner_id and best.side_px < reveal_below_px:
-        outer = _reveal_outer(detector, image, best, pad)
-        if outer is not None:
-            return outer
-    return best
-
-
-def _reveal_outer(detector, image: np.ndarray, inner: Detection, pad: PadLayout) -> Detection | None:
-    cells = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, pad.dictionary)).markerSize + 2
-    centre = diagonal_centre(inner.corners_px)
-    ratio = pad.outer_size_m / pad.inner_size_m
-    half = 1.3 * ratio * float(np.max(np.linalg.norm(inner.corners_px - centre, axis=1)))
-    h, w = image.shape[:2]
-    x0, y0 = max(0, int(centre[0] - half)), max(0, int(centre[1] - half))
-    x1, y1 = min(w, int(centre[0] + half) + 1), min(h, int(centre[1] + half) + 1)
-    if x1 - x0 < 16 or y1 - y0 < 16:
+def search_window(corners_px: np.ndarray, width_px: int, height_px: int) -> tuple[int, int, int, int] | None:
+    """Where to look for a marker seen last frame at ``corners_px``: its box grown by its own
+    size (at least 48 px) each way; None (search the whole frame) if that is most of the image."""
+    lo, hi = corners_px.min(axis=0), corners_px.max(axis=0)
+    grow = max(48.0, float(np.max(hi - lo)))
+    x0, y0 = max(0, int(lo[0] - grow)), max(0, int(lo[1] - grow))
+    x1, y1 = min(width_px, int(hi[0] + grow) + 1), min(height_px, int(hi[1] + grow) + 1)
+    if x1 <= x0 or y1 <= y0 or (x1 - x0) * (y1 - y0) > 0.6 * width_px * height_px:
         return None
-    roi = image[y0:y1, x0:x1].copy()
-    # the inner marker plus most of its white ring, up to just inside its cell of the outer marker
-    grow = 0.9 * (pad.outer_size_m / cells) / pad.inner_size_m
-    quad = centre + grow * (inner.corners_px - centre) - np.array([x0, y0])
-    cv2.fillConvexPoly(roi, np.rint(quad).astype(np.int32), 255)
-    outer = [d for d in _pad_markers(detector, roi, pad, (x0, y0)) if d.marker_id == pad.outer_id]
-    return outer[0] if outer else None
+    return x0, y0, x1, y1
 
 
 def normalised(points_px: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
@@ -382,8 +412,8 @@ class VisionFrontEnd:
         self._range = _History()
         self._vz = _History()
         self._pending: deque[_Pending] = deque()
-        self._detector = None
-        self._detector_size: tuple[int, int] | None = None
+        self._detector = PadDetector(cfg)
+        self._track: tuple[float, np.ndarray] | None = None  # last exposure time and marker corners
         self._f_px = 1.0
 
     @property
@@ -492,10 +522,13 @@ class VisionFrontEnd:
         if k is None or (k.width_px, k.height_px) != (w, h):
             self.counters.no_intrinsics += 1
             return None
-        if self._detector_size != (w, h):
-            self._detector = make_detector(self.cfg, w, h)
-            self._detector_size = (w, h)
-        det = detect_pad(self._detector, frame.image, self.cfg.pad)
+        window = None
+        if self._track is not None and 0.0 <= frame.exposure_t_s - self._track[0] <= TRACK_MAX_AGE_S:
+            window = search_window(self._track[1], w, h)
+        det = self._detector.detect(frame.image, window)
+        if det is None and window is not None:
+            det = self._detector.detect(frame.image)  # lost in the window: the whole frame
+        self._track = (frame.exposure_t_s, det.corners_px) if det is not None else None
         if det is None:
             self.counters.no_detection += 1
             return None

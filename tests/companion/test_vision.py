@@ -411,3 +411,24 @@ def test_hostile_field_values_are_refused_without_a_crash(kind, t_ms, x, n):
 
 
 HOSTILE = VisionFrontEnd(VisionConfig())
+
+
+def test_windowed_search_finds_what_the_whole_frame_finds_and_falls_back():
+    from companion.vision import PadDetector, search_window
+    from sitl.camera import render
+
+    det = PadDetector(VisionConfig())
+    q = tuple(Rotation.from_euler("ZYX", [0.4, 0.1, -0.05]).as_quat(scalar_first=True))
+    img = render(SCENE, (0.8, -0.5, -4.0), q, (0, 0, 0), 0.2, 0)
+    full = det.detect(img)
+    assert full is not None and full.marker_id == 0
+    win = search_window(full.corners_px, 640, 480)
+    assert win is not None
+    x0, y0, x1, y1 = win
+    assert (x1 - x0) * (y1 - y0) < 0.6 * 640 * 480
+    windowed = det.detect(img, win)
+    np.testing.assert_allclose(windowed.corners_px, full.corners_px, atol=0.05)
+    # a window where the pad is not: nothing there (the front end then searches the whole frame)
+    assert det.detect(img, (0, 0, 60, 60)) is None
+    # a marker filling the view: no window at all
+    assert search_window(np.array([[10.0, 10], [600, 10], [600, 470], [10, 470]]), 640, 480) is None
