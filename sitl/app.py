@@ -54,12 +54,10 @@ from sitl.clock import (
     gate_offboard_message,
     time_boot_ms,
 )
-from sitl.config import DisturbanceKind, PhysicsConfig, load_physics
+from sitl.config import PhysicsConfig, load_physics
 from sitl.disturbances import disturbance_at
-from sitl.dynamics import Rotor4, VehicleState, acceleration_ned, euler_from_quat, initial_state
-from sitl.dynamics import step as dyn_step
+from sitl.dynamics import VehicleState, acceleration_ned, euler_from_quat, initial_state
 from sitl.link import BadInput, LinkName, Received, UdpLink
-from sitl.mixer import mix
 from sitl.params import (
     ParamStore,
     SetOutcome,
@@ -74,7 +72,15 @@ from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
 from sitl.ratecontrol import make_rate_controller
 from sitl.truthlog import TruthLog, TruthRow
-from sitl.world import ContactEvent, ContactOutcome, Landed, initial_landed, make_world, resolve_contact
+from sitl.world import (
+    ContactEvent,
+    ContactOutcome,
+    Landed,
+    advance_rate_controlled,
+    initial_landed,
+    make_world,
+)
+from sitl.world import advance as world_advance
 
 log = logging.getLogger("sitl")
 
@@ -246,8 +252,6 @@ class FlightControl:
         self.pos_cfg = pc.PosControlConfig()
         self.pos_state: pc.PosControlState | None = None
         self._deficit: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        time_invariant = cfg.disturbances.kind in (DisturbanceKind.OFF, DisturbanceKind.CONSTANT)
-        self._const_wrench = disturbance_at(cfg.disturbances, 0.0) if time_invariant else None
 
     def _reset_controllers(self) -> None:
         self.rate_state = self.rate_ctl.initial_state()
@@ -259,75 +263,48 @@ class FlightControl:
         t_us: int,
         tick_us: int,
         substeps: int,
-        rate_divider: int,
         vehicle: VehicleState,
         landed: Landed | None,
         demand: ap.ControlDemand,
         est: Estimate,
         rng: np.random.Generator,
     ) -> AdvanceResult:
-        """Integrate one tick: ``substeps`` physics steps, the rate loop every ``rate_divider``."""
+        """Integrate one tick: ``substeps`` physics steps, the rate loop at every step.
+
+        ``sitl.world.advance_rate_controlled`` runs gyro (noisy) -> rate controller -> mixer ->
+        RK4 -> contact per step; with the motors off ``sitl.world.advance`` integrates alone.
+        """
         world = self.world
         t_s = t_us / 1e6
         dt = tick_us / 1e6 / substeps
         kind = demand.kind
         if kind is ap.DemandKind.MOTORS_OFF or kind is ap.DemandKind.IDLE:
             self._reset_controllers()
-            vehicle, landed, events = self._integrate(
-                vehicle, landed, (0.0, 0.0, 0.0, 0.0), t_s, substeps, dt
-            )
-            return AdvanceResult(vehicle, landed, 0.0, tuple(events))
+            adv = world_advance(world, vehicle, landed, (0.0, 0.0, 0.0, 0.0), t_s, n=substeps, dt=dt)
+            return AdvanceResult(adv.state, adv.landed, 0.0, adv.events)
         if kind is ap.DemandKind.RATES:
             self.pos_state = None
             rate_sp, thrust_norm = demand.rate_frd_rad_s, demand.thrust_norm
         else:
             rate_sp, thrust_norm = self._position_control(demand, est, landed, tick_us / 1e6)
         thrust_n = thrust_norm * world.params.thrust_max_n
-        events: list[tuple[float, ContactEvent]] = []
-        sc = self.physics.sensors
-        rate_dt = dt * rate_divider
-        k = 0
-        while k < substeps:
-            n = min(rate_divider, substeps - k)
-            gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
-            self.rate_state, torque = self.rate_ctl.update(
-                self.rate_state, rate_sp, gyro, rate_dt, self._deficit
-            )
-            mixed = mix(thrust_n, torque, world.params)
-            self._deficit = mixed.torque_deficit_frd_n_m
-            vehicle, landed, evs = self._integrate(vehicle, landed, mixed.rotor_thrust_n, t_s + k * dt, n, dt)
-            events.extend(evs)
-            k += n
-        return AdvanceResult(vehicle, landed, thrust_n, tuple(events))
-
-    def _integrate(
-        self,
-        vehicle: VehicleState,
-        landed: Landed | None,
-        rotor_cmd_n: Rotor4,
-        t0_s: float,
-        n: int,
-        dt: float,
-    ) -> tuple[VehicleState, Landed | None, list[tuple[float, ContactEvent]]]:
-        """``n`` physics steps with a held rotor command, contact after every step.
-
-        The same as ``sitl.world.advance`` (disturbance at each step's midpoint, platform at its
-        end), with a time-invariant disturbance evaluated once.
-        """
-        world = self.world
-        params = world.params
-        plat_cfg = self.physics.platform
-        const = self._const_wrench
-        dist = self.physics.disturbances
-        events: list[tuple[float, ContactEvent]] = []
-        for k in range(n):
-            t1 = t0_s + (k + 1) * dt
-            wrench = const if const is not None else disturbance_at(dist, t0_s + (k + 0.5) * dt)
-            vehicle = dyn_step(vehicle, rotor_cmd_n, wrench, params, dt)
-            vehicle, ev, landed = resolve_contact(world, vehicle, platform_state(plat_cfg, t1), landed, dt)
-            if ev is not None:
-                events.append((t1, ev))
-        return vehicle, landed, events
+        r = advance_rate_controlled(
+            world,
+            vehicle,
+            landed,
+            self.rate_ctl,
+            self.rate_state,
+            rate_sp,
+            thrust_n,
+            t_s,
+            rng,
+            substeps,
+            dt,
+            self._deficit,
+        )
+        self.rate_state = r.ctl_state
+        self._deficit = r.mixer.torque_deficit_frd_n_m
+        return AdvanceResult(r.state, r.landed, thrust_n, r.events)
 
     def _position_control(
         self, demand: ap.ControlDemand, est: Estimate, landed: Landed | None, dt: float
@@ -536,7 +513,6 @@ class SitlApp:
             t_us,
             self.tick_us,
             self.shell.sitl.substeps,
-            self.shell.sitl.rate_divider,
             self.vehicle,
             self.landed,
             demand,

@@ -162,15 +162,13 @@ class SitlConfig:
     - ``physics_rate_hz``: integration rate (1 kHz).
     - ``control_rate_hz``: the autopilot tick (100 Hz); in lockstep the SITL waits for the
       companion's answer after every tick on which it sent ATTITUDE on the offboard link.
-    - ``rate_loop_hz``: the body-rate controller (500 Hz, as PX4's default gyro-driven loop
-      on many boards); must divide ``physics_rate_hz`` and be a multiple of ``control_rate_hz``.
+      The body-rate controller runs at every physics step (``sitl.world.advance_rate_controlled``).
     - ``lockstep_timeout_s``: wall-clock wait for that answer before the SITL gives up.
     - ``duration_s``: sim time after which the SITL stops by itself (0 = run until stopped).
     """
 
     physics_rate_hz: int = 1000
     control_rate_hz: int = 100
-    rate_loop_hz: int = 500
     lockstep_timeout_s: float = 10.0
     duration_s: float = 0.0
 
@@ -185,14 +183,6 @@ class SitlConfig:
             and self.physics_rate_hz % self.control_rate_hz == 0,
             "control_rate_hz",
             f"must divide physics_rate_hz ({self.physics_rate_hz}) and be >= 10 (got {self.control_rate_hz})",
-        )
-        _check(
-            self.control_rate_hz <= self.rate_loop_hz <= self.physics_rate_hz
-            and self.physics_rate_hz % self.rate_loop_hz == 0
-            and self.rate_loop_hz % self.control_rate_hz == 0,
-            "rate_loop_hz",
-            f"must divide physics_rate_hz ({self.physics_rate_hz}) and be a multiple of control_rate_hz "
-            f"({self.control_rate_hz}) (got {self.rate_loop_hz})",
         )
         _check(
             1_000_000 % self.control_rate_hz == 0,
@@ -215,11 +205,6 @@ class SitlConfig:
     @property
     def substeps(self) -> int:
         return self.physics_rate_hz // self.control_rate_hz
-
-    @property
-    def rate_divider(self) -> int:
-        """Physics steps per rate-controller update."""
-        return self.physics_rate_hz // self.rate_loop_hz
 
 
 @dataclass(frozen=True, slots=True)
