@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import struct
 import zlib
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any
 
@@ -162,7 +163,11 @@ class CameraParticipant:
         self.counters = CameraCounters()
         self._seq = 0
         self._next_exposure_t_s: float | None = None
-        self._pending: list[tuple[float, list[mavlink.MAVLink_message]]] = []
+        # frames exposed, rendered and JPEG-encoded on a worker thread (OpenCV releases the
+        # GIL), so that in lockstep the work overlaps the companion's turn; each is collected
+        # at its send time, so the output does not depend on the thread's timing
+        self._pending: list[tuple[float, tuple[Future, int, int]]] = []
+        self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="camera-render")
         self._last_heartbeat_t_s: float | None = None
         self._t_s = 0.0
 
@@ -217,8 +222,8 @@ class CameraParticipant:
                 while self._next_exposure_t_s <= t_s + 1e-9:
                     self._next_exposure_t_s += period
         while self._pending and self._pending[0][0] <= t_s + 1e-9:
-            _, msgs = self._pending.pop(0)
-            out.extend(msgs)
+            _, pending = self._pending.pop(0)
+            out.extend(self._frame(pending))
             self.counters.sent += 1
         return out
 
@@ -230,6 +235,11 @@ class CameraParticipant:
             self.counters.dropped += 1
             return
         truth = truth_of(world)
+        exposure_usec = max(0, round(t_s * 1e6))
+        job = self._worker.submit(self._render_jpeg, truth, seq, exposure_usec)
+        self._pending.append((t_s + self.cfg.latency_s, (job, seq, exposure_usec)))
+
+    def _render_jpeg(self, truth: Truth, seq: int, exposure_usec: int) -> bytes:
         img = render(
             self.scene,
             truth.p_body_ned_m,
@@ -238,13 +248,19 @@ class CameraParticipant:
             truth.platform_yaw_rad,
             seq,
         )
-        exposure_usec = max(0, round(t_s * 1e6))
-        jpeg = encode_jpeg(img, self.cfg.jpeg_quality, seq, exposure_usec)
+        return encode_jpeg(img, self.cfg.jpeg_quality, seq, exposure_usec)
+
+    def _frame(self, pending: tuple[Future, int, int]) -> list[mavlink.MAVLink_message]:
+        job, seq, exposure_usec = pending
+        jpeg = job.result()
         self.counters.bytes_sent += len(jpeg)
-        msgs = frame_messages(
+        return frame_messages(
             jpeg, self.cfg.width_px, self.cfg.height_px, self.cfg.jpeg_quality, exposure_usec, seq
         )
-        self._pending.append((t_s + self.cfg.latency_s, msgs))
+
+    def close(self) -> None:
+        """Stop the render thread (pending frames are finished first)."""
+        self._worker.shutdown(wait=True)
 
 
 def _finite(x: float) -> bool:
