@@ -207,3 +207,22 @@ def test_jpeg_carries_frame_number_exposure_and_crc():
     assert (tag, seq, t_us) == (b"DLK1", 42, 1_234_567)
     assert zlib.crc32(data[4 + seg_len :]) == crc
     assert cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_GRAYSCALE).shape == (48, 64)
+
+
+def test_the_stream_is_deterministic_whatever_the_render_thread_does():
+    """Frames are rendered on a worker thread; what is sent, and when, depends only on the inputs."""
+
+    def run():
+        cam = CameraParticipant(CameraConfig(latency_s=0.03, drop_probability=0.2), seed=3)
+        cam.handle(request_stream())
+        mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=100)
+        out = []
+        for k in range(40):
+            for m in cam.on_tick(k * 0.01, world(1.0 + 0.05 * k)):
+                out.append((k, m.pack(mav)))
+                mav.seq = (mav.seq + 1) % 256
+        cam.close()
+        return out
+
+    a, b = run(), run()
+    assert len(a) > 100 and a == b
