@@ -16,10 +16,15 @@ Protocol (MAVLink image transmission, common dialect):
 - REQUEST_MESSAGE (512) for CAMERA_INFORMATION (259), or the legacy
   REQUEST_CAMERA_INFORMATION (521), gets a COMMAND_ACK and CAMERA_INFORMATION (focal length
   and sensor size in mm, resolution); any other command addressed to 1/100 is acknowledged
-  UNSUPPORTED (an unknown broadcast one is left to the components that know it). A HEARTBEAT (MAV_TYPE_CAMERA) goes out at 1 Hz.
+  UNSUPPORTED (an unknown broadcast one is left to the components that know it). A HEARTBEAT
+  (MAV_TYPE_CAMERA) goes out at 1 Hz.
 
 The participant is a tick participant of the SITL main loop: ``on_tick(t_s, world)`` returns
-the messages to send now, ``handle(msg)`` the replies to a message addressed to it.
+the messages to send now, ``handle(msg)`` the replies to a message addressed to it (the SITL
+routes the stream request, which has no target fields, to its components). Rendering and
+encoding run on one worker thread between exposure and send time; the frame is collected at
+its send time, so the stream is the same whatever the thread's timing. :func:`camera_participant`
+builds one from a mission.
 """
 
 from __future__ import annotations
