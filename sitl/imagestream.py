@@ -143,6 +143,7 @@ class CameraCounters:
     requests: int = 0
     exposed: int = 0
     dropped: int = 0
+    bad_pose: int = 0
     sent: int = 0
     bytes_sent: int = 0
 
@@ -257,7 +258,12 @@ class CameraParticipant:
 
     def _frame(self, pending: tuple[Future, int, int]) -> list[mavlink.MAVLink_message]:
         job, seq, exposure_usec = pending
-        jpeg = job.result()
+        try:
+            jpeg = job.result()
+        except ValueError:  # an unusable pose (e.g. a NaN quaternion): no frame, counted
+            self.counters.dropped += 1
+            self.counters.bad_pose += 1
+            return []
         self.counters.bytes_sent += len(jpeg)
         return frame_messages(
             jpeg, self.cfg.width_px, self.cfg.height_px, self.cfg.jpeg_quality, exposure_usec, seq

@@ -226,3 +226,18 @@ def test_the_stream_is_deterministic_whatever_the_render_thread_does():
 
     a, b = run(), run()
     assert len(a) > 100 and a == b
+
+
+def test_an_unusable_pose_costs_a_frame_not_the_tick():
+    cam = CameraParticipant(CameraConfig(latency_s=0.0), seed=1)
+    cam.handle(request_stream())
+    bad = SimpleNamespace(
+        vehicle=SimpleNamespace(p_ned_m=(0.0, 0.0, -2.0), q_wxyz=(float("nan"), 0.0, 0.0, 0.0)),
+        platform=SimpleNamespace(p_ned_m=(0.0, 0.0, 0.0), yaw_rad=0.0),
+    )
+    out = cam.on_tick(0.0, bad)
+    assert [m.get_type() for m in out] == ["HEARTBEAT"]
+    assert cam.counters.bad_pose == 1
+    good = cam.on_tick(0.04, world())
+    assert good[0].get_type() == "CAMERA_TRIGGER" and good[0].seq == 1
+    cam.close()
