@@ -236,7 +236,9 @@ def camera_pose(scene: Scene, p_body_ned_m, q_wxyz) -> CameraPose:
 def plane_homography(intr: Intrinsics, pose: CameraPose, origin_ned_m, axis_a_ned, axis_b_ned) -> np.ndarray:
     """H with pixel ~ H [a, b, 1]^T for the plane point origin + a axis_a + b axis_b (metres).
 
-    pixel ~ K R_C^I^T (P - c) = K R_C^I^T [axis_a, axis_b, origin - c] [a, b, 1]^T.
+    pixel ~ K R_C^I^T (P - c) = K R_C^I^T [axis_a, axis_b, origin - c] [a, b, 1]^T: the camera
+    frame of eq. (4), p_C = R_C^I^T p, and the projection of eq. (5), u = x_c/z_c, v = y_c/z_c,
+    taken to pixels by the intrinsics K.
     """
     m = np.column_stack([axis_a_ned, axis_b_ned, np.asarray(origin_ned_m, float) - pose.p_cam_ned_m])
     return intr.k @ pose.r_ned_cam.T @ m
