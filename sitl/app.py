@@ -479,21 +479,29 @@ class SitlApp:
         )
         attitude_sent_ms = None
         self._participant_cache: dict[int, list[mavlink.MAVLink_message]] = {}
+        built: dict[int, mavlink.MAVLink_message] = {}  # a message is built once per tick, packed per link
+
+        def msg_for(msg_id: int) -> mavlink.MAVLink_message:
+            m = built.get(msg_id)
+            if m is None:
+                m = built[msg_id] = tm.build(msg_id, frame)
+            return m
+
         for name, link in self.links.items():
             sched, ids = tm.due(self.schedules[name], t_us)
             self.schedules[name] = sched
             if frame is None and ids:
                 frame = self._frame(t_us, est, nav)
-            groups: list[tuple[list[mavlink.MAVLink_message], int, int]] = [
-                ([tm.build(i, frame) for i in ids if i != tm.ID_ATTITUDE], *_AUTOPILOT)
-            ]
+            ends_tick = bool(ids) and ids[-1] == tm.ID_ATTITUDE
+            head = [msg_for(i) for i in (ids[:-1] if ends_tick else ids)]
+            groups: list[tuple[list[mavlink.MAVLink_message], int, int]] = [(head, *_AUTOPILOT)]
             for p in self.participants:
                 if name is LinkName.OFFBOARD or getattr(p, "gcs", False):
                     msgs = self._participant_tick(p, t_s, world_snap)
                     if msgs:
                         groups.append((msgs, p.sysid, p.compid))
-            if ids and ids[-1] == tm.ID_ATTITUDE:
-                groups.append(([tm.build(tm.ID_ATTITUDE, frame)], *_AUTOPILOT))
+            if ends_tick:
+                groups.append(([msg_for(tm.ID_ATTITUDE)], *_AUTOPILOT))
                 if name is LinkName.OFFBOARD:
                     attitude_sent_ms = time_boot_ms(t_us)
             link.send_groups(groups)

@@ -148,7 +148,13 @@ def format_event(t_s: float, kind: str, data: Mapping[str, Any]) -> str:
 
 
 class TruthLog:
-    """Writes truth.csv and events.jsonl into a run folder (shell; flushes on close)."""
+    """Writes truth.csv and events.jsonl into a run folder (shell).
+
+    Events are flushed as they happen, rows every :attr:`FLUSH_EVERY_ROWS` (0.25 s of sim time)
+    and on close, so that a reader can follow the run.
+    """
+
+    FLUSH_EVERY_ROWS = 25
 
     def __init__(self, out_dir: str | Path) -> None:
         self.out_dir = Path(out_dir)
@@ -157,10 +163,14 @@ class TruthLog:
         self._events: TextIO = open(self.out_dir / "events.jsonl", "w", encoding="utf-8", newline="\n")  # noqa: SIM115
         self._csv.write(",".join(COLUMNS) + "\n")
         self._counts: dict[str, int] = {}
+        self._rows = 0
         self._closed = False
 
     def row(self, row: TruthRow) -> None:
         self._csv.write(format_row(row) + "\n")
+        self._rows += 1
+        if self._rows % self.FLUSH_EVERY_ROWS == 0:  # readers (the mission runner) follow the file
+            self._csv.flush()
 
     def event(self, t_s: float, kind: str, **data: Any) -> None:
         n = self._counts.get(kind, 0) + 1
