@@ -5,8 +5,9 @@ JPEG decode + ArUco detection + eq. (6) and PnP. Baseline in the same run: cv2.i
 detectMarkers with OpenCV's default detector parameters on the same JPEG files.
 
 SITL: render + JPEG encode + framing into messages + pymavlink packing (what the SITL link
-does with the participant's messages). Baseline in the same run: cv2.imencode alone of the
-same images.
+does with the participant's messages). Baseline in the same run: the obvious renderer (both
+planes warped over the whole frame from their finest texture, the ground tiled with
+BORDER_WRAP) with the same encode, framing and packing.
 
 Times are this thread's CPU time (``time.thread_time``), so other processes on a shared
 machine do not inflate them. Also shown: pymavlink parsing of a frame's datagrams (the companion link's cost, outside the
@@ -29,6 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from companion.vision import VisionFrontEnd
 from companion.vision_config import VisionConfig
+from sitl import camera as sitl_camera
 from sitl.camera import render
 from sitl.camera_config import CameraConfig
 from sitl.imagestream import CameraParticipant, encode_jpeg, frame_messages
@@ -44,6 +46,30 @@ def stats(name: str, samples_s: list[float], baseline_s: list[float] | None = No
     if baseline_s is not None:
         line += f"   ratio to baseline {np.median(a) / (np.median(baseline_s) * 1e3):5.2f}"
     print(line)
+
+
+def naive_render(scene, p_body, q, plat, yaw, index):
+    """The obvious renderer, for the baseline: both planes warped over the whole frame from
+    their finest texture (ground tiled by BORDER_WRAP), then noise."""
+    k = scene.intrinsics
+    pose = sitl_camera.camera_pose(scene, p_body, q)
+    img = np.zeros((k.height_px, k.width_px), np.uint8)
+    hg = sitl_camera.plane_homography(
+        k, pose, (0.0, 0.0, scene.geometry.ground_z_m), np.eye(3)[0], np.eye(3)[1]
+    )
+    ground = scene.ground_levels[0][: sitl_camera.GROUND_TILE_PX, : sitl_camera.GROUND_TILE_PX]
+    m = sitl_camera._texture_map(sitl_camera.GROUND_TEXEL_M, 0, 0.0, 0.0, -1.0)
+    cv2.warpPerspective(ground, hg @ m, (k.width_px, k.height_px), dst=img, borderMode=cv2.BORDER_WRAP)
+    hd = sitl_camera.deck_homography(scene, pose, plat, yaw)
+    md = sitl_camera._texture_map(
+        sitl_camera.DECK_TEXEL_M, 0, scene.geometry.deck_length_m / 2, -scene.geometry.deck_width_m / 2, -1.0
+    )
+    cv2.warpPerspective(
+        scene.deck_levels[0], hd @ md, (k.width_px, k.height_px), dst=img, borderMode=cv2.BORDER_TRANSPARENT
+    )
+    cv2.add(img, scene.noise_pos[0][: k.height_px, : k.width_px], dst=img)
+    cv2.subtract(img, scene.noise_neg[0][: k.height_px, : k.width_px], dst=img)
+    return img
 
 
 def poses(n: int):
@@ -74,7 +100,7 @@ def main() -> None:
                 fe.on_message(p)
             cam_mav.seq = (cam_mav.seq + 1) % 256
 
-    sitl_t, enc_t, comp_t, base_t, parse_t, sizes = [], [], [], [], [], []
+    sitl_t, enc_t, naive_t, comp_t, base_t, parse_t, sizes = [], [], [], [], [], [], []
     jpegs = []
     fixes = 0
     default_det = cv2.aruco.ArucoDetector(
@@ -98,6 +124,12 @@ def main() -> None:
         t0 = clock()
         cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, cam_cfg.jpeg_quality])
         enc_t.append(clock() - t0)
+        t0 = clock()
+        naive = naive_render(cam.scene, p_body, q, plat, 0.3, i)
+        njpeg = encode_jpeg(naive, cam_cfg.jpeg_quality, i, usec)
+        for m in frame_messages(njpeg, 640, 480, cam_cfg.jpeg_quality, usec, i):
+            m.pack(cam_mav)
+        naive_t.append(clock() - t0)
         sizes.append(len(jpeg))
         jpegs.append(jpeg)
         # --- link: parse (not part of the vision budget)
@@ -135,8 +167,9 @@ def main() -> None:
         f"JPEG q{cam_cfg.jpeg_quality}: median {np.median(sizes) / 1000:.1f} kB, "
         f"max {max(sizes) / 1000:.1f} kB, median {np.median([math.ceil(s / 253) for s in sizes]):.0f} chunks"
     )
-    stats("SITL render + encode + frame + pack", sitl_t, enc_t)
-    stats("  baseline: cv2.imencode alone", enc_t)
+    stats("SITL render + encode + frame + pack", sitl_t, naive_t)
+    stats("  baseline: naive full-frame render, same rest", naive_t)
+    stats("  of which cv2.imencode alone", enc_t)
     stats("companion reassemble + decode + detect + (6)", comp_t, base_t)
     stats("  baseline: imdecode + default detectMarkers", base_t)
     stats("link: pymavlink parse of a frame (not vision)", parse_t)
