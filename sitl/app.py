@@ -65,6 +65,7 @@ from sitl.params import (
     make_store,
     param_id_text,
     param_value_message,
+    rate_gain_values,
     set_param,
     sitl_param_specs,
 )
@@ -192,7 +193,12 @@ class FlightControl:
         self._init_controllers()
 
     def set_params(self, params: ParamStore) -> None:
+        """New parameter values: the rate-loop gains take effect at the next step."""
         self.params = params
+        gains = rate_gain_values(params)
+        pid = replace(self.rate_ctl.pid, **gains)
+        if pid != self.rate_ctl.pid:
+            self.rate_ctl = replace(self.rate_ctl, pid=pid)
 
     def estimate(
         self, t_us: int, vehicle: VehicleState, landed: Landed | None, rng: np.random.Generator

@@ -179,14 +179,48 @@ def param_id_text(raw: bytes | str) -> str:
 
 
 # ------------------------------------------------------------------------- the SITL's table
-def sitl_param_specs(autopilot_cfg, physics_cfg) -> tuple[ParamSpec, ...]:
+#: Rate-controller gains exposed as PX4's names: (param suffix, PidRateConfig field).
+RATE_GAIN_FIELDS = (("P", "kp_s"), ("I", "ki_s2"), ("D", "kd_s"))
+RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
+_RATE_GAIN_BOUNDS = {"P": (0.1, 200.0), "I": (0.0, 2000.0), "D": (0.0, 0.1)}
+
+
+def rate_gain_values(store: ParamStore) -> dict[str, tuple[float, float, float]]:
+    """PidRateConfig field -> (roll, pitch, yaw) from the MC_*RATE_* parameters of ``store``."""
+    return {
+        field: tuple(store[f"{axis}_{suffix}"] for axis in RATE_AXES)  # type: ignore[misc]
+        for suffix, field in RATE_GAIN_FIELDS
+    }
+
+
+def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None) -> tuple[ParamSpec, ...]:
     """The parameters the SITL exposes, PX4 names, defaults from the mission.
 
-    Writable: the commander's (COM_*, MIS_TAKEOFF_ALT) and MPC_THR_HOVER; read-only: the
-    airframe's (SIH_*: mass, inertia, per-rotor maximum thrust), which the physics fixed at boot.
-    ``autopilot_cfg`` is a :class:`sitl.autopilot_config.AutopilotConfig`, ``physics_cfg`` a
-    :class:`sitl.config.PhysicsConfig`.
+    Writable: the commander's (COM_*, MIS_TAKEOFF_ALT), MPC_THR_HOVER (the normalised hover
+    thrust clients use to scale thrust; the SITL's own controllers are model-based) and the
+    rate-loop gains MC_{ROLL,PITCH,YAW}RATE_{P,I,D} of the PID rate controller (PX4's names,
+    but the SITL's units: normalised by the inertia, torque = J * gain * signal, see
+    sitl/ratecontrol.py); read-only: the airframe's (SIH_*: mass, inertia, per-rotor maximum
+    thrust), which the physics fixed at boot.  ``autopilot_cfg`` is an
+    :class:`sitl.autopilot_config.AutopilotConfig`, ``physics_cfg`` a
+    :class:`sitl.config.PhysicsConfig`, ``rate_pid`` a :class:`sitl.ratecontrol.PidRateConfig`
+    (default: its defaults).
     """
+    if rate_pid is None:
+        from sitl.ratecontrol import PidRateConfig
+
+        rate_pid = PidRateConfig()
+    rate_specs = tuple(
+        ParamSpec(
+            f"{axis}_{suffix}",
+            ParamType.REAL32,
+            getattr(rate_pid, field)[i],
+            *_RATE_GAIN_BOUNDS[suffix],
+            description=f"rate loop {suffix} gain ({field}, J-normalised)",
+        )
+        for i, axis in enumerate(RATE_AXES)
+        for suffix, field in RATE_GAIN_FIELDS
+    )
     a = autopilot_cfg
     v = physics_cfg.vehicle
     g = physics_cfg.world.gravity_m_s2
@@ -223,4 +257,5 @@ def sitl_param_specs(autopilot_cfg, physics_cfg) -> tuple[ParamSpec, ...]:
         ParamSpec("MAV_SYS_ID", i32, 1, writable=False, description="system id"),
         ParamSpec("MAV_TYPE", i32, 2, writable=False, description="MAV_TYPE_QUADROTOR"),
         ParamSpec("SYS_AUTOSTART", i32, 10040, writable=False, description="airframe: SIH quadrotor X"),
+        *rate_specs,
     )

@@ -165,8 +165,7 @@ def test_signing_signs_outgoing_and_refuses_unsigned_incoming(peer: socket.socke
         )  # pymavlink records the stream's timestamp even on a bad signature
         peer.sendto(bytes(hb(6).pack(good)), link.local_address)
         got = []
-        for _ in range(3):
-            select.select([link], [], [], 1.0)
+        while link.counters.datagrams_in < 3 and select.select([link], [], [], 1.0)[0]:
             got += link.receive()
         assert len(got) == 1 and got[0].msg.get_type() == "HEARTBEAT"
         assert link.counters.bad[BadInput.BAD_SIGNATURE] == 2

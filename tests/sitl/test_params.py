@@ -104,3 +104,16 @@ def test_specs_are_checked() -> None:
         ParamSpec("X", ParamType.REAL32, 5.0, 0.0, 1.0)
     with pytest.raises(ValueError, match="duplicate"):
         make_store([ParamSpec("X", ParamType.REAL32, 0.0), ParamSpec("X", ParamType.REAL32, 0.0)])
+
+
+def test_rate_gains_are_parameters_with_the_controllers_defaults() -> None:
+    from sitl.params import rate_gain_values
+    from sitl.ratecontrol import PidRateConfig
+
+    s = store()
+    pid = PidRateConfig()
+    assert rate_gain_values(s) == {"kp_s": pid.kp_s, "ki_s2": pid.ki_s2, "kd_s": pid.kd_s}
+    s2, outcome = set_param(s, "MC_PITCHRATE_P", 30.0)
+    assert outcome is SetOutcome.ACCEPTED
+    assert rate_gain_values(s2)["kp_s"] == (pid.kp_s[0], 30.0, pid.kp_s[2])
+    assert set_param(s, "MC_ROLLRATE_D", 1.0)[1] is SetOutcome.OUT_OF_RANGE

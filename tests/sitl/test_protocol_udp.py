@@ -433,6 +433,13 @@ def test_parameter_protocol() -> None:
         )
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER", 2.0)
         assert pv.param_value == pytest.approx(0.5)
+        gcs.send(
+            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 30.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        )
+        pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MC_ROLLRATE_P", 2.0)
+        assert pv.param_value == pytest.approx(30.0) and app.control.rate_ctl.pid.kp_s[0] == pytest.approx(
+            30.0
+        )
         gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"SIH_MASS", -1))
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIH_MASS", 2.0)
         assert pv.param_value == pytest.approx(1.1)
@@ -550,3 +557,33 @@ def test_cli_refuses_a_bad_mission_with_file_and_key(tmp_path: Path) -> None:
     )
     assert res.returncode == 2
     assert b"bad.toml" in res.stderr and b"COM_OF_LOSS_T" in res.stderr
+
+
+def test_signing_refuses_unsigned_commands_and_setpoints() -> None:
+    key = bytes(range(1, 33))
+    off = Client()
+    shell = ShellConfig(
+        link=LinkConfig(
+            offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0, signing_key_hex=key.hex()
+        )
+    )
+    app = SitlApp(None, shell=shell)
+    th = threading.Thread(target=app.run, daemon=True)
+    th.start()
+    try:
+        off.parser.signing.secret_key = key  # verify what the SITL sends
+        hb = off.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 3.0)
+        assert hb is not None and hb._signed, "outgoing frames are signed"
+        off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)  # unsigned
+        assert off.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, timeout=0.6) == []
+        assert app.links[LinkName.OFFBOARD].counters.bad[BadInput.BAD_SIGNATURE] == 1
+        off.mav.signing.secret_key = key
+        off.mav.signing.sign_outgoing = True
+        off.mav.signing.timestamp = 10**13
+        off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        assert off.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
+    finally:
+        app.stop()
+        th.join(timeout=10)
+        app.close()
+        off.close()
