@@ -7,13 +7,8 @@ python -m companion replay RUN_DIR/flight.tlog [--mission FILE]
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
-
-# pymavlink chooses its wire protocol from this switch when mavutil is first imported;
-# the entry point (not the library) sets it: the project speaks MAVLink 2 only.
-os.environ.setdefault("MAVLINK20", "1")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -55,8 +55,32 @@ class CompanionTable:
 
 
 @dataclass(frozen=True, slots=True)
+class LinkTable:
+    """``[companion.link]``: the shell's link settings."""
+
+    signing_key_hex: str = ""  # 64 hex digits: MAVLink 2 signing on; unsigned/badly signed frames refused
+    link_timeout_s: float = 5.0  # wall seconds without an autopilot message: the link is lost
+
+    def __post_init__(self) -> None:
+        if self.signing_key_hex:
+            try:
+                ok = len(bytes.fromhex(self.signing_key_hex)) == 32
+            except ValueError:
+                ok = False
+            if not ok:
+                raise ValueError("signing_key_hex must be 64 hex digits (a 32-byte MAVLink 2 signing key)")
+        if not self.link_timeout_s > 0:
+            raise ValueError(f"link_timeout_s must be > 0 (got {self.link_timeout_s})")
+
+    @property
+    def signing_key(self) -> bytes | None:
+        return bytes.fromhex(self.signing_key_hex) if self.signing_key_hex else None
+
+
+@dataclass(frozen=True, slots=True)
 class CompanionConfig:
     table: CompanionTable = field(default_factory=CompanionTable)
+    link: LinkTable = field(default_factory=LinkTable)
     sequencer: sq.SequencerConfig = field(default_factory=sq.SequencerConfig)
     freshness: inp.Freshness = field(default_factory=inp.Freshness)
     flight: FlightConfig = field(default_factory=FlightConfig)
@@ -72,13 +96,12 @@ def load_companion_config(mission: Mission | None) -> CompanionConfig:
     """Bind the ``[companion]`` tables of a mission file (errors name the file and the key)."""
     table = bind(mission, "companion", CompanionTable, allow=SUBTABLES)
     seq_cfg = bind(mission, "companion.sequencer", sq.SequencerConfig)
-    from dataclasses import replace
-
     seq_cfg = replace(seq_cfg, search_altitude_m=table.search_altitude_m)
     return CompanionConfig(
         table=table,
         sequencer=seq_cfg,
-        freshness=bind(mission, "companion.link", inp.Freshness),
+        link=bind(mission, "companion.link", LinkTable),
+        freshness=bind(mission, "companion.freshness", inp.Freshness),
         flight=load_flight_config(mission),
         vision=load_vision_config(mission),
     )

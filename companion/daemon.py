@@ -64,7 +64,6 @@ class DaemonOptions:
     connect: str
     tlog: Path | None = None
     diag_csv: Path | None = None
-    link_timeout_s: float = 5.0  # wall seconds without an autopilot message: the link is lost
     discovery_heartbeat_s: float = 1.0
     goodbye_timeout_s: float = 2.0
 
@@ -84,9 +83,14 @@ class Daemon:
             dialect="common",
             autoreconnect=True,
         )
+        _speak_mavlink2(self.conn)
+        if cfg.link.signing_key is not None:
+            # outgoing frames signed; incoming unsigned or badly signed frames are dropped by pymavlink
+            self.conn.setup_signing(cfg.link.signing_key, sign_outgoing=True, allow_unsigned_callback=None)
         self.tlog = Tlog(opts.tlog, time.time) if opts.tlog else None
         self.diag = DiagCsv(opts.diag_csv) if opts.diag_csv else None
         self.core = CompanionCore(cfg, on_step=self.diag)
+        self.link_timeout_s = cfg.link.link_timeout_s
         self._stop = False
 
     def request_stop(self, *_args) -> None:
@@ -113,8 +117,8 @@ class Daemon:
                     self._send_discovery_heartbeat()
                 msg = self.conn.recv_match(blocking=True, timeout=0.05)
                 if msg is None:
-                    if heard and self.clock() - last_rx > self.opts.link_timeout_s:
-                        log(f"autopilot link lost: nothing for {self.opts.link_timeout_s:.0f} s; stopping")
+                    if heard and self.clock() - last_rx > self.link_timeout_s:
+                        log(f"autopilot link lost: nothing for {self.link_timeout_s:.0f} s; stopping")
                         return 3
                     continue
                 if msg.get_type() == "BAD_DATA":
@@ -168,6 +172,21 @@ class Daemon:
         if self.diag is not None:
             self.diag.close()
         self.conn.close()
+
+
+def _speak_mavlink2(conn) -> None:
+    """Make a pymavlink connection frame MAVLink 2 from its first byte.
+
+    mavutil starts in MAVLink 1 unless told otherwise and switches when it first hears a v2
+    frame; the project speaks MAVLink 2 only (and signing needs it), so switch now.
+    """
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    if getattr(conn, "WIRE_PROTOCOL_VERSION", "2.0") != "2.0" or not isinstance(conn.mav, mavlink2.MAVLink):
+        conn.mav = mavlink2.MAVLink(conn, srcSystem=conn.source_system, srcComponent=conn.source_component)
+        conn.mav.robust_parsing = conn.robust_parsing
+        conn.WIRE_PROTOCOL_VERSION = "2.0"
+        conn.first_byte = False
 
 
 def log(text: str) -> None:

@@ -35,21 +35,22 @@ def stop(proc: subprocess.Popen | None) -> None:
 class Rig:
     """A real-time SITL, a companion, and a pymavlink observer on the GCS link."""
 
-    def __init__(self, tmp: Path) -> None:
+    def __init__(self, tmp: Path, sitl_mission: Path = PAPER, companion_mission: Path = PAPER) -> None:
         off, gcs, boff, bgcs = free_udp_ports(4)
         self.gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs}", source_system=255, dialect="common")
         self.sitl = subprocess.Popen(
-            [sys.executable, "-m", "sitl", str(PAPER), "--no-camera", "--offboard-port", str(off),
+            [sys.executable, "-m", "sitl", str(sitl_mission), "--no-camera", "--offboard-port", str(off),
              "--gcs-port", str(gcs), "--bind-offboard-port", str(boff), "--bind-gcs-port", str(bgcs)],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
         )  # fmt: skip
         self.companion = subprocess.Popen(
-            [sys.executable, "-m", "companion", "--connect", f"udpin:127.0.0.1:{off}", "--mission", str(PAPER),
+            [sys.executable, "-m", "companion", "--connect", f"udpin:127.0.0.1:{off}", "--mission", str(companion_mission),
              "--log", str(tmp / "flight.tlog")],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
         )  # fmt: skip
 
     def wait_mode(self, mode: str, timeout_s: float) -> bool:
+        """True once the autopilot's heartbeat shows ``mode`` (pymavlink's PX4 name)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             hb = self.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
@@ -107,3 +108,48 @@ def test_an_unknown_companion_key_is_refused_with_file_and_key(tmp_path):
     )
     assert p.returncode == 2
     assert "bad.toml: [companion] search_altitude: unknown key" in p.stderr
+
+
+KEY = "42" * 32
+
+
+def signed_mission(tmp: Path, sitl_key: str, companion_key: str | None) -> tuple[Path, Path]:
+    text = PAPER.read_text()
+    sitl = tmp / "sitl.toml"
+    sitl.write_text(text.replace("[link]\n", f'[link]\nsigning_key_hex = "{sitl_key}"\n', 1))
+    comp = tmp / "companion.toml"
+    comp.write_text(
+        text + (f'\n[companion.link]\nsigning_key_hex = "{companion_key}"\n' if companion_key else "")
+    )
+    return sitl, comp
+
+
+def test_with_mavlink2_signing_on_both_sides_the_companion_flies(tmp_path):
+    sitl, comp = signed_mission(tmp_path, KEY, KEY)
+    r = Rig(tmp_path, sitl, comp)
+    try:
+        assert r.wait_mode("OFFBOARD", 40.0)
+    finally:
+        r.close()
+
+
+def test_an_unsigned_companion_is_refused_by_a_signing_autopilot(tmp_path):
+    sitl, comp = signed_mission(tmp_path, KEY, None)
+    r = Rig(tmp_path, sitl, comp)
+    try:
+        deadline = time.monotonic() + 8.0
+        while time.monotonic() < deadline:
+            hb = r.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if hb is not None and hb.get_srcSystem() == 1:
+                assert not hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED, "unsigned arm refused"
+    finally:
+        r.close()
+
+
+def test_a_bad_signing_key_is_refused_with_its_key(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[companion.link]\nsigning_key_hex = "abc"\n')
+    p = subprocess.run(
+        [sys.executable, "-m", "companion", "--mission", str(bad)], capture_output=True, text=True, timeout=60
+    )
+    assert p.returncode == 2 and "[companion.link]" in p.stderr and "64 hex digits" in p.stderr
