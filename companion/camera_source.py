@@ -3,7 +3,7 @@ for the same vision front end that the MAVLink image stream feeds.
 
 Each :meth:`VideoCaptureSource.read` gives a :class:`companion.vision.GreyFrame` stamped on
 the autopilot clock: for a live device, ``clock()`` (the daemon's estimate of the autopilot
-time, e.g. from the latest ATTITUDE) at grab time minus ``exposure_offset_s`` (the camera's
+time, e.g. from the latest ATTITUDE) when the frame is delivered minus ``exposure_offset_s`` (the camera's
 exposure-to-delivery latency); for a file, ``start_t_s`` plus the frame's own timestamp in the
 file. The intrinsics of a local camera are not on the wire: give them in
 ``[companion.vision.intrinsics]``. :func:`pump` feeds one frame to a ``VisionFrontEnd``.
@@ -49,10 +49,10 @@ class VideoCaptureSource:
 
     def read(self) -> GreyFrame | None:
         """The next frame as grey, or None at the end of a file (or a failed grab)."""
-        grab_t = self.clock() if self.clock is not None else None
-        ok, img = self._cap.read()
+        ok, img = self._cap.read()  # blocks until a live camera delivers the next frame
         if not ok or img is None:
             return None
+        grab_t = self.clock() if self.clock is not None else None
         if img.ndim == 3:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         seq = self.frames_read
