@@ -447,8 +447,8 @@ def render(
             x0, y0, x1, y1 = 0, 0, k.width_px, k.height_px
         if x1 > x0 and y1 > y0:
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-            roi = img[y0:y1, x0:x1].copy()
-            cv2.warpPerspective(
+            roi = img[y0:y1, x0:x1]  # a view: OpenCV warps into it in place
+            out = cv2.warpPerspective(
                 scene.deck_levels[level],
                 shift @ h_tex,
                 (x1 - x0, y1 - y0),
@@ -456,7 +456,8 @@ def render(
                 flags=cv2.INTER_LINEAR,
                 borderMode=cv2.BORDER_TRANSPARENT,
             )
-            img[y0:y1, x0:x1] = roi
+            if out is not roi:  # (should OpenCV ever hand back a new array)
+                img[y0:y1, x0:x1] = out
     sky = _sky_polygon(scene, pose)
     if sky is not None:
         cv2.fillConvexPoly(img, np.rint(sky).astype(np.int32), SKY_GREY)
