@@ -57,6 +57,11 @@ class HomingConfig:
     kappa3_s: float = 0.2  # yaw reference filter 3
     kappa4_s: float = 0.02  # DSC filter 4 (alpha_r)
     mu_star_tau_s: float = 0.1  # dirty derivative of mu*'s feedback part
+    # slew limit of mu*'s feedback part (0 = none, as printed): gentle near the platform, because a
+    # downward camera tilts *away* from the pad when the vehicle accelerates toward it
+    mu_star_accel_max_m_s2: float = 1.5
+    search_accel_max_m_s2: float = 3.0  # the same while searching on GPS (ref.search)
+    backstep_accel_max_m_s2: float = 1.0  # cap of the k1 th_p term of (27)
     gamma: float = 1.0  # Gamma = gamma I9, (19)
     theta_max_m_s: float = 2.0  # projection of each Theta_hat entry
     theta_leak_1_s: float = 0.0
@@ -102,6 +107,8 @@ class HomingConfig:
                 raise ValueError(f"k_mu_1_s[{i}] must be > 0 (got {k})")
         nonneg = (
             "k2",
+            "mu_star_accel_max_m_s2",
+            "search_accel_max_m_s2",
             "gamma",
             "theta_max_m_s",
             "theta_leak_1_s",
@@ -116,6 +123,7 @@ class HomingConfig:
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
         for name in (
+            "backstep_accel_max_m_s2",
             "adapt_error_m",
             "position_error_cap_m",
             "max_feedback_speed_m_s",
@@ -165,6 +173,9 @@ def paper_literal_homing() -> HomingConfig:
         search_feedback_speed_m_s=1e9,
         cross_term_gain=1.0,
         cross_term_max_rad_s=_INF,
+        mu_star_accel_max_m_s2=0.0,
+        search_accel_max_m_s2=0.0,
+        backstep_accel_max_m_s2=_INF,
         use_observer_feedforward=False,
     )
 
@@ -207,7 +218,8 @@ class HomingState:
     xi_hat: tuple[float, float]
     alpha_hat: Vec3
     psi_hat_c_rad: float
-    fb_f: Vec3  # filtered feedback part of mu* (dirty derivative)
+    fb_s: Vec3  # feedback part of mu* after the acceleration (slew) limit
+    fb_f: Vec3  # its low-pass (dirty derivative)
     rho_hat_m_s: float
     theta_hat: tuple[float, ...]  # 9 entries: [w1 axis x,y,z, w2 x,y,z, w3 x,y,z]
     sigma_hat_frd_m_s2: Vec3
@@ -237,14 +249,14 @@ def homing_start(t_s: float, yaw_rad: float, previous: HomingState | None = None
             previous.xi_hat,
             previous.alpha_hat,
             previous.psi_hat_c_rad,
+            previous.fb_s,
             previous.fb_f,
             previous.rho_hat_m_s,
             previous.theta_hat,
             previous.sigma_hat_frd_m_s2,
         )
-    return HomingState(
-        t_s, True, (0.0, 0.0), (0.0, 0.0, 0.0), yaw_rad, (0.0, 0.0, 0.0), 0.0, (0.0,) * 9, (0.0, 0.0, 0.0)
-    )
+    z3 = (0.0, 0.0, 0.0)
+    return HomingState(t_s, True, (0.0, 0.0), z3, yaw_rad, z3, z3, 0.0, (0.0,) * 9, z3)
 
 
 def homing_step(
@@ -298,6 +310,20 @@ def homing_step(
         afx, afy, afz = ref.a_ff_ned_m_s2
     else:
         vfx = vfy = vfz = afx = afy = afz = 0.0
+    # acceleration limit on the feedback part (a reference that starts at the vehicle's own velocity
+    # relative to the target and slews toward mu*: no bang-bang tilt when starting metres away)
+    amax = cfg.search_accel_max_m_s2 if ref.search else cfg.mu_star_accel_max_m_s2
+    if amax > 0.0:
+        if fresh:
+            sx, sy, sz = mux - vfx, muy - vfy, muz - vfz
+        else:
+            sx, sy, sz = st.fb_s
+        dx_, dy_, dz_ = fx - sx, fy - sy, fz - sz
+        dn = math.sqrt(dx_ * dx_ + dy_ * dy_ + dz_ * dz_)
+        step = amax * dt_s
+        if dn > step:
+            k = step / dn
+            fx, fy, fz = sx + dx_ * k, sy + dy_ * k, sz + dz_ * k
     msx, msy, msz = vfx + fx, vfy + fy, vfz + fz
     # dmu*/dt = target acceleration + dirty derivative of the feedback part
     if fresh:
@@ -316,9 +342,15 @@ def homing_step(
     if ref.level:
         zx, zy, zz = 0.0, 0.0, g
     else:
-        zx = kmx * mex + (r11 * sbx + r12 * sby + r13 * sbz) - dmsx + k1 * thx
-        zy = kmy * mey + (r21 * sbx + r22 * sby + r23 * sbz) - dmsy + k1 * thy
-        zz = kmz * mez + (_r31 * sbx + _r32 * sby + r33 * sbz) - dmsz + k1 * thz + g
+        # the backstepping term k1 th_p, capped (far from the target it would add k1^2 |e| m/s^2)
+        bsx, bsy, bsz = k1 * thx, k1 * thy, k1 * thz
+        bsn = math.sqrt(bsx * bsx + bsy * bsy + bsz * bsz)
+        if bsn > cfg.backstep_accel_max_m_s2:
+            s = cfg.backstep_accel_max_m_s2 / bsn
+            bsx, bsy, bsz = bsx * s, bsy * s, bsz * s
+        zx = kmx * mex + (r11 * sbx + r12 * sby + r13 * sbz) - dmsx + bsx
+        zy = kmy * mey + (r21 * sbx + r22 * sby + r23 * sbz) - dmsy + bsy
+        zz = kmz * mez + (_r31 * sbx + _r32 * sby + r33 * sbz) - dmsz + bsz + g
     # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (T17)
     z3min, z3max = cfg.zeta3_min_g * g, cfg.zeta3_max_g * g
     if zz < z3min:
@@ -441,6 +473,7 @@ def homing_step(
         (xhx, xhy),
         (ahx, ahy, ahz),
         psc,
+        (fx, fy, fz),
         (bfx, bfy, bfz),
         rho,
         th_new,

@@ -40,12 +40,14 @@ class ObserverModel(enum.Enum):
 
 @dataclass(frozen=True, slots=True)
 class ObserverConfig:
-    """Gains of (9); defaults: constant-acceleration model with a triple pole at w0 = 2 rad/s."""
+    """Gains of (9); defaults: constant-acceleration model with a triple pole at w0 = 2.5 rad/s (the
+    upper end of PAPER-NOTES section 7's 2-2.5: at 2 the lag behind a 0.3 rad/s turn at 5 m/s kept
+    the homing error above its threshold)."""
 
     model: ObserverModel = ObserverModel.CONSTANT_ACCELERATION
-    k_p_1_s: float = 6.0
-    k_v_1_s2: float = 12.0
-    k_a_1_s3: float = 8.0
+    k_p_1_s: float = 7.5
+    k_v_1_s2: float = 18.75
+    k_a_1_s3: float = 15.625
     platform_velocity_tau_s: float = 0.2  # fusion of the platform's broadcast velocity; 0 = ignore it
     max_latency_s: float = 0.25  # older fixes are refused
     max_hold_s: float = 0.1  # the longest interval one measurement's innovation stands for

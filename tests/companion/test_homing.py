@@ -25,6 +25,8 @@ from companion.mathutil import rotation_zyx, wrap_pi
 pytestmark = pytest.mark.timeout(60)
 
 CFG = HomingConfig()
+# the equations themselves, without the reference's slew limit and the cap on k1 th_p in (27)
+LAW = replace(CFG, mu_star_accel_max_m_s2=0.0, search_accel_max_m_s2=0.0, backstep_accel_max_m_s2=1e9)
 AIR = AirframeConfig()
 MG = AIR.mass_kg * AIR.gravity_m_s2
 
@@ -55,13 +57,13 @@ def test_hover_on_target_needs_the_weight_and_no_rates():
 def test_target_ahead_pitches_the_nose_down_and_target_above_adds_thrust():
     """p_e = p_Q - p_t: a target 1 m north gives mu* north, zeta_1 < 0, xi_1 < 0: a nose-down pitch rate."""
     st0 = homing_start(0.0, 0.0)
-    _, cmd = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(-1.0, 0.0, 0.0)), _veh())
+    _, cmd = homing_step(LAW, AIR, st0, 0.0, 0.0, _ref(p_e=(-1.0, 0.0, 0.0)), _veh())
     assert cmd.mu_star_ned_m_s[0] > 0.0
     assert cmd.rate_frd_rad_s[1] < 0.0  # q < 0: pitch down, thrust tilts north
     assert abs(cmd.rate_frd_rad_s[0]) < 1e-9
-    _, up = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(0.0, 0.0, 0.5)), _veh())  # vehicle below target
+    _, up = homing_step(LAW, AIR, st0, 0.0, 0.0, _ref(p_e=(0.0, 0.0, 0.5)), _veh())  # vehicle below target
     assert up.thrust_n > MG
-    _, east = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(0.0, -1.0, 0.0)), _veh())
+    _, east = homing_step(LAW, AIR, st0, 0.0, 0.0, _ref(p_e=(0.0, -1.0, 0.0)), _veh())
     assert east.rate_frd_rad_s[0] > 0.0  # target east: roll right
 
 
@@ -143,12 +145,35 @@ def test_saturations_hold_under_extreme_inputs(p_e, v_ff, mu, euler, rates):
 
 def test_tilt_demand_is_limited_before_use():
     st0 = homing_start(0.0, 0.0)
-    _, cmd = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(p_e=(-100.0, 0.0, 0.0)), _veh())
+    _, cmd = homing_step(LAW, AIR, st0, 0.0, 0.0, _ref(p_e=(-100.0, 0.0, 0.0)), _veh())
     # xi = c_phi c_theta zeta_h / zeta_3 (level: c = 1): its size is the tilt limit's tangent
     xi = -cmd.rb3e[0]  # Rb3e = R13 - xi_hat with R13 = 0
     assert xi < 0.0  # target north: thrust axis tilted north (R13 < 0)
     assert abs(xi) == pytest.approx(math.tan(math.radians(CFG.tilt_max_deg)), rel=1e-9)
     assert cmd.saturated
+
+
+def test_the_velocity_reference_starts_at_the_vehicle_and_slews_at_the_acceleration_limit():
+    """mu* (feedback part) starts at the vehicle's own velocity relative to the target and moves
+    toward the law's value at most mu_star_accel_max (search_accel_max while searching)."""
+    st_ = homing_start(0.0, 0.0)
+    far = _ref(p_e=(-10.0, 0.0, 0.0), v_ff=(1.0, 0.0, 0.0))
+    st_, cmd = homing_step(CFG, AIR, st_, 0.0, 0.0, far, _veh(mu=(0.2, 0.0, 0.0)))
+    assert cmd.mu_star_ned_m_s == pytest.approx((0.2, 0.0, 0.0))  # mu_e = 0 at the start
+    for k in range(1, 11):
+        st_, cmd = homing_step(CFG, AIR, st_, k * 0.01, 0.01, far, _veh(mu=(0.2, 0.0, 0.0)))
+    assert cmd.mu_star_ned_m_s[0] == pytest.approx(0.2 + 10 * 0.01 * CFG.mu_star_accel_max_m_s2)
+    st_s = homing_start(0.0, 0.0)
+    search = replace(far, search=True)
+    for k in range(11):
+        st_s, cmd_s = homing_step(
+            CFG, AIR, st_s, k * 0.01, 0.01 if k else 0.0, search, _veh(mu=(0.2, 0.0, 0.0))
+        )
+    assert cmd_s.mu_star_ned_m_s[0] == pytest.approx(0.2 + 10 * 0.01 * CFG.search_accel_max_m_s2)
+    # and it reaches the law's value: 1 + capped feedback
+    for k in range(11, 800):
+        st_s, cmd_s = homing_step(CFG, AIR, st_s, k * 0.01, 0.01, search, _veh(mu=(0.2, 0.0, 0.0)))
+    assert cmd_s.mu_star_ned_m_s[0] == pytest.approx(1.0 + CFG.search_feedback_speed_m_s, abs=0.05)
 
 
 def test_adaptation_is_gated_by_the_error_and_frozen_while_saturated():
@@ -167,14 +192,14 @@ def test_adaptation_is_gated_by_the_error_and_frozen_while_saturated():
 def test_eq28_sigma_hat_integrates_plus_lambda_y_transpose_mu_e():
     """dsigma_hat/dt = +Lambda Y^T mu_e with Y = R: a vehicle sinking faster than wanted raises sigma_z."""
     st0 = homing_start(0.0, 0.0)
-    st_, _ = homing_step(CFG, AIR, st0, 0.0, 0.0, _ref(), _veh(mu=(0.0, 0.0, 0.1)))
-    st1, cmd = homing_step(CFG, AIR, st_, 0.01, 0.01, _ref(), _veh(mu=(0.0, 0.0, 0.1)))
+    st_, _ = homing_step(LAW, AIR, st0, 0.0, 0.0, _ref(), _veh(mu=(0.0, 0.0, 0.1)))
+    st1, cmd = homing_step(LAW, AIR, st_, 0.01, 0.01, _ref(), _veh(mu=(0.0, 0.0, 0.1)))
     assert cmd.mu_e_ned_m_s[2] == pytest.approx(0.1)
     assert st1.sigma_hat_frd_m_s2[2] == pytest.approx(CFG.lambda_sigma * 0.1 * 0.01)
     # yawed 90 deg: a north velocity error is the body's -y axis
     yawed = _veh(mu=(0.1, 0.0, 0.0), euler=(0.0, 0.0, math.pi / 2))
-    st2, _ = homing_step(CFG, AIR, homing_start(0.0, math.pi / 2), 0.0, 0.0, _ref(yaw=math.pi / 2), yawed)
-    st3, _ = homing_step(CFG, AIR, st2, 0.01, 0.01, _ref(yaw=math.pi / 2), yawed)
+    st2, _ = homing_step(LAW, AIR, homing_start(0.0, math.pi / 2), 0.0, 0.0, _ref(yaw=math.pi / 2), yawed)
+    st3, _ = homing_step(LAW, AIR, st2, 0.01, 0.01, _ref(yaw=math.pi / 2), yawed)
     assert st3.sigma_hat_frd_m_s2[1] == pytest.approx(-0.1 * 0.01, abs=1e-12)
 
 
@@ -220,7 +245,18 @@ def test_fast_positional_constructors_build_the_same_frozen_objects():
     from companion.homing import ControlCommand, HomingState
     from companion.mathutil import frozen_maker
 
-    args = (1.0, False, (0.1, 0.2), (0.0, 1.0, 2.0), 0.3, (0.0, 0.0, 0.0), 0.2, (0.5,) * 9, (0.1, 0.2, 0.3))
+    args = (
+        1.0,
+        False,
+        (0.1, 0.2),
+        (0.0, 1.0, 2.0),
+        0.3,
+        (0.0, 0.0, 0.0),
+        (0.1, 0.0, 0.0),
+        0.2,
+        (0.5,) * 9,
+        (0.1, 0.2, 0.3),
+    )
     a, b = HomingState(*args), frozen_maker(HomingState)(*args)
     assert a == b and type(b) is HomingState
     with pytest.raises(dataclasses.FrozenInstanceError):
