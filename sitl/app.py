@@ -132,10 +132,10 @@ class ExitReason:
 class Estimate:
     """The autopilot's state estimate at one tick: the truth seen through the sensor models.
 
-    Attitude (AHRS noise), gyro, accelerometer and baro are sampled every tick; GPS at
-    ``[sensors] gps_rate_hz`` with its error held between fixes, so position and velocity are
-    the truth plus a piecewise-constant GPS error (what a GPS-aided EKF delivers); the
-    rangefinder at 20 Hz, held.  ``p_local_ned_m`` is relative to home (the boot position).
+    Attitude (AHRS noise) and gyro are sampled every tick, accelerometer and baro at 50 Hz; GPS
+    at ``[sensors] gps_rate_hz`` with its error held between fixes, so position and velocity
+    are the truth plus a piecewise-constant GPS error (what a GPS-aided EKF delivers); the
+    rangefinder at 20 Hz.  Between samples the last one is held.  ``p_local_ned_m`` is relative to home (the boot position).
     """
 
     t_us: int
@@ -174,6 +174,7 @@ class FlightControl:
     """
 
     RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
+    IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
 
     def __init__(
         self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore, seed: int
@@ -188,6 +189,9 @@ class FlightControl:
         self._gps_dv: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._next_range_us = 0
         self._range_m: float | None = None
+        self._next_imu_us = 0
+        self._accel: tuple[float, float, float] = (0.0, 0.0, -physics.world.gravity_m_s2)
+        self._baro = physics.world.origin_alt_m
         self.home_world_ned_m = physics.vehicle.initial_position_ned_m
         self.last_estimate: Estimate | None = None
         self._init_controllers()
@@ -223,12 +227,17 @@ class FlightControl:
             self._next_range_us = t_us + self.RANGE_PERIOD_US
         att = sensors.attitude(q, rng, sc)
         gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
-        wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
-        a_ned = (
-            (0.0, 0.0, 0.0) if landed is not None else acceleration_ned(vehicle, wrench, self.world.params)
-        )
-        accel = sensors.accelerometer(a_ned, q, cfg.world.gravity_m_s2, rng, sc)
-        baro = sensors.baro(p, cfg.world.origin_alt_m, rng, sc)
+        if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
+            wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
+            a_ned = (
+                (0.0, 0.0, 0.0)
+                if landed is not None
+                else acceleration_ned(vehicle, wrench, self.world.params)
+            )
+            self._accel = sensors.accelerometer(a_ned, q, cfg.world.gravity_m_s2, rng, sc)
+            self._baro = sensors.baro(p, cfg.world.origin_alt_m, rng, sc)
+            self._next_imu_us = t_us + self.IMU_PERIOD_US
+        accel, baro = self._accel, self._baro
         h = self.home_world_ned_m
         dp, dv = self._gps_dp, self._gps_dv
         p_est = (p[0] + dp[0] - h[0], p[1] + dp[1] - h[1], p[2] + dp[2] - h[2])
@@ -471,7 +480,6 @@ class SitlApp:
             self._event(t_s, "AUTH", chi=int(chi))
         est = self.control.estimate(t_us, self.vehicle, self.landed, self.rng)
         nav = self._nav(est)
-        self._log_row(t_s, plat)
         self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s, None)
 
         # telemetry, participants, ATTITUDE last on the offboard link
@@ -511,6 +519,9 @@ class SitlApp:
                 if name is LinkName.OFFBOARD:
                     attitude_sent_ms = time_boot_ms(t_us)
             link.send_groups(groups)
+
+        # the truth row of t_k (after the sends: it overlaps the client's turn in lockstep)
+        self._log_row(t_s, plat)
 
         # receive
         if self.clock_mode is ClockMode.LOCKSTEP:

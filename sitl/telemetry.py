@@ -121,17 +121,35 @@ def _interval_us(rate_hz: float) -> int:
 
 @dataclass(frozen=True, slots=True)
 class StreamSchedule:
-    """Intervals (us; absent = stopped) and next due times (us) of one link's streams."""
+    """One link's streams: ``(msg_id, interval_us, next_due_us)`` in tick order (ATTITUDE last).
+
+    A stopped stream is absent.  ``min_next_us`` is the earliest due time (a quick "nothing due").
+    """
 
     kind: LinkKind
-    interval_us: Mapping[int, int]
-    next_us: Mapping[int, int]
+    entries: tuple[tuple[int, int, int], ...]
+    min_next_us: int
+
+    @property
+    def interval_us(self) -> Mapping[int, int]:
+        return MappingProxyType({mid: iv for mid, iv, _ in self.entries})
+
+    @property
+    def next_us(self) -> Mapping[int, int]:
+        return MappingProxyType({mid: n for mid, _, n in self.entries})
+
+
+_RANK = {mid: i for i, mid in enumerate(_ORDER)}
+
+
+def _schedule(kind: LinkKind, entries: list[tuple[int, int, int]]) -> StreamSchedule:
+    entries.sort(key=lambda e: _RANK[e[0]])
+    return StreamSchedule(kind, tuple(entries), min((e[2] for e in entries), default=2**62))
 
 
 def default_schedule(kind: LinkKind, t_us: int = 0) -> StreamSchedule:
     """PX4's default streams for ``kind``, all due first at ``t_us``."""
-    intervals = {mid: _interval_us(hz) for mid, hz in DEFAULT_RATES_HZ[kind].items()}
-    return StreamSchedule(kind, MappingProxyType(intervals), MappingProxyType(dict.fromkeys(intervals, t_us)))
+    return _schedule(kind, [(mid, _interval_us(hz), t_us) for mid, hz in DEFAULT_RATES_HZ[kind].items()])
 
 
 def due(schedule: StreamSchedule, t_us: int) -> tuple[StreamSchedule, tuple[int, ...]]:
@@ -140,15 +158,21 @@ def due(schedule: StreamSchedule, t_us: int) -> tuple[StreamSchedule, tuple[int,
     A stream that fired at ``n`` is next due at ``n + interval``; if the loop fell more than an
     interval behind, the stream restarts from ``t_us`` instead of bursting.
     """
-    next_us = schedule.next_us
-    fired = [mid for mid in _ORDER if mid in next_us and next_us[mid] <= t_us]
-    if not fired:
+    if t_us < schedule.min_next_us:
         return schedule, ()
-    new_next = dict(next_us)
-    for mid in fired:
-        n = new_next[mid] + schedule.interval_us[mid]
-        new_next[mid] = n if n > t_us else t_us + schedule.interval_us[mid]
-    return StreamSchedule(schedule.kind, schedule.interval_us, MappingProxyType(new_next)), tuple(fired)
+    fired = []
+    entries = []
+    min_next = 2**62
+    for mid, iv, n in schedule.entries:
+        if n <= t_us:
+            fired.append(mid)
+            n += iv
+            if n <= t_us:
+                n = t_us + iv
+        entries.append((mid, iv, n))
+        if n < min_next:
+            min_next = n
+    return StreamSchedule(schedule.kind, tuple(entries), min_next), tuple(fired)
 
 
 def set_interval(
@@ -164,26 +188,14 @@ def set_interval(
         return schedule, mavlink.MAV_RESULT_DENIED
     if not math.isfinite(interval_us) or (interval_us < 0 and interval_us != -1):
         return schedule, mavlink.MAV_RESULT_DENIED
-    intervals = dict(schedule.interval_us)
-    next_us = dict(schedule.next_us)
-    if interval_us == -1:
-        intervals.pop(msg_id, None)
-        next_us.pop(msg_id, None)
-    elif interval_us == 0:
+    entries = [e for e in schedule.entries if e[0] != msg_id]
+    if interval_us == 0:
         default_hz = DEFAULT_RATES_HZ[schedule.kind].get(msg_id)
-        if default_hz is None:
-            intervals.pop(msg_id, None)
-            next_us.pop(msg_id, None)
-        else:
-            intervals[msg_id] = _interval_us(default_hz)
-            next_us[msg_id] = t_us
-    else:
-        intervals[msg_id] = max(1, round(interval_us))
-        next_us[msg_id] = t_us
-    return (
-        StreamSchedule(schedule.kind, MappingProxyType(intervals), MappingProxyType(next_us)),
-        mavlink.MAV_RESULT_ACCEPTED,
-    )
+        if default_hz is not None:
+            entries.append((msg_id, _interval_us(default_hz), t_us))
+    elif interval_us > 0:
+        entries.append((msg_id, max(1, round(interval_us)), t_us))
+    return _schedule(schedule.kind, entries), mavlink.MAV_RESULT_ACCEPTED
 
 
 def rate_hz(schedule: StreamSchedule, msg_id: int) -> float:

@@ -107,6 +107,9 @@ def _num(x: float) -> str:
     return f"{x:.9g}"
 
 
+_NUM_FMT = ",".join(["%.9g"] * 30)  # the 30 numeric columns before chi
+
+
 def format_row(row: TruthRow) -> str:
     """The CSV line of ``row`` (without newline)."""
     nums = (
@@ -123,9 +126,8 @@ def format_row(row: TruthRow) -> str:
         *row.plat_v_ned_m_s,
         row.plat_yaw_rad,
     )
-    parts = [_num(x) for x in nums]
-    parts += ["1" if row.chi else "0", row.mode, "1" if row.armed else "0", row.landed_state, row.contact]
-    return ",".join(parts)
+    tail = ("1" if row.chi else "0", row.mode, "1" if row.armed else "0", row.landed_state, row.contact)
+    return _NUM_FMT % nums + "," + ",".join(tail)
 
 
 def _jsonable(value: Any) -> Any:
