@@ -93,7 +93,7 @@ def pct(xs: list[float], q: float) -> float:
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=10_000)
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--repeats", type=int, default=5)
     args = ap.parse_args()
     inputs = record(args.steps)
     paper = FlightConfig()
@@ -112,7 +112,8 @@ def main() -> int:
         med = {k: statistics.median(v[0]) for k, v in res.items()}
         p99 = {k: statistics.median(v[1]) for k, v in res.items()}
         for k in ("paper", "baseline"):
-            print(f"  {clock_name:4s} {k:9s} median {med[k]:6.1f} us   p99 {p99[k]:6.1f} us")
+            print(f"  {clock_name:4s} {k:9s} median {med[k]:6.1f} us   p99 {p99[k]:6.1f} us   "
+                  f"(least disturbed repeat: {min(res[k][0]):.1f} / {min(res[k][1]):.1f} us)")  # fmt: skip
         print(f"  {clock_name:4s} ratio paper / baseline: median {med['paper'] / med['baseline']:.2f}, "
               f"p99 {p99['paper'] / p99['baseline']:.2f}")  # fmt: skip
         ok = med["paper"] <= 50.0 and p99["paper"] <= 150.0
