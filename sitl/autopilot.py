@@ -53,8 +53,12 @@ FLYABLE_MODES = frozenset(
         FlightMode.AUTO_TAKEOFF,
         FlightMode.AUTO_LOITER,
         FlightMode.AUTO_LAND,
+        FlightMode.AUTO_RTL,
     }
 )
+#: AUTO.RTL: horizontal / vertical acceptance of the climb and return legs, m.
+RTL_ACCEPT_XY_M = 0.5
+RTL_ACCEPT_Z_M = 0.3
 #: Commands the commander itself answers.
 COMMANDS = frozenset(
     {
@@ -62,10 +66,12 @@ COMMANDS = frozenset(
         mavlink.MAV_CMD_DO_SET_MODE,
         mavlink.MAV_CMD_NAV_TAKEOFF,
         mavlink.MAV_CMD_NAV_LAND,
+        mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH,
     }
 )
 
 _LOSS_MODE = {
+    OffboardLossAction.RETURN: FlightMode.AUTO_RTL,
     OffboardLossAction.POSITION: FlightMode.POSCTL,
     OffboardLossAction.HOLD: FlightMode.AUTO_LOITER,
     OffboardLossAction.LAND: FlightMode.AUTO_LAND,
@@ -111,6 +117,7 @@ class Settings:
     COM_DISARM_LAND: float = 2.0
     COM_DISARM_PRFLT: float = 10.0
     MIS_TAKEOFF_ALT: float = 2.5
+    RTL_RETURN_ALT: float = 5.0
     offboard_stream_s: float = 1.0
     offboard_stream_gap_s: float = 0.5
     arm_delay_s: float = 0.4
@@ -130,6 +137,7 @@ def settings_from(cfg: AutopilotConfig, params: ParamStore | None = None) -> Set
         COM_DISARM_LAND=p("COM_DISARM_LAND", cfg.COM_DISARM_LAND),
         COM_DISARM_PRFLT=p("COM_DISARM_PRFLT", cfg.COM_DISARM_PRFLT),
         MIS_TAKEOFF_ALT=p("MIS_TAKEOFF_ALT", cfg.MIS_TAKEOFF_ALT),
+        RTL_RETURN_ALT=p("RTL_RETURN_ALT", cfg.RTL_RETURN_ALT),
         offboard_stream_s=cfg.offboard_stream_s,
         offboard_stream_gap_s=cfg.offboard_stream_gap_s,
         arm_delay_s=cfg.arm_delay_s,
@@ -201,6 +209,7 @@ class AutopilotState:
     target_ned_m: Vec3 = (0.0, 0.0, 0.0)
     target_yaw_rad: float = 0.0
     failsafe: bool = False
+    rtl_leg: int = 0  # AUTO.RTL: 0 climb to RTL_RETURN_ALT, 1 fly home, 2 land
 
     @property
     def arming(self) -> bool:
@@ -239,10 +248,20 @@ def _enter(
         target_ned_m=nav.p_ned_m,
         target_yaw_rad=nav.yaw_rad,
         failsafe=False if user else state.failsafe,
+        rtl_leg=0,
     )
     if mode is state.mode:
         return new, NO_EFFECTS
     return new, Effects(events=(_event("MODE", mode=mode.px4_name, previous=state.mode.px4_name),))
+
+
+def _enter_rtl(
+    settings: Settings, state: AutopilotState, nav: Nav, t_s: float, *, user: bool
+) -> tuple[AutopilotState, Effects]:
+    """AUTO.RTL as PX4 flies it: climb to RTL_RETURN_ALT above home (or stay higher), fly home, land."""
+    new, fx = _enter(state, FlightMode.AUTO_RTL, nav, t_s, user=user)
+    z_rtl = min(nav.p_ned_m[2], -settings.RTL_RETURN_ALT)
+    return replace(new, target_ned_m=(nav.p_ned_m[0], nav.p_ned_m[1], z_rtl), rtl_leg=0), fx
 
 
 def _disarm(state: AutopilotState, nav: Nav, t_s: float, reason: str) -> tuple[AutopilotState, Effects]:
@@ -285,6 +304,9 @@ def handle_command(
         return _takeoff(settings, state, t_s, p4, p7, nav)
     if command == mavlink.MAV_CMD_NAV_LAND:
         new, fx = _enter(state, FlightMode.AUTO_LAND, nav, t_s, user=True)
+        return new, Effects(acks=(mavlink.MAV_RESULT_ACCEPTED,)) + fx
+    if command == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+        new, fx = _enter_rtl(settings, state, nav, t_s, user=True)
         return new, Effects(acks=(mavlink.MAV_RESULT_ACCEPTED,)) + fx
     return state, Effects(acks=(mavlink.MAV_RESULT_UNSUPPORTED,))
 
@@ -337,6 +359,9 @@ def _set_mode(
         )
     if mode is FlightMode.AUTO_TAKEOFF:
         return _takeoff(settings, state, t_s, math.nan, math.nan, nav)
+    if mode is FlightMode.AUTO_RTL:
+        new, fx = _enter_rtl(settings, state, nav, t_s, user=True)
+        return new, Effects(acks=(mavlink.MAV_RESULT_ACCEPTED,)) + fx
     new, fx = _enter(state, mode, nav, t_s, user=True)
     return new, Effects(acks=(mavlink.MAV_RESULT_ACCEPTED,)) + fx
 
@@ -444,7 +469,10 @@ def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tup
         sp = state.setpoint
         if sp is None or t_s - sp.t_s > settings.COM_OF_LOSS_T + 1e-9:
             target_mode = _LOSS_MODE[settings.loss_action]
-            state, mode_fx = _enter(state, target_mode, nav, t_s, user=False)
+            if target_mode is FlightMode.AUTO_RTL:
+                state, mode_fx = _enter_rtl(settings, state, nav, t_s, user=False)
+            else:
+                state, mode_fx = _enter(state, target_mode, nav, t_s, user=False)
             state = replace(state, failsafe=True)
             fx = (
                 fx
@@ -464,6 +492,15 @@ def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tup
         state, mode_fx = _enter(state, FlightMode.AUTO_LOITER, nav, t_s, user=True)
         state = replace(state, target_ned_m=target, target_yaw_rad=yaw)
         fx = fx + Effects(announcements=(_info("Takeoff detected"),)) + mode_fx
+    # AUTO.RTL legs: climb -> home (the local origin) -> land
+    if state.mode is FlightMode.AUTO_RTL and state.rtl_leg < 2:
+        p, tgt = nav.p_ned_m, state.target_ned_m
+        if math.hypot(p[0] - tgt[0], p[1] - tgt[1]) < RTL_ACCEPT_XY_M and abs(p[2] - tgt[2]) < RTL_ACCEPT_Z_M:
+            if state.rtl_leg == 0:
+                state = replace(state, rtl_leg=1, target_ned_m=(0.0, 0.0, tgt[2]))
+            else:
+                state = replace(state, rtl_leg=2, target_ned_m=(0.0, 0.0, tgt[2]))
+                fx = fx + Effects(announcements=(_info("RTL: landing at home"),))
     # auto-disarm
     if nav.landed and state.landed_since_s is not None:
         if state.has_taken_off:
@@ -501,7 +538,7 @@ def control_demand(state: AutopilotState, nav: Nav) -> ControlDemand:
         )
     if nav.landed:
         return ControlDemand(DemandKind.IDLE)
-    if mode is FlightMode.AUTO_LAND:
+    if mode is FlightMode.AUTO_LAND or (mode is FlightMode.AUTO_RTL and state.rtl_leg == 2):
         return ControlDemand(DemandKind.LAND, target_ned_m=state.target_ned_m, yaw_rad=state.target_yaw_rad)
     return ControlDemand(DemandKind.HOLD, target_ned_m=state.target_ned_m, yaw_rad=state.target_yaw_rad)
 
@@ -512,7 +549,7 @@ def landed_state(state: AutopilotState, nav: Nav) -> LandedState:
         return LandedState.ON_GROUND
     if state.mode is FlightMode.AUTO_TAKEOFF:
         return LandedState.TAKEOFF
-    if state.mode is FlightMode.AUTO_LAND:
+    if state.mode is FlightMode.AUTO_LAND or (state.mode is FlightMode.AUTO_RTL and state.rtl_leg == 2):
         return LandedState.LANDING
     return LandedState.IN_AIR
 

@@ -21,6 +21,7 @@ class OffboardLossAction(enum.IntEnum):
     """PX4's ``COM_OBL_RC_ACT`` values that the SITL flies (PX4 numbering)."""
 
     POSITION = 0  # position hold, the heartbeat shows POSCTL (PX4 1.16 default)
+    RETURN = 3  # AUTO.RTL
     LAND = 4  # AUTO.LAND
     HOLD = 5  # AUTO.LOITER
 
@@ -47,10 +48,13 @@ class AutopilotConfig:
     """``[autopilot]``: commander behaviour (PX4 parameter names in capitals).
 
     - ``COM_OF_LOSS_T``: s without a setpoint in OFFBOARD before the offboard-loss failsafe.
-    - ``COM_OBL_RC_ACT``: its action, PX4 numbering: 0 position hold (POSCTL), 4 land, 5 hold.
+    - ``COM_OBL_RC_ACT``: its action, PX4 numbering: 0 position hold (POSCTL), 3 return (AUTO.RTL),
+      4 land, 5 hold.
     - ``COM_DISARM_LAND``: s landed before auto-disarm (<= 0: never).
     - ``COM_DISARM_PRFLT``: s armed on the ground without taking off before auto-disarm (<= 0: never).
     - ``MIS_TAKEOFF_ALT``: takeoff altitude above home when NAV_TAKEOFF gives none (NaN), m.
+    - ``RTL_RETURN_ALT``: AUTO.RTL climbs to at least this altitude above home before it flies
+      home and lands, m (PX4's default is 60 m; 5 m suits this test range).
     - ``MPC_THR_HOVER``: normalised hover thrust; absent = 1 / thrust_to_weight (0.5 by default).
     - ``offboard_stream_s``: how long setpoints must have streamed before OFFBOARD is accepted.
     - ``offboard_stream_gap_s``: a gap longer than this restarts the stream count.
@@ -63,6 +67,7 @@ class AutopilotConfig:
     COM_DISARM_LAND: float = 2.0
     COM_DISARM_PRFLT: float = 10.0
     MIS_TAKEOFF_ALT: float = 2.5
+    RTL_RETURN_ALT: float = 5.0
     MPC_THR_HOVER: float | None = None
     offboard_stream_s: float = 1.0
     offboard_stream_gap_s: float = 0.5
@@ -80,7 +85,7 @@ class AutopilotConfig:
         _check(
             self.COM_OBL_RC_ACT in allowed,
             "COM_OBL_RC_ACT",
-            f"must be one of {allowed} (0 position hold, 4 land, 5 hold; got {self.COM_OBL_RC_ACT})",
+            f"must be one of {allowed} (0 position hold, 3 return, 4 land, 5 hold; got {self.COM_OBL_RC_ACT})",
         )
         for key in ("COM_DISARM_LAND", "COM_DISARM_PRFLT"):
             _finite(key, getattr(self, key))
@@ -89,6 +94,12 @@ class AutopilotConfig:
             0.0 < self.MIS_TAKEOFF_ALT <= 100.0,
             "MIS_TAKEOFF_ALT",
             f"must be in (0, 100] m (got {self.MIS_TAKEOFF_ALT})",
+        )
+        _finite("RTL_RETURN_ALT", self.RTL_RETURN_ALT)
+        _check(
+            0.5 <= self.RTL_RETURN_ALT <= 200.0,
+            "RTL_RETURN_ALT",
+            f"must be in [0.5, 200] m (got {self.RTL_RETURN_ALT})",
         )
         if self.MPC_THR_HOVER is not None:
             _finite("MPC_THR_HOVER", self.MPC_THR_HOVER)

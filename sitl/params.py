@@ -235,8 +235,8 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None) -> tuple[ParamSp
             a.COM_OBL_RC_ACT,
             0,
             7,
-            allowed=(0, 4, 5),
-            description="offboard loss action: 0 position, 4 land, 5 hold",
+            allowed=(0, 3, 4, 5),
+            description="offboard loss action: 0 position, 3 return, 4 land, 5 hold",
         ),
         ParamSpec(
             "COM_DISARM_LAND", r32, a.COM_DISARM_LAND, -1.0, 20.0, description="auto-disarm after landing, s"
@@ -246,6 +246,9 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None) -> tuple[ParamSp
         ),
         ParamSpec(
             "MIS_TAKEOFF_ALT", r32, a.MIS_TAKEOFF_ALT, 0.01, 100.0, description="default takeoff altitude, m"
+        ),
+        ParamSpec(
+            "RTL_RETURN_ALT", r32, a.RTL_RETURN_ALT, 0.5, 200.0, description="RTL altitude above home, m"
         ),
         ParamSpec("MPC_THR_HOVER", r32, hover, 0.05, 0.95, description="normalised hover thrust"),
         ParamSpec("SIH_MASS", r32, v.mass_kg, writable=False, description="vehicle mass, kg"),

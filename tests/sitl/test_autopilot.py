@@ -81,7 +81,7 @@ def test_while_disarmed_any_flyable_mode_is_accepted_even_offboard_without_setpo
         assert fx.acks == (ACC, ACC) and s.mode is mode
 
 
-@pytest.mark.parametrize("mode", [FlightMode.MANUAL, FlightMode.ALTCTL, FlightMode.AUTO_RTL])
+@pytest.mark.parametrize("mode", [FlightMode.MANUAL, FlightMode.ALTCTL])
 def test_modes_not_flown_here_are_denied(mode: FlightMode) -> None:
     s, fx = set_mode(ap.AutopilotState(), 0.0, mode)
     assert fx.acks == (ACC, mavlink.MAV_RESULT_DENIED) and s.mode is FlightMode.AUTO_LOITER
@@ -242,3 +242,37 @@ def test_landed_on_the_deck_reports_on_ground_in_offboard() -> None:
     deck = ap.Nav((4.0, 2.0, 0.0), 0.0, landed=True)
     assert ap.landed_state(s, deck) is ap.LandedState.ON_GROUND
     assert ap.control_demand(s, deck).kind is ap.DemandKind.RATES  # offboard keeps control
+
+
+def test_rtl_climbs_flies_home_and_lands() -> None:
+    settings = ap.Settings(RTL_RETURN_ALT=5.0)
+    s = arm(ap.AutopilotState(), 0.0)
+    away = ap.Nav((8.0, -6.0, -3.0), 0.0, landed=False)
+    s, _ = ap.tick(settings, s, 1.0, away)
+    s, fx = cmd(s, 2.0, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, nav=away, settings=settings)
+    assert fx.acks == (ACC,) and s.mode is FlightMode.AUTO_RTL
+    d = ap.control_demand(s, away)
+    assert d.kind is ap.DemandKind.HOLD and d.target_ned_m == (8.0, -6.0, -5.0)  # climb first
+    up = ap.Nav((8.0, -6.0, -4.9), 0.0, landed=False)
+    s, _ = ap.tick(settings, s, 4.0, up)
+    assert ap.control_demand(s, up).target_ned_m == (0.0, 0.0, -5.0)  # then home
+    home = ap.Nav((0.1, 0.1, -5.0), 0.0, landed=False)
+    s, fx = ap.tick(settings, s, 9.0, home)
+    d = ap.control_demand(s, home)
+    assert d.kind is ap.DemandKind.LAND and d.target_ned_m[:2] == (0.0, 0.0)
+    assert ap.landed_state(s, home) is ap.LandedState.LANDING
+    high = ap.Nav((8.0, -6.0, -12.0), 0.0, landed=False)  # above RTL_RETURN_ALT: keeps its altitude
+    s2, _ = cmd(
+        arm(ap.AutopilotState(), 0.0), 1.0, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, nav=high, settings=settings
+    )
+    assert s2.target_ned_m[2] == -12.0
+
+
+def test_offboard_loss_can_return_home() -> None:
+    settings = ap.Settings(loss_action=OffboardLossAction.RETURN)
+    s = arm(ap.AutopilotState(), 0.0)
+    s = stream(s, 1.0, 2.2)
+    s, _ = set_mode(s, 2.2, FlightMode.OFFBOARD, settings=settings)
+    s, fx = ap.tick(settings, s, s.setpoint.t_s + 1.1, AIR)
+    assert "FAILSAFE" in [e.kind for e in fx.events]
+    assert s.mode is FlightMode.AUTO_RTL and s.failsafe

@@ -196,3 +196,34 @@ def test_takeoff_hold_land_and_auto_disarm_over_the_wire(tmp_path: Path) -> None
         assert custom in modes
     events = (tmp_path / "events.jsonl").read_text()
     assert '"kind":"TOUCHDOWN","surface":"ground"' in events and '"reason":"landing"' in events
+
+
+def test_rtl_returns_home_and_lands() -> None:
+    """AUTO.RTL (DO_SET_MODE with pymavlink's PX4 map) after an offboard excursion: climb to
+    RTL_RETURN_ALT above home, fly home, land, auto-disarm."""
+    with running_app(lockstep=True) as (app, off, _gcs):
+        off.connect()
+        home = app.home_world_ned_m
+        t_ms, far, top = 0, 0.0, 0.0
+        while t_ms < 60_000:
+            att, _ = next_attitude(off)
+            t_ms = att.time_boot_ms
+            if t_ms == 200:
+                off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if t_ms == 1500:
+                off.set_mode("OFFBOARD")
+            # climb, bank right for a moment, drift east, level out; then RTL
+            roll_rate = 0.5 if 3000 <= t_ms < 3300 else (-0.5 if 4500 <= t_ms < 4800 else 0.0)
+            off.setpoint(0.62 if 1500 <= t_ms < 5000 else 0.5, rates=(roll_rate, 0.0, 0.0), time_boot_ms=t_ms)
+            if t_ms == 5000:
+                off.set_mode("RTL")
+            p = app.vehicle.p_ned_m
+            far = max(far, abs(p[1] - home[1]))
+            top = max(top, home[2] - p[2])
+            if t_ms > 6000 and not app.state.armed:
+                break
+        assert not app.state.armed and app.state.mode.px4_name == "AUTO.RTL"
+        p = app.vehicle.p_ned_m
+        assert far > 1.0, "the excursion took it away from home"
+        assert abs(p[0] - home[0]) < 0.6 and abs(p[1] - home[1]) < 0.6, "landed back home"
+        assert top >= app.settings.RTL_RETURN_ALT - 0.3
