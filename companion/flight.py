@@ -341,7 +341,7 @@ def flight_step(
     rejected = state.rejected_inputs
     # ---- sanitise optional measurements
     vision = inputs.vision
-    if vision is not None and not (math.isfinite(vision.t_s) and _finite3(vision.p_rel_ned_m)):
+    if vision is not None and not (_finite1(vision.t_s) and _finite3(vision.p_rel_ned_m)):
         vision, rejected = None, rejected + 1
     gps = inputs.p_rel_gps_ned_m
     if gps is not None and not _finite3(gps):
@@ -567,8 +567,12 @@ def _finite3(v: Vec3 | None) -> bool:
         return False
 
 
+def _finite1(x: object) -> bool:
+    return isinstance(x, (int, float)) and math.isfinite(x)
+
+
 def _first_measurement(inputs: FlightInputs) -> Vec3 | None:
-    if inputs.vision is not None and _finite3(inputs.vision.p_rel_ned_m) and math.isfinite(inputs.vision.t_s):
+    if inputs.vision is not None and _finite3(inputs.vision.p_rel_ned_m) and _finite1(inputs.vision.t_s):
         return inputs.vision.p_rel_ned_m
     if inputs.p_rel_gps_ned_m is not None and _finite3(inputs.p_rel_gps_ned_m):
         return inputs.p_rel_gps_ned_m
@@ -576,7 +580,7 @@ def _first_measurement(inputs: FlightInputs) -> Vec3 | None:
 
 
 def _check_vehicle(inputs: FlightInputs) -> None:
-    if not math.isfinite(inputs.t_s):
+    if not _finite1(inputs.t_s):
         raise FlightInputError(f"t_s must be finite (got {inputs.t_s!r})")
     p, v, e, w = inputs.p_ned_m, inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s
     try:

@@ -51,7 +51,8 @@ class ObserverConfig:
     platform_velocity_tau_s: float = 0.2  # fusion of the platform's broadcast velocity; 0 = ignore it
     max_latency_s: float = 0.25  # older fixes are refused
     max_hold_s: float = 0.1  # the longest interval one measurement's innovation stands for
-    innovation_gate_m: float = 3.0  # a larger innovation re-initialises p_hat to the measurement
+    innovation_gate_m: float = 3.0  # a larger innovation is refused as an outlier ...
+    outliers_before_reset: int = 3  # ... unless this many come in a row: then p_hat jumps to them
     max_platform_accel_m_s2: float = 5.0
     max_platform_speed_m_s: float = 40.0
 
@@ -76,6 +77,8 @@ class ObserverConfig:
             )
         if self.platform_velocity_tau_s < 0.0:
             raise ValueError(f"platform_velocity_tau_s must be >= 0 (got {self.platform_velocity_tau_s})")
+        if self.outliers_before_reset < 1:
+            raise ValueError(f"outliers_before_reset must be >= 1 (got {self.outliers_before_reset})")
         if not 0.0 < self.max_hold_s <= 1.0:
             raise ValueError(f"max_hold_s must be in (0, 1] s (got {self.max_hold_s})")
         if not 0.0 < self.max_latency_s <= 1.0:
@@ -104,7 +107,8 @@ class ObserverState:
     t_last_fix_s: float  # exposure time of the last accepted vision fix (-inf: none yet)
     # the vehicle's recent dead-reckoned displacement (t, n, e, d) = integral of mu, newest last
     history: tuple[tuple[float, float, float, float], ...]
-    resets: int = 0
+    resets: int = 0  # re-initialisations by the innovation gate
+    outliers: int = 0  # measurements refused in a row
 
 
 _make_state = frozen_maker(ObserverState)  # ObserverState(...) without the frozen __init__'s cost
@@ -153,7 +157,14 @@ def observer_predict(cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_
         hist = hist[1:]
     hist = (*hist, (t_s, sx + mu_ned_m_s[0] * dt, sy + mu_ned_m_s[1] * dt, sz + mu_ned_m_s[2] * dt))
     return _make_state(
-        t_s, (px, py, pz), _cap_speed(cfg, (vx, vy, vz)), st.a_hat_ned_m_s2, st.t_last_fix_s, hist, st.resets
+        t_s,
+        (px, py, pz),
+        _cap_speed(cfg, (vx, vy, vz)),
+        st.a_hat_ned_m_s2,
+        st.t_last_fix_s,
+        hist,
+        st.resets,
+        st.outliers,
     )
 
 
@@ -199,8 +210,12 @@ def observer_correct_delayed(
     # the measurement propagated to now, used only when the gate re-initialises p_hat
     now_meas = (st.p_hat_ned_m[0] + e[0], st.p_hat_ned_m[1] + e[1], st.p_hat_ned_m[2] + e[2])
     if not math.isfinite(hold):
-        # first fix of this source: take its position, keep the velocity (hand-over from GPS)
-        return replace(st, p_hat_ned_m=now_meas, t_last_fix_s=t_meas_s)
+        # first fix of this source: take its position, keep the velocity (hand-over from GPS),
+        # unless it is an outlier (the same gate as every other measurement)
+        far = e[0] * e[0] + e[1] * e[1] + e[2] * e[2] > cfg.innovation_gate_m**2
+        if far and st.outliers + 1 < cfg.outliers_before_reset:
+            return replace(st, outliers=st.outliers + 1)
+        return replace(st, p_hat_ned_m=now_meas, t_last_fix_s=t_meas_s, outliers=0)
     out = _apply_innovation(cfg, st, e, hold, now_meas)
     return replace(out, t_last_fix_s=t_meas_s)
 
@@ -219,7 +234,7 @@ def observer_fuse_platform_velocity(
         v[2] + (v_platform_ned_m_s[2] - v[2]) * g,
     )
     return _make_state(
-        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets
+        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets, st.outliers
     )
 
 
@@ -227,7 +242,11 @@ def _apply_innovation(
     cfg: ObserverConfig, st: ObserverState, e: Vec3, hold_s: float, p_now: Vec3
 ) -> ObserverState:
     if e[0] * e[0] + e[1] * e[1] + e[2] * e[2] > cfg.innovation_gate_m**2:
-        return replace(st, p_hat_ned_m=p_now, a_hat_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1)
+        if st.outliers + 1 < cfg.outliers_before_reset:
+            return replace(st, outliers=st.outliers + 1)  # refused
+        return replace(
+            st, p_hat_ned_m=p_now, a_hat_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1, outliers=0
+        )
     # K_p T <= 1 keeps the held-innovation update a contraction after a long gap.
     t = min(max(hold_s, 0.0), cfg.max_hold_s, 1.0 / cfg.k_p_1_s)
     kp, kv = cfg.k_p_1_s * t, cfg.k_v_1_s2 * t
@@ -243,7 +262,7 @@ def _apply_innovation(
             a_new = (a_new[0] * s, a_new[1] * s, a_new[2] * s)
     else:
         a_new = a
-    return _make_state(st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets)
+    return _make_state(st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets, 0)
 
 
 def _cap_speed(cfg: ObserverConfig, v: Vec3) -> Vec3:

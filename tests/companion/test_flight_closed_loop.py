@@ -471,3 +471,21 @@ def test_it_lands_on_the_other_missions_platforms(mission, chi_s, pad_m):
 
 def test_the_paper_mission_file_states_the_working_set():
     assert load_flight_config(load(MISSIONS / "paper.toml")) == FlightConfig()
+
+
+def test_malformed_inputs_are_refused_cleanly():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(0.0))
+    for bad in (
+        {"p_ned_m": (0.0, 0.0)},
+        {"v_ned_m_s": None},
+        {"rate_frd_rad_s": ("a", 0.0, 0.0)},
+        {"t_s": math.inf},
+    ):
+        with pytest.raises(FlightInputError):
+            flight_step(cfg, st, _hover_inputs(0.01, **bad))
+    st2, o = flight_step(cfg, st, _hover_inputs(0.01, vision=VisionFix(None, (0.0, 0.0, 1.0))))  # type: ignore[arg-type]
+    assert o.diag.rejected_inputs == 1.0
+    # one wild fix does not move the estimate; the gate refuses it
+    st3, _ = flight_step(cfg, st2, _hover_inputs(0.02, vision=VisionFix(0.0, (500.0, 0.0, 1.0))))
+    assert st3.obs.p_hat_ned_m == pytest.approx(st2.obs.p_hat_ned_m, abs=1e-3)

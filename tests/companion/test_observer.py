@@ -173,13 +173,19 @@ def test_stale_future_and_repeated_fixes_are_refused():
     assert observer_correct_delayed(cfg, st1, 0.98, (0.5, 0.0, 2.0)) == st1  # not newer than the last
 
 
-def test_an_outlier_beyond_the_gate_reinitialises_the_position():
-    cfg = ObserverConfig(innovation_gate_m=1.0)
+def test_an_outlier_beyond_the_gate_is_refused_and_a_persistent_jump_reinitialises():
+    cfg = ObserverConfig(innovation_gate_m=1.0, outliers_before_reset=3)
     st0 = observer_start(0.0, (0.0, 0.0, 2.0), (0.5, 0.0, 0.0))
-    st1 = observer_correct(cfg, st0, (5.0, 0.0, 2.0), 0.01)
-    assert st1.p_hat_ned_m == (5.0, 0.0, 2.0)
-    assert st1.v_hat_ned_m_s == (0.5, 0.0, 0.0)
-    assert st1.resets == 1
+    st1 = observer_correct(cfg, st0, (1e6, 0.0, 2.0), 0.01)  # a wild fix: ignored
+    assert st1.p_hat_ned_m == st0.p_hat_ned_m and st1.outliers == 1
+    st2 = observer_correct(cfg, st1, (0.1, 0.0, 2.0), 0.01)  # a good one clears the count
+    assert st2.outliers == 0 and st2.p_hat_ned_m[0] > 0.0
+    st_ = st2
+    for _ in range(3):  # the platform really is elsewhere (e.g. GPS -> vision hand-over offset)
+        st_ = observer_correct(cfg, st_, (5.0, 0.0, 2.0), 0.01)
+    assert st_.p_hat_ned_m == (5.0, 0.0, 2.0)
+    assert st_.v_hat_ned_m_s == st2.v_hat_ned_m_s  # the velocity estimate is kept
+    assert st_.resets == 1 and st_.outliers == 0
 
 
 def test_broadcast_platform_velocity_is_fused_with_its_time_constant():
