@@ -139,6 +139,14 @@ def sphere_point(ell_m: float, rho_rad: float, azimuth_rad: float) -> Vec3:
     )
 
 
+def docking_point(cfg: GuidanceConfig, lam_rad: float, psi_t_rad: float) -> Vec3:
+    """Eq. (49): p_D = ell_d [s(rho_d) c(lambda_d + psi_t), s(rho_d) s(lambda_d + psi_t), -c(rho_d)] (NED).
+
+    With the defaults (ell_d = 0, rho_d = 0) it is the deck top centre itself.
+    """
+    return sphere_point(cfg.docking_range_m, math.radians(cfg.rho_d_deg), lam_rad + psi_t_rad)
+
+
 def sphere_start(p_rt_ned_m: Vec3, psi_t_rad: float) -> GuidanceState:
     """Spherical states reproducing a given p_rt (continuity when homing hands over to the orbit)."""
     x, y, z = p_rt_ned_m

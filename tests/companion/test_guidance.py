@@ -15,6 +15,7 @@ from companion.guidance import (
     GuidanceConfig,
     GuidanceState,
     SphereMode,
+    docking_point,
     gate_eta_l,
     near_side_target,
     platform_heading,
@@ -104,7 +105,10 @@ def test_descent_with_chi_one_converges_to_the_docking_point():
     assert end.rho_rad == pytest.approx(0.0, abs=2e-3)
     assert end.ell_m == pytest.approx(0.3, abs=2e-3)
     p_t = sphere_point(end.ell_m, end.rho_rad, end.lam_rad)
-    assert p_t == pytest.approx((0.0, 0.0, -0.3), abs=5e-3)
+    assert p_t == pytest.approx(docking_point(cfg, end.lam_rad, 0.0), abs=5e-3)  # (49)
+    assert docking_point(cfg, 1.0, 2.0) == pytest.approx((0.0, 0.0, -0.3))
+    tilted = replace(cfg, rho_d_deg=30.0)
+    assert docking_point(tilted, 0.5, -0.5) == pytest.approx((0.15, 0.0, -0.3 * math.cos(math.radians(30.0))))
 
 
 def test_default_docking_point_is_on_the_deck_so_contact_is_reached():
