@@ -587,3 +587,51 @@ def test_signing_refuses_unsigned_commands_and_setpoints() -> None:
         th.join(timeout=10)
         app.close()
         off.close()
+
+
+def test_a_mavutil_ground_station_connects_like_mavproxy() -> None:
+    """pymavlink's mavutil (MAVProxy's link layer) on the GCS link: heartbeat, mode names,
+    parameter download, empty mission, arm and mode change through its PX4 helpers."""
+    probe = Client()
+    port = probe.port
+    probe.close()
+    off = Client()
+    shell = ShellConfig(
+        link=LinkConfig(offboard_port=off.port, gcs_port=port, offboard_bind_port=0, gcs_bind_port=0)
+    )
+    app = SitlApp(None, shell=shell)
+    th = threading.Thread(target=app.run, daemon=True)
+    th.start()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
+    try:
+        hb = gcs.wait_heartbeat(timeout=5)
+        assert hb is not None and gcs.flightmode == "LOITER"
+        assert gcs.target_system == 1  # mavutil then addresses component 0 (broadcast): answered by 1/1
+        gcs.mav.heartbeat_send(mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        gcs.param_fetch_all()
+        end = time.monotonic() + 5
+        while time.monotonic() < end and (not gcs.param_state or len(gcs.params) < len(app.params)):
+            gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=0.2)
+        assert len(gcs.params) == len(app.params) and gcs.params["COM_OF_LOSS_T"] == pytest.approx(1.0)
+        gcs.waypoint_request_list_send()
+        assert gcs.recv_match(type="MISSION_COUNT", blocking=True, timeout=2).count == 0
+        gcs.arducopter_arm()
+        assert (
+            gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=2).result == mavlink.MAV_RESULT_ACCEPTED
+        )
+        gcs.set_mode("POSCTL")
+        end = time.monotonic() + 4
+        while time.monotonic() < end and gcs.flightmode != "POSCTL":
+            gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        assert gcs.flightmode == "POSCTL"
+        end = time.monotonic() + 3
+        while time.monotonic() < end and not gcs.motors_armed():
+            gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+        assert gcs.motors_armed()
+        assert "STATUSTEXT" in gcs.messages  # e.g. "Armed by external command", to a GCS-type link
+    finally:
+        gcs.close()
+        app.stop()
+        th.join(timeout=10)
+        app.close()
+        off.close()
