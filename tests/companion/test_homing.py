@@ -99,6 +99,22 @@ def test_yaw_reference_filter_matches_its_exact_discrete_response():
         assert cmd.psi_e_rad == pytest.approx(-expected, abs=1e-12)  # psi = 0
 
 
+def test_dsc_filter_4_matches_its_exact_discrete_response():
+    """(42): kappa4 dalpha_hat_r/dt + alpha_hat_r = alpha_r, here with alpha_r = -(s_phi/c_phi) q (43)
+    held constant (psi_e = 0): alpha_hat_r(k) = alpha_r (1 - exp(-k dt / kappa4))."""
+    dt, phi, q = 0.01, 0.2, 0.5
+    euler = (phi, 0.0, 0.0)
+    st_ = homing_start(0.0, 0.0)
+    st_, _ = homing_step(LAW, AIR, st_, 0.0, 0.0, _ref(), _veh(euler=euler))  # q = 0: initialised at 0
+    alpha_r = -math.tan(phi) * q
+    for k in range(1, 10):
+        st_, cmd = homing_step(LAW, AIR, st_, k * dt, dt, _ref(), _veh(euler=euler, rates=(0.0, q, 0.0)))
+        assert cmd.alpha_cmd_rad_s[2] == pytest.approx(alpha_r, abs=1e-12)
+        assert cmd.rate_frd_rad_s[2] == pytest.approx(
+            alpha_r * (1 - math.exp(-k * dt / LAW.kappa4_s)), abs=1e-12
+        )
+
+
 def test_yaw_filter_and_error_wrap_across_pi():
     st_ = homing_start(0.0, math.pi - 0.05)
     st_, _ = homing_step(
