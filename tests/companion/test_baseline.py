@@ -82,7 +82,7 @@ def test_yaw_command_inverts_the_yaw_kinematics():
 extreme = st.floats(-1e6, 1e6)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, derandomize=True)
 @given(
     p_e=st.tuples(extreme, extreme, extreme),
     mu=st.tuples(st.floats(-100, 100), st.floats(-100, 100), st.floats(-100, 100)),

@@ -42,7 +42,7 @@ def _fly_guidance(cfg, st0, mode, seconds, dt=0.01, psi_t=0.0, dpsi_t=0.0, p_e=0
 
 
 # ------------------------------------------------------------------ (2)/(3)
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=100, deadline=None, derandomize=True)
 @given(az=st.floats(-math.pi, math.pi), incl=st.floats(0.0, MAX_INCL - 0.01), dist=st.floats(0.3, 20.0))
 def test_near_side_target_lies_on_the_line_to_the_vehicle(az, incl, dist):
     """p_rt = -ell p/|p|: on the sphere, between the platform and the vehicle (T1)."""

@@ -67,7 +67,7 @@ def test_target_ahead_pitches_the_nose_down_and_target_above_adds_thrust():
     assert east.rate_frd_rad_s[0] > 0.0  # target east: roll right
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=50, deadline=None, derandomize=True)
 @given(
     roll=st.floats(-1.2, 1.2),
     pitch=st.floats(-1.2, 1.2),
@@ -141,7 +141,7 @@ def test_filters_start_at_their_inputs():
 extreme = st.floats(-1e6, 1e6)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(
     p_e=st.tuples(extreme, extreme, extreme),
     v_ff=st.tuples(extreme, extreme, extreme),

@@ -31,7 +31,7 @@ positions = st.tuples(st.floats(-5.0, 5.0), st.floats(-5.0, 5.0), st.floats(0.3,
 
 
 # ------------------------------------------------------------------ (5) and (6)
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=200, deadline=None, derandomize=True)
 @given(euler=angles, p=positions)
 def test_eq6_inverts_eq5_for_random_attitudes_and_positions(euler, p):
     r = Rotation.from_euler("ZYX", [euler[2], euler[1], euler[0]]).as_matrix()
