@@ -570,6 +570,7 @@ class SitlApp:
 
     def _lockstep_wait(self, t_s: float, nav: ap.Nav) -> None:
         deadline = WallDeadline(self.shell.sitl.lockstep_timeout_s, self._monotonic)
+        spin_until = self._monotonic() + self.shell.sitl.lockstep_spin_us * 1e-6
         while True:
             while self._pending:
                 rx = self._pending.popleft()
@@ -587,7 +588,10 @@ class SitlApp:
                     f"within {self.shell.sitl.lockstep_timeout_s} s of wall time; the companion must answer every "
                     "ATTITUDE on the offboard link (docs/CONTRACTS.md 'Lockstep'). Stopping."
                 )
-            self._poll(min(remaining, 0.1))
+            if self._monotonic() < spin_until:
+                self._poll(0.0)  # poll without sleeping: the answer usually comes within microseconds
+            else:
+                self._poll(min(remaining, 0.1))
 
     def _realtime_wait(self, pacer: RealTimePacer, t_s: float, nav: ap.Nav) -> None:
         nxt = self.tick_index + 1

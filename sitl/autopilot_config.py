@@ -175,12 +175,16 @@ class SitlConfig:
       companion's answer after every tick on which it sent ATTITUDE on the offboard link.
       The body-rate controller runs at every physics step (``sitl.world.advance_rate_controlled``).
     - ``lockstep_timeout_s``: wall-clock wait for that answer before the SITL gives up.
+    - ``lockstep_spin_us``: poll for the answer without sleeping for this long before blocking
+      (0: block at once).  Process wakeups cost 50-200 us on small VMs; spinning trades CPU
+      for real-time factor when the client answers quickly.
     - ``duration_s``: sim time after which the SITL stops by itself (0 = run until stopped).
     """
 
     physics_rate_hz: int = 1000
     control_rate_hz: int = 100
     lockstep_timeout_s: float = 10.0
+    lockstep_spin_us: int = 0
     duration_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -199,6 +203,11 @@ class SitlConfig:
             1_000_000 % self.control_rate_hz == 0,
             "control_rate_hz",
             f"must divide 1e6 so that ticks fall on whole microseconds (got {self.control_rate_hz})",
+        )
+        _check(
+            0 <= self.lockstep_spin_us <= 100_000,
+            "lockstep_spin_us",
+            f"must be in [0, 100000] us (got {self.lockstep_spin_us})",
         )
         _finite("lockstep_timeout_s", self.lockstep_timeout_s)
         _check(
