@@ -62,7 +62,7 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def one_run(sim_s: float) -> tuple[list[float], float, float, float]:
+def one_run(sim_s: float, spin_us: int = 0) -> tuple[list[float], float, float, float]:
     """Per-tick wall times (s), the run's real-time factor, and the SITL's and the client's CPU
     time per tick (s)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -185,11 +185,12 @@ def main() -> None:
     ap_ = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap_.add_argument("--runs", type=int, default=5)
     ap_.add_argument("--sim-s", type=float, default=20.0)
+    ap_.add_argument("--spin-us", type=int, default=0, help="[sitl] lockstep_spin_us of the SITL (default 0)")
     args = ap_.parse_args()
     base_ticks, base_rtf = physics_baseline(args.sim_s)
     rtfs, all_ticks, sitl_cpus, client_cpus = [], [], [], []
     for i in range(args.runs):
-        ticks, rtf, sitl_cpu, client_cpu = one_run(args.sim_s)
+        ticks, rtf, sitl_cpu, client_cpu = one_run(args.sim_s, args.spin_us)
         rtfs.append(rtf)
         all_ticks += ticks
         sitl_cpus.append(sitl_cpu)
@@ -201,7 +202,8 @@ def main() -> None:
         )
     rtf_med = statistics.median(rtfs)
     print(
-        f"SITL lockstep (physics + autopilot + telemetry over UDP, scripted hover client, no camera): "
+        f"SITL lockstep (physics + autopilot + telemetry over UDP, scripted hover client, no camera, "
+        f"spin {args.spin_us} us): "
         f"tick median {statistics.median(all_ticks) * 1e6:.1f} us, p99 {_percentile(all_ticks, 0.99) * 1e6:.1f} us, "
         f"real-time factor median {rtf_med:.1f}x over {args.runs} runs"
     )
