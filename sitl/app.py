@@ -2,10 +2,11 @@
 
 One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
 
-1. truth row of the state at t_k; the commander's time-driven transitions (arming delay,
-   offboard loss, takeoff done, auto-disarm);
+1. the estimate (sensor models) and the commander's time-driven transitions (arming delay,
+   offboard loss, takeoff done, RTL legs, auto-disarm);
 2. telemetry due at t_k on each link (PX4 default rates, SET_MESSAGE_INTERVAL), the tick
    participants' messages (platform system, camera), and on the offboard link ATTITUDE last;
+   then the truth row of t_k (written while a lockstep client computes its answer);
 3. receive: in lockstep, process messages in order until the SET_ATTITUDE_TARGET answering
    that ATTITUDE arrives (docs/CONTRACTS.md "Lockstep"); in real time, until the tick's wall
    deadline.  Commands, setpoints, parameter and mission requests are answered at once;
@@ -23,6 +24,7 @@ link the request came from.  Register one with :meth:`SitlApp.add_participant`.
 
 from __future__ import annotations
 
+import enum
 import logging
 import math
 import select
@@ -122,9 +124,11 @@ class TickParticipant(Protocol):
     def handle(self, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message] | None: ...
 
 
-class ExitReason:
-    STOPPED = "stopped"
-    DURATION = "duration"
+class ExitReason(enum.Enum):
+    """Why :meth:`SitlApp.run` returned (a lockstep timeout raises instead)."""
+
+    STOPPED = "stopped"  # stop() / SIGTERM / Ctrl-C
+    DURATION = "duration"  # [sitl] duration_s or max_ticks reached
 
 
 # ------------------------------------------------------------------- estimate and control
@@ -135,7 +139,8 @@ class Estimate:
     Attitude (AHRS noise) and gyro are sampled every tick, accelerometer and baro at 50 Hz; GPS
     at ``[sensors] gps_rate_hz`` with its error held between fixes, so position and velocity
     are the truth plus a piecewise-constant GPS error (what a GPS-aided EKF delivers); the
-    rangefinder at 20 Hz.  Between samples the last one is held.  ``p_local_ned_m`` is relative to home (the boot position).
+    rangefinder at 20 Hz.  Between samples the last one is held.  ``p_local_ned_m`` is
+    relative to home (the boot position).
     """
 
     t_us: int
@@ -437,7 +442,7 @@ class SitlApp:
     def t_s(self) -> float:
         return self.t_us / 1e6
 
-    def run(self, max_ticks: int | None = None) -> str:
+    def run(self, max_ticks: int | None = None) -> ExitReason:
         """Run until stopped (or ``[sitl] duration_s`` / ``max_ticks``); returns the reason.
 
         Raises :class:`LockstepTimeout` if a lockstep client stops answering.
@@ -480,7 +485,7 @@ class SitlApp:
             self._event(t_s, "AUTH", chi=int(chi))
         est = self.control.estimate(t_us, self.vehicle, self.landed, self.rng)
         nav = self._nav(est)
-        self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s, None)
+        self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s)
 
         # telemetry, participants, ATTITUDE last on the offboard link
         frame = None
@@ -702,7 +707,7 @@ class SitlApp:
             new_state, fx = ap.handle_command(self.settings, self.state, t_s, command, params, nav)
             results = fx.acks
             self._send_acks(link, command, results, src)
-            self._apply(new_state, replace(fx, acks=()), t_s, None)
+            self._apply(new_state, replace(fx, acks=()), t_s)
             return
         if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             mid = params[0]
@@ -824,7 +829,7 @@ class SitlApp:
             self.links[rx.link].send([mavlink.MAVLink_timesync_message(tc1, msg.ts1)], *_AUTOPILOT)
 
     # ------------------------------------------------------------------ effects and logs
-    def _apply(self, new_state: ap.AutopilotState, fx: ap.Effects, t_s: float, _unused: None) -> None:
+    def _apply(self, new_state: ap.AutopilotState, fx: ap.Effects, t_s: float) -> None:
         old = self.state
         self.state = new_state
         for ev in fx.events:
@@ -869,7 +874,7 @@ class SitlApp:
                 (0.0, float(ap.FORCE_MAGIC), math.nan, math.nan, math.nan, math.nan, math.nan),
                 nav,
             )
-            self._apply(new_state, replace(fx, acks=()), t_s, None)
+            self._apply(new_state, replace(fx, acks=()), t_s)
 
     def _event(self, t_s: float, kind: str, **data: Any) -> None:
         if self.truth is not None:
