@@ -163,7 +163,7 @@ def physics_baseline(sim_s: float) -> tuple[list[float], float]:
     from sitl.params import make_store, sitl_param_specs
 
     phys = load_physics(None)
-    fc = FlightControl(phys, AutopilotConfig(), make_store(sitl_param_specs(AutopilotConfig(), phys)), 1)
+    fc = FlightControl(phys, AutopilotConfig(), make_store(sitl_param_specs(AutopilotConfig(), phys)))
     rng = np.random.default_rng(1)
     v = replace(initial_state(phys.vehicle), p_ned_m=(-4.0, -2.0, -1.0))
     landed = None

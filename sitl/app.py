@@ -181,9 +181,7 @@ class FlightControl:
     RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
     IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
 
-    def __init__(
-        self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore, seed: int
-    ) -> None:
+    def __init__(self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore) -> None:
         self.physics = physics
         self.autopilot_cfg = autopilot_cfg
         self.world = make_world(physics)
@@ -380,7 +378,7 @@ class SitlApp:
         self.params: ParamStore = make_store(sitl_param_specs(self.shell.autopilot, cfg))
         self.settings = ap.settings_from(self.shell.autopilot, self.params)
         self.state = ap.AutopilotState(home_alt_amsl_m=self.home_geo[2])
-        self.control = FlightControl(cfg, self.shell.autopilot, self.params, seed)
+        self.control = FlightControl(cfg, self.shell.autopilot, self.params)
         self.rng = np.random.default_rng([seed, 1])
 
         self.tick_us = self.shell.sitl.tick_us
