@@ -635,3 +635,82 @@ def test_a_mavutil_ground_station_connects_like_mavproxy() -> None:
         th.join(timeout=10)
         app.close()
         off.close()
+
+
+def _random_value(rnd: random.Random) -> float:
+    return rnd.choice(
+        [NAN, math.inf, -math.inf, 0.0, -1.0, 1.0, 1e30, -1e30, 21196.0, rnd.uniform(-1e4, 1e4)]
+    )
+
+
+def test_fuzzed_well_framed_messages_never_crash_the_autopilot() -> None:
+    """Thousands of well-framed messages with hostile values: refused or answered, never a crash."""
+    rnd = random.Random(5)
+    commands = [400, 176, 22, 21, 20, 511, 512, 520, 410, 519, 246, 31000, 0, 65535]
+    with running_app() as (app, off, gcs):
+        off.connect()
+        gcs.connect()
+        for i in range(1500):
+            kind = rnd.randrange(7)
+            tgt_sys = rnd.choice([0, 1, 1, 1, 2, 255])
+            tgt_comp = rnd.choice([0, 1, 1, 100, 191, 255])
+            if kind == 0:
+                msg = mavlink.MAVLink_command_long_message(
+                    tgt_sys,
+                    tgt_comp,
+                    rnd.choice(commands),
+                    rnd.randrange(256),
+                    *[_random_value(rnd) for _ in range(7)],
+                )
+            elif kind == 1:
+                msg = mavlink.MAVLink_command_int_message(
+                    tgt_sys,
+                    tgt_comp,
+                    rnd.randrange(22),
+                    rnd.choice(commands),
+                    0,
+                    0,
+                    *[_random_value(rnd) for _ in range(4)],
+                    rnd.randrange(-(2**31), 2**31),
+                    rnd.randrange(-(2**31), 2**31),
+                    _random_value(rnd),
+                )
+            elif kind == 2:
+                msg = mavlink.MAVLink_set_attitude_target_message(
+                    rnd.randrange(2**32),
+                    tgt_sys,
+                    tgt_comp,
+                    rnd.randrange(256),
+                    [_random_value(rnd) for _ in range(4)],
+                    *[_random_value(rnd) for _ in range(4)],
+                )
+            elif kind == 3:
+                name = bytes(rnd.randrange(1, 128) for _ in range(rnd.randrange(1, 17)))
+                if rnd.random() < 0.5:
+                    name = rnd.choice([b"COM_OF_LOSS_T", b"COM_OBL_RC_ACT", b"MPC_THR_HOVER", b"SIH_MASS"])
+                msg = mavlink.MAVLink_param_set_message(
+                    tgt_sys, tgt_comp, name, _random_value(rnd), rnd.randrange(12)
+                )
+            elif kind == 4:
+                msg = mavlink.MAVLink_param_request_read_message(
+                    tgt_sys, tgt_comp, b"COM_OF_LOSS_T", rnd.randrange(-32768, 32768)
+                )
+            elif kind == 5:
+                msg = mavlink.MAVLink_mission_request_list_message(tgt_sys, tgt_comp, rnd.randrange(256))
+            else:
+                msg = mavlink.MAVLink_timesync_message(
+                    rnd.randrange(-(2**63), 2**63), rnd.randrange(-(2**63), 2**63)
+                )
+            (off if rnd.random() < 0.7 else gcs).send(msg)
+            if i % 100 == 0:
+                off.recv(0.001)
+                gcs.recv(0.001)
+        # still alive and answering; the hostile values were refused and counted
+        time.sleep(0.2)
+        assert sum(v for k, v in app.bad_input.items() if "refused" in k) > 50, app.bad_input
+        assert not any("Error" in k for k in app.bad_input), app.bad_input  # no handler blew up
+        off.drain()
+        off.command(31000)
+        assert off.acks(31000) == [mavlink.MAV_RESULT_UNSUPPORTED]
+        assert off.connect() is not None
+    # running_app asserts that the SITL thread raised nothing
