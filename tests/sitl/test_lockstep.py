@@ -227,3 +227,33 @@ def test_rtl_returns_home_and_lands() -> None:
         assert far > 1.0, "the excursion took it away from home"
         assert abs(p[0] - home[0]) < 0.6 and abs(p[1] - home[1]) < 0.6, "landed back home"
         assert top >= app.settings.RTL_RETURN_ALT - 0.3
+
+
+def test_the_papers_torque_law_46_flies_offboard_rates_when_selected() -> None:
+    from sitl.autopilot_config import AutopilotConfig, RateControllerKind
+    from sitl.dynamics import tilt_rad
+
+    with running_app(
+        lockstep=True, autopilot=AutopilotConfig(rate_controller=RateControllerKind.PAPER46)
+    ) as (
+        app,
+        off,
+        _gcs,
+    ):
+        assert app.control.rate_ctl.law.value == "paper46"
+        off.connect()
+        z0, t_ms, max_tilt = app.vehicle.p_ned_m[2], 0, 0.0
+        while t_ms < 4000:
+            att, _ = next_attitude(off)
+            t_ms = att.time_boot_ms
+            if t_ms == 200:
+                off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            if t_ms == 1500:
+                off.set_mode("OFFBOARD")
+            # a level-attitude P on top of the rate loop, as a companion would close it
+            rates = (-4.0 * att.roll, -4.0 * att.pitch, 0.0)
+            off.setpoint(0.62 if t_ms >= 1500 else 0.3, rates=rates, time_boot_ms=t_ms)
+            if t_ms > 1600:
+                max_tilt = max(max_tilt, tilt_rad(app.vehicle.q))
+        assert z0 - app.vehicle.p_ned_m[2] > 1.0
+        assert max_tilt < 0.35  # (46) has no integral: the 0.2 N m disturbance leaves a rate error
