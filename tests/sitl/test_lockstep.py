@@ -257,3 +257,19 @@ def test_the_papers_torque_law_46_flies_offboard_rates_when_selected() -> None:
                 max_tilt = max(max_tilt, tilt_rad(app.vehicle.q))
         assert z0 - app.vehicle.p_ned_m[2] > 1.0
         assert max_tilt < 0.35  # (46) has no integral: the 0.2 N m disturbance leaves a rate error
+
+
+def test_land_auth_follows_the_schedule_at_5_hz() -> None:
+    """The platform (2/1) grants chi = 1 at t = 15 s (paper), as NAMED_VALUE_INT LAND_AUTH."""
+    with running_app(lockstep=True) as (_app, off, _gcs):
+        off.connect()
+        auth: list[tuple[int, int]] = []
+        t_ms = 0
+        while t_ms < 16_000:
+            att, before = next_attitude(off)
+            t_ms = att.time_boot_ms
+            auth += [(m.time_boot_ms, m.value) for m in before if m.get_type() == "NAMED_VALUE_INT"]
+            off.setpoint(0.0, time_boot_ms=t_ms)
+    times = [t for t, _ in auth]
+    assert times == list(range(0, 16_001, 200))  # 5 Hz, on the sim clock
+    assert {v for t, v in auth if t < 15_000} == {0} and {v for t, v in auth if t >= 15_000} == {1}
