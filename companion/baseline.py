@@ -33,6 +33,7 @@ class BaselineConfig:
     vel_d_z: float = 0.0
     vel_d_tau_s: float = 0.05  # low-pass on the velocity-error derivative
     integrator_max_m_s2: float = 3.0
+    integrate_error_m: float = 1.0  # integrate only this close to the target (as the paper's adaptation)
     max_speed_m_s: float = 3.0  # cap of the position loop's velocity correction
     search_speed_m_s: float = 5.0  # the same cap while searching on GPS
     tilt_max_deg: float = 35.0
@@ -63,7 +64,7 @@ class BaselineConfig:
         ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
-        for name in ("max_speed_m_s", "search_speed_m_s", "rate_max_rad_s"):
+        for name in ("max_speed_m_s", "search_speed_m_s", "rate_max_rad_s", "integrate_error_m"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not 0.0 < self.tilt_max_deg < 90.0:
@@ -154,8 +155,9 @@ def baseline_step(
         thrust, saturated = tmin, True
     elif thrust > tmax:
         thrust, saturated = tmax, True
-    # integrator with anti-windup (frozen while saturated)
-    if not saturated and not ref.level and dt_s > 0.0:
+    # integrator with anti-windup (frozen while saturated or far from the target)
+    near = ex * ex + ey * ey + ez * ez < cfg.integrate_error_m * cfg.integrate_error_m
+    if near and not saturated and not ref.level and dt_s > 0.0:
         lim = cfg.integrator_max_m_s2
 
         def _c(x: float) -> float:

@@ -102,3 +102,13 @@ def test_bad_values_are_refused():
         BaselineConfig(tilt_max_deg=0.0)
     with pytest.raises(ValueError, match="vel_p_xy_1_s"):
         replace(CFG, vel_p_xy_1_s=-1.0)
+
+
+def test_integrator_waits_until_the_vehicle_is_near_the_target():
+    """As the paper controller's adaptation: no integration while far (no wind-up while searching)."""
+    st_ = baseline_start()
+    far = _ref(p_e=(-1.5, 0.0, 0.0))
+    for k in range(50):
+        st_, cmd = baseline_step(CFG, AIR, st_, k * 0.01, 0.01, far, _veh(mu=(1.0, 0.0, 0.0)))
+        assert not cmd.saturated
+    assert st_.integ == (0.0, 0.0, 0.0)
