@@ -15,6 +15,20 @@ tracking error, velocity feedback, zeta_3, tilt, thrust and rates are applied be
 adaptation is gated by the tracking error, frozen while any saturation is active, and leaked.
 dmu*/dt is the known target acceleration plus a dirty derivative of the feedback part of mu*.
 
+Three departures from the printed structure, each found necessary in closed loop with a real
+(lagging) rate loop, each a config key that restores the printed form:
+
+* The (T/m) mu_e cross term of (37) (``cross_term_gain``, default 0; 1 = as printed). It exists to
+  cancel a Lyapunov cross term under *perfect* rate tracking; with the autopilot's rate loop in
+  between it forms a ~10 rad/s velocity-tilt oscillator (T/m ~ 10 rad/s per m/s): at gain 1 the
+  vehicle limit-cycles at +-20 deg, at 0.2 it flips; at 0 the orbit error is 1-2 cm.
+* The feedback part of mu* starts at the vehicle's own velocity relative to the target and slews
+  at ``mu_star_accel_max_m_s2`` (1.5 m/s^2; ``search_accel_max_m_s2`` = 3 while searching):
+  a downward camera tilts away from the pad when the vehicle accelerates toward it, so a
+  bang-bang start loses the target it has just acquired.
+* The k1 th_p term of (27) is capped at ``backstep_accel_max_m_s2`` (1 m/s^2): far from the
+  target it adds k1^2 |e| of acceleration demand on top of K_mu mu_e.
+
 Everything is plain floats: this runs at 100 Hz inside Python.
 """
 
