@@ -20,8 +20,10 @@ Three departures from the printed structure, each found necessary in closed loop
 
 * The (T/m) mu_e cross term of (37) (``cross_term_gain``, default 0; 1 = as printed). It exists to
   cancel a Lyapunov cross term under *perfect* rate tracking; with the autopilot's rate loop in
-  between it forms a ~10 rad/s velocity-tilt oscillator (T/m ~ 10 rad/s per m/s): at gain 1 the
-  vehicle limit-cycles at +-20 deg, at 0.2 it flips; at 0 the orbit error is 1-2 cm.
+  between it closes a fast velocity-tilt loop (T/m ~ 10 rad/s per m/s of velocity error). With
+  the SITL's PID rate loop (paper scenario): gain <= 0.3 changes nothing measurable, 0.5 flips
+  the vehicle in the initial transient, 1 clipped at 1 rad/s limit-cycles at +-20 deg and
+  crashes, 1 unclipped flips within a second.
 * The feedback part of mu* starts at the vehicle's own velocity relative to the target and slews
   at ``mu_star_accel_max_m_s2`` (1.5 m/s^2; ``search_accel_max_m_s2`` = 3 while searching):
   a downward camera tilts away from the pad when the vehicle accelerates toward it, so a
