@@ -489,3 +489,15 @@ def test_malformed_inputs_are_refused_cleanly():
     # one wild fix does not move the estimate; the gate refuses it
     st3, _ = flight_step(cfg, st2, _hover_inputs(0.02, vision=VisionFix(0.0, (500.0, 0.0, 1.0))))
     assert st3.obs.p_hat_ned_m == pytest.approx(st2.obs.p_hat_ned_m, abs=1e-3)
+
+
+def test_the_printed_cross_term_of_37_destabilises_behind_a_real_rate_loop():
+    """Documents cross_term_gain = 0: the (T/m) mu_e term of (37) at its printed gain flips the
+    vehicle when the autopilot's rate loop (not a perfect one) tracks the rates."""
+    printed = replace(
+        FlightConfig(), homing=replace(FlightConfig().homing, cross_term_gain=1.0, cross_term_max_rad_s=1e9)
+    )
+    f = fly(printed, duration_s=4.0, abort_tilt_deg=90.0)
+    assert max(f.tilt_deg) >= 90.0
+    ours = fly(FlightConfig(), duration_s=4.0)
+    assert max(ours.tilt_deg) < 35.0
