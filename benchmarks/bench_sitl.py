@@ -75,6 +75,9 @@ def one_run(sim_s: float, spin_us: int = 0) -> tuple[list[float], float, float, 
         text = text.replace(
             "gcs_port = 14550", "gcs_port = 9\ngcs_bind_port = 0"
         )  # discard port: nobody listens
+        text = text.replace("\n[sitl]", f"\n[sitl]\nlockstep_spin_us = {spin_us}", 1)
+        if f"lockstep_spin_us = {spin_us}" not in text:
+            raise SystemExit("bench_sitl: missions/paper.toml has no [sitl] table to set lockstep_spin_us in")
         mission = Path(tmp) / "bench.toml"
         mission.write_text(text)
         proc = subprocess.Popen(
