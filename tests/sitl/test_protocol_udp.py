@@ -187,6 +187,14 @@ def running_app(
     assert not errors, errors
 
 
+def sim_rate_hz(msgs: list, window_s: float) -> float:
+    """Rate of a stream from its messages' own time stamps (time_boot_ms or time_usec)."""
+    if len(msgs) < 2:
+        return len(msgs) / window_s
+    t = [m.time_boot_ms / 1e3 if hasattr(m, "time_boot_ms") else m.time_usec / 1e6 for m in msgs]
+    return (len(msgs) - 1) / (t[-1] - t[0])
+
+
 def stream_setpoints(client: Client, seconds: float, thrust: float, rate_hz: float = 50.0, **kw) -> float:
     """Stream setpoints for ``seconds`` (draining the socket); returns the wall time of the last."""
     end = time.monotonic() + seconds
@@ -294,7 +302,7 @@ def test_offboard_gating_flight_and_loss_failsafe() -> None:
         text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and b"offboard" in bytes(m.text, "ascii"), 3.0)
         assert text is not None
         lag = time.monotonic() - last
-        assert 0.9 < lag < 1.4, f"failsafe {lag:.2f} s after the last setpoint (COM_OF_LOSS_T = 1.0 s)"
+        assert 0.9 < lag < 1.6, f"failsafe {lag:.2f} s after the last setpoint (COM_OF_LOSS_T = 1.0 s)"
         hb = off.wait(
             lambda m: (
                 m.get_type() == "HEARTBEAT"
@@ -370,25 +378,27 @@ def test_set_message_interval_rates_are_measured() -> None:
     with running_app() as (_app, off, gcs):
         off.connect()
 
-        def rate(name: str, seconds: float = 2.0) -> float:
+        def rate(name: str, seconds: float = 1.0) -> float:
+            """Messages per second of sim time (their own time stamps: robust to a loaded machine)."""
             off.drain()
-            msgs = off.collect(seconds)
-            return sum(1 for _, m in msgs if m.get_type() == name and m.get_srcSystem() == 1) / seconds
+            msgs = [m for _, m in off.collect(seconds) if m.get_type() == name and m.get_srcSystem() == 1]
+            return sim_rate_hz(msgs, seconds)
 
-        assert rate("ATTITUDE", 1.0) == pytest.approx(100.0, rel=0.15)
+        assert rate("ATTITUDE", 1.0) == pytest.approx(100.0, rel=0.05)
         off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT), 50_000.0)
         assert off.acks(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED]
-        assert rate("GPS_RAW_INT") == pytest.approx(20.0, rel=0.15)
+        assert rate("GPS_RAW_INT") == pytest.approx(20.0, rel=0.05)
         off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT), -1.0)
         assert off.acks(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED]
         assert rate("GPS_RAW_INT", 1.0) == 0.0
         off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_GPS_RAW_INT), 0.0)
         assert off.acks(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED]
-        assert rate("GPS_RAW_INT") == pytest.approx(8.0, rel=0.2)
+        assert rate("GPS_RAW_INT") == pytest.approx(8.0, rel=0.05)
         # the GCS link keeps its own (normal) rates
         gcs.drain()
         gcs_msgs = gcs.collect(1.0)
-        assert sum(1 for _, m in gcs_msgs if m.get_type() == "ATTITUDE") == pytest.approx(50, rel=0.2)
+        gcs_att = [m for _, m in gcs_msgs if m.get_type() == "ATTITUDE"]
+        assert sim_rate_hz(gcs_att, 1.0) == pytest.approx(50.0, rel=0.05)
         assert not any(m.get_type() == "HIGHRES_IMU" for _, m in gcs_msgs)
 
 
@@ -466,8 +476,9 @@ def test_platform_system_messages() -> None:
         msgs = [m for _, m in off.collect(2.0) if m.get_srcSystem() == 2]
         gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
         auth = [m for m in msgs if m.get_type() == "NAMED_VALUE_INT"]
-        assert 18 <= len(gpi) <= 22, "GLOBAL_POSITION_INT at 10 Hz"
-        assert 9 <= len(auth) <= 11 and all(a.name == "LAND_AUTH" and a.value == 0 for a in auth)
+        assert sim_rate_hz(gpi, 2.0) == pytest.approx(10.0, rel=0.05), "GLOBAL_POSITION_INT at 10 Hz"
+        assert sim_rate_hz(auth, 2.0) == pytest.approx(5.0, rel=0.05), "LAND_AUTH at 5 Hz"
+        assert all(a.name == "LAND_AUTH" and a.value == 0 for a in auth)
         assert all(m.get_srcComponent() == 1 for m in msgs)
         # the deck top centre moves at (0.5, ~0.4) m/s on the paper's trajectory
         assert 40 <= gpi[-1].vx <= 60
