@@ -390,7 +390,11 @@ class SitlApp:
         }
         self._gcs_type_seen: set[LinkName] = set()
         self._pending: deque[Received] = deque()
-        self.participants: list[Any] = [PlatformSystem(cfg.platform, cfg.sensors, self.geo, seed)]
+        # the platform gets its own converter: its anchor follows the platform, the vehicle's the vehicle
+        platform_geo = tm.LocalGeodetic(
+            cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
+        )
+        self.participants: list[Any] = [PlatformSystem(cfg.platform, cfg.sensors, platform_geo, seed)]
         self._chi = False
         self._thrust_cmd_n = 0.0
         self.bad_input: dict[str, int] = {}
