@@ -12,6 +12,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig, SitlConfig
 from sitl.clock import LockstepTimeout
+from sitl.truthlog import COLUMNS
 from tests.sitl.test_protocol_udp import Client, running_app
 
 pytestmark = pytest.mark.timeout(60)
@@ -140,6 +141,9 @@ def test_two_lockstep_runs_give_identical_truth_logs(tmp_path: Path) -> None:
     truth2, events2 = scripted_flight(tmp_path / "b")
     rows = truth1.splitlines()
     assert len(rows) == 1 + 400  # header + 100 Hz for 4 s
+    assert rows[0].split(",") == list(COLUMNS)
+    assert all(len(r.split(",")) == len(COLUMNS) for r in rows[1:])
+    assert [float(r.split(",")[0]) for r in rows[1:4]] == [0.0, 0.01, 0.02]
     assert truth1 == truth2
     assert events1 == events2
     kinds = [line.split('"kind":"')[1].split('"')[0] for line in events1.splitlines()]
