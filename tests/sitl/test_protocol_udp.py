@@ -11,6 +11,7 @@ import os
 import random
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -426,10 +427,6 @@ def test_parameter_protocol() -> None:
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T", 2.0)
         assert pv.param_value == pytest.approx(2.0) and app.settings.COM_OF_LOSS_T == 2.0
         # INT32 bytewise, as QGroundControl sends it for PX4
-        wire = mavlink.MAVLink_param_value_message(b"", 0, 0, 0, 0)  # only for its packer
-        del wire
-        import struct
-
         five = struct.unpack("<f", struct.pack("<i", 5))[0]
         gcs.send(
             mavlink.MAVLink_param_set_message(1, 1, b"COM_OBL_RC_ACT", five, mavlink.MAV_PARAM_TYPE_INT32)
