@@ -464,8 +464,12 @@ def flight_step(
     thrust = cmd.thrust_n
     rate_sp = cmd.rate_frd_rad_s
     if phase is Phase.TOUCHDOWN:
-        frac = 1.0 - (t - sup.t_phase_s) / sup_cfg.touchdown_ramp_s
-        thrust = min(thrust, touchdown_thrust * (frac if frac > 0.0 else 0.0))
+        # ramp down, unless the vehicle is sinking fast (contact was declared early, it is still
+        # in the air): then the controller's own thrust arrests the sink until the deck stops it
+        sink = inputs.v_ned_m_s[2] - (obs.v_hat_ned_m_s[2] if obs is not None else 0.0)
+        if sink < sup_cfg.touchdown_max_sink_m_s:
+            frac = 1.0 - (t - sup.t_phase_s) / sup_cfg.touchdown_ramp_s
+            thrust = min(thrust, touchdown_thrust * (frac if frac > 0.0 else 0.0))
     elif phase is Phase.LANDED:
         thrust, rate_sp = 0.0, (0.0, 0.0, 0.0)
 

@@ -58,7 +58,8 @@ class GuidanceConfig:
     d_pe_m: float = 0.3  # eta_l width (54)
     d_rho_rad: float = 0.1  # eta_rho width (54)
     rho_d_deg: float = 0.0
-    docking_range_m: float = 0.0  # ell_d: 0 = the deck surface (contact happens at ell = feet_below_cog)
+    # ell_d: 0 = the deck surface (contact happens at ell = feet_below_cog); < 0 aims below it
+    docking_range_m: float = 0.0
     heading_min_speed_m_s: float = 0.2  # psi_t is held below this platform speed
     yaw_mode: YawMode = YawMode.HOLD  # the yaw reference (an atan2(mu*) reference swings at hover)
 
@@ -77,9 +78,9 @@ class GuidanceConfig:
             raise ValueError(f"orbit_inclination_deg must be in [0, 90) (got {self.orbit_inclination_deg})")
         if not 0.0 <= self.rho_d_deg < 90.0:
             raise ValueError(f"rho_d_deg must be in [0, 90) (got {self.rho_d_deg})")
-        if not 0.0 <= self.docking_range_m < self.sphere_radius_m:
+        if not -0.5 <= self.docking_range_m < self.sphere_radius_m:
             raise ValueError(
-                f"docking_range_m must be in [0, sphere_radius_m) (got {self.docking_range_m}, "
+                f"docking_range_m must be in [-0.5, sphere_radius_m) (got {self.docking_range_m}, "
                 f"sphere_radius_m = {self.sphere_radius_m})"
             )
         if self.heading_min_speed_m_s < 0.0:

@@ -84,6 +84,7 @@ class SupervisorConfig:
     contact_margin_m: float = 0.04  # contact when the CoG is within feet_below_cog + this above the deck
     contact_hold_s: float = 0.1
     touchdown_ramp_s: float = 1.0
+    touchdown_max_sink_m_s: float = 0.3  # sinking faster (not on the deck yet): the controller's thrust
     max_reacquire_retries: int = 3
     reacquire_timeout_s: float = 10.0
     on_retries_exhausted: SafeAction = SafeAction.HOLD
@@ -104,6 +105,7 @@ class SupervisorConfig:
             "descent_abort_error_m",
             "rehome_error_m",
             "touchdown_ramp_s",
+            "touchdown_max_sink_m_s",
             "reacquire_timeout_s",
         )
         for name in positive:

@@ -501,3 +501,17 @@ def test_the_printed_cross_term_of_37_destabilises_behind_a_real_rate_loop():
     assert max(f.tilt_deg) >= 90.0
     ours = fly(FlightConfig(), duration_s=4.0)
     assert max(ours.tilt_deg) < 35.0
+
+
+def test_touchdown_ramp_yields_to_the_controller_while_the_vehicle_still_sinks_fast():
+    """Contact declared early (the height estimate too low): the ramp must not drop the vehicle."""
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(0.0))
+    # half-way through the 1 s ramp from 10 N
+    td = replace(st.sup, phase=Phase.TOUCHDOWN, t_phase_s=-0.5)
+    st = replace(st, phase=Phase.TOUCHDOWN, sup=td, touchdown_thrust_n=10.0)
+    _, sinking = flight_step(cfg, st, _hover_inputs(0.01, v_ned_m_s=(0.0, 0.0, 0.5)))
+    _, resting = flight_step(cfg, st, _hover_inputs(0.01, v_ned_m_s=(0.0, 0.0, 0.0)))
+    assert resting.phase is sinking.phase is Phase.TOUCHDOWN
+    assert resting.thrust_n == pytest.approx(10.0 * 0.49)
+    assert sinking.thrust_n > 10.0 * 0.49  # the controller's thrust, not the ramp's

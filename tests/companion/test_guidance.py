@@ -190,6 +190,7 @@ def test_platform_heading_is_held_when_the_platform_is_slow():
     [
         ({"sphere_radius_m": 0.0}, "sphere_radius_m"),
         ({"docking_range_m": 1.5}, "docking_range_m"),
+        ({"docking_range_m": -0.6}, "docking_range_m"),
         ({"max_homing_inclination_deg": 95.0}, "max_homing_inclination_deg"),
         ({"v_l_m_s": -1.0}, "v_l_m_s"),
     ],
