@@ -26,7 +26,6 @@ from companion.vision import VisionFrontEnd
 from companion.vision_config import VisionConfig, load_vision_config
 from missionfile import Mission, bind
 
-GRAVITY_M_S2 = 9.8
 OUR_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
@@ -35,17 +34,13 @@ ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 class CompanionTable:
     """The daemon's keys of the ``[companion]`` table."""
 
-    controller: str = "paper"  # read by the flight core
     search_altitude_m: float = 2.5  # take-off height above the deck
-    mass_kg: float = 1.1  # the vehicle's mass: newtons -> normalised thrust
     hover_thrust: float = 0.5  # fallback for MPC_THR_HOVER when the autopilot does not tell
     heartbeat_period_s: float = 1.0
     vision_restart_s: float = 2.0  # re-request the image stream after this long without a frame
     linger_s: float = 1.0  # keep answering ticks this long after the sequence ends
 
     def __post_init__(self) -> None:
-        if not self.mass_kg > 0:
-            raise ValueError(f"mass_kg must be > 0 (got {self.mass_kg})")
         if not 0.0 < self.hover_thrust < 1.0:
             raise ValueError(f"hover_thrust must be in (0, 1) (got {self.hover_thrust})")
         if not self.search_altitude_m > 0.5:
@@ -87,14 +82,16 @@ class CompanionConfig:
     vision: VisionConfig = field(default_factory=VisionConfig)
 
 
-SUBTABLES = frozenset(
-    {"observer", "guidance", "homing", "baseline", "supervisor", "vision", "link", "sequencer"}
-)
+# keys of [companion] that other binders own: the flight core's (controller, mass_kg) and the sub-tables
+OTHERS = frozenset(
+    {"controller", "mass_kg", "observer", "guidance", "homing", "baseline", "supervisor", "vision", "link",
+     "sequencer", "freshness"}
+)  # fmt: skip
 
 
 def load_companion_config(mission: Mission | None) -> CompanionConfig:
     """Bind the ``[companion]`` tables of a mission file (errors name the file and the key)."""
-    table = bind(mission, "companion", CompanionTable, allow=SUBTABLES)
+    table = bind(mission, "companion", CompanionTable, allow=OTHERS)
     seq_cfg = bind(mission, "companion.sequencer", sq.SequencerConfig)
     seq_cfg = replace(seq_cfg, search_altitude_m=table.search_altitude_m)
     return CompanionConfig(
@@ -116,7 +113,8 @@ class CompanionCore:
         self.seq = sq.SequencerState()
         self.flight_state = None
         self.flight_output = None
-        self.vision = VisionFrontEnd(cfg.vision)
+        self.vision = VisionFrontEnd(cfg.vision, defer_frames=True)
+        self.ticked = False  # the last message handled was a control tick (then run background())
         self.on_step = on_step
         self._fix = None
         self._last_heartbeat_t_s: float | None = None
@@ -144,6 +142,7 @@ class CompanionCore:
         """Take one received message; return the messages to send, in order."""
         if msg.get_type() == "BAD_DATA":
             return []
+        self.ticked = False
         self.inputs = inp.fold(self.inputs, msg)
         fix = self.vision.on_message(msg)
         if fix is not None:
@@ -155,8 +154,20 @@ class CompanionCore:
             self.seq = sq.on_ack(self.cfg.sequencer, self.seq, self.inputs.t_s, msg.command, msg.result)
             return []
         if kind == "ATTITUDE" and src == inp.AUTOPILOT:
+            self.ticked = True
             return self._tick(msg.time_boot_ms)
         return []
+
+    def background(self) -> None:
+        """The work that may overlap the autopilot's next integration step: image decoding and
+        detection of the frames completed before the tick just answered. Call it after sending
+        a tick's answer (``ticked``); its fix is used at the next tick. Replay calls it at the
+        same point, so the result does not depend on timing."""
+        self.ticked = False
+        fix = self.vision.process_deferred()
+        if fix is not None:
+            self._fix = fix
+            self._last_frame_t_s = self.inputs.t_s
 
     def stop_messages(self) -> list:
         """What to send before exiting on SIGTERM: put the vehicle in Hold if it is flying."""
@@ -205,7 +216,8 @@ class CompanionCore:
         self._new_transitions.extend(out.transitions)
         if self.on_step is not None:
             self.on_step(t, out)
-        thrust_norm = out.thrust_n / (self.cfg.table.mass_kg * GRAVITY_M_S2) * hover
+        air = self.cfg.flight.airframe
+        thrust_norm = out.thrust_n / (air.mass_kg * air.gravity_m_s2) * hover
         thrust_norm = min(1.0, max(0.0, thrust_norm)) if math.isfinite(thrust_norm) else hover
         return thrust_norm, tuple(out.rate_frd_rad_s)
 

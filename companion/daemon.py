@@ -92,6 +92,7 @@ class Daemon:
         self.core = CompanionCore(cfg, on_step=self.diag)
         self.link_timeout_s = cfg.link.link_timeout_s
         self._stop = False
+        self.bad_frames = 0  # frames that failed pymavlink's checks (CRC, signature, ...)
 
     def request_stop(self, *_args) -> None:
         self._stop = True
@@ -115,21 +116,25 @@ class Daemon:
                 if not ticking and now - last_hb >= self.opts.discovery_heartbeat_s:
                     last_hb = now
                     self._send_discovery_heartbeat()
-                msg = self.conn.recv_match(blocking=True, timeout=0.05)
-                if msg is None:
+                msgs = self._receive(0.05)
+                if not msgs:
                     if heard and self.clock() - last_rx > self.link_timeout_s:
                         log(f"autopilot link lost: nothing for {self.link_timeout_s:.0f} s; stopping")
                         return 3
                     continue
-                if msg.get_type() == "BAD_DATA":
-                    continue
-                if self.tlog is not None:
-                    self.tlog.write(msg.get_msgbuf())
-                if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
-                    heard = True
-                    last_rx = self.clock()
-                for out in self.core.handle(msg):
-                    self.send(out)
+                for msg in msgs:
+                    if msg.get_type() == "BAD_DATA":
+                        self.bad_frames += 1
+                        continue
+                    if self.tlog is not None:
+                        self.tlog.write(msg.get_msgbuf())
+                    if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
+                        heard = True
+                        last_rx = self.clock()
+                    for out in self.core.handle(msg):
+                        self.send(out)
+                    if self.core.ticked:
+                        self.core.background()  # overlaps the autopilot's next step
                 for line in self.core.transitions:
                     log(line)
                 self.core.transitions.clear()
@@ -139,6 +144,19 @@ class Daemon:
             return 0
         finally:
             self.close()
+
+    def _receive(self, timeout_s: float) -> list:
+        """The frames of the next datagram (or chunk of a stream), parsed by pymavlink.
+
+        This is mavutil's own ``recv`` and its MAVLink parser (CRC, signing), without the
+        per-message bookkeeping of ``recv_match`` that the companion does not use.
+        """
+        if not self.conn.select(timeout_s):
+            return []
+        data = self.conn.recv()
+        if not data:
+            return []
+        return self.conn.mav.parse_buffer(data) or []
 
     def _send_discovery_heartbeat(self) -> None:
         # Until the autopilot's attitude stream (and with it autopilot time) starts, this wall-clock

@@ -72,6 +72,8 @@ def replay(tlog: Path, mission: Mission | None) -> ReplayResult:
                     # round-trip through the wire's float32, as the recorded values did
                     wire = decoder.decode(bytearray(out.pack(packer)))
                     replayed.append((wire.time_boot_ms, _values(wire)))
+            if core.ticked:
+                core.background()
     finally:
         log.close()
     return compare(recorded, replayed)

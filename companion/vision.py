@@ -397,9 +397,16 @@ class VisionFrontEnd:
     (eq. 6 and PnP side by side) are for the logs.
     """
 
-    def __init__(self, cfg: VisionConfig, on_report: Callable[[VisionReport], None] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: VisionConfig,
+        on_report: Callable[[VisionReport], None] | None = None,
+        defer_frames: bool = False,
+    ) -> None:
         self.cfg = cfg
         self.on_report = on_report
+        self.defer_frames = defer_frames
+        self._frames: deque[JpegFrame] = deque()
         self.reassembler = ImageReassembler(
             cfg.max_frame_bytes, cfg.camera_system_id, cfg.camera_component_id
         )
@@ -489,8 +496,23 @@ class VisionFrontEnd:
         if kind in ("ENCAPSULATED_DATA", "DATA_TRANSMISSION_HANDSHAKE", "CAMERA_TRIGGER"):
             frame = self.reassembler.on_message(msg)
             if frame is not None:
+                if self.defer_frames:
+                    self._frames.append(frame)
+                    return None
                 return self.on_jpeg(frame)
         return None
+
+    def process_deferred(self) -> VisionFix | None:
+        """Decode and detect the frames completed since the last call (``defer_frames`` mode).
+
+        The daemon calls it right after answering a control tick, so that the image work runs
+        while the autopilot integrates the next one; the fix is used at the next tick. The
+        point where it runs is fixed by the message order, so runs and replays stay identical.
+        """
+        fix = None
+        while self._frames:
+            fix = self.on_jpeg(self._frames.popleft()) or fix
+        return fix
 
     def _on_range(self, msg) -> None:
         if msg.get_srcSystem() != AUTOPILOT[0] or msg.orientation != ORIENTATION_DOWN:

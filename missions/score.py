@@ -138,7 +138,7 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
         "crash_reason": crash.get("reason") if crash else None,
         "sim_time_s": _f(truth["t_s"][-1]) if len(truth.get("t_s", ())) else 0.0,
         "wall_time_s": _f(wall_s),
-        "controller": comp_cfg.table.controller,
+        "controller": comp_cfg.flight.controller.value,
     }
     s["real_time_factor"] = _f(s["sim_time_s"] / wall_s) if wall_s else None
 
