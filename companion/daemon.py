@@ -98,9 +98,22 @@ class Daemon:
         self._stop = True
 
     def send(self, msg) -> None:
-        self.conn.mav.send(msg)
-        if self.tlog is not None:
-            self.tlog.write(msg.get_msgbuf())
+        self.send_all([msg])
+
+    def send_all(self, msgs: list) -> None:
+        """Pack with pymavlink (sequence numbers, signing) and write them in one go: a tick's
+        commands and its setpoint leave as one datagram, which wakes the autopilot once."""
+        mav = self.conn.mav
+        bufs = []
+        for m in msgs:
+            buf = m.pack(mav)
+            mav.seq = (mav.seq + 1) % 256
+            mav.total_packets_sent += 1
+            mav.total_bytes_sent += len(buf)
+            bufs.append(buf)
+            if self.tlog is not None:
+                self.tlog.write(buf)
+        self.conn.write(b"".join(bufs))
 
     def run(self) -> int:
         """Fly until the sequence ends, the link is lost or a signal arrives. Returns the exit code."""
@@ -131,8 +144,9 @@ class Daemon:
                     if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
                         heard = True
                         last_rx = self.clock()
-                    for out in self.core.handle(msg):
-                        self.send(out)
+                    outs = self.core.handle(msg)
+                    if outs:
+                        self.send_all(outs)
                     if self.core.ticked:
                         self.core.background()  # overlaps the autopilot's next step
                 for line in self.core.transitions:
@@ -170,8 +184,7 @@ class Daemon:
             return
         log("stopping: asking the autopilot for Hold")
         deadline = self.clock() + self.opts.goodbye_timeout_s
-        for m in msgs:
-            self.send(m)
+        self.send_all(msgs)
         while self.clock() < deadline:
             ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
             if ack is not None and ack.command == msgs[0].command:
