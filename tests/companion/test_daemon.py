@@ -6,6 +6,7 @@ autopilot does: the vehicle's own HEARTBEAT shows its mode.
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import time
@@ -116,7 +117,9 @@ KEY = "42" * 32
 def signed_mission(tmp: Path, sitl_key: str, companion_key: str | None) -> tuple[Path, Path]:
     text = PAPER.read_text()
     sitl = tmp / "sitl.toml"
-    sitl.write_text(text.replace("[link]\n", f'[link]\nsigning_key_hex = "{sitl_key}"\n', 1))
+    signed, n = re.subn(r"(?m)^\[link\][^\n]*\n", f'[link]\nsigning_key_hex = "{sitl_key}"\n', text, count=1)
+    assert n == 1, "paper.toml has a [link] table"
+    sitl.write_text(signed)
     comp = tmp / "companion.toml"
     comp.write_text(
         text + (f'\n[companion.link]\nsigning_key_hex = "{companion_key}"\n' if companion_key else "")
