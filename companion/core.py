@@ -21,12 +21,21 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion import inputs as inp
 from companion import sequencer as sq
-from companion.flight import FlightConfig, FlightInputs, flight_step, initial_flight_state, load_flight_config
+from companion.flight import (
+    FlightConfig,
+    FlightInputError,
+    FlightInputs,
+    flight_step,
+    initial_flight_state,
+    load_flight_config,
+)
 from companion.vision import VisionFrontEnd
 from companion.vision_config import VisionConfig, load_vision_config
 from missionfile import Mission, bind
 
 OUR_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
+#: the supervisor's abort action -> the PX4 mode (pymavlink's name) the daemon commands
+ABORT_MODES = {"hold": "LOITER", "land": "LAND", "rtl": "RTL"}
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
 
@@ -125,6 +134,11 @@ class CompanionCore:
         self._param_t_s: float | None = None
         self._param_tries = 0
         self._new_transitions: list = []
+        self._last_setpoint: tuple[float, tuple[float, float, float]] = (
+            cfg.table.hover_thrust,
+            (0.0, 0.0, 0.0),
+        )
+        self.rejected_samples = 0
         self.transitions: list[str] = []
 
     # ------------------------------------------------------------------ queries
@@ -190,8 +204,9 @@ class CompanionCore:
         flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORT"
         platform_fix = self.inputs.platform_fix
         platform_alt = platform_fix.alt_m if platform_fix is not None else None
+        abort_mode = ABORT_MODES[cfg.flight.supervisor.abort_action.value]
         self.seq, commands = sq.advance(
-            cfg.sequencer, self.seq, self.inputs, platform_alt, flight_done, flight_aborted
+            cfg.sequencer, self.seq, self.inputs, platform_alt, flight_done, flight_aborted, abort_mode
         )
         out.extend(sq.command_long(c, n) for c, n in commands)
 
@@ -209,9 +224,16 @@ class CompanionCore:
             idle = hover if self.inputs.landed_state != inp.LANDED_ON_GROUND else 0.0
             return idle, (0.0, 0.0, 0.0)
         fi = self._flight_inputs(t)
-        if self.flight_state is None:
-            self.flight_state = initial_flight_state(self.cfg.flight, fi)
-        self.flight_state, out = flight_step(self.cfg.flight, self.flight_state, fi)
+        try:
+            if self.flight_state is None:
+                self.flight_state = initial_flight_state(self.cfg.flight, fi)
+            self.flight_state, out = flight_step(self.cfg.flight, self.flight_state, fi)
+        except FlightInputError as exc:
+            # a sample the core cannot use: keep the last setpoint, skip the sample, say so once
+            self.rejected_samples += 1
+            if self.rejected_samples == 1:
+                self.transitions.append(f"sample refused by the flight core: {exc}")
+            return self._last_setpoint
         self.flight_output = out
         self._new_transitions.extend(out.transitions)
         if self.on_step is not None:
@@ -219,7 +241,8 @@ class CompanionCore:
         air = self.cfg.flight.airframe
         thrust_norm = out.thrust_n / (air.mass_kg * air.gravity_m_s2) * hover
         thrust_norm = min(1.0, max(0.0, thrust_norm)) if math.isfinite(thrust_norm) else hover
-        return thrust_norm, tuple(out.rate_frd_rad_s)
+        self._last_setpoint = (thrust_norm, tuple(out.rate_frd_rad_s))
+        return self._last_setpoint
 
     def _flight_inputs(self, t: float) -> FlightInputs:
         s, fresh = self.inputs, self.cfg.freshness

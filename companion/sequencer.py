@@ -219,6 +219,7 @@ def advance(
     platform_alt_amsl_m: float | None,
     flight_done: bool,
     flight_aborted: bool,
+    abort_mode: str = "LOITER",
 ) -> tuple[SequencerState, list[tuple[Command, int]]]:
     """One step of the sequence at autopilot time ``inputs.t_s``.
 
@@ -270,7 +271,9 @@ def advance(
             else:
                 seq = replace(_to(seq, Stage.DONE, t, "autopilot disarmed"), outcome=Outcome.LANDED)
         elif flight_aborted:
-            seq = replace(_to(seq, Stage.HOLD, t, "landing aborted: Hold"), queue=(set_mode("LOITER", True),))
+            seq = replace(
+                _to(seq, Stage.HOLD, t, f"landing aborted: {abort_mode}"), queue=(set_mode(abort_mode, True),)
+            )
         elif inputs.mode != "OFFBOARD":
             seq = replace(
                 _to(seq, Stage.HOLD, t, f"autopilot left OFFBOARD ({inputs.mode})"), outcome=Outcome.ABORTED

@@ -149,3 +149,16 @@ def test_leaving_offboard_during_the_flight_is_an_abort_and_touchdown_disarms():
     assert landed.stage is sq.Stage.DONE and landed.outcome is sq.Outcome.LANDED
     failsafe, _ = step(seq, replace(s, mode="POSCTL", custom_mode=px4_custom_mode("POSCTL")))
     assert failsafe.stage is sq.Stage.HOLD and failsafe.outcome is sq.Outcome.ABORTED
+
+
+def test_an_aborted_landing_hands_over_to_the_configured_autopilot_mode():
+    seq, s, _ = _flying_to_offboard()
+    seq = sq.on_ack(CFG, seq, s.t_s, mavlink.MAV_CMD_DO_SET_MODE, ACC)
+    s = replace(s, mode="OFFBOARD", custom_mode=px4_custom_mode("OFFBOARD"))
+    seq, _ = step(seq, s)
+    seq, _ = step(seq, s)
+    aborted, cmds = sq.advance(CFG, seq, s, 488.0, False, True, "LAND")
+    assert aborted.stage is sq.Stage.HOLD
+    ((cmd, _n),) = cmds
+    _, main, sub = mavutil.px4_map["LAND"]
+    assert cmd.command == mavlink.MAV_CMD_DO_SET_MODE and cmd.params[1:3] == (main, sub)
