@@ -67,6 +67,15 @@ def draw_figures(run_dir: Path) -> list[Path]:
     return out
 
 
+def _finish(fig, axs, marks: list[tuple[float, str]], title: str, path: Path) -> Path:
+    """Phase marks and a grid on every time axis, the title on the first, then save."""
+    for ax in axs:
+        _marks(ax, marks)
+        ax.grid(alpha=0.3)
+    axs[0].set_title(title)
+    return _save(fig, path)
+
+
 def _save(fig, path: Path) -> Path:
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -115,11 +124,7 @@ def _fig5(run_dir: Path, truth, ctrl, marks) -> Path:
     axs[3].set_ylabel("omega_e (rad/s)")
     axs[3].legend(["p", "q", "r"], fontsize=7, ncol=3)
     axs[3].set_xlabel("t (s)")
-    for ax in axs:
-        _marks(ax, marks)
-        ax.grid(alpha=0.3)
-    axs[0].set_title("Fig. 5: tracking errors")
-    return _save(fig, run_dir / "fig5_errors.png")
+    return _finish(fig, axs, marks, "Fig. 5: tracking errors", run_dir / "fig5_errors.png")
 
 
 def _fig6(run_dir: Path, truth, marks) -> Path:
@@ -138,11 +143,7 @@ def _fig6(run_dir: Path, truth, marks) -> Path:
     axs[1].set_ylabel("velocity NED (m/s)")
     axs[1].set_xlabel("t (s)")
     axs[1].legend(fontsize=7, ncol=3)
-    for ax in axs:
-        _marks(ax, marks)
-        ax.grid(alpha=0.3)
-    axs[0].set_title("Fig. 6: speeds")
-    return _save(fig, run_dir / "fig6_speeds.png")
+    return _finish(fig, axs, marks, "Fig. 6: speeds", run_dir / "fig6_speeds.png")
 
 
 def _fig7(run_dir: Path, ctrl, marks) -> Path:
@@ -158,11 +159,7 @@ def _fig7(run_dir: Path, ctrl, marks) -> Path:
     axs[1].set_ylabel("Theta_hat (m/s)")
     axs[1].set_xlabel("t (s)")
     axs[1].legend(fontsize=6, ncol=5)
-    for ax in axs:
-        _marks(ax, marks)
-        ax.grid(alpha=0.3)
-    axs[0].set_title("Fig. 7: adaptive estimates")
-    return _save(fig, run_dir / "fig7_adaptive.png")
+    return _finish(fig, axs, marks, "Fig. 7: adaptive estimates", run_dir / "fig7_adaptive.png")
 
 
 def _fig8(run_dir: Path, truth, ctrl, marks) -> Path:
@@ -177,11 +174,7 @@ def _fig8(run_dir: Path, truth, ctrl, marks) -> Path:
     axs[1].set_ylabel("rate setpoint (rad/s)")
     axs[1].legend(["p", "q", "r"], fontsize=7, ncol=3)
     axs[1].set_xlabel("t (s)")
-    for ax in axs:
-        _marks(ax, marks)
-        ax.grid(alpha=0.3)
-    axs[0].set_title("Fig. 8: thrust and rate commands")
-    return _save(fig, run_dir / "fig8_thrust_rates.png")
+    return _finish(fig, axs, marks, "Fig. 8: thrust and rate commands", run_dir / "fig8_thrust_rates.png")
 
 
 def _fig9(run_dir: Path, ctrl, marks) -> Path:
@@ -198,8 +191,4 @@ def _fig9(run_dir: Path, ctrl, marks) -> Path:
     axs[2].plot(t, ctrl["thrust_n"])
     axs[2].set_ylabel("T (N)")
     axs[2].set_xlabel("t (s)")
-    for ax in axs:
-        _marks(ax, marks)
-        ax.grid(alpha=0.3)
-    axs[0].set_title("Fig. 9: position and angle errors, thrust")
-    return _save(fig, run_dir / "fig9_errors_thrust.png")
+    return _finish(fig, axs, marks, "Fig. 9: position and angle errors, thrust", run_dir / "fig9_errors_thrust.png")

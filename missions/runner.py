@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from missionfile import load
 from missions.scenario import load_scenario
 
 
@@ -100,9 +101,24 @@ def _terminal_event(path: Path) -> str | None:
     return None
 
 
+def validate_mission(path: Path) -> None:
+    """Bind every package's tables of the mission now, so a bad key is named before anything starts."""
+    from companion.core import load_companion_config
+    from sitl.autopilot_config import load_shell
+    from sitl.camera_config import load_camera_config
+    from sitl.config import load_physics
+
+    mission = load(path)
+    load_physics(mission)
+    load_shell(mission)
+    load_camera_config(mission)
+    load_companion_config(mission)
+
+
 def run(opts: RunOptions) -> RunResult:
     """Fly one mission and leave its files in ``opts.out``; scoring is the caller's."""
     scenario = load_scenario(opts.mission)
+    validate_mission(opts.mission)
     out = opts.out
     out.mkdir(parents=True, exist_ok=True)
     mission_copy = out / "mission.toml"
