@@ -21,6 +21,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from companion.inputs import InputState
 
 NAN = float("nan")
+LANDED_IN_AIR = mavlink.MAV_LANDED_STATE_IN_AIR
 
 
 class Stage(enum.Enum):
@@ -95,6 +96,7 @@ class SequencerState:
     reason: str = ""
     takeoff_alt_amsl_m: float | None = None
     flight_started: bool = False
+    takeoff_seen: bool = False
     log: tuple[str, ...] = field(default=())
 
 
@@ -227,6 +229,8 @@ def advance(
     """
     t = inputs.t_s
     st = seq.stage
+    if st is Stage.TAKEOFF and inputs.mode == "TAKEOFF" and not seq.takeoff_seen:
+        seq = replace(seq, takeoff_seen=True)
     if st is Stage.WAIT_AUTOPILOT and inputs.heartbeat_t_s is not None:
         queue = tuple(set_interval(mid, hz) for mid, hz in cfg.message_rates_hz)
         seq = replace(_to(seq, Stage.CONFIGURE, t, "autopilot found"), queue=queue)
@@ -254,9 +258,12 @@ def advance(
         fix = inputs.vehicle_fix
         target = seq.takeoff_alt_amsl_m
         reached = fix is not None and target is not None and abs(fix.alt_m - target) < cfg.takeoff_tolerance_m
-        if reached and inputs.mode in ("TAKEOFF", "LOITER"):
+        # PX4 ends AUTO.TAKEOFF in Hold once it is at the altitude: that counts as reached too
+        finished = seq.takeoff_seen and inputs.mode == "LOITER" and inputs.landed_state == LANDED_IN_AIR
+        if (reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished:
+            alt = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
             seq = replace(
-                _to(seq, Stage.OFFBOARD, t, f"at {fix.alt_m:.1f} m AMSL"),
+                _to(seq, Stage.OFFBOARD, t, f"at {alt}"),
                 queue=(set_mode("OFFBOARD", True),),
                 flight_started=True,
             )

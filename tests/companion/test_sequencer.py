@@ -162,3 +162,22 @@ def test_an_aborted_landing_hands_over_to_the_configured_autopilot_mode():
     ((cmd, _n),) = cmds
     _, main, sub = mavutil.px4_map["LAND"]
     assert cmd.command == mavlink.MAV_CMD_DO_SET_MODE and cmd.params[1:3] == (main, sub)
+
+
+def test_take_off_ends_when_px4_shows_hold_in_the_air_even_short_of_the_altitude():
+    seq, inputs = drain_configure(sq.SequencerState(), 0.0)
+    seq, _ = step(seq, inputs)
+    seq = sq.on_ack(CFG, seq, inputs.t_s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, ACC)
+    s = replace(inputs, armed=True, t_s=inputs.t_s + 0.5)
+    seq, _ = step(seq, s)
+    seq, _ = step(seq, s)
+    seq = sq.on_ack(CFG, seq, s.t_s, mavlink.MAV_CMD_NAV_TAKEOFF, ACC)
+    low = Fix(s.t_s, 47.0, 8.0, seq.takeoff_alt_amsl_m - 1.0, (0.0, 0.0, 0.0))
+    climbing = replace(s, t_s=s.t_s + 1.0, mode="TAKEOFF", custom_mode=px4_custom_mode("TAKEOFF"), vehicle_fix=low,
+                       landed_state=mavlink.MAV_LANDED_STATE_IN_AIR)  # fmt: skip
+    seq, _ = step(seq, climbing)
+    assert seq.stage is sq.Stage.TAKEOFF
+    hold = replace(climbing, t_s=climbing.t_s + 3.0, mode="LOITER", custom_mode=px4_custom_mode("LOITER"))
+    seq, cmds = step(seq, hold)
+    assert seq.stage is sq.Stage.OFFBOARD
+    assert cmds[0][0].command == mavlink.MAV_CMD_DO_SET_MODE
