@@ -1,6 +1,7 @@
 """Benchmark: wall time of the paper mission in lockstep (SITL + companion processes, camera on),
 as a real-time factor, median of several runs; baseline in the same run: the same mission with the
-camera off (the vision path's share of the cost).
+camera off (the vision path's share of the cost; without images the companion never leaves its GPS
+search, so that run times out: only its speed is used).
 
     python benchmarks/bench_mission.py [--runs 3] [--mission missions/paper.toml]
 """
@@ -19,18 +20,11 @@ from missions.score import score_run
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def camera_off(mission: Path, folder: Path) -> Path:
-    text = mission.read_text()
-    out = folder / f"{mission.stem}-nocamera.toml"
-    out.write_text(text.replace("[camera]\n", "[camera]\nenabled = false\n", 1))
-    return out
-
-
-def fly(mission: Path, runs: int, folder: Path, tag: str) -> list[tuple[float, float, str]]:
+def fly(mission: Path, runs: int, folder: Path, tag: str, camera: bool) -> list[tuple[float, float, str]]:
     results = []
     for i in range(runs):
         out = folder / f"{tag}-{i}"
-        r = run(RunOptions(mission=mission, out=out, progress=False))
+        r = run(RunOptions(mission=mission, out=out, progress=False, camera=camera))
         s = score_run(out, wall_s=r.wall_s)
         results.append((r.sim_s, r.wall_s, s["outcome"]))
         print(f"  {tag} #{i}: {r.sim_s:.1f} s sim in {r.wall_s:.2f} s wall "
@@ -45,8 +39,8 @@ def main() -> int:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         folder = Path(d)
-        cam = fly(args.mission, args.runs, folder, "camera")
-        base = fly(camera_off(args.mission, folder), args.runs, folder, "no-camera")
+        cam = fly(args.mission, args.runs, folder, "camera", camera=True)
+        base = fly(args.mission, args.runs, folder, "no-camera", camera=False)
     rtf = [s / w for s, w, _ in cam]
     rtf0 = [s / w for s, w, _ in base]
     walls = sorted(w for _, w, _ in cam)

@@ -30,6 +30,7 @@ class RunOptions:
     wall_timeout_s: float | None = None  # default: generous, from the mission's duration
     progress: bool = True
     controller: str | None = None  # override [companion] controller
+    camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,6 +137,8 @@ def run(opts: RunOptions) -> RunResult:
     ]  # fmt: skip
     if not opts.realtime:
         sitl_cmd.append("--lockstep")
+    if not opts.camera:
+        sitl_cmd.append("--no-camera")
     comp_cmd = [
         py, "-m", "companion", "--connect", f"udpin:127.0.0.1:{off_port}", "--mission", str(mission_copy),
         "--log", str(out / "flight.tlog"), "--diag", str(out / "controller.csv"),
