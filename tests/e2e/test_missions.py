@@ -131,3 +131,15 @@ def test_the_tlog_parses_with_pymavlinks_own_log_dump(paper):
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "HEARTBEAT" in proc.stdout
+
+
+def test_replay_through_a_changed_controller_diverges_only_once_the_flight_core_flies(paper, tmp_path):
+    out, _ = paper
+    changed = tmp_path / "baseline.toml"
+    text = (out / "mission.toml").read_text()
+    changed.write_text(text.replace('controller = "paper"', 'controller = "baseline"', 1))
+    result = replay(out / "flight.tlog", load(changed))
+    assert result.recorded == result.replayed and not result.identical
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    offboard_t = next(e["t_s"] for e in events if e["kind"] == "MODE" and e["mode"] == "OFFBOARD")
+    assert result.first_divergence_t_s >= offboard_t - 1.5, "the same sequence until the flight core starts"
