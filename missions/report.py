@@ -42,7 +42,7 @@ def _phase_marks(ctrl: dict[str, np.ndarray], events: list[dict]) -> list[tuple[
                 marks.append((float(ctrl["t_s"][i]), str(ph[i])))
     for e in events:
         if e.get("kind") in ("TOUCHDOWN", "CRASH"):
-            marks.append((float(e["t_s"]), e["kind"]))
+            marks.append((float(e["t_s"]), f"{e['kind'].lower()} (truth)"))
     return marks
 
 
