@@ -198,6 +198,12 @@ class Daemon:
         return 0 if outcome is Outcome.LANDED else (1 if outcome is Outcome.ABORTED else 2)
 
     def close(self) -> None:
+        vision = self.core.vision.stats()
+        log(
+            f"link: {self.bad_frames} bad frames dropped; vision: {vision['frames_ok']} frames, "
+            f"{vision['frames_dropped']} dropped, {vision.get('fixes', 0)} fixes; "
+            f"{self.core.rejected_samples} samples refused by the flight core"
+        )
         if self.tlog is not None:
             self.tlog.close()
         if self.diag is not None:
