@@ -61,7 +61,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     figures = draw_figures(out)
     print(_headline(summary, result.wall_s), file=sys.stderr)
     print(f"[missions] run folder: {out} ({len(figures)} figures)", file=sys.stderr)
-    return 0 if summary["outcome"] in ("LANDED", summary.get("expected_outcome")) else 1
+    return 0 if summary["passed"] else 1
 
 
 def _headline(s: dict, wall_s: float) -> str:
