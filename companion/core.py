@@ -130,6 +130,7 @@ class CompanionCore:
         self._log_sent = 0
         self._vision_requested_t_s: float | None = None
         self._last_frame_t_s: float | None = None
+        self._frames_seen = 0
         self._done_t_s: float | None = None
         self._param_t_s: float | None = None
         self._param_tries = 0
@@ -161,7 +162,6 @@ class CompanionCore:
         fix = self.vision.on_message(msg)
         if fix is not None:
             self._fix = fix
-            self._last_frame_t_s = self.inputs.t_s
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if kind == "COMMAND_ACK" and src == inp.AUTOPILOT and _for_us(msg):
@@ -181,7 +181,6 @@ class CompanionCore:
         fix = self.vision.process_deferred()
         if fix is not None:
             self._fix = fix
-            self._last_frame_t_s = self.inputs.t_s
 
     def stop_messages(self) -> list:
         """What to send before exiting on SIGTERM: put the vehicle in Hold if it is flying."""
@@ -277,6 +276,11 @@ class CompanionCore:
         return [mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1)]
 
     def _vision_requests(self, t: float) -> list:
+        """(Re-)request the image stream at start and whenever no whole frame came for a while."""
+        frames = self.vision.link.frames_ok
+        if frames != self._frames_seen:
+            self._frames_seen = frames
+            self._last_frame_t_s = t
         last = self._last_frame_t_s if self._last_frame_t_s is not None else self._vision_requested_t_s
         if self.inputs.heartbeat_t_s is None:
             return []
