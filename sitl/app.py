@@ -208,9 +208,17 @@ class FlightControl:
             self.rate_ctl = replace(self.rate_ctl, pid=pid)
 
     def estimate(
-        self, t_us: int, vehicle: VehicleState, landed: Landed | None, rng: np.random.Generator
+        self,
+        t_us: int,
+        vehicle: VehicleState,
+        landed: Landed | None,
+        rng: np.random.Generator,
+        plat: PlatformState | None = None,
     ) -> Estimate:
-        """Sample the sensors at ``t_us`` (each call consumes the RNG: call once per tick)."""
+        """Sample the sensors at ``t_us`` (each call consumes the RNG: call once per tick).
+
+        ``plat``: the platform's state at ``t_us`` if the caller has it already.
+        """
         if self.last_estimate is not None and self.last_estimate.t_us == t_us:
             return self.last_estimate
         cfg = self.physics
@@ -223,7 +231,8 @@ class FlightControl:
             self._next_gps_us += self._gps_period_us
             if self._next_gps_us <= t_us:
                 self._next_gps_us = t_us + self._gps_period_us
-        plat = platform_state(cfg.platform, t_us / 1e6)
+        if plat is None:
+            plat = platform_state(cfg.platform, t_us / 1e6)
         if t_us >= self._next_range_us:
             rs = sensors.rangefinder(self.world, p, q, plat, rng, sc)
             self._range_m = rs.distance_m if rs.valid else None
@@ -485,7 +494,7 @@ class SitlApp:
         if chi != self._chi or self.tick_index == 0:
             self._chi = chi
             self._event(t_s, "AUTH", chi=int(chi))
-        est = self.control.estimate(t_us, self.vehicle, self.landed, self.rng)
+        est = self.control.estimate(t_us, self.vehicle, self.landed, self.rng, plat)
         nav = self._nav(est)
         self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s)
 

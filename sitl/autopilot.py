@@ -407,34 +407,52 @@ def handle_setpoint(
     """
     if not type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
         return state, SetpointVerdict.ATTITUDE_UNSUPPORTED
-    rates = tuple(
-        0.0 if type_mask & bit else float(r)
-        for r, bit in zip(
-            rate_frd_rad_s,
-            (
-                mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE,
-                mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE,
-                mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
-            ),
-        )
+    r, p, y = rate_frd_rad_s
+    rates = (
+        0.0 if type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE else float(r),
+        0.0 if type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE else float(p),
+        0.0 if type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE else float(y),
     )
     if type_mask & mavlink.ATTITUDE_TARGET_TYPEMASK_THROTTLE_IGNORE:
         thrust = state.setpoint.thrust_norm if state.setpoint is not None else 0.0
     else:
         thrust = float(thrust_norm)
-    if not all(math.isfinite(v) for v in (*rates, thrust)):
+    isfinite = math.isfinite
+    if not (isfinite(rates[0]) and isfinite(rates[1]) and isfinite(rates[2]) and isfinite(thrust)):
         return state, SetpointVerdict.NOT_FINITE
     if not 0.0 <= thrust <= 1.0:
         return state, SetpointVerdict.THRUST_OUT_OF_RANGE
-    if any(abs(r) > MAX_RATE_RAD_S for r in rates):
+    if abs(rates[0]) > MAX_RATE_RAD_S or abs(rates[1]) > MAX_RATE_RAD_S or abs(rates[2]) > MAX_RATE_RAD_S:
         return state, SetpointVerdict.RATE_OUT_OF_RANGE
     prev = state.setpoint
     if prev is None or state.stream_start_s is None or t_s - prev.t_s > settings.offboard_stream_gap_s:
         stream_start = t_s
     else:
         stream_start = state.stream_start_s
-    sp = RateSetpoint(t_s, (rates[0], rates[1], rates[2]), thrust)
-    return replace(state, setpoint=sp, stream_start_s=stream_start), SetpointVerdict.ACCEPTED
+    return _with_setpoint(state, RateSetpoint(t_s, rates, thrust), stream_start), SetpointVerdict.ACCEPTED
+
+
+def _with_setpoint(state: AutopilotState, sp: RateSetpoint, stream_start_s: float) -> AutopilotState:
+    """``replace(state, setpoint=sp, stream_start_s=...)`` spelled out: this runs at every tick,
+    and ``dataclasses.replace`` costs 4x more (tests/sitl/test_autopilot.py checks it is the same)."""
+    s = state
+    return AutopilotState(
+        home_alt_amsl_m=s.home_alt_amsl_m,
+        mode=s.mode,
+        user_mode=s.user_mode,
+        armed=s.armed,
+        arm_at_s=s.arm_at_s,
+        armed_since_s=s.armed_since_s,
+        has_taken_off=s.has_taken_off,
+        landed=s.landed,
+        landed_since_s=s.landed_since_s,
+        setpoint=sp,
+        stream_start_s=stream_start_s,
+        target_ned_m=s.target_ned_m,
+        target_yaw_rad=s.target_yaw_rad,
+        failsafe=s.failsafe,
+        rtl_leg=s.rtl_leg,
+    )
 
 
 def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tuple[AutopilotState, Effects]:

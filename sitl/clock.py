@@ -20,7 +20,7 @@ from __future__ import annotations
 import enum
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 
 class ClockMode(enum.Enum):
@@ -61,20 +61,20 @@ class LockstepGate:
 
 def gate_attitude_sent(gate: LockstepGate, time_boot_ms_k: int) -> LockstepGate:
     """ATTITUDE with ``time_boot_ms = k`` went out on the offboard link: await its answer."""
-    return replace(gate, awaiting_ms=time_boot_ms_k)
+    return LockstepGate(gate.client_seen, time_boot_ms_k)  # replace() spelled out: runs every tick
 
 
 def gate_offboard_message(gate: LockstepGate, msg_type: str, msg_time_boot_ms: int | None) -> LockstepGate:
     """A message arrived on the offboard link (``msg_type`` is pymavlink's name)."""
     if msg_type == "HEARTBEAT" and not gate.client_seen:
-        return replace(gate, client_seen=True)
+        return LockstepGate(True, gate.awaiting_ms)
     if (
         msg_type == "SET_ATTITUDE_TARGET"
         and gate.awaiting_ms is not None
         and msg_time_boot_ms is not None
         and msg_time_boot_ms >= gate.awaiting_ms
     ):
-        return replace(gate, awaiting_ms=None)
+        return LockstepGate(gate.client_seen, None)
     return gate
 
 

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 import socket
+import struct
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -27,6 +28,13 @@ _MAX_DATAGRAM = 65535
 MAX_DATAGRAM_PAYLOAD = 1472
 #: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
 _SIGNING_EPOCH_UNIX_S = 1420070400
+_IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC
+_V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
+# MAVLink 2 header: magic, len, incompat flags, compat flags, seq, sysid, compid, msgid (24 bit)
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
 
 
 class LinkName(enum.Enum):
@@ -107,7 +115,47 @@ class FrameParser:
             self._mav.signing.allow_unsigned_callback = None
 
     def parse_datagram(self, data: bytes) -> tuple[list[mavlink.MAVLink_message], list[BadInput]]:
-        """The frames of one datagram and the bad parts found in it."""
+        """The frames of one datagram and the bad parts found in it.
+
+        Fast path: whole, well-prefixed frames are cut at their length fields and handed to
+        pymavlink's ``decode`` (CRC, signature, unpacking), which is what the robust parser
+        does for them after its byte-wise buffering.  From the first byte that is not the
+        start of a whole frame, the rest of the datagram goes through the robust parser, so
+        garbage, truncation and bad flags are classified exactly as before.
+        """
+        good: list[mavlink.MAVLink_message] = []
+        bad: list[BadInput] = []
+        decode = self._mav.decode
+        i, n = 0, len(data)
+        while i < n:
+            marker = data[i]
+            if marker == mavlink.PROTOCOL_MARKER_V2 and i + 3 <= n and not data[i + 2] & ~_IFLAG_SIGNED:
+                end = i + _V2_OVERHEAD + data[i + 1] + (_SIG_LEN if data[i + 2] else 0)
+            elif marker == mavlink.PROTOCOL_MARKER_V1 and i + 2 <= n:
+                end = i + _V1_OVERHEAD + data[i + 1]
+            else:
+                break
+            if end > n:
+                break
+            try:
+                m = decode(bytearray(data[i:end]))
+            except mavlink.MAVError as exc:  # as the robust parser reports a bad whole frame
+                m = mavlink.MAVLink_bad_data(bytearray(data[i:end]), exc.message)
+            except Exception:  # unexpected: let the robust parser have this frame and the rest
+                break
+            kind = classify_bad(m)
+            if kind is None:
+                good.append(m)
+            else:
+                bad.append(kind)
+            i = end
+        if i >= n:
+            return good, bad
+        rest_good, rest_bad = self._parse_robust(data[i:] if i else data)
+        return good + rest_good, bad + rest_bad
+
+    def _parse_robust(self, data: bytes) -> tuple[list[mavlink.MAVLink_message], list[BadInput]]:
+        """pymavlink's robust byte-wise parser over ``data`` (then reset for the next datagram)."""
         good: list[mavlink.MAVLink_message] = []
         bad: list[BadInput] = []
         try:
@@ -145,10 +193,50 @@ class FrameEncoder:
             self._mav.signing.sign_outgoing = True
             self._mav.signing.timestamp = signing_timestamp
 
+        self._signed = signing_key is not None
+        self._sysid, self._compid = sysid, compid
+        self._msg_id = 0
+
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
-        buf = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        return bytes(buf)
+        """The MAVLink 2 frame of ``msg`` with this source's next sequence number.
+
+        The payload is always pymavlink's (the message class's generated ``pack``).  Unsigned
+        frames are then framed here in a few C-level steps (header, zero-trimmed payload,
+        CRC-16/MCRF4XX over header, payload and the message's CRC_EXTRA): byte for byte what
+        pymavlink's ``MAVLink_message._pack`` builds (tests/sitl/test_link.py), at a third of
+        its cost.  Signed frames take pymavlink's whole path.
+        """
+        mav = self._mav
+        if self._signed:
+            buf = bytes(msg.pack(mav))
+        else:
+            self._msg_id = msg._header.msgId
+            msg._pack = self._frame_unsigned  # the generated pack() hands its payload to _pack
+            try:
+                buf = msg.pack(mav)
+            finally:
+                del msg._pack
+        mav.seq = (mav.seq + 1) % 256
+        return buf
+
+    def _frame_unsigned(
+        self, mav: mavlink.MAVLink, crc_extra: int, payload: bytes, force_mavlink1: bool = False
+    ) -> bytes:
+        body = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros, keeps one byte
+        msg_id = self._msg_id
+        head = _V2_HEADER.pack(
+            mavlink.PROTOCOL_MARKER_V2,
+            len(body),
+            0,
+            0,
+            mav.seq,
+            self._sysid,
+            self._compid,
+            msg_id & 0xFFFF,
+            msg_id >> 16,
+        )
+        crc = mavlink.x25crc(head[1:] + body + bytes((crc_extra,))).crc
+        return head + body + _CRC.pack(crc)
 
 
 def signing_timestamp_now(unix_s: float) -> int:

@@ -177,3 +177,113 @@ def test_encoder_packs_mavlink2() -> None:
     enc = FrameEncoder(1, 1)
     a, b = enc.pack(hb()), enc.pack(hb())
     assert a[0] == mavlink.PROTOCOL_MARKER_V2 and a[4] == 0 and b[4] == 1
+
+
+def _signed(msg: mavlink.MAVLink_message, key: bytes, ts: int) -> bytes:
+    m = mavlink.MAVLink(None, 1, 191)
+    m.signing.secret_key = key
+    m.signing.sign_outgoing = True
+    m.signing.timestamp = ts
+    return bytes(msg.pack(m))
+
+
+def _summary(result: tuple[list[mavlink.MAVLink_message], list[BadInput]]) -> tuple[list, list[BadInput]]:
+    msgs, bad = result
+    return [(m.get_type(), m.get_srcSystem(), m.get_seq(), m.to_dict()) for m in msgs], bad
+
+
+@pytest.mark.parametrize("key", [None, KEY])
+def test_fast_parse_agrees_with_pymavlinks_robust_parser(key: bytes | None) -> None:
+    """The whole-frame fast path gives exactly what pymavlink's byte-wise robust parser gives,
+    over datagrams of good frames (v1, v2, signed), garbage, mutations and truncations."""
+    rnd = random.Random(5)
+    sp = mavlink.MAVLink_set_attitude_target_message(1234, 1, 1, 128, [1.0, 0, 0, 0], 0.1, -0.2, 0.3, 0.5)
+    v1 = mavlink.MAVLink(None, 3, 4)
+    v1.WIRE_PROTOCOL_VERSION = "1.0"
+    pieces = [
+        frame(hb()),
+        frame(sp),
+        bytes(hb().pack(v1, force_mavlink1=True)),
+        _signed(hb(), KEY, 10**12),
+        _signed(sp, bytes(32), 10**12),
+        b"garbage!",
+        b"\xfd\x09\x02",  # a v2 header with an unknown incompat flag
+    ]
+    fast, robust = FrameParser(key), FrameParser(key)
+    ts = 10**12
+    for _ in range(1500):
+        parts = []
+        for _ in range(rnd.randrange(1, 5)):
+            ts += 1
+            p = rnd.choice([*pieces, _signed(sp, KEY, ts)])
+            if rnd.random() < 0.2:
+                b = bytearray(p)
+                b[rnd.randrange(len(b))] = rnd.randrange(256)
+                p = bytes(b)
+            parts.append(p)
+        data = b"".join(parts)
+        if rnd.random() < 0.2:
+            data = data[: rnd.randrange(len(data) + 1)]
+        assert _summary(fast.parse_datagram(data)) == _summary(robust._parse_robust(data)), data
+
+
+def _every_message_the_sitl_sends() -> list[mavlink.MAVLink_message]:
+    from sitl import telemetry as tm
+    from sitl.modes import FlightMode
+
+    f = tm.TelemetryFrame(
+        t_us=12_345_678,
+        armed=True,
+        mode=FlightMode.OFFBOARD,
+        system_status=4,
+        landed_state=2,
+        q_wxyz=(0.9, 0.1, -0.2, 0.3),
+        euler_rad=(0.1, -0.2, 3.0),
+        rate_frd_rad_s=(0.01, 0.0, -0.5),
+        p_local_ned_m=(1.0, -2.0, -3.0),
+        v_ned_m_s=(0.0, 0.5, 0.0),
+        lat_deg=47.397742,
+        lon_deg=8.545594,
+        alt_amsl_m=491.0,
+        home_lat_deg=47.3977,
+        home_lon_deg=8.5455,
+        home_alt_amsl_m=488.0,
+        gps=tm.GpsFix(47.397742, 8.545594, 491.0, (0.0, 0.5, 0.0)),
+        accel_frd_m_s2=(0.0, 0.0, -9.81),
+        gyro_frd_rad_s=(0.0, 0.0, 0.0),
+        baro_alt_m=491.0,
+        range_m=None,
+    )
+    msgs = [b(f) for b in tm.BUILDERS.values()]
+    msgs += [tm.statustext(6, "x" * 60), tm.statustext(4, "")]
+    msgs += [
+        mavlink.MAVLink_heartbeat_message(0, 0, 0, 0, 0, 0),  # an all-zero payload keeps one byte
+        mavlink.MAVLink_command_ack_message(400, 0, 0, 0, 1, 191),
+        mavlink.MAVLink_named_value_int_message(1000, b"LAND_AUTH", 1),
+        mavlink.MAVLink_encapsulated_data_message(7, bytes(range(253))),
+        mavlink.MAVLink_param_value_message(b"MPC_THR_HOVER", 0.5, 9, 40, 3),
+    ]
+    return msgs
+
+
+def test_encoder_frames_byte_for_byte_as_pymavlink() -> None:
+    """Unsigned frames from the fast framer equal pymavlink's MAVLink_message.pack, seq wrap included;
+    signed frames are pymavlink's own."""
+    msgs = _every_message_the_sitl_sends()
+    for sysid, compid in ((1, 1), (2, 1), (1, 100)):
+        enc = FrameEncoder(sysid, compid)
+        ref = mavlink.MAVLink(None, sysid, compid)
+        for k in range(300):
+            msg = msgs[k % len(msgs)]
+            got = enc.pack(msg)
+            want = bytes(msg.pack(ref))
+            ref.seq = (ref.seq + 1) % 256
+            assert got == want, (msg.get_type(), k)
+        assert "_pack" not in vars(msgs[0])  # the message object is left as it was
+    enc = FrameEncoder(1, 1, KEY, 10**12)
+    ref = mavlink.MAVLink(None, 1, 1)
+    ref.signing.secret_key, ref.signing.sign_outgoing, ref.signing.timestamp = KEY, True, 10**12
+    for msg in msgs:
+        want = bytes(msg.pack(ref))
+        ref.seq += 1
+        assert enc.pack(msg) == want
