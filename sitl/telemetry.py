@@ -318,7 +318,9 @@ def _clamp_int(x: float, lo: int, hi: int, default: int = 0) -> int:
 
 def _f(x: float) -> float:
     """A float that packs (NaN/inf are legal float32 on the wire; only huge values overflow)."""
-    if math.isfinite(x) and abs(x) > 3.0e38:
+    if -3.0e38 <= x <= 3.0e38:  # the common case in one comparison (False for NaN)
+        return float(x)
+    if math.isfinite(x):
         return math.copysign(3.0e38, x)
     return float(x)
 
