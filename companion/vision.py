@@ -220,10 +220,12 @@ class PadDetector:
 
     def _reveal_outer(self, image: np.ndarray, inner: Detection) -> Detection | None:
         pad = self.pad
+        h, w = image.shape[:2]
+        if not outer_may_be_in_view(inner.corners_px, pad.outer_size_m / pad.inner_size_m, w, h):
+            return None  # ArUco finds only whole markers: no search (it was most of the frame)
         centre = diagonal_centre(inner.corners_px)
         ratio = pad.outer_size_m / pad.inner_size_m
         half = 1.3 * ratio * float(np.max(np.linalg.norm(inner.corners_px - centre, axis=1)))
-        h, w = image.shape[:2]
         x0, y0 = max(0, int(centre[0] - half)), max(0, int(centre[1] - half))
         x1, y1 = min(w, int(centre[0] + half) + 1), min(h, int(centre[1] + half) + 1)
         if x1 - x0 < 16 or y1 - y0 < 16:
@@ -235,6 +237,35 @@ class PadDetector:
         cv2.fillConvexPoly(roi, np.rint(quad).astype(np.int32), 255)
         outer = [d for d in self.markers(roi, (x0, y0)) if d.marker_id == pad.outer_id]
         return outer[0] if outer else None
+
+
+def outer_may_be_in_view(inner_corners_px: np.ndarray, ratio: float, width_px: int, height_px: int) -> bool:
+    """Could the outer marker (``ratio`` times the inner one, concentric, coplanar) lie wholly
+    in the image? ArUco finds only whole markers, so when it cannot, there is nothing to search.
+
+    The outer marker's corners are predicted by scaling the inner one's about its centre (the
+    affine approximation of the plane's projection there). Perspective moves the true corners by
+    up to ~16 % of the predicted size (measured on rendered views with the pad near the image
+    edge), so the position test allows 30 %. The size test is tighter: along any line on the
+    plane, perspective only stretches the projected extent of a centred segment (a/(1-ka) +
+    a/(1+ka) >= 2a), so a predicted box larger than the image (3 % allowed for the corners'
+    noise) cannot fit.
+    """
+    centre = diagonal_centre(inner_corners_px)
+    pred = centre + ratio * (inner_corners_px - centre)
+    lo, hi = pred.min(axis=0), pred.max(axis=0)
+    extent = hi - lo
+    if not np.all(np.isfinite(extent)):
+        return True
+    if extent[0] > 1.03 * width_px or extent[1] > 1.03 * height_px:
+        return False
+    slack = 0.3 * float(np.max(extent))
+    return bool(
+        lo[0] >= -slack
+        and lo[1] >= -slack
+        and hi[0] <= width_px - 1 + slack
+        and hi[1] <= height_px - 1 + slack
+    )
 
 
 def search_window(corners_px: np.ndarray, width_px: int, height_px: int) -> tuple[int, int, int, int] | None:

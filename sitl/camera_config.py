@@ -87,7 +87,7 @@ class CameraConfig:
     hfov_deg: float = 90.0
     latency_s: float = 0.03
     drop_probability: float = 0.0
-    jpeg_quality: int = 60
+    jpeg_quality: int = 40
     noise_sigma: float = 2.0
     mounting_rpy_deg: Vec3 = (0.0, 0.0, 0.0)
     offset_frd_m: Vec3 = (0.0, 0.0, 0.0)

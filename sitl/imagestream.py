@@ -21,9 +21,11 @@ Protocol (MAVLink image transmission, common dialect):
 
 The participant is a tick participant of the SITL main loop: ``on_tick(t_s, world)`` returns
 the messages to send now, ``handle(msg)`` the replies to a message addressed to it (the SITL
-routes the stream request, which has no target fields, to its components). Rendering and
-encoding run on one worker thread between exposure and send time; the frame is collected at
-its send time, so the stream is the same whatever the thread's timing. :func:`camera_participant`
+routes the stream request, which has no target fields, to its components). Rendering,
+encoding and framing (the messages, their payloads laid out: :class:`EncapsulatedChunk`) run on
+one worker thread between exposure and send time, which in lockstep overlaps the companion's
+turn; the frame is collected at its send time, so the stream is the same whatever the thread's
+timing. :func:`camera_participant`
 builds one from a mission.
 """
 
@@ -53,8 +55,14 @@ MAV_RESULT_UNSUPPORTED = mavlink.MAV_RESULT_UNSUPPORTED
 
 
 def encode_jpeg(img: np.ndarray, quality: int, seq: int, exposure_usec: int) -> bytes:
-    """JPEG bytes of ``img`` with the ``DLK1`` COM segment (frame seq, exposure, CRC-32) after SOI."""
-    ok, buf = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    """JPEG bytes of ``img`` with the ``DLK1`` COM segment (frame seq, exposure, CRC-32) after SOI.
+
+    A grey image gives a one-component (luma only) JPEG. Its Huffman tables are optimised for the
+    frame (libjpeg's ``optimize_coding``): lossless, the same decoded pixels, 10-15 % fewer bytes and
+    so fewer ENCAPSULATED_DATA chunks to pack, send, parse and reassemble.
+    """
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(quality), cv2.IMWRITE_JPEG_OPTIMIZE, 1]
+    ok, buf = cv2.imencode(".jpg", img, params)
     if not ok:
         raise RuntimeError("OpenCV could not encode the camera frame as JPEG")
     body = buf.tobytes()[2:]
@@ -81,10 +89,34 @@ def frame_messages(
     ]
     padded = jpeg + bytes(packets * PAYLOAD_BYTES - len(jpeg))
     for i in range(packets):
-        out.append(
-            mavlink.MAVLink_encapsulated_data_message(i, padded[i * PAYLOAD_BYTES : (i + 1) * PAYLOAD_BYTES])
-        )
+        out.append(EncapsulatedChunk(i, padded[i * PAYLOAD_BYTES : (i + 1) * PAYLOAD_BYTES]))
     return out
+
+
+_SEQNR = struct.Struct("<H")
+
+
+class EncapsulatedChunk(mavlink.MAVLink_encapsulated_data_message):
+    """ENCAPSULATED_DATA whose payload bytes are laid out once, when the chunk is built.
+
+    pymavlink's own ``pack`` re-lays the payload on every call from 253 separate list items
+    (struct.pack with 254 arguments, ~10 us) and strips the zero padding byte by byte; this one
+    hands the same payload, already laid out and stripped, to pymavlink's ``_pack``, which does
+    the rest as always (header with the link's sequence number and ids, CRC, signing). The bytes
+    on the wire are exactly pymavlink's (tests). The camera builds its chunks on the render
+    worker thread, so what remains on the SITL's send path is the header and the CRC.
+    """
+
+    def __init__(self, seqnr: int, data: bytes) -> None:
+        super().__init__(seqnr, data)
+        payload = _SEQNR.pack(seqnr) + bytes(data)
+        # MAVLink 2 truncates trailing zero bytes (keeping at least one): done here, once
+        self._laid_out = payload.rstrip(b"\0") or payload[:1]
+
+    def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
+        if force_mavlink1:  # MAVLink 1 sends the full payload: pymavlink's own path
+            return super().pack(mav, force_mavlink1=True)
+        return self._pack(mav, self.crc_extra, self._laid_out)
 
 
 def camera_information(cfg: CameraConfig, t_s: float) -> mavlink.MAVLink_camera_information_message:
@@ -169,10 +201,10 @@ class CameraParticipant:
         self.counters = CameraCounters()
         self._seq = 0
         self._next_exposure_t_s: float | None = None
-        # frames exposed, rendered and JPEG-encoded on a worker thread (OpenCV releases the
-        # GIL), so that in lockstep the work overlaps the companion's turn; each is collected
+        # frames exposed, rendered, JPEG-encoded and framed on a worker thread (OpenCV releases
+        # the GIL), so that in lockstep the work overlaps the companion's turn; each is collected
         # at its send time, so the output does not depend on the thread's timing
-        self._pending: list[tuple[float, tuple[Future, int, int]]] = []
+        self._pending: list[tuple[float, Future]] = []
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="camera-render")
         self._last_heartbeat_t_s: float | None = None
         self._t_s = 0.0
@@ -242,10 +274,13 @@ class CameraParticipant:
             return
         truth = truth_of(world)
         exposure_usec = max(0, round(t_s * 1e6))
-        job = self._worker.submit(self._render_jpeg, truth, seq, exposure_usec)
-        self._pending.append((t_s + self.cfg.latency_s, (job, seq, exposure_usec)))
+        job = self._worker.submit(self._render_frame, truth, seq, exposure_usec)
+        self._pending.append((t_s + self.cfg.latency_s, job))
 
-    def _render_jpeg(self, truth: Truth, seq: int, exposure_usec: int) -> bytes:
+    def _render_frame(
+        self, truth: Truth, seq: int, exposure_usec: int
+    ) -> tuple[int, list[mavlink.MAVLink_message]]:
+        """Render, encode and frame one exposure (on the worker thread): JPEG size, messages."""
         img = render(
             self.scene,
             truth.p_body_ned_m,
@@ -254,20 +289,21 @@ class CameraParticipant:
             truth.platform_yaw_rad,
             seq,
         )
-        return encode_jpeg(img, self.cfg.jpeg_quality, seq, exposure_usec)
+        cfg = self.cfg
+        jpeg = encode_jpeg(img, cfg.jpeg_quality, seq, exposure_usec)
+        return len(jpeg), frame_messages(
+            jpeg, cfg.width_px, cfg.height_px, cfg.jpeg_quality, exposure_usec, seq
+        )
 
-    def _frame(self, pending: tuple[Future, int, int]) -> list[mavlink.MAVLink_message]:
-        job, seq, exposure_usec = pending
+    def _frame(self, job: Future) -> list[mavlink.MAVLink_message]:
         try:
-            jpeg = job.result()
+            size, msgs = job.result()
         except ValueError:  # an unusable pose (e.g. a NaN quaternion): no frame, counted
             self.counters.dropped += 1
             self.counters.bad_pose += 1
             return []
-        self.counters.bytes_sent += len(jpeg)
-        return frame_messages(
-            jpeg, self.cfg.width_px, self.cfg.height_px, self.cfg.jpeg_quality, exposure_usec, seq
-        )
+        self.counters.bytes_sent += size
+        return msgs
 
     def close(self) -> None:
         """Stop the render thread (pending frames are finished first)."""

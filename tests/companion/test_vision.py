@@ -37,7 +37,7 @@ from sitl.imagestream import CameraParticipant, camera_information
 
 pytestmark = pytest.mark.timeout(120)
 
-CAM_CFG = CameraConfig(noise_sigma=2.0, jpeg_quality=60, latency_s=0.03)
+CAM_CFG = CameraConfig(noise_sigma=2.0, latency_s=0.03)  # the mission's JPEG quality
 SCENE = make_scene(CAM_CFG, SceneGeometry(), seed=2)
 DECK_L, DECK_W, GROUND_Z = 4.0, 2.0, 1.5
 K = np.array([[320.0, 0, 319.5], [0, 320.0, 239.5], [0, 0, 1]])
@@ -432,3 +432,33 @@ def test_windowed_search_finds_what_the_whole_frame_finds_and_falls_back():
     assert det.detect(img, (0, 0, 60, 60)) is None
     # a marker filling the view: no window at all
     assert search_window(np.array([[10.0, 10], [600, 10], [600, 470], [10, 470]]), 640, 480) is None
+
+
+def test_the_outer_marker_is_searched_for_only_when_it_can_be_wholly_in_view():
+    """From the inner marker's exact corners (independent projection here): whenever the outer
+    marker lies wholly in the image, ``outer_may_be_in_view`` says it may; when the close-up view
+    of homing shows only the inner one (outer ~500 px, larger than the image), it says no, so the
+    near-whole-frame search for it is not made."""
+    from companion.vision import outer_may_be_in_view
+
+    rng = np.random.default_rng(21)
+    in_view = ruled_out = 0
+    for _ in range(3000):
+        h = rng.uniform(0.6, 6.0)
+        off = rng.uniform(-0.8, 0.8, 2) * h
+        euler = tuple(rng.uniform([-0.35, -0.35, -math.pi], [0.35, 0.35, math.pi]))
+        yaw = rng.uniform(-math.pi, math.pi)
+        p_body = (off[0], off[1], -h)
+        px_in, d_in = marker_pixels(p_body, euler, (0, 0, 0), yaw, 0.14)
+        px_out, d_out = marker_pixels(p_body, euler, (0, 0, 0), yaw, 1.4)
+        if not fully_visible(px_in, d_in) or not 12 <= side_px(px_in) < 60:
+            continue  # the detector asks only about a small inner marker it has found
+        may = outer_may_be_in_view(px_in, 10.0, 640, 480)
+        if fully_visible(px_out, d_out, margin=0.0):
+            in_view += 1
+            assert may, (p_body, euler, yaw)
+        ruled_out += not may
+    assert in_view >= 100 and ruled_out >= 100, (in_view, ruled_out)
+    # homing at 0.9 m above the deck: inner 49 px, the outer cannot fit
+    px_in, _ = marker_pixels((0.1, -0.05, -0.9), (0.02, -0.03, 0.3), (0, 0, 0), 0.0, 0.14)
+    assert 40 < side_px(px_in) < 60 and not outer_may_be_in_view(px_in, 10.0, 640, 480)

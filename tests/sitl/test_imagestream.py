@@ -17,7 +17,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.camera_config import CameraConfig
-from sitl.imagestream import CameraParticipant, encode_jpeg
+from sitl.imagestream import CameraParticipant, EncapsulatedChunk, encode_jpeg
 
 pytestmark = pytest.mark.timeout(60)
 
@@ -241,3 +241,48 @@ def test_an_unusable_pose_costs_a_frame_not_the_tick():
     good = cam.on_tick(0.04, world())
     assert good[0].get_type() == "CAMERA_TRIGGER" and good[0].seq == 1
     cam.close()
+
+
+@pytest.mark.parametrize("signed", [False, True])
+def test_prelaid_chunks_pack_to_pymavlinks_own_bytes(signed):
+    """EncapsulatedChunk only lays its payload out early: every frame on the wire is byte for byte
+    what pymavlink's own ENCAPSULATED_DATA gives (link sequence, ids, zero-trailing truncation,
+    CRC, signature), and it parses back to the same seqnr and data."""
+    rng = np.random.default_rng(12)
+    payloads = [bytes(253), b"\x07" + bytes(252), bytes(252) + b"\x01"]
+    payloads += [rng.integers(0, 256, 253, dtype=np.uint8).tobytes() for _ in range(4)]
+    payloads += [rng.integers(0, 256, 90, dtype=np.uint8).tobytes() + bytes(163)]  # a last chunk
+    mine, stock = (mavlink.MAVLink(None, srcSystem=1, srcComponent=100) for _ in range(2))
+    if signed:
+        for m in (mine, stock):
+            m.signing.secret_key = bytes(range(32))
+            m.signing.sign_outgoing = True
+            m.signing.timestamp = 1_000_000
+    rx = mavlink.MAVLink(None)
+    for k, data in enumerate(payloads):
+        for seqnr in (0, 1, 255, 256, 65535):
+            mine.seq = stock.seq = (37 * k + seqnr) % 256
+            ours = EncapsulatedChunk(seqnr, data).pack(mine)
+            assert ours == mavlink.MAVLink_encapsulated_data_message(seqnr, list(data)).pack(stock)
+            (back,) = rx.parse_buffer(ours)
+            assert (back.seqnr, bytes(back.data)) == (seqnr, data)
+    # MAVLink 1 framing (untruncated payload) goes through pymavlink's own path
+    v1 = mavlink.MAVLink(None, srcSystem=1, srcComponent=100)
+    ref = mavlink.MAVLink(None, srcSystem=1, srcComponent=100)
+    assert EncapsulatedChunk(3, payloads[1]).pack(
+        v1, force_mavlink1=True
+    ) == mavlink.MAVLink_encapsulated_data_message(3, list(payloads[1])).pack(ref, force_mavlink1=True)
+
+
+def test_frames_are_grey_huffman_optimised_jpegs():
+    """One component (no chroma), optimised Huffman tables: fewer bytes, the very same pixels."""
+    rng = np.random.default_rng(2)
+    img = cv2.GaussianBlur(rng.integers(0, 256, (480, 640), dtype=np.uint8), (0, 0), 3.0)
+    data = encode_jpeg(img, 40, 0, 0)
+    plain = cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 40])[1].tobytes()
+    assert len(data) < 0.95 * len(plain)
+    a = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    b = cv2.imdecode(np.frombuffer(plain, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert a.ndim == 2 and np.array_equal(a, b)
+    sof = data.index(b"\xff\xc0", 4 + struct.unpack(">H", data[4:6])[0])  # baseline, after DLK1
+    assert data[sof + 9] == 1  # number of components in the frame header
