@@ -12,7 +12,9 @@ own cost stays small next to the SITL's.
 Printed: per-tick wall time (median, p99) and real-time factor of each run, their median, and the
 same for the baseline measured in this process: the SITL's physics alone (one control tick of
 ``FlightControl.advance``: 10 RK4 steps with contact, the 1 kHz rate loop, the mixer), with the
-ratio of the two.
+ratio of the two; then the floor set by the machine: a UDP round trip to an echo process, which
+a lockstep tick pays on top of its physics (a SITL with zero shell cost would still be capped at
+0.01 s / (physics + round trip)).
 """
 
 from __future__ import annotations
@@ -62,9 +64,12 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def one_run(sim_s: float, spin_us: int = 0) -> tuple[list[float], float, float, float]:
+def one_run(
+    sim_s: float, spin_us: int = 0, sitl_repo: Path = REPO
+) -> tuple[list[float], float, float, float]:
     """Per-tick wall times (s), the run's real-time factor, and the SITL's and the client's CPU
-    time per tick (s)."""
+    time per tick (s).  ``sitl_repo``: the checkout whose ``sitl`` package runs (A/B comparisons;
+    the client is always this one)."""
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(10.0)
@@ -82,7 +87,7 @@ def one_run(sim_s: float, spin_us: int = 0) -> tuple[list[float], float, float, 
         mission.write_text(text)
         proc = subprocess.Popen(
             [sys.executable, "-m", "sitl", str(mission), "--lockstep", "--no-camera"],
-            cwd=REPO,
+            cwd=sitl_repo,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.PIPE,
         )
@@ -102,9 +107,11 @@ def one_run(sim_s: float, spin_us: int = 0) -> tuple[list[float], float, float, 
 
 
 def _fly(sock: socket.socket, sim_s: float, on_first=lambda: None) -> tuple[list[float], float, float]:
-    mav = mavlink.MAVLink(None, 1, 191)
+    from sitl.link import FrameEncoder  # the SITL's framer (byte for byte pymavlink's, cheaper)
+
+    mav = FrameEncoder(1, 191)
     data, peer = sock.recvfrom(65535)  # the SITL's wall-clock heartbeat
-    sock.sendto(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3).pack(mav), peer)
+    sock.sendto(mav.pack(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3)), peer)
     z = vz = 0.0
     z_home = None
     ticks: list[float] = []
@@ -133,11 +140,11 @@ def _fly(sock: socket.socket, sim_s: float, on_first=lambda: None) -> tuple[list
             z_home = z
         if t_ms == 300:
             sock.sendto(
-                mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav), peer
+                mav.pack(mavlink.MAVLink_command_long_message(1, 1, 400, 0, 1, 0, 0, 0, 0, 0, 0)), peer
             )
         if t_ms == 1500:
             sock.sendto(
-                mavlink.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0).pack(mav), peer
+                mav.pack(mavlink.MAVLink_command_long_message(1, 1, 176, 0, 1, 6, 0, 0, 0, 0, 0)), peer
             )
         # hover 2 m above home: vertical PD around the hover thrust, level attitude
         thrust = 0.5 + 0.08 * (z - (z_home - 2.0)) + 0.12 * vz if t_ms >= 1500 else 0.3
@@ -146,12 +153,48 @@ def _fly(sock: socket.socket, sim_s: float, on_first=lambda: None) -> tuple[list
         sp = mavlink.MAVLink_set_attitude_target_message(
             t_ms, 1, 1, 128, [0.0, 0.0, 0.0, 0.0], *rates, thrust
         )
-        sock.sendto(sp.pack(mav), peer)
+        sock.sendto(mav.pack(sp), peer)
         if t_ms >= end_ms:
             wall = now - t_first
             if abs(z - (z_home - 2.0)) > 0.5:
                 raise RuntimeError(f"the hover client did not hold 2 m (z = {z:.2f}, home {z_home:.2f})")
             return ticks, (t_ms / 1000.0) / wall, (time.process_time() - cpu_first) / max(1, len(ticks))
+
+
+_ECHO = (
+    "import socket, sys\n"
+    "s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); s.bind(('127.0.0.1', 0))\n"
+    "print(s.getsockname()[1], flush=True)\n"
+    "while True:\n"
+    "    d, a = s.recvfrom(2048)\n"
+    "    if d == b'q': break\n"
+    "    s.sendto(d, a)\n"
+)
+
+
+def udp_round_trip(n: int = 2000) -> list[float]:
+    """Round trips of a 300-byte datagram to an echo process and back (s): the wakeup cost that
+    every lockstep tick pays at least once each way, whatever the SITL does."""
+    echo = subprocess.Popen([sys.executable, "-c", _ECHO], stdout=subprocess.PIPE, text=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.settimeout(5.0)
+    try:
+        addr = ("127.0.0.1", int(echo.stdout.readline()))
+        data = bytes(300)
+        rts = []
+        for _ in range(n):
+            a = time.perf_counter()
+            sock.sendto(data, addr)
+            sock.recvfrom(2048)
+            rts.append(time.perf_counter() - a)
+        sock.sendto(b"q", addr)
+        echo.wait(timeout=5)
+        return rts
+    finally:
+        if echo.poll() is None:
+            os.kill(echo.pid, signal.SIGKILL)
+            echo.wait(timeout=5)
+        sock.close()
 
 
 def physics_baseline(sim_s: float) -> tuple[list[float], float]:
@@ -189,11 +232,17 @@ def main() -> None:
     ap_.add_argument("--runs", type=int, default=5)
     ap_.add_argument("--sim-s", type=float, default=20.0)
     ap_.add_argument("--spin-us", type=int, default=0, help="[sitl] lockstep_spin_us of the SITL (default 0)")
+    ap_.add_argument(
+        "--sitl-repo",
+        type=Path,
+        default=REPO,
+        help="run the SITL of another checkout, e.g. a git worktree of an older commit (default: this one)",
+    )
     args = ap_.parse_args()
     base_ticks, base_rtf = physics_baseline(args.sim_s)
     rtfs, all_ticks, sitl_cpus, client_cpus = [], [], [], []
     for i in range(args.runs):
-        ticks, rtf, sitl_cpu, client_cpu = one_run(args.sim_s, args.spin_us)
+        ticks, rtf, sitl_cpu, client_cpu = one_run(args.sim_s, args.spin_us, args.sitl_repo.resolve())
         rtfs.append(rtf)
         all_ticks += ticks
         sitl_cpus.append(sitl_cpu)
@@ -222,6 +271,14 @@ def main() -> None:
         f"{statistics.median(client_cpus) * 1e6:.1f} us"
     )
     print(f"ratio SITL / physics-alone real-time factor: {rtf_med / base_rtf:.2f}")
+    rts = udp_round_trip()
+    rt = statistics.median(rts)
+    phys = statistics.median(base_ticks)
+    print(
+        f"floor: UDP round trip between two processes median {rt * 1e6:.1f} us, p99 "
+        f"{_percentile(rts, 0.99) * 1e6:.1f} us; physics alone + one round trip per tick = "
+        f"{0.01 / (phys + rt):.1f}x real time at best without spinning"
+    )
     if not math.isfinite(rtf_med):
         raise SystemExit(1)
 

@@ -128,6 +128,11 @@ def gps_due(sched: PlatformSchedule, t_us: int) -> bool:
     return t_us >= sched.gps_us
 
 
+def any_due(sched: PlatformSchedule, t_us: int) -> bool:
+    """True if :func:`platform_messages` has anything to send at ``t_us``."""
+    return t_us >= sched.heartbeat_us or t_us >= sched.gps_us or t_us >= sched.auth_us
+
+
 class PlatformSystem:
     """Tick participant: the platform's own MAVLink system (sysid 2, comp 1)."""
 
@@ -145,6 +150,8 @@ class PlatformSystem:
 
     def on_tick(self, t_s: float, world) -> list[mavlink.MAVLink_message]:
         t_us = round(t_s * 1e6)
+        if not any_due(self._sched, t_us):  # most ticks (100 Hz against 10 / 5 / 1 Hz)
+            return []
         noise = draw_gps_noise(self._rng, self._sensors) if gps_due(self._sched, t_us) else None
         self._sched, msgs = platform_messages(self._sched, t_us, world.platform, self._cfg, noise, self._geo)
         return msgs
