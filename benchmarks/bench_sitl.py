@@ -238,7 +238,16 @@ def main() -> None:
         default=REPO,
         help="run the SITL of another checkout, e.g. a git worktree of an older commit (default: this one)",
     )
+    ap_.add_argument(
+        "--pin-cpu",
+        type=int,
+        default=None,
+        help="run this process, the SITL and the echo on this one CPU (lockstep never runs them at once; "
+        "a same-core wakeup is ~10x cheaper than a cross-core one on small VMs)",
+    )
     args = ap_.parse_args()
+    if args.pin_cpu is not None:
+        os.sched_setaffinity(0, {args.pin_cpu})  # inherited by the subprocesses
     base_ticks, base_rtf = physics_baseline(args.sim_s)
     rtfs, all_ticks, sitl_cpus, client_cpus = [], [], [], []
     for i in range(args.runs):
@@ -253,9 +262,10 @@ def main() -> None:
             f"SITL {sitl_cpu * 1e6:6.1f} us, client {client_cpu * 1e6:6.1f} us"
         )
     rtf_med = statistics.median(rtfs)
+    pinned = f"pinned to CPU {args.pin_cpu}" if args.pin_cpu is not None else "not pinned"
     print(
         f"SITL lockstep (physics + autopilot + telemetry over UDP, scripted hover client, no camera, "
-        f"spin {args.spin_us} us): "
+        f"spin {args.spin_us} us, {pinned}): "
         f"tick median {statistics.median(all_ticks) * 1e6:.1f} us, p99 {_percentile(all_ticks, 0.99) * 1e6:.1f} us, "
         f"real-time factor median {rtf_med:.1f}x over {args.runs} runs"
     )
