@@ -288,15 +288,24 @@ def normalised(points_px: np.ndarray, k: CameraIntrinsics) -> np.ndarray:
     return np.column_stack([(points_px[:, 0] - k.cx_px) / k.fx_px, (points_px[:, 1] - k.cy_px) / k.fy_px])
 
 
+def _cross(a: tuple[float, float, float], b: tuple[float, float, float]) -> tuple[float, float, float]:
+    """a x b in plain floats (numpy's cross costs ~80 us of overhead on 3-vectors; same arithmetic)."""
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
 def diagonal_centre(corners: np.ndarray) -> np.ndarray:
-    """Intersection of the quadrilateral's diagonals (0-2 and 1-3): the projected square centre."""
-    h = np.hstack([corners, np.ones((4, 1))])
-    d1 = np.cross(h[0], h[2])
-    d2 = np.cross(h[1], h[3])
-    x = np.cross(d1, d2)
+    """Intersection of the quadrilateral's diagonals (0-2 and 1-3): the projected square centre.
+
+    In homogeneous coordinates the line through two points is their cross product, and the
+    intersection of two lines is theirs.
+    """
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = corners.tolist()
+    d1 = _cross((x0, y0, 1.0), (x2, y2, 1.0))
+    d2 = _cross((x1, y1, 1.0), (x3, y3, 1.0))
+    x = _cross(d1, d2)
     if abs(x[2]) < 1e-12:
         return corners.mean(axis=0)
-    return x[:2] / x[2]
+    return np.array([x[0] / x[2], x[1] / x[2]])
 
 
 def paper_uv(xy_cam: np.ndarray, r_body_cam: np.ndarray) -> tuple[float, float] | None:
