@@ -262,6 +262,23 @@ def _every_message_the_sitl_sends() -> list[mavlink.MAVLink_message]:
         mavlink.MAVLink_named_value_int_message(1000, b"LAND_AUTH", 1),
         mavlink.MAVLink_encapsulated_data_message(7, bytes(range(253))),
         mavlink.MAVLink_param_value_message(b"MPC_THR_HOVER", 0.5, 9, 40, 3),
+        mavlink.MAVLink_camera_information_message(  # message id 259: the 24-bit id's high bytes
+            1000,
+            list(b"deckland".ljust(32, b"\0")),
+            list(b"sitl".ljust(32, b"\0")),
+            1,
+            4.0,
+            6.4,
+            4.8,
+            640,
+            480,
+            0,
+            0,
+            0,
+            b"",
+            0,
+            0,
+        ),
     ]
     return msgs
 
