@@ -7,7 +7,9 @@ detectMarkers with OpenCV's default detector parameters on the same JPEG files.
 SITL: render + JPEG encode + framing into messages + pymavlink packing (what the SITL link
 does with the participant's messages). Baseline in the same run: the obvious renderer (both
 planes warped over the whole frame from their finest texture, the ground tiled with
-BORDER_WRAP) with the same encode, framing and packing.
+BORDER_WRAP) with the same encode, framing and packing. The packing alone (the SITL main
+thread's share: everything else runs on the camera's render thread) is compared with
+pymavlink's stock ENCAPSULATED_DATA packing of the same chunks.
 
 Times are this thread's CPU time (``time.thread_time``), so other processes on a shared
 machine do not inflate them. Also shown: pymavlink parsing of a frame's datagrams (the companion link's cost, outside the
@@ -101,6 +103,8 @@ def main() -> None:
             cam_mav.seq = (cam_mav.seq + 1) % 256
 
     sitl_t, enc_t, naive_t, comp_t, base_t, parse_t, sizes = [], [], [], [], [], [], []
+    pack_t, stock_pack_t = [], []
+    stock_mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=100)
     jpegs = []
     fixes = 0
     default_det = cv2.aruco.ArucoDetector(
@@ -116,13 +120,29 @@ def main() -> None:
         usec = round(t_s * 1e6)
         jpeg = encode_jpeg(img, cam_cfg.jpeg_quality, i, usec)
         msgs = frame_messages(jpeg, 640, 480, cam_cfg.jpeg_quality, usec, i)
+        t1 = clock()
         datagrams = []
         for m in msgs:
             datagrams.append(m.pack(cam_mav))
             cam_mav.seq = (cam_mav.seq + 1) % 256
-        sitl_t.append(clock() - t0)
+        t2 = clock()
+        sitl_t.append(t2 - t0)
+        pack_t.append(t2 - t1)
+        stock = [
+            mavlink.MAVLink_encapsulated_data_message(m.seqnr, list(m.data))
+            if m.get_type() == "ENCAPSULATED_DATA"
+            else m
+            for m in msgs
+        ]
         t0 = clock()
-        cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, cam_cfg.jpeg_quality])
+        for m in stock:
+            m.pack(stock_mav)
+            stock_mav.seq = (stock_mav.seq + 1) % 256
+        stock_pack_t.append(clock() - t0)
+        t0 = clock()
+        cv2.imencode(
+            ".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, cam_cfg.jpeg_quality, cv2.IMWRITE_JPEG_OPTIMIZE, 1]
+        )
         enc_t.append(clock() - t0)
         t0 = clock()
         naive = naive_render(cam.scene, p_body, q, plat, 0.3, i)
@@ -170,6 +190,8 @@ def main() -> None:
     stats("SITL render + encode + frame + pack", sitl_t, naive_t)
     stats("  baseline: naive full-frame render, same rest", naive_t)
     stats("  of which cv2.imencode alone", enc_t)
+    stats("  of which packing (the SITL main thread's share)", pack_t, stock_pack_t)
+    stats("    reference: pymavlink's stock chunk packing", stock_pack_t)
     stats("companion reassemble + decode + detect + (6)", comp_t, base_t)
     stats("  baseline: imdecode + default detectMarkers", base_t)
     stats("link: pymavlink parse of a frame (not vision)", parse_t)

@@ -43,8 +43,10 @@ MARKER_BLACK = 20
 SKY_GREY = 200
 NOISE_BANK = 3
 NOISE_MARGIN_PX = 64
-#: half-resolution pixel coordinates from full-resolution ones (pixel centres: full = 2 half + 0.5)
-_HALF_FROM_FULL = np.array([[0.5, 0.0, -0.25], [0.0, 0.5, -0.25], [0.0, 0.0, 1.0]])
+DECK_EDGE_GREY = 160
+#: half-resolution pixel coordinates from full-resolution ones as ``cv2.pyrUp`` places them
+#: (full pixel 2i sits on half pixel i)
+_HALF_FROM_FULL = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, slots=True)
@@ -154,7 +156,7 @@ def deck_texture(pad: PadConfig, geometry: SceneGeometry, texel_m: float = DECK_
     cols = round(geometry.deck_width_m / texel_m)
     tex = np.full((rows, cols), DECK_GREY, np.uint8)
     edge = max(1, round(0.05 / texel_m))
-    tex[:edge, :] = tex[-edge:, :] = tex[:, :edge] = tex[:, -edge:] = 160
+    tex[:edge, :] = tex[-edge:, :] = tex[:, :edge] = tex[:, -edge:] = DECK_EDGE_GREY
     pad_img = pad_texture(pad, texel_m)
     side = pad_img.shape[0]
     if side > min(rows, cols):
@@ -421,7 +423,8 @@ def render(
         else:
             deck_visible = False  # wholly behind the camera
     if not deck_covers_all and cam_z < geo.ground_z_m - 1e-4:
-        # the ground is low-frequency: drawn at half resolution, then scaled up (a quarter of the warp)
+        # the ground is low-frequency: drawn at half resolution, then scaled up by pyrUp (a quarter
+        # of the warp; pyrUp's 5-tap kernel costs a third of a bilinear resize)
         level = _mip_level(
             GROUND_TEXEL_M, _centre_depth(pose, geo.ground_z_m), k.fx_px / 2, len(scene.ground_levels)
         )
@@ -433,7 +436,7 @@ def render(
         small = cv2.warpPerspective(
             tex, _HALF_FROM_FULL @ h_tex, half, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE
         )
-        cv2.resize(small, size, dst=img, interpolation=cv2.INTER_LINEAR)
+        cv2.pyrUp(small, dst=img, dstsize=size)
     if cam_z < deck_z - 1e-4 and deck_visible:
         level = _mip_level(DECK_TEXEL_M, _centre_depth(pose, deck_z), k.fx_px, len(scene.deck_levels))
         m = _texture_map(DECK_TEXEL_M, level, geo.deck_length_m / 2, -geo.deck_width_m / 2, -1.0)
@@ -447,15 +450,22 @@ def render(
             x0, y0, x1, y1 = 0, 0, k.width_px, k.height_px
         if x1 > x0 and y1 > y0:
             shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-            roi = img[y0:y1, x0:x1]  # a view: OpenCV warps into it in place
-            out = cv2.warpPerspective(
-                scene.deck_levels[level],
-                shift @ h_tex,
-                (x1 - x0, y1 - y0),
-                dst=roi,
-                flags=cv2.INTER_LINEAR,
-                borderMode=cv2.BORDER_TRANSPARENT,
-            )
+            roi = img[y0:y1, x0:x1]  # a view: OpenCV writes into it in place
+            # outside the texture the warp gives the deck's edge paint (a constant border costs
+            # two thirds of a transparent one); the deck's outline then masks what is deck
+            warp = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=DECK_EDGE_GREY)
+            if deck_covers_all:
+                out = cv2.warpPerspective(
+                    scene.deck_levels[level], shift @ h_tex, (x1 - x0, y1 - y0), dst=roi, **warp
+                )
+            else:
+                deck = cv2.warpPerspective(
+                    scene.deck_levels[level], shift @ h_tex, (x1 - x0, y1 - y0), **warp
+                )
+                mask = np.zeros_like(deck)
+                outline = np.rint((corners_px - (x0, y0)) * 16.0).astype(np.int32)
+                cv2.fillConvexPoly(mask, outline, 255, shift=4)
+                out = cv2.copyTo(deck, mask, roi)
             if out is not roi:  # (should OpenCV ever hand back a new array)
                 img[y0:y1, x0:x1] = out
     sky = _sky_polygon(scene, pose)
