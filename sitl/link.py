@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import enum
 import socket
-import struct
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -32,9 +31,6 @@ _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC
 _V1_OVERHEAD = mavlink.HEADER_LEN_V1 + 2
-# MAVLink 2 header: magic, len, incompat flags, compat flags, seq, sysid, compid, msgid (24 bit)
-_V2_HEADER = struct.Struct("<BBBBBBBHB")
-_CRC = struct.Struct("<H")
 
 
 class LinkName(enum.Enum):
@@ -193,50 +189,12 @@ class FrameEncoder:
             self._mav.signing.sign_outgoing = True
             self._mav.signing.timestamp = signing_timestamp
 
-        self._signed = signing_key is not None
-        self._sysid, self._compid = sysid, compid
-        self._msg_id = 0
-
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
-        """The MAVLink 2 frame of ``msg`` with this source's next sequence number.
-
-        The payload is always pymavlink's (the message class's generated ``pack``).  Unsigned
-        frames are then framed here in a few C-level steps (header, zero-trimmed payload,
-        CRC-16/MCRF4XX over header, payload and the message's CRC_EXTRA): byte for byte what
-        pymavlink's ``MAVLink_message._pack`` builds (tests/sitl/test_link.py), at a third of
-        its cost.  Signed frames take pymavlink's whole path.
-        """
-        mav = self._mav
-        if self._signed:
-            buf = bytes(msg.pack(mav))
-        else:
-            self._msg_id = msg._header.msgId
-            msg._pack = self._frame_unsigned  # the generated pack() hands its payload to _pack
-            try:
-                buf = msg.pack(mav)
-            finally:
-                del msg._pack
-        mav.seq = (mav.seq + 1) % 256
-        return buf
-
-    def _frame_unsigned(
-        self, mav: mavlink.MAVLink, crc_extra: int, payload: bytes, force_mavlink1: bool = False
-    ) -> bytes:
-        body = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 trims trailing zeros, keeps one byte
-        msg_id = self._msg_id
-        head = _V2_HEADER.pack(
-            mavlink.PROTOCOL_MARKER_V2,
-            len(body),
-            0,
-            0,
-            mav.seq,
-            self._sysid,
-            self._compid,
-            msg_id & 0xFFFF,
-            msg_id >> 16,
-        )
-        crc = mavlink.x25crc(head[1:] + body + bytes((crc_extra,))).crc
-        return head + body + _CRC.pack(crc)
+        """The MAVLink 2 frame of ``msg`` with this source's next sequence number (pymavlink's
+        own framing: header, CRC, signing)."""
+        buf = msg.pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        return bytes(buf)
 
 
 def signing_timestamp_now(unix_s: float) -> int:
