@@ -171,10 +171,10 @@ def ground_texture(rng: np.random.Generator, size_px: int = GROUND_TILE_PX) -> n
     """A periodic grass/earth-like texture: low-pass filtered noise (so it tiles seamlessly)."""
     white = rng.standard_normal((size_px, size_px))
     fy = np.fft.fftfreq(size_px)[:, None]
-    fx = np.fft.fftfreq(size_px)[None, :]
+    fx = np.fft.rfftfreq(size_px)[None, :]  # a real field: half the spectrum (half the FFT work)
     k = np.sqrt(fx * fx + fy * fy) * size_px
-    spectrum = np.fft.fft2(white) / (1.0 + (k / 6.0) ** 2) ** 1.5
-    field = np.real(np.fft.ifft2(spectrum))
+    spectrum = np.fft.rfft2(white) / (1.0 + (k / 6.0) ** 2) ** 1.5
+    field = np.fft.irfft2(spectrum, s=white.shape)
     field = (field - field.mean()) / (field.std() + 1e-12)
     return np.clip(120.0 + 25.0 * field, 30, 220).astype(np.uint8)
 

@@ -43,7 +43,7 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from missionfile import Mission
-from sitl.camera import Scene, SceneGeometry, make_scene, render
+from sitl.camera import Scene, SceneGeometry, deck_texture, make_scene, render
 from sitl.camera_config import CameraConfig, load_camera_config
 
 PAYLOAD_BYTES = 253
@@ -195,7 +195,6 @@ class CameraParticipant:
     ) -> None:
         self.cfg = cfg
         self.geometry = geometry or SceneGeometry()
-        self.scene = scene if scene is not None else make_scene(cfg, self.geometry, seed)
         self._rng = np.random.default_rng([seed, 100])
         self.streaming = False
         self.counters = CameraCounters()
@@ -206,8 +205,23 @@ class CameraParticipant:
         # at its send time, so the output does not depend on the thread's timing
         self._pending: list[tuple[float, Future]] = []
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix="camera-render")
+        # the scene (textures, noise bank: ~0.2 s of CPU) is built on the worker too, while the
+        # SITL finishes starting and waits for its client; the first frame's job queues behind
+        # it. What can be wrong in the configuration is found now: the pad must fit on the deck.
+        self._scene = scene
+        self._scene_job: Future | None = None
+        if scene is None:
+            deck_texture(cfg.pad, self.geometry)
+            self._scene_job = self._worker.submit(make_scene, cfg, self.geometry, seed)
         self._last_heartbeat_t_s: float | None = None
         self._t_s = 0.0
+
+    @property
+    def scene(self) -> Scene:
+        """The rendering scene (waits for it if it is still being built)."""
+        if self._scene is None:
+            self._scene = self._scene_job.result()
+        return self._scene
 
     # ------------------------------------------------------------------ requests
     def handle(self, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message] | None:
