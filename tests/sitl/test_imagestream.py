@@ -286,3 +286,17 @@ def test_frames_are_grey_huffman_optimised_jpegs():
     assert a.ndim == 2 and np.array_equal(a, b)
     sof = data.index(b"\xff\xc0", 4 + struct.unpack(">H", data[4:6])[0])  # baseline, after DLK1
     assert data[sof + 9] == 1  # number of components in the frame header
+
+
+def test_the_scene_is_built_in_the_background_but_a_bad_pad_is_refused_at_once():
+    from sitl.camera import SceneGeometry, make_scene
+
+    with pytest.raises(ValueError, match="does not fit on the deck"):
+        CameraParticipant(CameraConfig(), SceneGeometry(deck_length_m=1.0, deck_width_m=1.0), seed=1)
+    cam = CameraParticipant(CameraConfig(), seed=4)
+    try:
+        ref = make_scene(CameraConfig(), SceneGeometry(), seed=4)
+        assert np.array_equal(cam.scene.ground_levels[0], ref.ground_levels[0])
+        assert np.array_equal(cam.scene.noise_pos[1], ref.noise_pos[1])
+    finally:
+        cam.close()
