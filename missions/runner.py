@@ -154,7 +154,7 @@ def run(opts: RunOptions) -> RunResult:
             sitl = subprocess.Popen(sitl_cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             last_print = 0.0
             while True:
-                time.sleep(0.1)
+                time.sleep(0.05)
                 now = time.monotonic()
                 row = _last_truth_row(out / "truth.csv")
                 if row is not None:
@@ -174,8 +174,9 @@ def run(opts: RunOptions) -> RunResult:
                 if opts.progress and now - last_print >= 1.0 and row is not None:
                     last_print = now
                     _progress(row, comp_log.name)
-            # let the SITL write its last rows after the companion finished
-            if comp.poll() is not None and sitl.poll() is None:
+            # in real time, let the SITL write its last rows after the companion finished (in
+            # lockstep it cannot advance without the companion: its logs are flushed on SIGTERM)
+            if opts.realtime and comp.poll() is not None and sitl.poll() is None:
                 time.sleep(0.3)
         finally:
             sitl_rc = _stop(sitl)
