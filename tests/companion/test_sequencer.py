@@ -94,7 +94,8 @@ def test_takeoff_altitude_is_the_search_height_above_the_deck_in_amsl():
     assert takeoff.params[6] == 488.0 + CFG.search_altitude_m
 
 
-def _flying_to_offboard():
+def _taking_off():
+    """Configured, armed, NAV_TAKEOFF accepted: the sequencer waits for the altitude."""
     seq, inputs = drain_configure(sq.SequencerState(), 0.0)
     seq, _ = step(seq, inputs)
     seq = sq.on_ack(CFG, seq, inputs.t_s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, ACC)
@@ -102,6 +103,11 @@ def _flying_to_offboard():
     seq, _ = step(seq, s)
     seq, _ = step(seq, s)
     seq = sq.on_ack(CFG, seq, s.t_s, mavlink.MAV_CMD_NAV_TAKEOFF, ACC)
+    return seq, s
+
+
+def _flying_to_offboard():
+    seq, s = _taking_off()
     alt = seq.takeoff_alt_amsl_m
     s = replace(
         s, t_s=s.t_s + 4.0, mode="LOITER", custom_mode=px4_custom_mode("LOITER"),
@@ -165,13 +171,7 @@ def test_an_aborted_landing_hands_over_to_the_configured_autopilot_mode():
 
 
 def test_take_off_ends_when_px4_shows_hold_in_the_air_even_short_of_the_altitude():
-    seq, inputs = drain_configure(sq.SequencerState(), 0.0)
-    seq, _ = step(seq, inputs)
-    seq = sq.on_ack(CFG, seq, inputs.t_s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, ACC)
-    s = replace(inputs, armed=True, t_s=inputs.t_s + 0.5)
-    seq, _ = step(seq, s)
-    seq, _ = step(seq, s)
-    seq = sq.on_ack(CFG, seq, s.t_s, mavlink.MAV_CMD_NAV_TAKEOFF, ACC)
+    seq, s = _taking_off()
     low = Fix(s.t_s, 47.0, 8.0, seq.takeoff_alt_amsl_m - 1.0, (0.0, 0.0, 0.0))
     climbing = replace(s, t_s=s.t_s + 1.0, mode="TAKEOFF", custom_mode=px4_custom_mode("TAKEOFF"), vehicle_fix=low,
                        landed_state=mavlink.MAV_LANDED_STATE_IN_AIR)  # fmt: skip
