@@ -143,3 +143,8 @@ def test_replay_through_a_changed_controller_diverges_only_once_the_flight_core_
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
     offboard_t = next(e["t_s"] for e in events if e["kind"] == "MODE" and e["mode"] == "OFFBOARD")
     assert result.first_divergence_t_s >= offboard_t - 1.5, "the same sequence until the flight core starts"
+
+
+@pytest.mark.parametrize("name", ["line-5ms", "turn-5ms", "stop-and-go"])
+def test_it_lands_on_platforms_that_drive_other_paths(name, tmp_path):
+    assert_landed_within_the_acceptance_bounds(fly(name, tmp_path / "run"))
