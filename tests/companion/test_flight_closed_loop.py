@@ -43,6 +43,9 @@ from sitl.world import ContactOutcome, Surface, advance, make_world
 
 pytestmark = pytest.mark.timeout(120)
 
+#: the phases of a landing that goes to plan, in order (Fig. 2)
+WHOLE_LANDING = [Phase.SEARCH, Phase.HOMING, Phase.ORBIT, Phase.DESCENT, Phase.TOUCHDOWN, Phase.LANDED]
+
 MISSIONS = Path(__file__).resolve().parents[2] / "missions"
 PHYSICS = PhysicsConfig()  # = missions/paper.toml's physical tables
 CAMERA_RATE_HZ = 30.0
@@ -220,14 +223,9 @@ def paper_flight() -> Flight:
 
 def test_paper_mission_walks_every_phase_and_touches_down_on_the_deck(paper_flight):
     f = paper_flight
-    assert f.phases_in_order() == [
-        Phase.SEARCH,
-        Phase.HOMING,
-        Phase.ORBIT,
-        Phase.DESCENT,
-        Phase.TOUCHDOWN,
-        Phase.LANDED,
-    ], [f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions]
+    assert f.phases_in_order() == WHOLE_LANDING, [
+        f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions
+    ]
     assert f.first(Phase.DESCENT) >= 15.0  # chi = 1 from t = 15 s
     assert not f.crashes()
     (td,) = f.deck_touchdowns()
@@ -428,14 +426,9 @@ def test_bad_mission_values_name_the_key(text, key):
 def test_with_the_papers_sensor_noise_it_still_lands(seed):
     """Section IV noise (GPS, attitude, gyro, and a vision height from a 0.09 m rangefinder)."""
     f = fly(FlightConfig(), duration_s=25.0, noise_seed=seed)
-    assert f.phases_in_order() == [
-        Phase.SEARCH,
-        Phase.HOMING,
-        Phase.ORBIT,
-        Phase.DESCENT,
-        Phase.TOUCHDOWN,
-        Phase.LANDED,
-    ], [f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions]
+    assert f.phases_in_order() == WHOLE_LANDING, [
+        f"{tr.t_s:.2f} {tr.to_phase.name}: {tr.reason}" for tr in f.transitions
+    ]
     assert not f.crashes()
     td = f.deck_touchdowns()[0]
     assert math.hypot(*td.p_surface_m) < 0.1
