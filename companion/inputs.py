@@ -34,7 +34,6 @@ class Freshness:
     platform_s: float = 1.0
     land_auth_s: float = 1.5  # DESIGN: no fresh LAND_AUTH for 1.5 s means refused
     range_s: float = 0.5
-    position_s: float = 0.5
 
 
 @dataclass(frozen=True, slots=True)
