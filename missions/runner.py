@@ -89,17 +89,27 @@ def _last_truth_row(path: Path) -> dict[str, str] | None:
     return None
 
 
-def _terminal_event(path: Path) -> str | None:
-    try:
-        text = path.read_text()
-    except OSError:
-        return None
-    for line in text.splitlines():
-        with contextlib.suppress(ValueError):
-            kind = json.loads(line).get("kind")
-            if kind == "CRASH":
-                return kind
-    return None
+class CrashWatch:
+    """Follows events.jsonl as the SITL appends to it; reads each new line once."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._offset = 0
+
+    def crashed(self) -> bool:
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self._offset)
+                chunk = f.read()
+        except OSError:
+            return False
+        complete = chunk[: chunk.rfind(b"\n") + 1]  # a half-written last line waits for the next look
+        self._offset += len(complete)
+        for line in complete.splitlines():
+            with contextlib.suppress(ValueError):
+                if json.loads(line).get("kind") == "CRASH":
+                    return True
+        return False
 
 
 def validate_mission(path: Path) -> None:
@@ -153,6 +163,7 @@ def run(opts: RunOptions) -> RunResult:
             comp = subprocess.Popen(comp_cmd, stdout=comp_log, stderr=subprocess.STDOUT)
             sitl = subprocess.Popen(sitl_cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
             last_print = 0.0
+            crash_watch = CrashWatch(out / "events.jsonl")
             while True:
                 time.sleep(0.05)
                 now = time.monotonic()
@@ -163,7 +174,7 @@ def run(opts: RunOptions) -> RunResult:
                     break
                 if sim_s >= duration_s:
                     break
-                if _terminal_event(out / "events.jsonl"):
+                if crash_watch.crashed():
                     time.sleep(0.5)
                     break
                 if now - t0 > wall_timeout:

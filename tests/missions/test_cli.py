@@ -76,3 +76,16 @@ def test_an_impossible_expectation_is_refused():
 
     with pytest.raises(MissionFileError, match=r"\[mission\]: expect must be"):
         scenario_of(loads('[mission]\nexpect = "SOMETIMES"\n', "m.toml"))
+
+
+def test_the_runner_sees_a_crash_event_as_the_sitl_appends_it(tmp_path):
+    from missions.runner import CrashWatch
+
+    events = tmp_path / "events.jsonl"
+    watch = CrashWatch(events)
+    assert not watch.crashed(), "no file yet"
+    events.write_text('{"t_s":0.0,"kind":"BOOT"}\n{"t_s":3.0,"kind":"CRA')
+    assert not watch.crashed(), "a half-written line waits"
+    with open(events, "a") as f:
+        f.write('SH","reason":"hit the side of the platform"}\n')
+    assert watch.crashed()
