@@ -67,13 +67,14 @@ from sitl.params import (
     make_store,
     param_id_text,
     param_value_message,
+    px4_rate_values,
     rate_gain_values,
     set_param,
     sitl_param_specs,
 )
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
-from sitl.ratecontrol import make_rate_controller
+from sitl.ratecontrol import RateLaw, make_rate_controller
 from sitl.truthlog import TruthLog, TruthRow
 from sitl.world import (
     ContactEvent,
@@ -82,6 +83,7 @@ from sitl.world import (
     advance_rate_controlled,
     initial_landed,
     make_world,
+    px4_rate_config_for,
 )
 from sitl.world import advance as world_advance
 
@@ -202,6 +204,11 @@ class FlightControl:
     def set_params(self, params: ParamStore) -> None:
         """New parameter values: the rate-loop gains take effect at the next step."""
         self.params = params
+        if self.rate_ctl.law is RateLaw.PX4:
+            px4 = replace(self.rate_ctl.px4, **px4_rate_values(params))
+            if px4 != self.rate_ctl.px4:
+                self.rate_ctl = replace(self.rate_ctl, px4=px4)
+            return
         gains = rate_gain_values(params)
         pid = replace(self.rate_ctl.pid, **gains)
         if pid != self.rate_ctl.pid:
@@ -239,6 +246,9 @@ class FlightControl:
             self._next_range_us = t_us + self.RANGE_PERIOD_US
         att = sensors.attitude(q, rng, sc)
         gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
+        px4_state = self.rate_state.px4
+        if px4_state is not None and px4_state.started:
+            gyro = px4_state.rate_filt_rad_s  # PX4 reports vehicle_angular_velocity (the filtered gyro)
         if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
             wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
             a_ned = (
@@ -275,6 +285,10 @@ class FlightControl:
     def _init_controllers(self) -> None:
         cfg = self.physics
         self.rate_ctl = make_rate_controller(self.autopilot_cfg.rate_controller, cfg.vehicle.inertia_kg_m2)
+        if self.rate_ctl.law is RateLaw.PX4:  # PX4's parameters: the store is their source
+            self.rate_ctl = replace(
+                self.rate_ctl, px4=replace(px4_rate_config_for(cfg), **px4_rate_values(self.params))
+            )
         self.rate_state = self.rate_ctl.initial_state()
         self.pos_cfg = pc.PosControlConfig()
         self.pos_state: pc.PosControlState | None = None

@@ -29,6 +29,7 @@ class OffboardLossAction(enum.IntEnum):
 class RateControllerKind(enum.Enum):
     """Which body-rate controller turns rate setpoints into torques (sitl/ratecontrol.py)."""
 
+    PX4 = "px4"  # PX4 1.16's rate controller + control allocation, PX4's parameters (the default)
     PID = "pid"  # PX4-like PID with feed-forward and anti-windup
     PAPER46 = "paper46"  # the paper's torque law (46)
 
@@ -59,7 +60,7 @@ class AutopilotConfig:
     - ``offboard_stream_s``: how long setpoints must have streamed before OFFBOARD is accepted.
     - ``offboard_stream_gap_s``: a gap longer than this restarts the stream count.
     - ``arm_delay_s``: delay between the arm ACK and the armed state (PX4: 0.35-0.7 s).
-    - ``rate_controller``: "pid" | "paper46".
+    - ``rate_controller``: "px4" (default) | "pid" | "paper46" (docs/PX4-INNER-LOOP.md).
     """
 
     COM_OF_LOSS_T: float = 1.0
@@ -72,7 +73,7 @@ class AutopilotConfig:
     offboard_stream_s: float = 1.0
     offboard_stream_gap_s: float = 0.5
     arm_delay_s: float = 0.4
-    rate_controller: RateControllerKind = RateControllerKind.PID
+    rate_controller: RateControllerKind = RateControllerKind.PX4
 
     def __post_init__(self) -> None:
         _finite("COM_OF_LOSS_T", self.COM_OF_LOSS_T)

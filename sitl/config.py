@@ -15,9 +15,9 @@ from __future__ import annotations
 
 import enum
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
-from missionfile import Mission, bind
+from missionfile import Mission, MissionFileError, bind
 
 Vec3 = tuple[float, float, float]
 
@@ -84,9 +84,19 @@ class WorldConfig:
 
 
 # --------------------------------------------------------------------------- [vehicle]
+class Airframe(enum.Enum):
+    """``[vehicle] airframe``: which preset gives the values of the keys a mission leaves out."""
+
+    PAPER = "paper"  # the paper's quadrotor (Ghommam & Saad, Section IV): the field defaults below
+    PX4_SIH = "px4-sih"  # PX4 1.16 SIH quadrotor X (sihsim_quadx), its SIH_* defaults
+
+
 @dataclass(frozen=True, slots=True)
 class VehicleConfig:
     """``[vehicle]``: the quadrotor airframe (X configuration, PX4 motor numbering).
+
+    ``airframe`` picks a preset (:data:`AIRFRAME_PRESETS`): keys the mission gives override it.
+    ``rotational_drag_n_m_s`` is a body torque -K omega (PX4 SIH_KDW; the paper has none).
 
     ``thrust_to_weight`` sets the maximum collective thrust T_max = thrust_to_weight * m * g;
     each rotor is limited to [0, T_max / 4].  ``yaw_moment_per_thrust_m`` is the rotor drag
@@ -94,6 +104,7 @@ class VehicleConfig:
     ``initial_position_ned_m`` is the CoG at boot (resting on the ground: z = ground_z - feet).
     """
 
+    airframe: Airframe = Airframe.PAPER
     mass_kg: float = 1.1
     inertia_kg_m2: Vec3 = (0.013, 0.024, 0.037)
     thrust_to_weight: float = 2.0
@@ -102,6 +113,7 @@ class VehicleConfig:
     yaw_moment_per_thrust_m: float = 0.05  # PX4 CA_ROTOR_KM; yaw authority 0.05 m g > tau_w,z
     drag_linear_n_per_m_s: float = 0.05
     drag_quadratic_n_per_m2_s2: float = 0.03
+    rotational_drag_n_m_s: float = 0.0
     feet_below_cog_m: float = 0.15
     initial_position_ned_m: Vec3 = (-4.0, -2.0, 1.35)
     initial_yaw_deg: float = 0.0
@@ -126,9 +138,52 @@ class VehicleConfig:
         _positive("yaw_moment_per_thrust_m", self.yaw_moment_per_thrust_m)
         _non_negative("drag_linear_n_per_m_s", self.drag_linear_n_per_m_s)
         _non_negative("drag_quadratic_n_per_m2_s2", self.drag_quadratic_n_per_m2_s2)
+        _non_negative("rotational_drag_n_m_s", self.rotational_drag_n_m_s)
         _non_negative("feet_below_cog_m", self.feet_below_cog_m)
         _finite_vec("initial_position_ned_m", self.initial_position_ned_m)
         _finite("initial_yaw_deg", self.initial_yaw_deg)
+
+
+#: PX4 1.16 SIH defaults (SIH_MASS 1 kg, SIH_IXX/IYY/IZZ, SIH_T_MAX 5 N and SIH_Q_MAX 0.1 N m per
+#: rotor, SIH_L_ROLL = SIH_L_PITCH 0.2 m, SIH_KDV 1 N/(m/s), SIH_KDW 0.025 N m/(rad/s), SIH_T_TAU
+#: 0.05 s) in this model's keys.  SIH's roll moment is L_ROLL T_i per rotor, ours arm/sqrt(2) T_i,
+#: so arm = L_ROLL sqrt(2); the yaw moment per thrust is Q_MAX / T_MAX; thrust_to_weight =
+#: 4 T_MAX / (m g) with the world's g = 9.8 (hover thrust 0.49, as recorded).
+SIH_AIRFRAME: dict[str, object] = {
+    "mass_kg": 1.0,
+    "inertia_kg_m2": (0.025, 0.025, 0.030),
+    "thrust_to_weight": 4.0 * 5.0 / (1.0 * 9.8),
+    "arm_length_m": 0.2 * math.sqrt(2.0),
+    "motor_time_constant_s": 0.05,
+    "yaw_moment_per_thrust_m": 0.1 / 5.0,
+    "drag_linear_n_per_m_s": 1.0,
+    "drag_quadratic_n_per_m2_s2": 0.0,
+    "rotational_drag_n_m_s": 0.025,
+}
+
+#: Airframe -> the VehicleConfig values it changes from the field defaults ("paper").
+AIRFRAME_PRESETS: dict[Airframe, dict[str, object]] = {Airframe.PAPER: {}, Airframe.PX4_SIH: SIH_AIRFRAME}
+
+
+def vehicle_for_airframe(airframe: Airframe | str, **overrides: object) -> VehicleConfig:
+    """The ``[vehicle]`` of a preset with ``overrides`` on top (what a mission table gives)."""
+    kind = Airframe(airframe.value if isinstance(airframe, Airframe) else airframe)
+    values = {**AIRFRAME_PRESETS[kind], **overrides, "airframe": kind}
+    return VehicleConfig(**values)  # type: ignore[arg-type]
+
+
+def _bind_vehicle(mission: Mission | None) -> VehicleConfig:
+    """``[vehicle]`` with the preset of its ``airframe`` key under the keys it gives."""
+    bound = bind(mission, "vehicle", VehicleConfig)
+    preset = AIRFRAME_PRESETS[bound.airframe]
+    if not preset:
+        return bound
+    given = set(mission.table("vehicle")) if mission is not None else set()
+    values = {k: v for k, v in preset.items() if k not in given}
+    try:
+        return replace(bound, **values)  # type: ignore[arg-type]
+    except ValueError as exc:
+        raise MissionFileError(mission.source if mission else "<defaults>", "[vehicle]", str(exc)) from None
 
 
 # --------------------------------------------------------------------------- [platform]
@@ -305,7 +360,7 @@ def load_physics(mission: Mission | None) -> PhysicsConfig:
     """
     return PhysicsConfig(
         world=bind(mission, "world", WorldConfig),
-        vehicle=bind(mission, "vehicle", VehicleConfig),
+        vehicle=_bind_vehicle(mission),
         platform=bind(mission, "platform", PlatformConfig),
         disturbances=bind(mission, "disturbances", DisturbanceConfig),
         sensors=bind(mission, "sensors", SensorConfig),

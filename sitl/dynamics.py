@@ -9,7 +9,7 @@ Equations (paper (11)-(12), written with the inertial velocity mu = R v as in (1
     dp/dt   = v_ned
     dv/dt   = g e3 + (1/m) R (-T e3 + f_D) + (1/m) (f_D,ned + f_drag)
     dq/dt   = 1/2 q ⊗ (0, omega)                (the quaternion form of dR/dt = R S(omega))
-    J domega/dt = -omega x J omega + m_ext + tau_w
+    J domega/dt = -omega x J omega + m_ext + tau_w - K_dw omega   (K_dw: PX4 SIH_KDW)
     dT_i/dt = (T_i,cmd - T_i) / tau_motor        (first-order motor lag)
 
 T = sum T_i acts along -z_B; m_ext comes from the rotor thrusts through the X geometry
@@ -108,6 +108,7 @@ class DynamicsParams:
     wind_ned_m_s: Vec3
     motor_time_constant_s: float
     rotor_max_n: float
+    rotational_drag_n_m_s: float = 0.0  # K_dw: torque -K_dw omega (PX4 SIH_KDW)
     hot: tuple[float, ...] = field(init=False, repr=False, compare=False)  # derived constants of step()
 
     def __post_init__(self) -> None:
@@ -131,6 +132,7 @@ class DynamicsParams:
                 self.yaw_moment_per_thrust_m,
                 self.rotor_max_n,
                 self.motor_time_constant_s,
+                self.rotational_drag_n_m_s,
             ),
         )
 
@@ -158,6 +160,7 @@ def dynamics_params(vehicle: VehicleConfig, world: WorldConfig) -> DynamicsParam
         wind_ned_m_s=world.wind_ned_m_s,
         motor_time_constant_s=vehicle.motor_time_constant_s,
         rotor_max_n=vehicle.thrust_to_weight * vehicle.mass_kg * g / 4.0,
+        rotational_drag_n_m_s=vehicle.rotational_drag_n_m_s,
     )
 
 
@@ -269,6 +272,8 @@ def _derivative(
     c = prm.drag_linear_n_per_m_s + prm.drag_quadratic_n_per_m2_s2 * math.sqrt(ux * ux + uy * uy + uz * uz)
     jx, jy, jz = prm.inertia_kg_m2
     dx, dy, dz = wr.torque_frd_n_m
+    kdw = prm.rotational_drag_n_m_s
+    dx, dy, dz = dx - kdw * wx, dy - kdw * wy, dz - kdw * wz
     return (
         (ax + gx - c * ux) / m,
         (ay + gy - c * uy) / m,
@@ -305,7 +310,7 @@ def step(
     c1, c2, c3, c4 = rotor_cmd_n
     if (c1 - c1) or (c2 - c2) or (c3 - c3) or (c4 - c4):  # x - x is nan for nan and +-inf
         clamp_rotor_command(rotor_cmd_n, params)  # raises ValueError naming the rotor
-    (m_inv, g, kx, ky, kz, ijx, ijy, ijz, wnx, wny, wnz, cd1, cd2, a, k, hi, tau_m) = params.hot
+    (m_inv, g, kx, ky, kz, ijx, ijy, ijz, wnx, wny, wnz, cd1, cd2, a, k, hi, tau_m, kdw) = params.hot
     c1 = 0.0 if c1 < 0.0 else (hi if c1 > hi else c1)
     c2 = 0.0 if c2 < 0.0 else (hi if c2 > hi else c2)
     c3 = 0.0 if c3 < 0.0 else (hi if c3 > hi else c3)
@@ -354,9 +359,9 @@ def step(
     d1_4 = 0.5 * (qw * wx + qy * wz - qz * wy)
     d1_5 = 0.5 * (qw * wy - qx * wz + qz * wx)
     d1_6 = 0.5 * (qw * wz + qx * wy - qy * wx)
-    d1_7 = ((cL + oL) + dlx - kx * wy * wz) * ijx
-    d1_8 = ((cM + oM) + dly - ky * wz * wx) * ijy
-    d1_9 = ((cN + oN) + dlz - kz * wx * wy) * ijz
+    d1_7 = ((cL + oL) + dlx - kx * wy * wz - kdw * wx) * ijx
+    d1_8 = ((cM + oM) + dly - ky * wz * wx - kdw * wy) * ijy
+    d1_9 = ((cN + oN) + dlz - kz * wx * wy - kdw * wz) * ijz
     # stage 2 (t + dt/2)
     vx2 = vx + hh * d1_0
     vy2 = vy + hh * d1_1
@@ -387,9 +392,9 @@ def step(
     d2_4 = 0.5 * (qw2 * wx2 + qy2 * wz2 - qz2 * wy2)
     d2_5 = 0.5 * (qw2 * wy2 - qx2 * wz2 + qz2 * wx2)
     d2_6 = 0.5 * (qw2 * wz2 + qx2 * wy2 - qy2 * wx2)
-    d2_7 = ((cL + oL * eh) + dlx - kx * wy2 * wz2) * ijx
-    d2_8 = ((cM + oM * eh) + dly - ky * wz2 * wx2) * ijy
-    d2_9 = ((cN + oN * eh) + dlz - kz * wx2 * wy2) * ijz
+    d2_7 = ((cL + oL * eh) + dlx - kx * wy2 * wz2 - kdw * wx2) * ijx
+    d2_8 = ((cM + oM * eh) + dly - ky * wz2 * wx2 - kdw * wy2) * ijy
+    d2_9 = ((cN + oN * eh) + dlz - kz * wx2 * wy2 - kdw * wz2) * ijz
     # stage 3 (t + dt/2)
     vx3 = vx + hh * d2_0
     vy3 = vy + hh * d2_1
@@ -420,9 +425,9 @@ def step(
     d3_4 = 0.5 * (qw3 * wx3 + qy3 * wz3 - qz3 * wy3)
     d3_5 = 0.5 * (qw3 * wy3 - qx3 * wz3 + qz3 * wx3)
     d3_6 = 0.5 * (qw3 * wz3 + qx3 * wy3 - qy3 * wx3)
-    d3_7 = ((cL + oL * eh) + dlx - kx * wy3 * wz3) * ijx
-    d3_8 = ((cM + oM * eh) + dly - ky * wz3 * wx3) * ijy
-    d3_9 = ((cN + oN * eh) + dlz - kz * wx3 * wy3) * ijz
+    d3_7 = ((cL + oL * eh) + dlx - kx * wy3 * wz3 - kdw * wx3) * ijx
+    d3_8 = ((cM + oM * eh) + dly - ky * wz3 * wx3 - kdw * wy3) * ijy
+    d3_9 = ((cN + oN * eh) + dlz - kz * wx3 * wy3 - kdw * wz3) * ijz
     # stage 4 (t + dt)
     vx4 = vx + h * d3_0
     vy4 = vy + h * d3_1
@@ -453,9 +458,9 @@ def step(
     d4_4 = 0.5 * (qw4 * wx4 + qy4 * wz4 - qz4 * wy4)
     d4_5 = 0.5 * (qw4 * wy4 - qx4 * wz4 + qz4 * wx4)
     d4_6 = 0.5 * (qw4 * wz4 + qx4 * wy4 - qy4 * wx4)
-    d4_7 = ((cL + oL * e1) + dlx - kx * wy4 * wz4) * ijx
-    d4_8 = ((cM + oM * e1) + dly - ky * wz4 * wx4) * ijy
-    d4_9 = ((cN + oN * e1) + dlz - kz * wx4 * wy4) * ijz
+    d4_7 = ((cL + oL * e1) + dlx - kx * wy4 * wz4 - kdw * wx4) * ijx
+    d4_8 = ((cM + oM * e1) + dly - ky * wz4 * wx4 - kdw * wy4) * ijy
+    d4_9 = ((cN + oN * e1) + dlz - kz * wx4 * wy4 - kdw * wz4) * ijz
 
     s = dt / 6.0
     # position: dp/dt = v, so p gains the RK4 average of the stage velocities

@@ -26,6 +26,7 @@ achieved), which the rate controller uses for directional anti-windup.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from sitl.dynamics import DynamicsParams, Rotor4, Vec3
@@ -126,3 +127,124 @@ def mix(thrust_n: float, torque_frd_n_m: Vec3, params: DynamicsParams) -> MixerR
     return _new_result(
         (u1, u2, u3, u4), t_ach, (l_ach, m_ach, n_ach), (L - l_ach, M - m_ach, N - n_ach), saturated
     )
+
+
+# ------------------------------------------------------------------ PX4 control allocation
+#: PX4's default quadrotor X geometry (``CA_ROTOR{i}_PX``, ``_PY`` in m, ``_KM``), the
+#: recorded SIH values: rotor 0 front right CCW, 1 rear left CCW, 2 front left CW, 3 rear right CW.
+PX4_QUAD_X_ROTORS: tuple[tuple[float, float, float], ...] = (
+    (1.0, 1.0, 0.05),
+    (-1.0, -1.0, 0.05),
+    (1.0, -1.0, -0.05),
+    (-1.0, 1.0, -0.05),
+)
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Allocation:
+    """PX4's normalised allocation for four rotors (build with :func:`px4_allocation`).
+
+    ``mix[i]`` = (roll, pitch, yaw, thrust) weights of rotor i: the pseudo-inverse of the
+    effectiveness matrix, normalised as PX4's ``ControlAllocationPseudoInverse`` does (roll and
+    pitch by the same scale sqrt(|col|^2 / (n/2)), yaw by its column maximum, thrust by its mean
+    magnitude), so that a normalised torque of 1 is the largest one the rotors can give.
+    ``effect[j]`` maps outputs back to the normalised (roll, pitch, yaw) they achieve.
+    """
+
+    mix: tuple[tuple[float, float, float, float], ...]
+    effect: tuple[tuple[float, float, float, float], ...]
+
+
+def px4_allocation(rotors: tuple[tuple[float, float, float], ...] = PX4_QUAD_X_ROTORS) -> Px4Allocation:
+    """The normalised mix of four rotors at (CA_ROTOR_PX, CA_ROTOR_PY, CA_ROTOR_KM), thrust axis -z."""
+    import numpy as np  # construction only (the hot path is plain floats)
+
+    if len(rotors) != 4:
+        raise ValueError(f"the px4 allocation models quadrotors: 4 rotors needed (got {len(rotors)})")
+    ct = 1.0  # CA_ROTOR_CT scales every column alike and drops out of the normalised mix
+    # effectiveness rows: roll, pitch, yaw torque and collective thrust (positive up) per unit output
+    eff = np.array(
+        [[-py * ct for _, py, _ in rotors], [px * ct for px, _, _ in rotors],
+         [km * ct for _, _, km in rotors], [ct for _ in rotors]]
+    )  # fmt: skip
+    mix = np.linalg.pinv(eff)  # 4 outputs x (roll, pitch, yaw, thrust)
+    n = mix.shape[0]
+    nz_r = int(np.sum(np.abs(mix[:, 0]) > 1e-3))
+    nz_p = int(np.sum(np.abs(mix[:, 1]) > 1e-3))
+    s_r = math.sqrt(float(mix[:, 0] @ mix[:, 0]) / (nz_r / 2.0)) if nz_r else 1.0
+    s_p = math.sqrt(float(mix[:, 1] @ mix[:, 1]) / (nz_p / 2.0)) if nz_p else 1.0
+    s_rp = max(s_r, s_p)
+    scale = np.array([s_rp, s_rp, float(mix[:, 2].max()), float(np.abs(mix[:, 3]).sum()) / n])
+    mix = mix / scale
+    mix[np.abs(mix) < 1e-6] = 0.0
+    effect = np.linalg.pinv(mix)[:3]
+    return Px4Allocation(
+        mix=tuple(tuple(float(x) for x in row) for row in mix),  # type: ignore[misc]
+        effect=tuple(tuple(float(x) for x in row) for row in effect),  # type: ignore[misc]
+    )
+
+
+def _desat_gain(u: list[float], vec: tuple[float, ...]) -> float:
+    """PX4 computeDesaturationGain: k_min + k_max over the outputs outside [0, 1]."""
+    k_min = 0.0
+    k_max = 0.0
+    for ui, vi in zip(u, vec, strict=True):
+        if -1e-7 < vi < 1e-7:
+            continue
+        if ui < 0.0:
+            k = -ui / vi
+            k_min = k if k < k_min else k_min
+            k_max = k if k > k_max else k_max
+        if ui > 1.0:
+            k = (1.0 - ui) / vi
+            k_min = k if k < k_min else k_min
+            k_max = k if k > k_max else k_max
+    return k_min + k_max
+
+
+def _desaturate(u: list[float], vec: tuple[float, ...], reduce_only: bool = False, hi: float = 1.0) -> None:
+    """PX4 desaturateActuators (in place): move along ``vec`` by the gain, then half the rest.
+    ``reduce_only`` (the thrust vector, positive up here): never raise the outputs.  ``hi`` is
+    the upper bound used (PX4 lets yaw see 1.15)."""
+    if hi != 1.0:
+        u[:] = [x / hi for x in u]
+        vec = tuple(v / hi for v in vec)
+    g = _desat_gain(u, vec)
+    if not (reduce_only and g > 0.0):
+        for i in range(4):
+            u[i] += g * vec[i]
+        g = 0.5 * _desat_gain(u, vec)
+        for i in range(4):
+            u[i] += g * vec[i]
+    if hi != 1.0:
+        u[:] = [x * hi for x in u]
+
+
+def allocate_px4(
+    alloc: Px4Allocation, thrust_norm: float, torque_norm: Vec3
+) -> tuple[tuple[float, float, float, float], Vec3]:
+    """PX4's ControlAllocationSequentialDesaturation with airmode off (MC_AIRMODE 0).
+
+    Mix roll, pitch and thrust; reduce thrust (never raise it) to fit; reduce roll, then pitch;
+    add yaw, reduced to fit an upper bound of 1.15 (some yaw at full thrust); reduce thrust
+    again; clip to [0, 1].  Returns the outputs u_i and the unallocated normalised torque
+    (setpoint - achieved), whose signs are the rate controller's saturation flags.
+    """
+    L, M, N = torque_norm
+    if (thrust_norm - thrust_norm) or (L - L) or (M - M) or (N - N):
+        raise ValueError(f"allocation input is not finite (thrust {thrust_norm!r}, torque {torque_norm!r})")
+    mix = alloc.mix
+    u = [m[0] * L + m[1] * M + m[3] * thrust_norm for m in mix]
+    thrust_vec = tuple(m[3] for m in mix)
+    _desaturate(u, thrust_vec, reduce_only=True)
+    _desaturate(u, tuple(m[0] for m in mix))
+    _desaturate(u, tuple(m[1] for m in mix))
+    yaw_vec = tuple(m[2] for m in mix)
+    for i in range(4):
+        u[i] += yaw_vec[i] * N
+    _desaturate(u, yaw_vec, hi=1.15)
+    _desaturate(u, thrust_vec, reduce_only=True)
+    u0, u1, u2, u3 = (0.0 if x < 0.0 else (1.0 if x > 1.0 else x) for x in u)
+    e = alloc.effect
+    ach = tuple(r[0] * u0 + r[1] * u1 + r[2] * u2 + r[3] * u3 for r in e)
+    return (u0, u1, u2, u3), (L - ach[0], M - ach[1], N - ach[2])

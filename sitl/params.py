@@ -193,7 +193,48 @@ def rate_gain_values(store: ParamStore) -> dict[str, tuple[float, float, float]]
     }
 
 
-def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None) -> tuple[ParamSpec, ...]:
+#: Bounds of the px4 law's parameters (PX4's own ranges where PX4 gives them).
+_PX4_BOUNDS: dict[str, tuple[float, float]] = {
+    "P": (0.01, 0.5 * 4.0), "I": (0.0, 10.0), "D": (0.0, 0.1), "K": (0.01, 5.0), "FF": (0.0, 1.0),
+    "INT_LIM": (0.0, 1.0), "MC_YAW_TQ_CUTOFF": (0.0, 10.0), "IMU_GYRO_CUTOFF": (0.0, 1000.0),
+    "IMU_DGYRO_CUTOFF": (0.0, 1000.0), "IMU_GYRO_RATEMAX": (100, 2000),
+}  # fmt: skip
+
+
+def _px4_bounds(name: str) -> tuple[float, float]:
+    if name in _PX4_BOUNDS:
+        return _PX4_BOUNDS[name]
+    if name.endswith("INT_LIM"):
+        return _PX4_BOUNDS["INT_LIM"]
+    return _PX4_BOUNDS[name.rsplit("_", 1)[1]]
+
+
+def px4_rate_specs(px4_cfg) -> tuple[ParamSpec, ...]:
+    """The px4 rate law's parameters (a :class:`sitl.ratecontrol.Px4RateConfig`), PX4 names and units."""
+    from sitl.ratecontrol import PX4_RATE_PARAM_NAMES
+
+    out = []
+    for name in PX4_RATE_PARAM_NAMES:
+        lo, hi = _px4_bounds(name)
+        value = getattr(px4_cfg, name)
+        ptype = ParamType.INT32 if name == "IMU_GYRO_RATEMAX" else ParamType.REAL32
+        out.append(ParamSpec(name, ptype, value, lo, max(hi, value), description="PX4 rate loop (px4 law)"))
+    return tuple(out)
+
+
+def px4_rate_values(store: ParamStore) -> dict[str, float]:
+    """The px4 law's parameters present in ``store`` (name -> value, IMU_GYRO_RATEMAX as int)."""
+    from sitl.ratecontrol import PX4_RATE_PARAM_NAMES
+
+    out: dict[str, float] = {}
+    for name in PX4_RATE_PARAM_NAMES:
+        if name in store.values:
+            v = store[name]
+            out[name] = int(v) if name == "IMU_GYRO_RATEMAX" else v
+    return out
+
+
+def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None, rate_px4=None) -> tuple[ParamSpec, ...]:
     """The parameters the SITL exposes, PX4 names, defaults from the mission.
 
     Writable: the commander's (COM_*, MIS_TAKEOFF_ALT), MPC_THR_HOVER (the normalised hover
@@ -204,23 +245,25 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None) -> tuple[ParamSp
     thrust), which the physics fixed at boot.  ``autopilot_cfg`` is an
     :class:`sitl.autopilot_config.AutopilotConfig`, ``physics_cfg`` a
     :class:`sitl.config.PhysicsConfig`, ``rate_pid`` a :class:`sitl.ratecontrol.PidRateConfig`
-    (default: its defaults).
+    (default: its defaults).  With ``[autopilot] rate_controller = "px4"`` (the default) the
+    rate parameters are instead PX4's own, by PX4's names and in PX4's units (``px4_rate_specs``
+    of ``rate_px4``, default :func:`sitl.world.px4_rate_config_for` the airframe).
     """
+    from sitl.autopilot_config import RateControllerKind
+
+    px4_law = autopilot_cfg.rate_controller is RateControllerKind.PX4
     if rate_pid is None:
         from sitl.ratecontrol import PidRateConfig
 
         rate_pid = PidRateConfig()
-    rate_specs = tuple(
-        ParamSpec(
-            f"{axis}_{suffix}",
-            ParamType.REAL32,
-            getattr(rate_pid, field)[i],
-            *_RATE_GAIN_BOUNDS[suffix],
-            description=f"rate loop {suffix} gain ({field}, J-normalised)",
-        )
-        for i, axis in enumerate(RATE_AXES)
-        for suffix, field in RATE_GAIN_FIELDS
-    )
+    if px4_law:
+        if rate_px4 is None:
+            from sitl.world import px4_rate_config_for
+
+            rate_px4 = px4_rate_config_for(physics_cfg)
+        rate_specs: tuple[ParamSpec, ...] = px4_rate_specs(rate_px4)
+    else:
+        rate_specs = _pid_rate_specs(rate_pid)
     a = autopilot_cfg
     v = physics_cfg.vehicle
     g = physics_cfg.world.gravity_m_s2
@@ -256,9 +299,33 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None) -> tuple[ParamSp
         ParamSpec("SIH_IYY", r32, v.inertia_kg_m2[1], writable=False, description="inertia y, kg m^2"),
         ParamSpec("SIH_IZZ", r32, v.inertia_kg_m2[2], writable=False, description="inertia z, kg m^2"),
         ParamSpec("SIH_T_MAX", r32, rotor_max_n, writable=False, description="max thrust per rotor, N"),
-        ParamSpec("SIH_L_ROLL", r32, v.arm_length_m, writable=False, description="arm length, m"),
+        ParamSpec("SIH_Q_MAX", r32, v.yaw_moment_per_thrust_m * rotor_max_n, writable=False,
+                  description="max yaw torque per rotor, N m"),
+        ParamSpec("SIH_L_ROLL", r32, v.arm_length_m * math.sqrt(0.5), writable=False,
+                  description="roll moment arm per rotor, m"),
+        ParamSpec("SIH_L_PITCH", r32, v.arm_length_m * math.sqrt(0.5), writable=False,
+                  description="pitch moment arm per rotor, m"),
+        ParamSpec("SIH_KDV", r32, v.drag_linear_n_per_m_s, writable=False, description="linear drag, N/(m/s)"),
+        ParamSpec("SIH_KDW", r32, v.rotational_drag_n_m_s, writable=False,
+                  description="rotational drag, N m/(rad/s)"),
+        ParamSpec("SIH_T_TAU", r32, v.motor_time_constant_s, writable=False, description="motor time constant, s"),
         ParamSpec("MAV_SYS_ID", i32, 1, writable=False, description="system id"),
         ParamSpec("MAV_TYPE", i32, 2, writable=False, description="MAV_TYPE_QUADROTOR"),
         ParamSpec("SYS_AUTOSTART", i32, 10040, writable=False, description="airframe: SIH quadrotor X"),
         *rate_specs,
+    )
+
+
+def _pid_rate_specs(rate_pid) -> tuple[ParamSpec, ...]:
+    """MC_*RATE_{P,I,D} of the pid law (J-normalised, the SITL's own units)."""
+    return tuple(
+        ParamSpec(
+            f"{axis}_{suffix}",
+            ParamType.REAL32,
+            getattr(rate_pid, field)[i],
+            *_RATE_GAIN_BOUNDS[suffix],
+            description=f"rate loop {suffix} gain ({field}, J-normalised)",
+        )
+        for i, axis in enumerate(RATE_AXES)
+        for suffix, field in RATE_GAIN_FIELDS
     )

@@ -1,9 +1,14 @@
 """Body-rate controllers: body-rate setpoint (FRD rad/s) + measured rates -> body torque (N m).
 
-Two laws behind one interface (:class:`RateController`, built by :func:`make_rate_controller`;
-``[autopilot] rate_controller = "pid" | "paper46"`` selects one):
+Three laws behind one interface (:class:`RateController`, built by :func:`make_rate_controller`;
+``[autopilot] rate_controller = "px4" | "pid" | "paper46"`` selects one):
 
-**PID** (PX4-like, the default), two degrees of freedom.  Per axis, with the setpoint passed
+**px4** (the default): PX4 1.16's multicopter rate controller as PX4 structures it, with PX4's
+parameters by name and unit (:class:`Px4RateConfig`), run at the gyro rate, followed by PX4's
+control allocation (``sitl.mixer.allocate_px4``); see :func:`px4_rate_step` and
+docs/PX4-INNER-LOOP.md.  Its output is the *normalised* torque in [-1, 1], not N m.
+
+**PID** (PX4-like, the previous default), two degrees of freedom.  Per axis, with the setpoint passed
 through a first-order reference model omega_ref (time constant ``ff_tau_s`` = 40 ms, because
 setpoints arrive in 100 Hz steps) and e = omega_ref - omega_meas:
 
@@ -43,14 +48,16 @@ error tau_w / k5 (0.2 N m -> 0.5 rad/s on roll): that is the law as published.
 from __future__ import annotations
 
 import enum
+import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 Vec3 = tuple[float, float, float]
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
 class RateLaw(enum.Enum):
+    PX4 = "px4"
     PID = "pid"
     PAPER46 = "paper46"
 
@@ -117,12 +124,16 @@ class RateControlState:
     prev_meas_rad_s: Vec3 | None = None
     sp_filt_rad_s: Vec3 | None = None  # filtered setpoint; (sp - sp_filt) / tau is its derivative
     tau_hat_n_m: float = 0.0  # (46) adaptive robust gain
+    px4: Px4LoopState | None = None  # the px4 law's memory (sitl.world.advance_px4 keeps it)
 
 
 _STATE_SETTERS = tuple(
     getattr(RateControlState, name).__set__
     for name in ("integral_rad", "d_filt_rad_s2", "prev_meas_rad_s", "sp_filt_rad_s", "tau_hat_n_m")
 )
+
+
+_PX4_SETTER = RateControlState.px4.__set__  # type: ignore[attr-defined]
 
 
 def _new_state(integral: Vec3, d_filt: Vec3, prev: Vec3, sp_filt: Vec3, tau_hat: float) -> RateControlState:
@@ -134,6 +145,7 @@ def _new_state(integral: Vec3, d_filt: Vec3, prev: Vec3, sp_filt: Vec3, tau_hat:
     s_p(obj, prev)
     s_f(obj, sp_filt)
     s_t(obj, tau_hat)
+    _PX4_SETTER(obj, None)
     return obj
 
 
@@ -145,9 +157,10 @@ class RateController:
     inertia_kg_m2: Vec3
     pid: PidRateConfig = field(default_factory=PidRateConfig)
     paper46: Paper46Config = field(default_factory=Paper46Config)
+    px4: Px4RateConfig = field(default_factory=lambda: Px4RateConfig())
 
     def initial_state(self) -> RateControlState:
-        return RateControlState()
+        return RateControlState(px4=Px4LoopState() if self.law is RateLaw.PX4 else None)
 
     def update(
         self,
@@ -168,6 +181,11 @@ class RateController:
             )
         if not (dt > 0.0 and dt - dt == 0.0):
             raise ValueError(f"dt must be > 0 (got {dt!r})")
+        if self.law is RateLaw.PX4:
+            raise ValueError(
+                "the px4 law runs at the gyro rate with its own allocation: use sitl.world.advance_px4 "
+                "(or px4_rate_step), not RateController.update"
+            )
         if self.law is RateLaw.PID:
             return _pid(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt, torque_deficit_frd_n_m)
         return _paper46(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt, h_gamma_frd)
@@ -178,8 +196,9 @@ def make_rate_controller(
     inertia_kg_m2: Vec3,
     pid: PidRateConfig | None = None,
     paper46: Paper46Config | None = None,
+    px4: Px4RateConfig | None = None,
 ) -> RateController:
-    """The controller for ``law`` ("pid" / "paper46", or any enum with that value)."""
+    """The controller for ``law`` ("px4" / "pid" / "paper46", or any enum with that value)."""
     value = law.value if isinstance(law, enum.Enum) else law
     try:
         kind = RateLaw(value)
@@ -187,7 +206,9 @@ def make_rate_controller(
         raise ValueError(
             f"rate_controller must be one of {[k.value for k in RateLaw]} (got {value!r})"
         ) from None
-    return RateController(kind, inertia_kg_m2, pid or PidRateConfig(), paper46 or Paper46Config())
+    return RateController(
+        kind, inertia_kg_m2, pid or PidRateConfig(), paper46 or Paper46Config(), px4 or Px4RateConfig()
+    )
 
 
 def _gyro_term(j: Vec3, w: Vec3) -> Vec3:
@@ -303,3 +324,253 @@ def _paper46(
         tau_hat_n_m=th,
     )
     return new, (torque[0], torque[1], torque[2])
+
+
+# --------------------------------------------------------------------------------- px4
+@dataclass(frozen=True, slots=True)
+class Px4RateConfig:
+    """PX4 1.16's rate-loop parameters, by PX4's names and in PX4's units.
+
+    Gains act on rad/s and give a *normalised* torque (roughly [-1, 1]; PX4's allocation maps
+    it to actuator outputs): ``MC_*RATE_P`` per rad/s, ``_I`` per rad, ``_D`` per rad/s^2,
+    ``_FF`` per rad/s, each multiplied by ``_K`` (PX4's "parallel form" factor).  ``MC_*R_INT_LIM``
+    bound the integrator (normalised torque).  ``MC_YAW_TQ_CUTOFF`` (Hz) low-passes the yaw
+    torque, ``IMU_GYRO_CUTOFF`` (Hz) is the second-order Butterworth on the gyro,
+    ``IMU_DGYRO_CUTOFF`` (Hz) the first-order filter on the D-term (the derivative of the
+    filtered rate); 0 disables a filter, as in PX4.  The loop runs at every gyro sample,
+    ``min(sensor_rate_hz, IMU_GYRO_RATEMAX)``: SIH publishes its gyro at its 250 Hz physics
+    rate, so 250 Hz.  Defaults: PX4 1.16's (docs/PX4-INNER-LOOP.md).
+    """
+
+    MC_ROLLRATE_P: float = 0.15
+    MC_ROLLRATE_I: float = 0.2
+    MC_ROLLRATE_D: float = 0.003
+    MC_ROLLRATE_K: float = 1.0
+    MC_ROLLRATE_FF: float = 0.0
+    MC_PITCHRATE_P: float = 0.15
+    MC_PITCHRATE_I: float = 0.2
+    MC_PITCHRATE_D: float = 0.003
+    MC_PITCHRATE_K: float = 1.0
+    MC_PITCHRATE_FF: float = 0.0
+    MC_YAWRATE_P: float = 0.2
+    MC_YAWRATE_I: float = 0.1
+    MC_YAWRATE_D: float = 0.0
+    MC_YAWRATE_K: float = 1.0
+    MC_YAWRATE_FF: float = 0.0
+    MC_RR_INT_LIM: float = 0.3
+    MC_PR_INT_LIM: float = 0.3
+    MC_YR_INT_LIM: float = 0.3
+    MC_YAW_TQ_CUTOFF: float = 2.0
+    IMU_GYRO_CUTOFF: float = 40.0
+    IMU_DGYRO_CUTOFF: float = 30.0
+    IMU_GYRO_RATEMAX: int = 800
+    sensor_rate_hz: float = 250.0  # the simulator's gyro rate (SIH: its physics rate)
+
+    def __post_init__(self) -> None:
+        for name in PX4_RATE_PARAM_NAMES:
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise ValueError(f"{name} must be >= 0 and finite (got {v!r})")
+        for name in ("MC_ROLLRATE_K", "MC_PITCHRATE_K", "MC_YAWRATE_K"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)!r})")
+        if not 50 <= self.IMU_GYRO_RATEMAX <= 8000:
+            raise ValueError(f"IMU_GYRO_RATEMAX must be in [50, 8000] Hz (got {self.IMU_GYRO_RATEMAX})")
+        _check_pos("sensor_rate_hz", self.sensor_rate_hz)
+
+    @property
+    def loop_rate_hz(self) -> float:
+        return min(self.sensor_rate_hz, float(self.IMU_GYRO_RATEMAX))
+
+
+#: The PX4 parameters of :class:`Px4RateConfig` (all REAL32 but IMU_GYRO_RATEMAX).
+PX4_RATE_PARAM_NAMES: tuple[str, ...] = (
+    *(f"MC_{a}RATE_{g}" for a in ("ROLL", "PITCH", "YAW") for g in ("P", "I", "D", "K", "FF")),
+    "MC_RR_INT_LIM", "MC_PR_INT_LIM", "MC_YR_INT_LIM", "MC_YAW_TQ_CUTOFF",
+    "IMU_GYRO_CUTOFF", "IMU_DGYRO_CUTOFF", "IMU_GYRO_RATEMAX",
+)  # fmt: skip
+
+
+@dataclass(frozen=True, slots=True)
+class Px4Coeffs:
+    """Everything :func:`px4_rate_step` needs, derived once from a config and the loop period."""
+
+    dt_s: float
+    kp: Vec3
+    ki: Vec3
+    kd: Vec3
+    kff: Vec3
+    int_lim: Vec3
+    lpf: tuple[float, float, float, float, float] | None  # b0, b1, b2, a1, a2 (None: off)
+    alpha_d: float  # D-term filter gain per sample (1: off)
+    alpha_yaw: float  # yaw torque filter gain per sample (1: off)
+
+
+def lpf2p_coeffs(sample_hz: float, cutoff_hz: float) -> tuple[float, float, float, float, float] | None:
+    """PX4 ``math::LowPassFilter2p``: 2nd-order Butterworth by the prewarped bilinear transform
+    (b0, b1, b2, a1, a2); None (pass-through) when the cutoff is 0 or not below Nyquist."""
+    if cutoff_hz <= 0.0 or cutoff_hz >= 0.5 * sample_hz:
+        return None
+    ohm = math.tan(math.pi * cutoff_hz / sample_hz)
+    k = 2.0 * math.cos(math.pi / 4.0) * ohm
+    c = 1.0 + k + ohm * ohm
+    b0 = ohm * ohm / c
+    return (b0, 2.0 * b0, b0, 2.0 * (ohm * ohm - 1.0) / c, (1.0 - k + ohm * ohm) / c)
+
+
+def alpha_filter_gain(dt_s: float, cutoff_hz: float) -> float:
+    """PX4 ``AlphaFilter``: y += alpha (x - y), alpha = dt / (dt + 1 / (2 pi f_c)); 1 when off."""
+    if cutoff_hz <= 0.0:
+        return 1.0
+    return dt_s / (dt_s + 1.0 / (2.0 * math.pi * cutoff_hz))
+
+
+def px4_coeffs(cfg: Px4RateConfig) -> Px4Coeffs:
+    """The loop's gains and filter coefficients at ``cfg.loop_rate_hz`` (K folded into P, I, D)."""
+    return _px4_coeffs_cached(cfg)
+
+
+@functools.lru_cache(maxsize=32)
+def _px4_coeffs_cached(cfg: Px4RateConfig) -> Px4Coeffs:
+    fs = cfg.loop_rate_hz
+    dt = 1.0 / fs
+    k = (cfg.MC_ROLLRATE_K, cfg.MC_PITCHRATE_K, cfg.MC_YAWRATE_K)
+    p = (cfg.MC_ROLLRATE_P, cfg.MC_PITCHRATE_P, cfg.MC_YAWRATE_P)
+    i = (cfg.MC_ROLLRATE_I, cfg.MC_PITCHRATE_I, cfg.MC_YAWRATE_I)
+    d = (cfg.MC_ROLLRATE_D, cfg.MC_PITCHRATE_D, cfg.MC_YAWRATE_D)
+    return Px4Coeffs(
+        dt_s=dt,
+        kp=(k[0] * p[0], k[1] * p[1], k[2] * p[2]),
+        ki=(k[0] * i[0], k[1] * i[1], k[2] * i[2]),
+        kd=(k[0] * d[0], k[1] * d[1], k[2] * d[2]),
+        kff=(cfg.MC_ROLLRATE_FF, cfg.MC_PITCHRATE_FF, cfg.MC_YAWRATE_FF),
+        int_lim=(cfg.MC_RR_INT_LIM, cfg.MC_PR_INT_LIM, cfg.MC_YR_INT_LIM),
+        lpf=lpf2p_coeffs(fs, cfg.IMU_GYRO_CUTOFF),
+        alpha_d=alpha_filter_gain(dt, cfg.IMU_DGYRO_CUTOFF),
+        alpha_yaw=alpha_filter_gain(dt, cfg.MC_YAW_TQ_CUTOFF),
+    )
+
+
+_NO_SAT = (False, False, False)
+
+
+@dataclass(frozen=True, slots=True)
+class Px4LoopState:
+    """Memory of the px4 loop: filters, integrator, allocator feedback and held outputs."""
+
+    lpf_delay: tuple[float, ...] = (0.0,) * 6  # LowPassFilter2p delay elements d1, d2 per axis
+    rate_filt_rad_s: Vec3 = _ZERO3  # vehicle_angular_velocity: the filtered gyro
+    accel_filt_rad_s2: Vec3 = _ZERO3  # vehicle_angular_acceleration: D-term input
+    integral: Vec3 = _ZERO3  # normalised torque, already times I
+    yaw_torque: float = 0.0  # low-passed yaw torque
+    sat_positive: tuple[bool, bool, bool] = _NO_SAT  # allocator could not give more torque
+    sat_negative: tuple[bool, bool, bool] = _NO_SAT
+    actuator: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # outputs u_i in [0, 1], held
+    steps_to_sample: int = 0  # physics steps until the next gyro sample
+    started: bool = False  # filters initialised from a first sample
+
+
+_I_FACTOR_RATE = math.radians(400.0)
+
+
+def px4_rate_step(
+    k: Px4Coeffs, st: Px4LoopState, sp: Vec3, gyro: Vec3, landed: bool
+) -> tuple[Px4LoopState, Vec3]:
+    """One gyro sample of PX4's sensors + mc_rate_control: (state, normalised torque).
+
+    1. ``VehicleAngularVelocity``: the gyro through LowPassFilter2p (IMU_GYRO_CUTOFF) is the
+       published rate; its backward difference over one sample through an AlphaFilter
+       (IMU_DGYRO_CUTOFF) is the angular acceleration.
+    2. ``RateControl::update``: torque = P e + I_int - D accel + FF sp, e = sp - rate; the
+       integral grows (not when landed) by i_factor I e dt, i_factor = max(0, 1 - (e/400deg)^2),
+       with e clipped to 0 in a direction the allocator reported as saturated, and is bounded
+       by MC_*R_INT_LIM.
+    3. ``MulticopterRateControl``: the yaw torque through an AlphaFilter (MC_YAW_TQ_CUTOFF).
+
+    The state's allocator fields (saturation, actuator, steps) are carried over unchanged.
+    A readable (vectorised) restatement is tests/sitl/test_px4_loop.py's reference.
+    """
+    dt = k.dt_s
+    lpf = k.lpf
+    d = st.lpf_delay
+    prev = st.rate_filt_rad_s
+    if not st.started:  # reset the filters to this sample (PX4 ResetFilters)
+        if lpf is not None:
+            b0, b1, b2, _, _ = lpf
+            s = b0 + b1 + b2
+            d = (gyro[0] / s, gyro[0] / s, gyro[1] / s, gyro[1] / s, gyro[2] / s, gyro[2] / s)
+        prev = gyro
+    if lpf is not None:
+        b0, b1, b2, a1, a2 = lpf
+        x0 = gyro[0] - d[0] * a1 - d[1] * a2
+        x1 = gyro[1] - d[2] * a1 - d[3] * a2
+        x2 = gyro[2] - d[4] * a1 - d[5] * a2
+        r0 = x0 * b0 + d[0] * b1 + d[1] * b2
+        r1 = x1 * b0 + d[2] * b1 + d[3] * b2
+        r2 = x2 * b0 + d[4] * b1 + d[5] * b2
+        d = (x0, d[0], x1, d[2], x2, d[4])
+    else:
+        r0, r1, r2 = gyro
+    ad = k.alpha_d
+    inv_dt = 1.0 / dt
+    a0p, a1p, a2p = st.accel_filt_rad_s2
+    acc0 = a0p + ad * ((r0 - prev[0]) * inv_dt - a0p)
+    acc1 = a1p + ad * ((r1 - prev[1]) * inv_dt - a1p)
+    acc2 = a2p + ad * ((r2 - prev[2]) * inv_dt - a2p)
+    e0, e1, e2 = sp[0] - r0, sp[1] - r1, sp[2] - r2
+    kp, ki, kd, kff = k.kp, k.ki, k.kd, k.kff
+    i0, i1, i2 = st.integral
+    t0 = kp[0] * e0 + i0 - kd[0] * acc0 + kff[0] * sp[0]
+    t1 = kp[1] * e1 + i1 - kd[1] * acc1 + kff[1] * sp[1]
+    t2 = kp[2] * e2 + i2 - kd[2] * acc2 + kff[2] * sp[2]
+    if not landed:
+        sp_pos, sp_neg, lim = st.sat_positive, st.sat_negative, k.int_lim
+        integ = [i0, i1, i2]
+        for ax, e in ((0, e0), (1, e1), (2, e2)):
+            if sp_pos[ax] and e > 0.0:
+                e = 0.0
+            if sp_neg[ax] and e < 0.0:
+                e = 0.0
+            f = e / _I_FACTOR_RATE
+            f = 1.0 - f * f
+            v = integ[ax] + (f if f > 0.0 else 0.0) * ki[ax] * e * dt
+            integ[ax] = -lim[ax] if v < -lim[ax] else (lim[ax] if v > lim[ax] else v)
+        i0, i1, i2 = integ
+    yaw = st.yaw_torque + k.alpha_yaw * (t2 - st.yaw_torque) if st.started else t2
+    new = Px4LoopState(
+        d,
+        (r0, r1, r2),
+        (acc0, acc1, acc2),
+        (i0, i1, i2),
+        yaw,
+        st.sat_positive,
+        st.sat_negative,
+        st.actuator,
+        st.steps_to_sample,
+        True,
+    )
+    return new, (t0, t1, yaw)
+
+
+#: Angular acceleration (rad/s^2) that a normalised torque of 1 gives on PX4 SIH's default
+#: airframe (roll/pitch 4 x 0.707 x L_ROLL T_MAX / I = 2.83 N m / 0.025; yaw 4 x Q_MAX / I_ZZ).
+SIH_ACCEL_PER_UNIT_TORQUE: Vec3 = (4.0 * math.sqrt(0.5) * 0.2 * 5.0 / 0.025,) * 2 + (4.0 * 0.1 / 0.030,)  # type: ignore[assignment]
+
+
+def _sig3(x: float) -> float:
+    return float(f"{x:.3g}")
+
+
+def px4_rate_config_scaled(accel_per_unit_torque: Vec3) -> Px4RateConfig:
+    """PX4's default gains carried to another airframe: P, I, D per axis scaled by SIH's
+    acceleration per unit torque over this airframe's (3 significant digits), so that the rate
+    loop has SIH's loop gain (the same crossover, PX4-like) on any inertia and rotor authority.
+    Filters, K, FF, integrator limits stay PX4's."""
+    base = Px4RateConfig()
+    values: dict[str, float] = {}
+    for ax, name in enumerate(("ROLL", "PITCH", "YAW")):
+        ratio = SIH_ACCEL_PER_UNIT_TORQUE[ax] / accel_per_unit_torque[ax]
+        for g in ("P", "I", "D"):
+            key = f"MC_{name}RATE_{g}"
+            values[key] = _sig3(getattr(base, key) * ratio)
+    return replace(base, **values)

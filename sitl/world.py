@@ -52,9 +52,21 @@ from sitl.dynamics import (
 
 if TYPE_CHECKING:
     import numpy as np
-from sitl.mixer import MixerResult, mix
+from sitl.config import Airframe
+from sitl.config import PhysicsConfig as _PhysicsConfig
+from sitl.dynamics import rotor_wrench
+from sitl.mixer import MixerResult, Px4Allocation, _new_result, allocate_px4, mix, px4_allocation
 from sitl.platform import PlatformState, platform_state
-from sitl.ratecontrol import RateController, RateControlState
+from sitl.ratecontrol import (
+    Px4LoopState,
+    Px4RateConfig,
+    RateController,
+    RateControlState,
+    RateLaw,
+    px4_coeffs,
+    px4_rate_config_scaled,
+    px4_rate_step,
+)
 
 _PENETRATION_TOL_M = 0.02
 
@@ -343,7 +355,8 @@ def advance_rate_controlled(
     the mixer (collective ``thrust_n`` held), one RK4 step and the contact check.
     ``deficit_frd_n_m`` is the previous call's ``mixer.torque_deficit_frd_n_m`` (anti-windup)."""
     sigma = world.cfg.sensors.gyro_sigma_rad_s
-    noise = rng.normal(0.0, sigma, (n, 3)).tolist() if sigma > 0.0 else [(0.0, 0.0, 0.0)] * n
+    if ctl.law is not RateLaw.PX4:
+        noise = rng.normal(0.0, sigma, (n, 3)).tolist() if sigma > 0.0 else [(0.0, 0.0, 0.0)] * n
     params = world.params
     plat_cfg = world.cfg.platform
     events: list[tuple[float, ContactEvent]] = []
@@ -351,6 +364,9 @@ def advance_rate_controlled(
     m: MixerResult | None = None
     wrench_at = _disturbance_source(world)
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
+    if ctl.law is RateLaw.PX4:
+        thrust_norm = thrust_n / world.params.thrust_max_n
+        return advance_px4(world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt)
     for k in range(n):
         t0 = t_s + k * dt
         t1 = t0 + dt
@@ -370,3 +386,101 @@ def advance_rate_controlled(
     if m is None:
         m = mix(thrust_n, (0.0, 0.0, 0.0), params)
     return RateLoopResult(state, landed, t_s + n * dt, tuple(events), ctl_state, m)
+
+
+# ------------------------------------------------------------------------- the px4 loop
+_PX4_ALLOC = px4_allocation()
+
+
+def px4_accel_per_unit_torque(params: DynamicsParams, alloc: Px4Allocation = _PX4_ALLOC) -> Vec3:
+    """Body angular acceleration (rad/s^2) per unit normalised torque on each axis: the mix
+    column times T_max per rotor through the airframe's geometry, over the inertia."""
+    out = []
+    for ax in range(3):
+        u = tuple(row[ax] * params.rotor_max_n for row in alloc.mix)
+        _, tq = rotor_wrench((u[0], u[1], u[2], u[3]), params)
+        out.append(abs(tq[ax]) / params.inertia_kg_m2[ax])
+    return (out[0], out[1], out[2])
+
+
+def px4_rate_config_for(physics: _PhysicsConfig) -> Px4RateConfig:
+    """The px4 law's default parameters for an airframe: PX4 1.16's own on ``px4-sih``; on
+    any other airframe PX4's gains scaled to the same loop gain (``px4_rate_config_scaled``)."""
+    if physics.vehicle.airframe is Airframe.PX4_SIH:
+        return Px4RateConfig()
+    return px4_rate_config_scaled(px4_accel_per_unit_torque(dynamics_params(physics.vehicle, physics.world)))
+
+
+def advance_px4(
+    world: World,
+    state: VehicleState,
+    landed: Landed | None,
+    ctl: RateController,
+    ctl_state: RateControlState,
+    rate_sp_frd_rad_s: Vec3,
+    thrust_norm: float,
+    t_s: float,
+    rng: np.random.Generator,
+    n: int = 10,
+    dt: float = PHYSICS_DT_S,
+) -> RateLoopResult:
+    """PX4's inner loop for ``n`` physics steps (docs/PX4-INNER-LOOP.md).
+
+    Every ``round(1 / (loop_rate dt))`` physics steps (4 at 1 kHz: SIH's 250 Hz gyro) a noisy
+    gyro sample (``[sensors] gyro_sigma_rad_s``) goes through :func:`sitl.ratecontrol.px4_rate_step`
+    and :func:`sitl.mixer.allocate_px4`; the outputs u_i are held (zero-order) until the next
+    sample and command rotor thrusts u_i T_max,i, which the motor lag (``motor_time_constant_s``,
+    SIH_T_TAU) follows inside the RK4 step.  Contact is checked every step, as in ``advance``.
+    ``thrust_norm`` is the collective thrust setpoint in [0, 1] (SET_ATTITUDE_TARGET.thrust).
+    """
+    cfg = ctl.px4
+    k = px4_coeffs(cfg)
+    every = max(1, round(k.dt_s / dt))
+    pst = ctl_state.px4 if ctl_state.px4 is not None else Px4LoopState()
+    params = world.params
+    hi = params.rotor_max_n
+    sigma = world.cfg.sensors.gyro_sigma_rad_s
+    countdown = pst.steps_to_sample
+    n_samples = 0 if countdown >= n else 1 + (n - 1 - countdown) // every
+    noise = rng.normal(0.0, sigma, (n_samples, 3)).tolist() if sigma > 0.0 and n_samples else None
+    plat_cfg = world.cfg.platform
+    events: list[tuple[float, ContactEvent]] = []
+    wrench_at = _disturbance_source(world)
+    feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
+    is_landed = landed is not None
+    u = pst.actuator
+    cmd = (u[0] * hi, u[1] * hi, u[2] * hi, u[3] * hi)
+    j = 0
+    for step_i in range(n):
+        t0 = t_s + step_i * dt
+        if countdown == 0:
+            w = state.rate_frd_rad_s
+            if noise is not None:
+                nz = noise[j]
+                w = (w[0] + nz[0], w[1] + nz[1], w[2] + nz[2])
+            j += 1
+            pst, torque = px4_rate_step(k, pst, rate_sp_frd_rad_s, w, is_landed)
+            u, unalloc = allocate_px4(_PX4_ALLOC, thrust_norm, torque)
+            sat_pos = (unalloc[0] > 1e-6, unalloc[1] > 1e-6, unalloc[2] > 1e-6)
+            sat_neg = (unalloc[0] < -1e-6, unalloc[1] < -1e-6, unalloc[2] < -1e-6)
+            pst = Px4LoopState(
+                pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
+                sat_pos, sat_neg, u, 0, True,
+            )  # fmt: skip
+            cmd = (u[0] * hi, u[1] * hi, u[2] * hi, u[3] * hi)
+            countdown = every
+        countdown -= 1
+        state = step(state, cmd, wrench_at(t0 + 0.5 * dt), params, dt)
+        if landed is None and _clear_above(state, feet_m, top_z):
+            continue
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt), landed, dt)
+        if ev is not None:
+            events.append((t0 + dt, ev))
+    pst = Px4LoopState(
+        pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
+        pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started,
+    )  # fmt: skip
+    new_ctl = RateControlState(px4=pst)
+    thrust, torque = rotor_wrench(cmd, params)
+    m = _new_result(cmd, thrust, torque, (0.0, 0.0, 0.0), any(pst.sat_positive) or any(pst.sat_negative))
+    return RateLoopResult(state, landed, t_s + n * dt, tuple(events), new_ctl, m)

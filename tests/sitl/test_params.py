@@ -106,11 +106,12 @@ def test_specs_are_checked() -> None:
         make_store([ParamSpec("X", ParamType.REAL32, 0.0), ParamSpec("X", ParamType.REAL32, 0.0)])
 
 
-def test_rate_gains_are_parameters_with_the_controllers_defaults() -> None:
+def test_pid_rate_gains_are_parameters_with_the_controllers_defaults() -> None:
+    from sitl.autopilot_config import RateControllerKind
     from sitl.params import rate_gain_values
     from sitl.ratecontrol import PidRateConfig
 
-    s = store()
+    s = make_store(sitl_param_specs(AutopilotConfig(rate_controller=RateControllerKind.PID), PhysicsConfig()))
     pid = PidRateConfig()
     assert rate_gain_values(s) == {"kp_s": pid.kp_s, "ki_s2": pid.ki_s2, "kd_s": pid.kd_s}
     s2, outcome = set_param(s, "MC_PITCHRATE_P", 30.0)
