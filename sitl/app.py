@@ -355,7 +355,8 @@ class FlightControl:
         pos_est = pc.Estimate(est.p_local_ned_m, est.v_ned_m_s, est.q_wxyz, est.range_m)
         sp = pc.PositionSetpoint(mode, demand.target_ned_m, demand.yaw_rad)
         if self.pos_state is None:
-            self.pos_state = pc.PosControlState()
+            on_ground = landed is not None and mode is pc.PosMode.TAKEOFF
+            self.pos_state = pc.takeoff_from_ground() if on_ground else pc.PosControlState()
         self.pos_state, rates, thrust = pc.update(
             self.pos_cfg, self.world.params, pos_est, sp, self.pos_state, dt
         )

@@ -43,8 +43,9 @@ Vec3 = tuple[float, float, float]
 FORCE_MAGIC = 21196
 #: Body rates beyond this are refused as nonsense (PX4's acro maximum is 12.6 rad/s).
 MAX_RATE_RAD_S = 20.0
-#: Altitude error at which AUTO.TAKEOFF is complete and the vehicle switches to Hold.
-TAKEOFF_ACCEPT_M = 0.15
+#: Altitude error at which AUTO.TAKEOFF is complete and the vehicle switches to Hold (PX4's
+#: NAV_MC_ALT_RAD, 0.8 m: PX4 hands over while still climbing, and Hold finishes the climb).
+TAKEOFF_ACCEPT_M = 0.8
 #: Modes this SITL can fly; others are DENIED.
 FLYABLE_MODES = frozenset(
     {

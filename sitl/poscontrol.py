@@ -1,6 +1,8 @@
 """PX4-like internal position control for the autopilot's own modes, and a land detector.
 
-Serves TAKEOFF (climb to the target at the takeoff speed), HOLD / POSCTL (hold the target)
+Serves TAKEOFF (climb to the target at the takeoff speed, the climb-rate limit ramped up from
+the ground over MPC_TKO_RAMP_T as PX4's TakeoffHandling does; the autopilot ends it within
+NAV_MC_ALT_RAD of the target altitude, still climbing, and holds the target), HOLD / POSCTL (hold the target)
 and LAND (hold x, y and descend at the landing speed until the land detector fires), as
 PX4's multicopter position and attitude controllers do (parameter names in the comments):
 
@@ -30,6 +32,7 @@ from dataclasses import dataclass
 from sitl.dynamics import DynamicsParams, Quat, Vec3
 
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
+_G = 9.80665  # PX4's CONSTANTS_ONE_G (the takeoff ramp's start value)
 
 
 class PosMode(enum.Enum):
@@ -55,6 +58,7 @@ class PosControlConfig:
     z_vel_max_up_m_s: float = 3.0  # MPC_Z_VEL_MAX_UP
     z_vel_max_dn_m_s: float = 1.5  # MPC_Z_VEL_MAX_DN
     takeoff_speed_m_s: float = 1.5  # MPC_TKO_SPEED
+    takeoff_ramp_s: float = 3.0  # MPC_TKO_RAMP_T: the climb-rate limit ramps up over this time
     land_speed_m_s: float = 0.7  # MPC_LAND_SPEED
     land_alt1_m: float = 10.0  # MPC_LAND_ALT1: above it LAND descends at z_vel_max_dn
     land_alt2_m: float = 5.0  # MPC_LAND_ALT2: below it LAND descends at land_speed
@@ -73,7 +77,7 @@ class PosControlConfig:
     def __post_init__(self) -> None:
         for name in (
             "xy_p", "z_p", "xy_vel_p", "z_vel_p", "xy_vel_max_m_s", "z_vel_max_up_m_s", "z_vel_max_dn_m_s",
-            "takeoff_speed_m_s", "land_speed_m_s", "roll_p", "pitch_p", "yaw_p", "land_detect_s",
+            "takeoff_speed_m_s", "takeoff_ramp_s", "land_speed_m_s", "roll_p", "pitch_p", "yaw_p", "land_detect_s",
             "land_vz_max_m_s", "land_thrust_frac", "thrust_max_norm",
         ):  # fmt: skip
             v = getattr(self, name)
@@ -113,6 +117,22 @@ class PosControlState:
     vel_integral_m_s2: Vec3 = _ZERO3  # integral acceleration (already multiplied by the I gain)
     prev_v_ned_m_s: Vec3 | None = None
     thrust_saturation: float = 0.0  # > 0: thrust at its maximum, < 0: at its minimum (last tick)
+    takeoff_ramp_progress: float = 1.0  # 0 -> 1 over MPC_TKO_RAMP_T from a takeoff off the ground
+
+
+def takeoff_from_ground() -> PosControlState:
+    """The state at the start of a takeoff from the ground: the MPC_TKO_RAMP_T ramp ahead."""
+    return PosControlState(takeoff_ramp_progress=0.0)
+
+
+def takeoff_speed_limit(cfg: PosControlConfig, progress: float) -> float:
+    """PX4 TakeoffHandling::updateRamp: the upward speed limit (m/s, up positive) ramps linearly
+    from -g / MPC_Z_VEL_P_ACC (a descent demand that asks for zero thrust: the motors spin up
+    without a jump) to MPC_TKO_SPEED over MPC_TKO_RAMP_T."""
+    if progress >= 1.0:
+        return cfg.takeoff_speed_m_s
+    start = -_G / cfg.z_vel_p
+    return start + progress * (cfg.takeoff_speed_m_s - start)
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,8 +229,11 @@ def attitude_rates(cfg: PosControlConfig, q: Quat, q_sp: Quat) -> Vec3:
     return tuple(_clamp(sgn * qe[i + 1] * gains[i], -lim[i], lim[i]) for i in range(3))  # type: ignore[return-value]
 
 
-def velocity_setpoint(cfg: PosControlConfig, est: Estimate, sp: PositionSetpoint) -> Vec3:
-    """Stage 1: position P with the speed limits; LAND descends at the landing speed."""
+def velocity_setpoint(
+    cfg: PosControlConfig, est: Estimate, sp: PositionSetpoint, takeoff_ramp_progress: float = 1.0
+) -> Vec3:
+    """Stage 1: position P with the speed limits; LAND descends at the landing speed; TAKEOFF
+    climbs at most at :func:`takeoff_speed_limit` (the MPC_TKO_RAMP_T ramp)."""
     p, t = est.p_ned_m, sp.target_ned_m
     vx, vy = cfg.xy_p * (t[0] - p[0]), cfg.xy_p * (t[1] - p[1])
     vh = math.hypot(vx, vy)
@@ -224,8 +247,11 @@ def velocity_setpoint(cfg: PosControlConfig, est: Estimate, sp: PositionSetpoint
             frac = 1.0 if span <= 0.0 else _clamp((h - cfg.land_alt2_m) / span, 0.0, 1.0)
             vz = cfg.land_speed_m_s + frac * (cfg.z_vel_max_dn_m_s - cfg.land_speed_m_s)
     else:
-        up = cfg.takeoff_speed_m_s if sp.mode is PosMode.TAKEOFF else cfg.z_vel_max_up_m_s
-        vz = _clamp(cfg.z_p * (t[2] - p[2]), -up, cfg.z_vel_max_dn_m_s)
+        if sp.mode is PosMode.TAKEOFF:
+            up = takeoff_speed_limit(cfg, takeoff_ramp_progress)
+        else:
+            up = cfg.z_vel_max_up_m_s
+        vz = max(min(cfg.z_p * (t[2] - p[2]), cfg.z_vel_max_dn_m_s), -up)
     return (vx, vy, vz)
 
 
@@ -265,7 +291,10 @@ def update(
             )
     if dt <= 0.0:
         raise ValueError(f"dt must be > 0 (got {dt})")
-    v_sp = velocity_setpoint(cfg, est, sp)
+    progress = st.takeoff_ramp_progress
+    if sp.mode is PosMode.TAKEOFF and progress < 1.0:
+        progress = min(1.0, progress + dt / cfg.takeoff_ramp_s)
+    v_sp = velocity_setpoint(cfg, est, sp, progress)
     v = est.v_ned_m_s
     prev = st.prev_v_ned_m_s if st.prev_v_ned_m_s is not None else v
     kp = (cfg.xy_vel_p, cfg.xy_vel_p, cfg.z_vel_p)
@@ -289,7 +318,8 @@ def update(
     q_sp = attitude_from_body_z(body_z, sp.yaw_rad)
     rates = attitude_rates(cfg, est.q, q_sp)
     new = PosControlState(
-        vel_integral_m_s2=(integ[0], integ[1], integ[2]), prev_v_ned_m_s=v, thrust_saturation=sat
+        vel_integral_m_s2=(integ[0], integ[1], integ[2]), prev_v_ned_m_s=v, thrust_saturation=sat,
+        takeoff_ramp_progress=progress,
     )
     return new, rates, f / t_max
 

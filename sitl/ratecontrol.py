@@ -468,6 +468,7 @@ class Px4LoopState:
     actuator: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # outputs u_i in [0, 1], held
     steps_to_sample: int = 0  # physics steps until the next gyro sample
     started: bool = False  # filters initialised from a first sample
+    motor: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # SIH's lagged rotor outputs in [0, 1]
 
 
 _I_FACTOR_RATE = math.radians(400.0)
@@ -548,6 +549,7 @@ def px4_rate_step(
         st.actuator,
         st.steps_to_sample,
         True,
+        st.motor,
     )
     return new, (t0, t1, yaw)
 

@@ -30,7 +30,9 @@ decides what to do with it).  The vehicle boots resting on the ground (:func:`in
 
 from __future__ import annotations
 
+import dataclasses
 import enum
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -411,6 +413,16 @@ def px4_rate_config_for(physics: _PhysicsConfig) -> Px4RateConfig:
     return px4_rate_config_scaled(px4_accel_per_unit_torque(dynamics_params(physics.vehicle, physics.world)))
 
 
+_INSTANT_MOTOR_S = 1e-4
+
+
+@functools.lru_cache(maxsize=16)
+def _instant_motors(params: DynamicsParams) -> DynamicsParams:
+    """``params`` whose rotors follow their command at once: the px4 loop lags the outputs itself,
+    discretely at its rate, as SIH does."""
+    return dataclasses.replace(params, motor_time_constant_s=_INSTANT_MOTOR_S)
+
+
 def advance_px4(
     world: World,
     state: VehicleState,
@@ -429,8 +441,9 @@ def advance_px4(
     Every ``round(1 / (loop_rate dt))`` physics steps (4 at 1 kHz: SIH's 250 Hz gyro) a noisy
     gyro sample (``[sensors] gyro_sigma_rad_s``) goes through :func:`sitl.ratecontrol.px4_rate_step`
     and :func:`sitl.mixer.allocate_px4`; the outputs u_i are held (zero-order) until the next
-    sample and command rotor thrusts u_i T_max,i, which the motor lag (``motor_time_constant_s``,
-    SIH_T_TAU) follows inside the RK4 step.  Contact is checked every step, as in ``advance``.
+    sample; the motors follow them as SIH's do, discretely at each new output,
+    m_i += dt / T_TAU (u_i - m_i) (``motor_time_constant_s`` = SIH_T_TAU), and the rotor thrusts
+    m_i T_max,i act on the RK4 steps until the next sample.  Contact is checked every step, as in ``advance``.
     ``thrust_norm`` is the collective thrust setpoint in [0, 1] (SET_ATTITUDE_TARGET.thrust).
     """
     cfg = ctl.px4
@@ -448,8 +461,10 @@ def advance_px4(
     wrench_at = _disturbance_source(world)
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     is_landed = landed is not None
-    u = pst.actuator
-    cmd = (u[0] * hi, u[1] * hi, u[2] * hi, u[3] * hi)
+    motor_params = _instant_motors(params)
+    alpha_m = min(1.0, k.dt_s / params.motor_time_constant_s)  # SIH: u += dt / T_TAU (out - u)
+    mo = pst.motor if pst.started else tuple(x / hi for x in state.rotor_thrust_n)
+    cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
     j = 0
     for step_i in range(n):
         t0 = t_s + step_i * dt
@@ -463,14 +478,17 @@ def advance_px4(
             u, unalloc = allocate_px4(_PX4_ALLOC, thrust_norm, torque)
             sat_pos = (unalloc[0] > 1e-6, unalloc[1] > 1e-6, unalloc[2] > 1e-6)
             sat_neg = (unalloc[0] < -1e-6, unalloc[1] < -1e-6, unalloc[2] < -1e-6)
+            m0, m1, m2, m3 = mo
+            mo = (m0 + alpha_m * (u[0] - m0), m1 + alpha_m * (u[1] - m1),
+                  m2 + alpha_m * (u[2] - m2), m3 + alpha_m * (u[3] - m3))  # fmt: skip
             pst = Px4LoopState(
                 pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
-                sat_pos, sat_neg, u, 0, True,
+                sat_pos, sat_neg, u, 0, True, mo,
             )  # fmt: skip
-            cmd = (u[0] * hi, u[1] * hi, u[2] * hi, u[3] * hi)
+            cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
             countdown = every
         countdown -= 1
-        state = step(state, cmd, wrench_at(t0 + 0.5 * dt), params, dt)
+        state = step(state, cmd, wrench_at(t0 + 0.5 * dt), motor_params, dt)
         if landed is None and _clear_above(state, feet_m, top_z):
             continue
         state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt), landed, dt)
@@ -478,7 +496,7 @@ def advance_px4(
             events.append((t0 + dt, ev))
     pst = Px4LoopState(
         pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
-        pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started,
+        pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started, pst.motor,
     )  # fmt: skip
     new_ctl = RateControlState(px4=pst)
     thrust, torque = rotor_wrench(cmd, params)

@@ -179,11 +179,11 @@ def test_takeoff_hold_land_and_auto_disarm_over_the_wire(tmp_path: Path) -> None
                 off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
             if t_ms == 1000:
                 off.command(mavlink.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, nan)
-            if t_ms == 6000:
+            if t_ms == 9000:  # PX4's takeoff: ramp (MPC_TKO_RAMP_T), hand-over at 0.8 m, Hold climbs on
                 assert app.vehicle.p_ned_m[2] == pytest.approx(app.home_world_ned_m[2] - 2.5, abs=0.2)
                 off.command(mavlink.MAV_CMD_NAV_LAND)
             off.setpoint(0.0, time_boot_ms=t_ms)
-            if t_ms > 7000 and not app.state.armed:
+            if t_ms > 10000 and not app.state.armed:
                 break
         assert not app.state.armed, "auto-disarmed after landing"
     assert acks[mavlink.MAV_CMD_NAV_TAKEOFF] == [mavlink.MAV_RESULT_ACCEPTED]
