@@ -6,7 +6,8 @@ Times, each over ``samples`` (default 10,000) individually timed repetitions:
    sitl.world.resolve_contact with the platform state), in flight above the deck; and the RK4
    step alone;
 2. one 10 ms control tick: sitl.world.advance_rate_controlled with n = 10 (per step: gyro noise,
-   PID rate controller, mixer, disturbance, RK4, platform, contact);
+   PID rate controller, mixer, disturbance, RK4, platform, contact); and the same tick with the
+   px4 law (rate loop + PX4 allocation every 4th step, SIH motor lag);
 3. the baseline measured in the same run: a naive numpy implementation of the same derivative
    (3-vectors, 3x3 rotation matrix, quaternion as arrays) integrated by the same RK4 scheme.
 
@@ -29,7 +30,7 @@ from sitl.dynamics import VehicleState, Wrench, step
 from sitl.mixer import mix
 from sitl.platform import platform_state
 from sitl.ratecontrol import make_rate_controller
-from sitl.world import advance_rate_controlled, make_world, resolve_contact
+from sitl.world import advance_rate_controlled, make_world, px4_rate_config_for, resolve_contact
 
 
 def _percentiles(samples_ns: list[int]) -> tuple[float, float]:
@@ -140,6 +141,20 @@ def main(samples: int = 10_000) -> None:
             s, cs = s0, ctl.initial_state()
     tick_med, tick_p99 = _percentiles(times)
 
+    # 2b. the same tick with the px4 law (250 Hz rate loop + PX4 allocation + SIH motor lag)
+    ctl = make_rate_controller("px4", prm.inertia_kg_m2, px4=px4_rate_config_for(world.cfg))
+    cs = ctl.initial_state()
+    s, t_s = s0, 0.0
+    times = []
+    for k in range(samples):
+        start = clock()
+        r = advance_rate_controlled(world, s, None, ctl, cs, (0.0, 0.0, 0.0), hover, t_s, rng, 10)
+        times.append(clock() - start)
+        s, cs, t_s = r.state, r.ctl_state, r.t_s
+        if k % 100 == 99:
+            s, cs = s0, ctl.initial_state()
+    px4_med, px4_p99 = _percentiles(times)
+
     # 3. baseline: naive numpy derivative in the same RK4
     cmd = np.array(m.rotor_thrust_n)
     n_base = samples
@@ -167,6 +182,10 @@ def main(samples: int = 10_000) -> None:
     print(f"physics step (RK4 + mixer + contact): median {step_med:7.2f} us  p99 {step_p99:7.2f} us")
     print(
         f"control tick (10 x rate PID + mixer + RK4 + contact): median {tick_med:7.1f} us  p99 {tick_p99:7.1f} us"
+    )
+    print(
+        f"control tick (10 x RK4 + contact, px4 law at 250 Hz): median {px4_med:7.1f} us  p99 {px4_p99:7.1f} us"
+        f"  (ratio px4 / pid tick {px4_med / tick_med:4.2f}x)"
     )
     print(f"RK4 step alone (plain floats):        median {rk4_med:7.2f} us  p99 {rk4_p99:7.2f} us")
     print(f"numpy baseline step (RK4 only):       median {base_med:7.2f} us  p99 {base_p99:7.2f} us")

@@ -489,7 +489,7 @@ def px4_rate_step(
     3. ``MulticopterRateControl``: the yaw torque through an AlphaFilter (MC_YAW_TQ_CUTOFF).
 
     The state's allocator fields (saturation, actuator, steps) are carried over unchanged.
-    A readable (vectorised) restatement is tests/sitl/test_px4_loop.py's reference.
+    tests/sitl/test_px4_loop.py holds a readable per-axis restatement that this must equal.
     """
     dt = k.dt_s
     lpf = k.lpf
