@@ -1,7 +1,7 @@
 """The companion's flight core: one pure step from the autopilot's sample to thrust + body rates.
 
 ``flight_step(cfg, state, inputs)`` is called on every ATTITUDE sample (~100 Hz). Run order
-(PAPER-NOTES section 2): observer (9) -> supervisor (phases, Fig. 2) -> guidance ((2)/(3) or
+(docs/PAPER-MAP.md, section 2): observer (9) -> supervisor (phases, Fig. 2) -> guidance ((2)/(3) or
 (48), (52)-(54)) -> homing controller (17)-(43) (or the PX4-style baseline) -> touchdown ramp;
 then the guidance ODEs advance. The output thrust is in newtons (the daemon normalises it with
 the autopilot's hover thrust); the rates are the setpoint for the autopilot's rate loop.
@@ -92,7 +92,7 @@ _MAX_DT_S = 0.1  # a longer gap between samples is integrated as this much
 
 
 class ControllerKind(enum.Enum):
-    PAPER = "paper"  # corrected equations, PAPER-NOTES section 7 working set
+    PAPER = "paper"  # corrected equations, the working set (docs/PAPER-MAP.md, section 4)
     PAPER_LITERAL = "paper-literal"  # corrected equations, printed gains: does not fly
     BASELINE = "baseline"  # PX4-style cascade
 
@@ -103,7 +103,7 @@ class FlightInputError(ValueError):
 
 @dataclass(frozen=True, slots=True)
 class FlightConfig:
-    """Every block's config; defaults are the PAPER-NOTES section 7 working set."""
+    """Every block's config; defaults are the working set (docs/PAPER-MAP.md, section 4)."""
 
     controller: ControllerKind = ControllerKind.PAPER
     airframe: AirframeConfig = field(default_factory=AirframeConfig)

@@ -2,13 +2,13 @@
 
 Two forms, both NED, p = p_R - p_Q (platform relative to the vehicle):
 
-* Homing, (2)/(3) with the near-side sign (PAPER-NOTES T1): p_rt = -ell p/|p|, the point of the
+* Homing, (2)/(3) with the near-side sign (docs/PAPER-MAP.md D1): p_rt = -ell p/|p|, the point of the
   sphere on the line to the vehicle, with its inclination from the platform's vertical clamped to
   ``max_homing_inclination_deg`` (the upper cap: approaching from the equator would put the vehicle
   beside the platform).
-* Spherical, (48) in NED (T2): p_rt = ell [s(rho) c(lambda + psi_t), s(rho) s(lambda + psi_t), -c(rho)]
-  with the guidance states (ell, lambda_t, rho_t) driven by (52)-(54) with the corrected signs (T5,
-  T9): before authorisation (chi = 0) lambda_t follows lambda_d = w_orb t, and (our addition) rho_t
+* Spherical, (48) in NED (D2): p_rt = ell [s(rho) c(lambda + psi_t), s(rho) s(lambda + psi_t), -c(rho)]
+  with the guidance states (ell, lambda_t, rho_t) driven by (52)-(54) with the corrected signs (D5,
+  D9): before authorisation (chi = 0) lambda_t follows lambda_d = w_orb t, and (our addition) rho_t
   and ell relax to an explicit orbit inclination and the sphere radius; with chi = 1 lambda_t stops,
   rho_t -> rho_d, then ell -> ell_d gated by eta_rho. The docking range ell_d defaults to 0: the
   target lies on the deck surface, so the feet touch (at ell = feet_below_cog) while the target is
@@ -41,13 +41,13 @@ class SphereMode(enum.Enum):
 
 @dataclass(frozen=True, slots=True)
 class GuidanceConfig:
-    """Section 7 working set; angles in degrees at the edge, radians inside."""
+    """The working set (docs/PAPER-MAP.md, section 4); angles in degrees at the edge, radians inside."""
 
     sphere_radius_m: float = 1.0  # ell(0)
     # homing/search target at most this far from the platform's vertical: with the camera's 37 deg
     # half-FOV along the body x axis and ~10-15 deg of tilt when chasing, 20 deg keeps the pad in view
     max_homing_inclination_deg: float = 20.0
-    orbit_inclination_deg: float = 25.0  # explicit orbit inclination (PAPER-NOTES section 7 pitfall)
+    orbit_inclination_deg: float = 25.0  # explicit orbit inclination (docs/PAPER-MAP.md D28)
     w_orb_rad_s: float = 0.5  # dlambda_d/dt; 0 = hover-follow (Remark 3.6)
     w_lam_rad_s: float = 0.5
     d_lam_rad: float = 0.5
@@ -131,7 +131,7 @@ def near_side_target(p_rel_ned_m: Vec3, ell_m: float, max_inclination_rad: float
 
 
 def sphere_point(ell_m: float, rho_rad: float, azimuth_rad: float) -> Vec3:
-    """Eq. (48)/(49) in NED (T2, beta_t = 0): ell [s rho c az, s rho s az, -c rho], az = lambda + psi_t."""
+    """Eq. (48)/(49) in NED (docs/PAPER-MAP.md D2, beta_t = 0): ell [s rho c az, s rho s az, -c rho], az = lambda + psi_t."""
     sr = math.sin(rho_rad)
     return (
         ell_m * sr * math.cos(azimuth_rad),

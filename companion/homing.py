@@ -4,12 +4,12 @@ Input: the tracking error p_e = p_Q - p_t (NED, m), the feed-forward velocity/ac
 target (observer v_hat_R, a_hat_R plus the guidance's dp_rt/dt, d2p_rt/dt2), the vehicle's NED
 velocity mu, attitude and body rates. Output: collective thrust T (N) and the body-rate setpoint
 alpha_hat_g = [alpha_hat_R; alpha_hat_r] (rad/s, FRD), the DSC-filtered outputs of (35)/(42), for
-the autopilot's rate loop (PAPER-NOTES section 5, "Where the loops run").
+the autopilot's rate loop (docs/PAPER-MAP.md D25).
 
-Corrections and decisions (PAPER-NOTES sections 3, 5, 7): near-side target and corrected signs are
+Corrections and decisions (docs/PAPER-MAP.md, section 3): near-side target and corrected signs are
 upstream (guidance); (19) with the derivative; (28) with +Lambda Y^T mu_e and Y sigma = R sigma_b
-(f_D in {B}, sigma_b in m/s^2); DSC filter 1 runs on xi (T12); (39)/(41)/(43) with the corrected
-yaw kinematics; h_p(t) = e^{-alpha t} + h_min (T21); Gamma a 9x9 (scalar) matrix (T20); every
+(f_D in {B}, sigma_b in m/s^2); DSC filter 1 runs on xi (D12); (39)/(41)/(43) with the corrected
+yaw kinematics; h_p(t) = e^{-alpha t} + h_min (D21); Gamma a 9x9 (scalar) matrix (D20); every
 filter discretised exactly (1 - exp(-dt/kappa)) and initialised to its input; saturations of the
 tracking error, velocity feedback, zeta_3, tilt, thrust and rates are applied before use;
 adaptation is gated by the tracking error, frozen while any saturation is active, and leaked.
@@ -20,10 +20,8 @@ Three departures from the printed structure, each found necessary in closed loop
 
 * The (T/m) mu_e cross term of (37) (``cross_term_gain``, default 0; 1 = as printed). It exists to
   cancel a Lyapunov cross term under *perfect* rate tracking; with the autopilot's rate loop in
-  between it closes a fast velocity-tilt loop (T/m ~ 10 rad/s per m/s of velocity error). With
-  the SITL's PID rate loop (paper scenario): gain <= 0.3 changes nothing measurable, 0.5 flips
-  the vehicle in the initial transient, 1 clipped at 1 rad/s limit-cycles at +-20 deg and
-  crashes, 1 unclipped flips within a second.
+  between it closes a fast velocity-tilt loop (T/m ~ 10 rad/s per m/s of velocity error); what
+  each gain does on the paper mission: docs/RESULTS.md, "Homing departures".
 * The feedback part of mu* starts at the vehicle's own velocity relative to the target and slews
   at ``mu_star_accel_max_m_s2`` (1.5 m/s^2; ``search_accel_max_m_s2`` = 3 while searching):
   a downward camera tilts away from the pad when the vehicle accelerates toward it, so a
@@ -61,7 +59,7 @@ class AirframeConfig:
 
 @dataclass(frozen=True, slots=True)
 class HomingConfig:
-    """Gains and limits; defaults are the PAPER-NOTES section 7 working set ([companion.homing])."""
+    """Gains and limits; defaults are the working set (docs/PAPER-MAP.md, section 4) ([companion.homing])."""
 
     k1_1_s: float = 1.0
     k2: float = 0.5
@@ -98,7 +96,7 @@ class HomingConfig:
     thrust_max_g: float = 2.0
     rate_max_rad_s: float = 4.0
     cross_term_gain: float = 0.0  # scale of the (T/m) mu_e cross term in (37); 1 = as printed (see below)
-    cross_term_max_rad_s: float = 1.0  # clip of that term (T19)
+    cross_term_max_rad_s: float = 1.0  # clip of that term (docs/PAPER-MAP.md D24)
     basis_w_rad_s: float = 0.2  # Pi(t): w = [sin wt, cos wt, 1]
     use_basis: bool = True  # Pi^T Theta_hat as a residual corrector
     use_observer_feedforward: bool = True  # v_hat_R + dp_rt/dt (and accelerations) in mu*
@@ -167,7 +165,7 @@ class HomingConfig:
 def paper_literal_homing() -> HomingConfig:
     """The printed gains of Section IV (k1..k4 = 2, 2, 10, 10; kappa_i = 5 s; K_mu = 10; Gamma = 100;
     h_p -> 0; no bound or leakage on rho_hat; no gating; no feed-forward but the basis; the (37)
-    cross term unclipped). Only the equations' typo fixes stay. It does not fly (PAPER-NOTES s.7)."""
+    cross term unclipped). Only the equations' typo fixes stay. It does not fly (docs/PAPER-MAP.md, section 4)."""
     return HomingConfig(
         k1_1_s=2.0,
         k2=2.0,
@@ -367,7 +365,7 @@ def homing_step(
         zx = kmx * mex + (r11 * sbx + r12 * sby + r13 * sbz) - dmsx + bsx
         zy = kmy * mey + (r21 * sbx + r22 * sby + r23 * sbz) - dmsy + bsy
         zz = kmz * mez + (_r31 * sbx + _r32 * sby + r33 * sbz) - dmsz + bsz + g
-    # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (T17)
+    # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (docs/PAPER-MAP.md D17)
     z3min, z3max = cfg.zeta3_min_g * g, cfg.zeta3_max_g * g
     if zz < z3min:
         zz, saturated = z3min, True
@@ -388,7 +386,7 @@ def homing_step(
         thrust, saturated = tmax, True
     # ---- (30): xi = c_phi c_theta [zeta_1, zeta_2] / zeta_3 (desired R13, R23)
     xix, xiy = c * zx / zz, c * zy / zz
-    # ---- (26) on xi (T12): kappa1 dxi_hat/dt + xi_hat = xi
+    # ---- (26) on xi (docs/PAPER-MAP.md D12): kappa1 dxi_hat/dt + xi_hat = xi
     if fresh:
         xhx, xhy = xix, xiy
     else:

@@ -32,7 +32,7 @@ class Freshness:
 
     gps_s: float = 0.5
     platform_s: float = 1.0
-    land_auth_s: float = 1.5  # DESIGN: no fresh LAND_AUTH for 1.5 s means refused
+    land_auth_s: float = 1.5  # docs/CONTRACTS.md: no fresh LAND_AUTH for 1.5 s means refused
     range_s: float = 0.5
 
 

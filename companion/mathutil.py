@@ -1,7 +1,7 @@
 """Tiny scalar helpers for the hot control path: plain floats, no numpy.
 
 The flight core runs ~100 times a second in Python; numpy's per-call overhead on 3-vectors costs
-ten times the arithmetic (PAPER-NOTES section 7: 72 us numpy against 7 us plain floats), so the
+ten times the arithmetic (docs/RESULTS.md, "Performance"), so the
 controller works on tuples of floats and these helpers.
 """
 
@@ -56,7 +56,7 @@ def lowpass_gain(dt_s: float, tau_s: float) -> float:
 def rotation_zyx(roll_rad: float, pitch_rad: float, yaw_rad: float) -> tuple[float, ...]:
     """R_B^I = Rz(psi) Ry(theta) Rx(phi) as a row-major 9-tuple (R11, R12, ..., R33).
 
-    Maps FRD body vectors into NED (PAPER-NOTES section 1). Its third column is R3, the body
+    Maps FRD body vectors into NED (docs/PAPER-MAP.md, section 1). Its third column is R3, the body
     down-axis in NED; its third row is the h_c row of (5).
     """
     sf, cf = math.sin(roll_rad), math.cos(roll_rad)

@@ -57,7 +57,7 @@ def relative_from_image(u: float, v: float, h_m: float, euler_rad: Vec3) -> Vec3
     """Eq. (6): p = (h / h_uv) R_C^I [u, v, 1]^T, h_uv = e3^T R_C^I [u, v, 1]^T.
 
     ``h_m`` is the *vertical* relative height (a rangefinder's slant range must be converted
-    first, PAPER-NOTES T16). Raises MeasurementError unless h_uv > 0 and h > 0.
+    first, docs/PAPER-MAP.md D16). Raises MeasurementError unless h_uv > 0 and h > 0.
     """
     if not (math.isfinite(u) and math.isfinite(v) and math.isfinite(h_m)):
         raise MeasurementError(f"non-finite image measurement (u={u}, v={v}, h={h_m})")

@@ -9,7 +9,7 @@ vehicle's NED velocity):
 
 with error dynamics (10) s^2 + K_p s + K_v (constant velocity) or s^3 + K_p s^2 + K_v s + K_a
 (constant acceleration; 3 w0, 3 w0^2, w0^3 puts a triple pole at -w0). The constant-velocity model
-is biased by a_R K_p / K_v in turns (PAPER-NOTES section 7), hence the default.
+is biased by a_R K_p / K_v in turns (docs/PAPER-MAP.md D23), hence the default.
 
 Discretisation: between measurements the model is integrated exactly (polynomial motion). A
 measurement of p is an innovation e = p - p_hat applied as K e T, where T is the time it stands for
@@ -41,8 +41,7 @@ class ObserverModel(enum.Enum):
 @dataclass(frozen=True, slots=True)
 class ObserverConfig:
     """Gains of (9); defaults: constant-acceleration model with a triple pole at w0 = 2.5 rad/s (the
-    upper end of PAPER-NOTES section 7's 2-2.5: at 2 the lag behind a 0.3 rad/s turn at 5 m/s kept
-    the homing error above its threshold)."""
+    upper end of the working set's 2-2.5; why: docs/PAPER-MAP.md D23, docs/RESULTS.md "Observer")."""
 
     model: ObserverModel = ObserverModel.CONSTANT_ACCELERATION
     k_p_1_s: float = 7.5

@@ -66,7 +66,7 @@ class Transition:
 
 @dataclass(frozen=True, slots=True)
 class SupervisorConfig:
-    """Thresholds of the phase logic ([companion.supervisor]); PAPER-NOTES sections 5 and 7."""
+    """Thresholds of the phase logic ([companion.supervisor]); docs/PAPER-MAP.md D28 and section 4."""
 
     vision_frames_to_acquire: int = 5
     vision_gap_s: float = 0.2  # fixes further apart than this do not count as consecutive

@@ -14,8 +14,8 @@ Pipeline per frame (``VisionFrontEnd``):
 4. the attitude at the exposure time, interpolated from the ATTITUDE stream (the fix waits
    for the first ATTITUDE at or after the exposure, so it is never extrapolated);
 5. the vertical relative height h from the rangefinder's slant range r (DISTANCE_SENSOR,
-   downward): h = r cos(phi) cos(theta) at the range sample's own attitude (PAPER-NOTES
-   T16), interpolated to the exposure time (or, with only a sample before it, carried there
+   downward): h = r cos(phi) cos(theta) at the range sample's own attitude (docs/PAPER-MAP.md
+   D16), interpolated to the exposure time (or, with only a sample before it, carried there
    with the vertical speed of LOCAL_POSITION_NED); off the deck edge the ray hits the ground and r
    jumps by the deck height: the marker's PnP height says which surface was hit
    (:func:`deck_height`);
@@ -28,8 +28,8 @@ mean of the rangefinder's height and the marker's PnP height (:func:`fuse_height
 heights fail in opposite places: a monocular PnP depth degrades as range^2 / (f * marker
 size) (about 7 cm at 10 m on the outer marker, under 1 cm below 2 m), while the rangefinder is
 range-independent but noisy (the paper's sigma_h = 9 cm) and sees the ground past the deck
-edge. Measured on the paper mission (lockstep run, replayed): (6) with the rangefinder alone
-was off by 5 cm median / 17 cm p95 at 0.5-1.5 m, PnP by 3 mm / 6 mm. So the fused h keeps
+edge. On the paper mission PnP is about ten times more accurate below 1.5 m (docs/RESULTS.md,
+"Vision"). So the fused h keeps
 (6)'s structure (image ray, exposure attitude, a height) and gets the better height wherever
 it is. ``eq6-range`` is the paper as printed (rangefinder only; no range, no fix); ``pnp``
 hands on the PnP position itself.
@@ -54,7 +54,7 @@ from companion.mathutil import Vec3, rotation_zyx, wrap_pi
 from companion.measurements import MeasurementError, VisionFix, relative_from_image
 from companion.vision_config import CameraIntrinsics, FixSource, VisionConfig
 
-#: R_B^C of the nominal mounting (PAPER-NOTES section 1): camera axes (columns) in FRD body axes.
+#: R_B^C of the nominal mounting (docs/PAPER-MAP.md, section 1): camera axes (columns) in FRD body axes.
 R_BODY_CAM_NOMINAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 AUTOPILOT = (1, 1)
 ORIENTATION_DOWN = mavlink.MAV_SENSOR_ROTATION_PITCH_270
@@ -244,9 +244,8 @@ def outer_may_be_in_view(inner_corners_px: np.ndarray, ratio: float, width_px: i
     in the image? ArUco finds only whole markers, so when it cannot, there is nothing to search.
 
     The outer marker's corners are predicted by scaling the inner one's about its centre (the
-    affine approximation of the plane's projection there). Perspective moves the true corners by
-    up to ~16 % of the predicted size (measured on rendered views with the pad near the image
-    edge), so the position test allows 30 %. The size test is tighter: along any line on the
+    affine approximation of the plane's projection there). Perspective moves the true corners
+    (docs/RESULTS.md, "Vision"), so the position test allows 30 %. The size test is tighter: along any line on the
     plane, perspective only stretches the projected extent of a centred segment (a/(1-ka) +
     a/(1+ka) >= 2a), so a predicted box larger than the image (3 % allowed for the corners'
     noise) cannot fit.

@@ -102,7 +102,7 @@ class VisionConfig:
       fused), ``eq6-range`` ((6) with the rangefinder alone, as printed) or ``pnp``; (6) and
       PnP are computed and logged side by side. ``range_sigma_m`` (the rangefinder's noise)
       and ``corner_sigma_px`` (marker corner noise) weight the fusion.
-    - ``min_h_uv``: (6) is refused below this ray inclination (PAPER-NOTES section 5: 0.5).
+    - ``min_h_uv``: (6) is refused below this ray inclination (docs/PAPER-MAP.md D28: 0.5).
     - ``attitude_max_gap_s``: largest gap between the two ATTITUDE samples used to interpolate
       the exposure attitude; ``range_max_age_s``: oldest rangefinder sample usable at exposure;
       ``max_wait_s``: how long a detection waits for the attitude after its exposure.

@@ -17,7 +17,7 @@ import numpy as np
 
 from missions.score import read_events, read_table
 
-# Theta of T4 (PAPER-NOTES): the consistent weights of the basis (sin 0.2t, cos 0.2t, 1).
+# Theta of docs/PAPER-MAP.md D4: the consistent weights of the basis (sin 0.2t, cos 0.2t, 1).
 THETA_T4 = (0.0, -0.4, 0.0, 0.0, 0.4, 0.0, 0.5, 0.0, 0.0)
 
 
@@ -147,7 +147,7 @@ def _fig6(run_dir: Path, truth, marks) -> Path:
 
 
 def _fig7(run_dir: Path, ctrl, marks) -> Path:
-    """Fig. 7: the robust gain rho_hat and the nine basis weights Theta_hat (T4 references dashed)."""
+    """Fig. 7: the robust gain rho_hat and the nine basis weights Theta_hat (D4 references dashed)."""
     t = ctrl["t_s"]
     fig, axs = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
     axs[0].plot(t, ctrl["rho_hat_m_s"])

@@ -13,7 +13,7 @@ state and its :class:`Effects` (COMMAND_ACK results, STATUSTEXT announcements, l
 :func:`control_demand` says what the vehicle's controllers must do now (motors off, idle,
 offboard rates, or internal position control: takeoff, hold, land).
 
-The behaviour mirrors PX4 1.16 as measured (../shared/PX4-FACTS.md): DO_SET_MODE is ACKed
+The behaviour mirrors PX4 1.16 as measured (docs/PX4-BEHAVIOUR.md): DO_SET_MODE is ACKed
 twice (ACCEPTED at once, then the verdict); OFFBOARD needs setpoints streaming for
 ``offboard_stream_s`` (armed without a stream: TEMPORARILY_REJECTED); while disarmed every
 flyable mode is accepted; COM_OF_LOSS_T without setpoints in OFFBOARD triggers the

@@ -1,7 +1,7 @@
 """Configuration of the SITL's PX4-like autopilot shell: ``[autopilot]``, ``[link]``, ``[sitl]``.
 
 Each table binds to one frozen dataclass with :func:`missionfile.bind`; the defaults are
-PX4 1.16's (docs: ../shared/PX4-FACTS.md) and ``missions/paper.toml``'s values.  A bad value
+PX4 1.16's (docs/PX4-BEHAVIOUR.md) and ``missions/paper.toml``'s values.  A bad value
 raises ``ValueError`` naming the key, which ``bind`` turns into a ``MissionFileError`` naming
 the file and the table.  Keys written in capitals are PX4 parameter names: the same values are
 readable and settable at run time through the parameter protocol (sitl/params.py).

@@ -5,7 +5,7 @@ height, the ground at ``z = ground_z_m``), so each is drawn with one homography
 (:func:`plane_homography`) of its texture into the image, and the truth of any deck point is
 known to the pixel (:func:`project_ned`). Camera model: pinhole, intrinsics from the
 ``[camera]`` table, no distortion; camera frame x right, y down, z along the optical axis
-(OpenCV), R_C^I = R_B^I R_B^C with R_B^C from the mounting (PAPER-NOTES section 1).
+(OpenCV), R_C^I = R_B^I R_B^C with R_B^C from the mounting (docs/PAPER-MAP.md, section 1).
 
 Textures are mip-mapped (``cv2.pyrDown``) and the level is chosen from the ground sample
 distance at the image centre, so distant markers do not alias. The ground is a periodic

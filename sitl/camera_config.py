@@ -73,7 +73,7 @@ class CameraConfig:
 
     Intrinsics: fx = fy = (width/2) / tan(hfov/2), principal point at the image centre
     ((w-1)/2, (h-1)/2) in OpenCV pixel coordinates (pixel centres at integers), no distortion.
-    Mounting: the nominal R_B^C = [[0,-1,0],[1,0,0],[0,0,1]] (PAPER-NOTES section 1), turned by
+    Mounting: the nominal R_B^C = [[0,-1,0],[1,0,0],[0,0,1]] (docs/PAPER-MAP.md, section 1), turned by
     ``mounting_rpy_deg`` (roll, pitch, yaw about the body axes, ZYX) and offset by
     ``offset_frd_m`` from the body origin. ``latency_s`` is exposure-to-send; a frame is lost
     with ``drop_probability`` (its trigger number is skipped). ``noise_sigma`` is the standard

@@ -116,7 +116,7 @@ class VehicleConfig:
             raise ValueError(
                 f"inertia_kg_m2 = {self.inertia_kg_m2} violates the triangle inequality of principal "
                 "inertias (each must be <= the sum of the other two; the paper's Jz is a typo, see "
-                "PAPER-NOTES T3: use Jz ~ 0.035)"
+                "docs/PAPER-MAP.md D3: use Jz ~ 0.035)"
             )
         _finite("thrust_to_weight", self.thrust_to_weight)
         if self.thrust_to_weight <= 1.0:
@@ -209,7 +209,7 @@ class PlatformConfig:
 
 # ----------------------------------------------------------------------- [disturbances]
 class DisturbanceKind(enum.Enum):
-    """The paper's disturbance f_D, tau_w (PAPER-NOTES §4)."""
+    """The paper's disturbance f_D, tau_w (docs/PAPER-MAP.md, section 2)."""
 
     OFF = "off"
     CONSTANT = "constant"  # f_D = force_frd_n, tau_w = torque_frd_n_m
@@ -217,7 +217,7 @@ class DisturbanceKind(enum.Enum):
 
 
 class ForceFrame(enum.Enum):
-    """Frame of f_D: the equations put it in {B} (PAPER-NOTES T13); "ned" is the text's reading."""
+    """Frame of f_D: the equations put it in {B} (docs/PAPER-MAP.md D13); "ned" is the text's reading."""
 
     FRD = "frd"
     NED = "ned"
@@ -250,7 +250,7 @@ class DisturbanceConfig:
 class SensorConfig:
     """``[sensors]``: noise (1 sigma) of the paper's Section IV plus ranges and rates.
 
-    The paper gives the GPS, AHRS and altitude sigmas; gyro noise is PAPER-NOTES §5's;
+    The paper gives the GPS, AHRS and altitude sigmas; gyro noise is docs/PAPER-MAP.md D28's;
     accelerometer and baro noise are our choice (the paper has none).
     """
 

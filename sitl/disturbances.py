@@ -1,12 +1,12 @@
 """The paper's disturbances f_D (force, N) and tau_w (torque, N m) as pure functions of time.
 
-Section IV (PAPER-NOTES §4):
+Section IV (docs/PAPER-MAP.md, section 2):
 
 - constant:   f_D = [0.1, 0.1, 0.1] N,  tau_w = [0.2, 0.2, 0.2] N m
 - sinusoidal (Fig. 9):  f_D = 0.1 sin(pi t) [1, 1, 1] N,
   tau_w = [0.1 sin(pi t), 0.1 sin(pi t) + 0.1 sin(pi t / 15), 0.1 sin(pi t)] N m
 
-Both act in {B} as eq. (12) uses them (PAPER-NOTES T13); ``force_frame = "ned"`` puts f_D in
+Both act in {B} as eq. (12) uses them (docs/PAPER-MAP.md D13); ``force_frame = "ned"`` puts f_D in
 {I} instead.  Amplitudes and frequencies of the sinusoidal case come from the config.
 """
 

@@ -20,8 +20,8 @@ air-relative velocity v_air = v_ned - wind.  Gravity g = 9.8 m/s^2 as in the pap
 Integration: classic RK4 on (p, v, q, omega) with the rotor thrusts taken from the *exact*
 solution of the lag ODE at the RK4 stage times (0, dt/2, dt), so the lag is integrated
 exactly and the command is held over the step (zero-order hold).  The hot path is plain
-Python floats (no numpy): about 8 us per step, 11x faster than the same equations in numpy
-(benchmarks/bench_physics.py).
+Python floats (no numpy; timings in docs/RESULTS.md, "Performance"); tests/sitl/
+test_dynamics_reference.py checks it against a generic RK4 over :func:`_derivative`.
 """
 
 from __future__ import annotations
@@ -52,7 +52,7 @@ ROTOR_SPIN: Rotor4 = (1.0, 1.0, -1.0, -1.0)
 @dataclass(frozen=True, slots=True)
 class Wrench:
     """External disturbance on the vehicle: f_D and tau_w in {B} (paper (11)-(12)), plus an
-    optional inertial force (PAPER-NOTES T13's "f_D in {I}" reading)."""
+    optional inertial force (docs/PAPER-MAP.md D13's "f_D in {I}" reading)."""
 
     force_frd_n: Vec3 = (0.0, 0.0, 0.0)
     torque_frd_n_m: Vec3 = (0.0, 0.0, 0.0)

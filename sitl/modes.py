@@ -14,7 +14,7 @@ import enum
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
-#: base_mode PX4 reports: CUSTOM_MODE_ENABLED | AUTO | GUIDED | STABILIZE = 29 (PX4-FACTS).
+#: base_mode PX4 reports: CUSTOM_MODE_ENABLED | AUTO | GUIDED | STABILIZE = 29 (docs/PX4-BEHAVIOUR.md).
 BASE_MODE_DISARMED = (
     mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
     | mavlink.MAV_MODE_FLAG_AUTO_ENABLED

@@ -3,7 +3,7 @@
 The reference point p_R is the deck top centre (docs/CONTRACTS.md).  Every trajectory is a
 pure function of sim time with exact position, velocity and acceleration:
 
-- ``paper``: p_R(t) = [0.5 t, 2 sin 0.2t + 2 cos 0.2t, 0] (Section IV; PAPER-NOTES §4).  This
+- ``paper``: p_R(t) = [0.5 t, 2 sin 0.2t + 2 cos 0.2t, 0] (Section IV; docs/PAPER-MAP.md, section 2).  This
   is the paper's formula verbatim, so p_R(0) = [0, 2, 0] (``start_ned_m`` is not used).
 - ``line``: p_R = start + V t [cos psi0, sin psi0, 0].
 - ``turn``: psi = psi0 + r t, p_R = start + (V/r) [sin psi - sin psi0, cos psi0 - cos psi, 0]

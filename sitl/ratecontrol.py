@@ -12,13 +12,9 @@ setpoints arrive in 100 Hz steps) and e = omega_ref - omega_meas:
 All gains are normalised by the inertia J, so one set of numbers serves any airframe: kp is
 the rate-loop crossover (rad/s) and ki/kp the integral corner.  Defaults: roll/pitch kp = 35
 s^-1, ki = 175 s^-2, kd = 0.003 s (derivative on the measurement, low-passed at 40 Hz); yaw
-kp = 20, ki = 100, kd = 0.  With the 15 ms motor lag and one step of delay the roll/pitch loop
-crosses over at 32 rad/s with 54 deg of phase margin (yaw: 20 rad/s, 58 deg; 52 and 57 deg
-at 500 Hz), i.e. well damped at 1 kHz and at 500 Hz.  Measured with the real dynamics, mixer and
-gyro noise (tests/sitl/test_ratecontrol.py): a 1 rad/s step settles to 5 % within 0.1 s on
-roll/pitch (0.075 s, < 3 % overshoot) and 0.15 s on yaw (0.10 s); the paper's constant
-0.2 N m disturbance is rejected by the integral action (peak 0.4 rad/s on roll, back within
-0.01 rad/s in about 1.3 s).  Anti-windup: the integrator is clamped to
+kp = 20, ki = 100, kd = 0: well damped at 1 kHz and at 500 Hz with a 15 ms motor lag (crossover,
+phase margins and step responses: docs/RESULTS.md, "Rate loop"; tests/sitl/test_ratecontrol.py
+holds the step and disturbance-rejection limits).  Anti-windup: the integrator is clamped to
 ``integrator_limit_n_m`` (as torque) and frozen on an axis while the mixer reports a torque
 deficit in the direction the error would push it (conditional integration).
 
@@ -30,14 +26,14 @@ as alpha_hat_g:
     d(tau_hat)/dt = delta2 Proj(||omega_e||, tau_hat)
 
 H gamma_e is the companion's attitude cross-term; it does not travel over MAVLink, so it is
-passed in (``h_gamma_frd``, default zero: "left out", PAPER-NOTES §5).  Proj is the
-Pomet-Praly projection onto [0, tau_bar], smoothed over a 5 % boundary layer (§5).
+passed in (``h_gamma_frd``, default zero: "left out", docs/PAPER-MAP.md D11).  Proj is the
+Pomet-Praly projection onto [0, tau_bar], smoothed over a 5 % boundary layer (docs/PAPER-MAP.md D25).
 The printed k5 = 10 N m s gives 270-770 rad/s of bandwidth, unstable against a 15 ms motor
-lag (PAPER-NOTES §7), so the default k5 = 30 J (per axis, N m s); delta1 = 100, delta2 = 0.5,
-tau_bar = 1 N m as §5.  The setpoint is taken as alpha_hat_g itself (the companion sends its
-filtered rate command); d(alpha_hat_g)/dt comes from a 20 ms dirty derivative.  A 1 rad/s
-step settles to 5 % within 0.15 s.  Without integral action a constant disturbance tau_w leaves a rate
-error tau_w / k5 (0.2 N m -> 0.5 rad/s on roll): that is the law as published.
+lag (docs/PAPER-MAP.md D25), so the default k5 = 30 J (per axis, N m s); delta1 = 100, delta2 = 0.5,
+tau_bar = 1 N m.  The setpoint is taken as alpha_hat_g itself (the companion sends its
+filtered rate command); d(alpha_hat_g)/dt comes from a 20 ms dirty derivative.  Without integral
+action a constant disturbance tau_w leaves a rate error tau_w / k5: that is the law as published
+(docs/RESULTS.md, "Rate loop").
 """
 
 from __future__ import annotations
@@ -274,7 +270,7 @@ def _pid(
 def _paper46(
     ctl: RateController, st: RateControlState, sp: Vec3, meas: Vec3, dt: float, h_gamma: Vec3
 ) -> tuple[RateControlState, Vec3]:
-    """Eq. (46) with the tau_hat projection law (PAPER-NOTES §5)."""
+    """Eq. (46) with the tau_hat projection law (docs/PAPER-MAP.md D25)."""
     cfg = ctl.paper46
     j = ctl.inertia_kg_m2
     sp_f, sp_dot = _sp_derivative(sp, st.sp_filt_rad_s, cfg.ff_tau_s, dt)

@@ -3,7 +3,7 @@
 Every function takes the true quantity, a ``numpy.random.Generator`` owned and seeded by the
 caller (so a run is reproducible) and the :class:`~sitl.config.SensorConfig`; noise is white
 Gaussian with the configured 1-sigma.  Rates are the caller's business (the config carries
-``gps_rate_hz``; PAPER-NOTES §5 suggests GPS 10 Hz, AHRS 200 Hz, gyro 500 Hz, altimeter 20 Hz).
+``gps_rate_hz``; docs/PAPER-MAP.md D28 suggests GPS 10 Hz, AHRS 200 Hz, gyro 500 Hz, altimeter 20 Hz).
 
 - :func:`gps`: NED position (m) and velocity (m/s); the caller converts to geodetic (pymap3d).
 - :func:`attitude`: roll/pitch/yaw with AHRS noise (roll/pitch sigma, yaw sigma), and its q.
@@ -13,7 +13,7 @@ Gaussian with the configured 1-sigma.  Rates are the caller's business (the conf
   platform box (top or side, exact ray/box slab test) or the ground; valid only within
   [range_min_m, range_max_m]; the measured value is clamped to that interval.  This is the
   *slant* range; the paper's h in (5)/(6) is the vertical relative altitude, roughly
-  range * cos(phi) cos(theta) over flat ground (PAPER-NOTES T16): the consumer converts.
+  range * cos(phi) cos(theta) over flat ground (docs/PAPER-MAP.md D16): the consumer converts.
 - :func:`baro`: altitude AMSL = origin_alt - z + noise.
 """
 

@@ -3,7 +3,7 @@
 Two pure parts:
 
 - :class:`StreamSchedule` per link: the interval of every stream, PX4 1.16's defaults for the
-  link's kind (measured, ../shared/PX4-FACTS.md), changed by SET_MESSAGE_INTERVAL
+  link's kind (measured, docs/PX4-BEHAVIOUR.md), changed by SET_MESSAGE_INTERVAL
   (:func:`set_interval`: -1 stops a stream, 0 restores the default, > 0 sets the interval in
   microseconds).  :func:`due` returns the streams due at a tick, ATTITUDE last (lockstep:
   ATTITUDE closes a tick, docs/CONTRACTS.md).  Times are integer microseconds, so schedules
@@ -52,7 +52,7 @@ class LinkKind(enum.Enum):
     NORMAL = "normal"  # the GCS link (UDP 14550)
 
 
-# PX4 1.16 SITL, measured (PX4-FACTS "Default stream rates"), Hz.
+# PX4 1.16 SITL, measured (docs/PX4-BEHAVIOUR.md "Default stream rates"), Hz.
 DEFAULT_RATES_HZ: Mapping[LinkKind, Mapping[int, float]] = MappingProxyType(
     {
         LinkKind.ONBOARD: MappingProxyType(

@@ -103,7 +103,7 @@ def fly(
     phys: PhysicsConfig = PHYSICS,
 ) -> Flight:
     """Fly ``cfg`` from hover at p0 (level, at rest). With ``noise_seed`` the paper's sensor noise
-    (PAPER-NOTES section 4) is added: GPS 0.02 m / 0.02 m/s, attitude 5.2e-4 / 1.75e-3 rad, gyro
+    (docs/PAPER-MAP.md, section 2) is added: GPS 0.02 m / 0.02 m/s, attitude 5.2e-4 / 1.75e-3 rad, gyro
     0.003 rad/s, and a vision fix whose height comes from a rangefinder with sigma 0.09 m (the
     whole of (6) scales with h) plus sigma_uv = 0.002 on the image coordinates."""
     rng = random.Random(noise_seed)

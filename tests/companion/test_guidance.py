@@ -45,7 +45,7 @@ def _fly_guidance(cfg, st0, mode, seconds, dt=0.01, psi_t=0.0, dpsi_t=0.0, p_e=0
 @settings(max_examples=100, deadline=None, derandomize=True)
 @given(az=st.floats(-math.pi, math.pi), incl=st.floats(0.0, MAX_INCL - 0.01), dist=st.floats(0.3, 20.0))
 def test_near_side_target_lies_on_the_line_to_the_vehicle(az, incl, dist):
-    """p_rt = -ell p/|p|: on the sphere, between the platform and the vehicle (T1)."""
+    """p_rt = -ell p/|p|: on the sphere, between the platform and the vehicle (docs/PAPER-MAP.md D1)."""
     d = (dist * math.sin(incl) * math.cos(az), dist * math.sin(incl) * math.sin(az), -dist * math.cos(incl))
     p_rel = (-d[0], -d[1], -d[2])  # p = p_R - p_Q
     p_rt = near_side_target(p_rel, 1.0, MAX_INCL)
@@ -81,7 +81,7 @@ def test_sphere_start_reproduces_the_homing_target():
 
 # ------------------------------------------------------------------ Prop. 3.3
 def test_orbit_with_chi_zero_converges_to_the_orbit():
-    """(52) with dlambda_d/dt as the feed-forward (T5): lambda_t - lambda_d -> 0; rho -> orbit; ell -> 1."""
+    """(52) with dlambda_d/dt as the feed-forward (docs/PAPER-MAP.md D5): lambda_t - lambda_d -> 0; rho -> orbit; ell -> 1."""
     st0 = GuidanceState(ell_m=0.8, lam_rad=2.0, lam_d_rad=-1.0, rho_rad=math.radians(45.0))
     end = _fly_guidance(CFG, st0, SphereMode.ORBIT, 20.0)
     assert abs(wrap_pi(end.lam_rad - end.lam_d_rad)) < 1e-3
@@ -121,7 +121,7 @@ def test_default_docking_point_is_on_the_deck_so_contact_is_reached():
 
 
 def test_printed_plus_signs_of_53_would_drive_away():
-    """Documents T9: with + in (53) rho and ell would grow; ours shrink."""
+    """Documents docs/PAPER-MAP.md D9: with + in (53) rho and ell would grow; ours shrink."""
     st0 = GuidanceState(ell_m=1.0, lam_rad=0.0, lam_d_rad=0.0, rho_rad=0.3)
     dell, _, _, drho = sphere_rates(CFG, st0, SphereMode.DESCEND, 0.0)
     assert drho < 0.0 and dell <= 0.0

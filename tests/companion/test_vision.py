@@ -147,7 +147,7 @@ def test_diagonal_centre_is_the_projected_centre():
 
 
 def test_paper_uv_with_the_nominal_mounting():
-    """Image right = body right, image down = body aft: (u, v) = (-y_c, x_c) (PAPER-NOTES section 1)."""
+    """Image right = body right, image down = body aft: (u, v) = (-y_c, x_c) (docs/PAPER-MAP.md, section 1)."""
     assert paper_uv(np.array([0.3, -0.2]), R_BODY_CAM_NOMINAL) == pytest.approx((0.2, 0.3))
 
 

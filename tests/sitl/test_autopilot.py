@@ -1,4 +1,4 @@
-"""The commander as PX4 1.16 behaves (PX4-FACTS.md): modes, arming, offboard, failsafe, disarm."""
+"""The commander as PX4 1.16 behaves (docs/PX4-BEHAVIOUR.md): modes, arming, offboard, failsafe, disarm."""
 
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ from sitl.modes import (
     mode_from_main_sub,
 )
 
-# PX4-FACTS.md "Identity and modes": custom_mode values measured on PX4 1.16 SITL.
+# docs/PX4-BEHAVIOUR.md "Identity and modes": custom_mode values measured on PX4 1.16 SITL.
 MEASURED_CUSTOM_MODE = {
     FlightMode.MANUAL: 0x00010000,
     FlightMode.ALTCTL: 0x00020000,

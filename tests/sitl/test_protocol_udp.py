@@ -1,4 +1,4 @@
-"""The SITL on the wire, as PX4 1.16 behaves (PX4-FACTS.md), with raw pymavlink over real UDP.
+"""The SITL on the wire, as PX4 1.16 behaves (docs/PX4-BEHAVIOUR.md), with raw pymavlink over real UDP.
 
 Each test runs a real :class:`sitl.app.SitlApp` on a thread (or ``python -m sitl`` as a
 subprocess) bound to ephemeral ports on 127.0.0.1, and talks to it with pymavlink framing.
