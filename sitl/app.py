@@ -853,9 +853,12 @@ class SitlApp:
             )
 
     def _statustext(self, severity: int, text: str) -> None:
+        """STATUSTEXT goes only to links that have heard a GCS-type HEARTBEAT, as on PX4 1.16
+        (a companion, type 18, gets none).  PX4's EVENT (410) on every link is not sent: the
+        common dialect of pymavlink has no EVENT message."""
         msg = tm.statustext(severity, text)
         for name, link in self.links.items():
-            if name is LinkName.GCS or name in self._gcs_type_seen:
+            if name in self._gcs_type_seen:
                 link.send([msg], *_AUTOPILOT)
 
     def _contact_event(self, t_s: float, ev: Any, nav: ap.Nav) -> None:

@@ -13,12 +13,15 @@ state and its :class:`Effects` (COMMAND_ACK results, STATUSTEXT announcements, l
 :func:`control_demand` says what the vehicle's controllers must do now (motors off, idle,
 offboard rates, or internal position control: takeoff, hold, land).
 
-The behaviour mirrors PX4 1.16 as measured (../shared/PX4-FACTS.md): DO_SET_MODE is ACKed
-twice (ACCEPTED at once, then the verdict); OFFBOARD needs setpoints streaming for
-``offboard_stream_s`` (armed without a stream: TEMPORARILY_REJECTED); while disarmed every
-flyable mode is accepted; COM_OF_LOSS_T without setpoints in OFFBOARD triggers the
-COM_OBL_RC_ACT failsafe, announced by STATUSTEXT; after disarming the vehicle returns to the
-last user-selected mode; arming is ACKed at once and takes effect ``arm_delay_s`` later.
+The behaviour mirrors PX4 1.16 as measured (docs/PX4-COMMANDER.md): DO_SET_MODE is ACKed
+twice (ACCEPTED at once, then the commander's verdict); OFFBOARD is accepted as soon as one
+setpoint younger than COM_OF_LOSS_T has arrived (PX4's offboard check asks nothing more; armed
+without one: TEMPORARILY_REJECTED, mode unchanged); while disarmed every flyable mode is
+accepted; the commander's health checks run at 10 Hz (:data:`HEALTH_CHECK_PERIOD_S`), so
+OFFBOARD without a setpoint for COM_OF_LOSS_T is noticed at the next check, 1.0-1.1 s after the
+last setpoint (recorded on PX4: 1.08 s), and the COM_OBL_RC_ACT failsafe is announced at once by
+STATUSTEXT CRITICAL "Failsafe activated"; after disarming the vehicle returns to the last
+user-selected mode; arming is ACKed at once and takes effect ``arm_delay_s`` later.
 Positions are local NED (origin = home = boot position), metres.
 """
 
@@ -45,6 +48,10 @@ FORCE_MAGIC = 21196
 MAX_RATE_RAD_S = 20.0
 #: Altitude error at which AUTO.TAKEOFF is complete and the vehicle switches to Hold.
 TAKEOFF_ACCEPT_M = 0.15
+#: PX4's commander runs its health and arming checks (the offboard signal among them) at 10 Hz.
+HEALTH_CHECK_PERIOD_S = 0.1
+#: What PX4 1.16 tells a ground station when a failsafe acts (STATUSTEXT, severity CRITICAL).
+FAILSAFE_TEXT = "Failsafe activated"
 #: Modes this SITL can fly; others are DENIED.
 FLYABLE_MODES = frozenset(
     {
@@ -118,8 +125,6 @@ class Settings:
     COM_DISARM_PRFLT: float = 10.0
     MIS_TAKEOFF_ALT: float = 2.5
     RTL_RETURN_ALT: float = 5.0
-    offboard_stream_s: float = 1.0
-    offboard_stream_gap_s: float = 0.5
     arm_delay_s: float = 0.4
 
 
@@ -138,8 +143,6 @@ def settings_from(cfg: AutopilotConfig, params: ParamStore | None = None) -> Set
         COM_DISARM_PRFLT=p("COM_DISARM_PRFLT", cfg.COM_DISARM_PRFLT),
         MIS_TAKEOFF_ALT=p("MIS_TAKEOFF_ALT", cfg.MIS_TAKEOFF_ALT),
         RTL_RETURN_ALT=p("RTL_RETURN_ALT", cfg.RTL_RETURN_ALT),
-        offboard_stream_s=cfg.offboard_stream_s,
-        offboard_stream_gap_s=cfg.offboard_stream_gap_s,
         arm_delay_s=cfg.arm_delay_s,
     )
 
@@ -205,7 +208,7 @@ class AutopilotState:
     landed: bool = True
     landed_since_s: float | None = 0.0
     setpoint: RateSetpoint | None = None
-    stream_start_s: float | None = None
+    checks_due_s: float = 0.0  # the commander's next health check (10 Hz)
     target_ned_m: Vec3 = (0.0, 0.0, 0.0)
     target_yaw_rad: float = 0.0
     failsafe: bool = False
@@ -228,13 +231,10 @@ def _warn(text: str) -> Announcement:
     return Announcement(mavlink.MAV_SEVERITY_WARNING, text)
 
 
-def stream_ok(settings: Settings, state: AutopilotState, t_s: float) -> bool:
-    """Setpoints have streamed without a long gap for at least ``offboard_stream_s``."""
+def offboard_signal(settings: Settings, state: AutopilotState, t_s: float) -> bool:
+    """PX4's offboard check: the last setpoint is younger than COM_OF_LOSS_T (one is enough)."""
     sp = state.setpoint
-    if sp is None or state.stream_start_s is None:
-        return False
-    fresh = t_s - sp.t_s <= settings.offboard_stream_gap_s + 1e-9
-    return fresh and sp.t_s - state.stream_start_s >= settings.offboard_stream_s - 0.05
+    return sp is not None and t_s - sp.t_s < settings.COM_OF_LOSS_T
 
 
 def _enter(
@@ -318,7 +318,7 @@ def _arm_disarm(
     if p1 == 1.0:
         if state.arming:
             return state, Effects(acks=(mavlink.MAV_RESULT_ACCEPTED,))
-        if state.mode is FlightMode.OFFBOARD and not stream_ok(settings, state, t_s) and not force:
+        if state.mode is FlightMode.OFFBOARD and not offboard_signal(settings, state, t_s) and not force:
             return state, Effects(
                 acks=(mavlink.MAV_RESULT_DENIED,),
                 announcements=(_warn("Arming denied: no offboard signal"),),
@@ -352,7 +352,7 @@ def _set_mode(
         return state, Effects(
             acks=(mavlink.MAV_RESULT_DENIED,), announcements=(_warn(f"Mode {name} not available"),)
         )
-    if state.arming and mode is FlightMode.OFFBOARD and not stream_ok(settings, state, t_s):
+    if state.arming and mode is FlightMode.OFFBOARD and not offboard_signal(settings, state, t_s):
         return state, Effects(
             acks=(mavlink.MAV_RESULT_TEMPORARILY_REJECTED,),
             announcements=(_warn("Switching to Offboard is currently not available"),),
@@ -424,16 +424,11 @@ def handle_setpoint(
         return state, SetpointVerdict.THRUST_OUT_OF_RANGE
     if abs(rates[0]) > MAX_RATE_RAD_S or abs(rates[1]) > MAX_RATE_RAD_S or abs(rates[2]) > MAX_RATE_RAD_S:
         return state, SetpointVerdict.RATE_OUT_OF_RANGE
-    prev = state.setpoint
-    if prev is None or state.stream_start_s is None or t_s - prev.t_s > settings.offboard_stream_gap_s:
-        stream_start = t_s
-    else:
-        stream_start = state.stream_start_s
-    return _with_setpoint(state, RateSetpoint(t_s, rates, thrust), stream_start), SetpointVerdict.ACCEPTED
+    return _with_setpoint(state, RateSetpoint(t_s, rates, thrust)), SetpointVerdict.ACCEPTED
 
 
-def _with_setpoint(state: AutopilotState, sp: RateSetpoint, stream_start_s: float) -> AutopilotState:
-    """``replace(state, setpoint=sp, stream_start_s=...)`` spelled out: this runs at every tick,
+def _with_setpoint(state: AutopilotState, sp: RateSetpoint) -> AutopilotState:
+    """``replace(state, setpoint=sp)`` spelled out: this runs at every tick,
     and ``dataclasses.replace`` costs 4x more (tests/sitl/test_autopilot.py checks it is the same)."""
     s = state
     return AutopilotState(
@@ -447,7 +442,7 @@ def _with_setpoint(state: AutopilotState, sp: RateSetpoint, stream_start_s: floa
         landed=s.landed,
         landed_since_s=s.landed_since_s,
         setpoint=sp,
-        stream_start_s=stream_start_s,
+        checks_due_s=s.checks_due_s,
         target_ned_m=s.target_ned_m,
         target_yaw_rad=s.target_yaw_rad,
         failsafe=s.failsafe,
@@ -461,6 +456,11 @@ def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tup
     # land detector bookkeeping
     if nav.landed != state.landed:
         state = replace(state, landed=nav.landed, landed_since_s=t_s if nav.landed else None)
+    # the commander's health checks run on a 10 Hz grid of autopilot time
+    health_check = t_s >= state.checks_due_s - 1e-9
+    if health_check:
+        due = state.checks_due_s + HEALTH_CHECK_PERIOD_S
+        state = replace(state, checks_due_s=due if due > t_s + 1e-9 else t_s + HEALTH_CHECK_PERIOD_S)
     # arming takes effect
     if state.arm_at_s is not None and t_s >= state.arm_at_s - 1e-9:
         if state.mode is FlightMode.AUTO_TAKEOFF:  # climb from here to the commanded altitude
@@ -482,24 +482,22 @@ def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tup
         return state, fx
     if not nav.landed and not state.has_taken_off:
         state = replace(state, has_taken_off=True)
-    # offboard loss
-    if state.mode is FlightMode.OFFBOARD:
-        sp = state.setpoint
-        if sp is None or t_s - sp.t_s > settings.COM_OF_LOSS_T + 1e-9:
-            target_mode = _LOSS_MODE[settings.loss_action]
-            if target_mode is FlightMode.AUTO_RTL:
-                state, mode_fx = _enter_rtl(settings, state, nav, t_s, user=False)
-            else:
-                state, mode_fx = _enter(state, target_mode, nav, t_s, user=False)
-            state = replace(state, failsafe=True)
-            fx = (
-                fx
-                + Effects(
-                    announcements=(_warn("Failsafe activated: no offboard signal"),),
-                    events=(_event("FAILSAFE", reason="offboard_loss", action=target_mode.px4_name),),
-                )
-                + mode_fx
+    # offboard loss, noticed by the commander's 10 Hz health check
+    if health_check and state.mode is FlightMode.OFFBOARD and not offboard_signal(settings, state, t_s):
+        target_mode = _LOSS_MODE[settings.loss_action]
+        if target_mode is FlightMode.AUTO_RTL:
+            state, mode_fx = _enter_rtl(settings, state, nav, t_s, user=False)
+        else:
+            state, mode_fx = _enter(state, target_mode, nav, t_s, user=False)
+        state = replace(state, failsafe=True)
+        fx = (
+            fx
+            + Effects(
+                announcements=(Announcement(mavlink.MAV_SEVERITY_CRITICAL, FAILSAFE_TEXT),),
+                events=(_event("FAILSAFE", reason="offboard_loss", action=target_mode.px4_name),),
             )
+            + mode_fx
+        )
     # takeoff complete -> Hold at the takeoff point
     if (
         state.mode is FlightMode.AUTO_TAKEOFF

@@ -56,8 +56,8 @@ class AutopilotConfig:
     - ``RTL_RETURN_ALT``: AUTO.RTL climbs to at least this altitude above home before it flies
       home and lands, m (PX4's default is 60 m; 5 m suits this test range).
     - ``MPC_THR_HOVER``: normalised hover thrust; absent = 1 / thrust_to_weight (0.5 by default).
-    - ``offboard_stream_s``: how long setpoints must have streamed before OFFBOARD is accepted.
-    - ``offboard_stream_gap_s``: a gap longer than this restarts the stream count.
+    - OFFBOARD is accepted once one setpoint younger than ``COM_OF_LOSS_T`` has arrived, as on PX4
+      (no stream length: the former ``offboard_stream_s`` rule was not PX4's).
     - ``arm_delay_s``: delay between the arm ACK and the armed state (PX4: 0.35-0.7 s).
     - ``rate_controller``: "pid" | "paper46".
     """
@@ -69,8 +69,6 @@ class AutopilotConfig:
     MIS_TAKEOFF_ALT: float = 2.5
     RTL_RETURN_ALT: float = 5.0
     MPC_THR_HOVER: float | None = None
-    offboard_stream_s: float = 1.0
-    offboard_stream_gap_s: float = 0.5
     arm_delay_s: float = 0.4
     rate_controller: RateControllerKind = RateControllerKind.PID
 
@@ -108,10 +106,8 @@ class AutopilotConfig:
                 "MPC_THR_HOVER",
                 f"must be in [0.05, 0.95] (got {self.MPC_THR_HOVER})",
             )
-        for key in ("offboard_stream_s", "offboard_stream_gap_s", "arm_delay_s"):
-            value = getattr(self, key)
-            _finite(key, value)
-            _check(0.0 <= value <= 10.0, key, f"must be in [0, 10] s (got {value})")
+        _finite("arm_delay_s", self.arm_delay_s)
+        _check(0.0 <= self.arm_delay_s <= 10.0, "arm_delay_s", f"must be in [0, 10] s (got {self.arm_delay_s})")
 
     @property
     def loss_action(self) -> OffboardLossAction:

@@ -1,8 +1,9 @@
-"""The commander as PX4 1.16 behaves (PX4-FACTS.md): modes, arming, offboard, failsafe, disarm."""
+"""The commander as PX4 1.16 behaves (docs/PX4-COMMANDER.md): modes, arming, offboard, failsafe, disarm."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import pytest
 from pymavlink import mavutil
@@ -17,6 +18,7 @@ S = ap.Settings()
 GROUND = ap.Nav((0.0, 0.0, 0.0), 0.3, landed=True)
 AIR = ap.Nav((1.0, 2.0, -3.0), 0.3, landed=False)
 ACC = mavlink.MAV_RESULT_ACCEPTED
+FIXTURES = Path(__file__).resolve().parents[1] / "fixtures" / "px4-sih"
 
 
 def cmd(state, t, command, *params, nav=GROUND, settings=S):
@@ -95,24 +97,27 @@ def test_do_set_mode_with_nan_or_without_custom_flag_is_denied() -> None:
     assert fx.acks == (ACC, mavlink.MAV_RESULT_DENIED)
 
 
-def test_offboard_needs_about_a_second_of_setpoints() -> None:
+def test_one_recent_setpoint_is_enough_for_offboard_as_on_px4() -> None:
+    """Recorded on PX4 1.16 (docs/PX4-COMMANDER.md): one SET_ATTITUDE_TARGET, DO_SET_MODE in the
+    same millisecond -> ACCEPTED, ACCEPTED; no setpoint ever -> ACCEPTED, TEMPORARILY_REJECTED."""
     s = arm(ap.AutopilotState(), 0.0)
-    s = stream(s, 1.0, 1.5)
-    _, fx = set_mode(s, 1.5, FlightMode.OFFBOARD)
-    assert fx.acks[1] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-    s = stream(s, 1.52, 2.0)
-    s, fx = set_mode(s, 2.0, FlightMode.OFFBOARD)
+    s2, fx = set_mode(s, 1.0, FlightMode.OFFBOARD)
+    assert fx.acks == (ACC, mavlink.MAV_RESULT_TEMPORARILY_REJECTED) and s2.mode is FlightMode.AUTO_LOITER
+    s, verdict = ap.handle_setpoint(S, s, 1.5, 128, (0.0, 0.0, 0.0), 0.5)
+    assert verdict is ap.SetpointVerdict.ACCEPTED
+    s, fx = set_mode(s, 1.5, FlightMode.OFFBOARD)
     assert fx.acks == (ACC, ACC) and s.mode is FlightMode.OFFBOARD
     d = ap.control_demand(s, GROUND)
     assert d.kind is ap.DemandKind.RATES and d.thrust_norm == 0.5
 
 
-def test_a_gap_in_the_stream_restarts_the_count() -> None:
+def test_a_setpoint_older_than_com_of_loss_t_does_not_count() -> None:
     s = arm(ap.AutopilotState(), 0.0)
-    s = stream(s, 1.0, 1.8)
-    s = stream(s, 2.5, 2.9)  # 0.7 s gap > offboard_stream_gap_s
-    _, fx = set_mode(s, 2.9, FlightMode.OFFBOARD)
-    assert fx.acks[1] == mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+    s = stream(s, 1.0, 1.2)
+    _, fx = set_mode(s, 1.2 + S.COM_OF_LOSS_T - 0.01, FlightMode.OFFBOARD)
+    assert fx.acks == (ACC, ACC)
+    _, fx = set_mode(s, 1.2 + S.COM_OF_LOSS_T + 0.01, FlightMode.OFFBOARD)
+    assert fx.acks == (ACC, mavlink.MAV_RESULT_TEMPORARILY_REJECTED)
 
 
 @pytest.mark.parametrize(
@@ -131,14 +136,65 @@ def test_offboard_loss_failsafe_after_com_of_loss_t(action, mode) -> None:
     last = s.setpoint.t_s
     s, fx = ap.tick(settings, s, last + settings.COM_OF_LOSS_T - 0.01, AIR)
     assert s.mode is FlightMode.OFFBOARD and not fx.events
-    s, fx = ap.tick(settings, s, last + settings.COM_OF_LOSS_T + 0.01, AIR)
+    s, fx = fly_until_failsafe(settings, s, last + settings.COM_OF_LOSS_T, AIR)
     assert s.mode is mode and s.armed and s.failsafe
     assert "FAILSAFE" in [e.kind for e in fx.events]
-    assert any("offboard" in a.text for a in fx.announcements)
+    assert fx.announcements == (ap.Announcement(mavlink.MAV_SEVERITY_CRITICAL, "Failsafe activated"),)
     assert s.target_ned_m == AIR.p_ned_m  # holds (or lands) where it was
     assert ap.system_status(s) == mavlink.MAV_STATE_CRITICAL
     kind = ap.control_demand(s, AIR).kind
     assert kind is (ap.DemandKind.LAND if mode is FlightMode.AUTO_LAND else ap.DemandKind.HOLD)
+
+
+def fly_until_failsafe(settings, s, t0, nav, tick_s=0.01, limit_s=0.5):
+    """Tick at 100 Hz from ``t0`` until the failsafe acts; returns the state and that tick's effects."""
+    t = t0
+    while t < t0 + limit_s:
+        s, fx = ap.tick(settings, s, t, nav)
+        if s.failsafe:
+            return s, fx
+        t = round(t + tick_s, 6)
+    raise AssertionError("no failsafe")
+
+
+def recorded_failsafe_delay_s() -> tuple[float, float]:
+    """(last setpoint -> STATUSTEXT 'Failsafe activated', the last setpoint's boot time) from the
+    PX4 1.16 SIH recording (tests/fixtures/px4-sih/offboard-loss-events.tsv)."""
+    rows = [line.split("\t") for line in FIXTURES.joinpath("offboard-loss-events.tsv").read_text().splitlines()]
+    rows = [r for r in rows if len(r) == 4 and not r[0].startswith("#") and r[0] != "boot_s"]
+    last = next(float(r[0]) for r in rows if r[3].startswith("last SET_ATTITUDE_TARGET sent"))
+    text = next(
+        float(r[0]) for r in rows if r[2] == "gcs" and "STATUSTEXT severity=2 'Failsafe activated'" in r[3]
+    )
+    return text - last, last
+
+
+def test_offboard_loss_is_noticed_within_a_health_check_period_as_recorded() -> None:
+    """PX4 checks the offboard signal at 10 Hz: the failsafe acts in [COM_OF_LOSS_T,
+    COM_OF_LOSS_T + 0.1 s] after the last setpoint.  The recording's 1.096 s falls in that window,
+    and with the last setpoint at the recording's phase the model acts within 25 ms of it."""
+    recorded_s, last_boot_s = recorded_failsafe_delay_s()
+    assert S.COM_OF_LOSS_T < recorded_s <= S.COM_OF_LOSS_T + ap.HEALTH_CHECK_PERIOD_S
+    delays = []
+    for phase in [i / 20 * ap.HEALTH_CHECK_PERIOD_S for i in range(20)] + [last_boot_s % 0.1]:
+        last_ms = 2000 + round(phase * 1000)
+        s = arm(ap.AutopilotState(), 0.0)
+        t_fs = None
+        for ms in range(round(S.arm_delay_s * 1000), last_ms + 1500):  # the commander ticks at 1 kHz
+            t = ms / 1000
+            if 1800 <= ms <= last_ms and (last_ms - ms) % 20 == 0:  # setpoints at 50 Hz up to `last`
+                s, _ = ap.handle_setpoint(S, s, t, 128, (0.0, 0.0, 0.0), 0.5)
+                if s.mode is not FlightMode.OFFBOARD:
+                    s, _ = set_mode(s, t, FlightMode.OFFBOARD)
+            s, _ = ap.tick(S, s, t, AIR)
+            if s.failsafe:
+                t_fs = t
+                break
+        assert s.mode is FlightMode.POSCTL and t_fs is not None
+        delays.append(t_fs - last_ms / 1000)
+    assert all(S.COM_OF_LOSS_T - 1e-6 <= d <= S.COM_OF_LOSS_T + ap.HEALTH_CHECK_PERIOD_S + 1e-6 for d in delays)
+    assert max(delays) - min(delays) > 0.09, "the phase of the last setpoint on the check grid matters"
+    assert delays[-1] == pytest.approx(recorded_s, abs=0.025), (delays[-1], recorded_s)
 
 
 def test_setpoints_outside_offboard_keep_the_stream_but_do_not_fly() -> None:
@@ -273,7 +329,7 @@ def test_offboard_loss_can_return_home() -> None:
     s = arm(ap.AutopilotState(), 0.0)
     s = stream(s, 1.0, 2.2)
     s, _ = set_mode(s, 2.2, FlightMode.OFFBOARD, settings=settings)
-    s, fx = ap.tick(settings, s, s.setpoint.t_s + 1.1, AIR)
+    s, fx = fly_until_failsafe(settings, s, s.setpoint.t_s + 1.0, AIR)
     assert "FAILSAFE" in [e.kind for e in fx.events]
     assert s.mode is FlightMode.AUTO_RTL and s.failsafe
 
@@ -285,5 +341,5 @@ def test_the_hot_path_setpoint_update_keeps_every_other_field() -> None:
     marks = {f.name: object() for f in dataclasses.fields(ap.AutopilotState)}
     state = dataclasses.replace(ap.AutopilotState(), **marks)
     sp = ap.RateSetpoint(1.0, (0.1, 0.2, 0.3), 0.5)
-    got = ap._with_setpoint(state, sp, 0.75)
-    assert got == dataclasses.replace(state, setpoint=sp, stream_start_s=0.75)
+    got = ap._with_setpoint(state, sp)
+    assert got == dataclasses.replace(state, setpoint=sp)

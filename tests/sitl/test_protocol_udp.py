@@ -1,4 +1,4 @@
-"""The SITL on the wire, as PX4 1.16 behaves (PX4-FACTS.md), with raw pymavlink over real UDP.
+"""The SITL on the wire, as PX4 1.16 behaves (docs/PX4-COMMANDER.md), with raw pymavlink over real UDP.
 
 Each test runs a real :class:`sitl.app.SitlApp` on a thread (or ``python -m sitl`` as a
 subprocess) bound to ephemeral ports on 127.0.0.1, and talks to it with pymavlink framing.
@@ -49,6 +49,7 @@ class Client:
         self.mav_type = mav_type
         self.peer: tuple[str, int] | None = None
         self.first_bytes: list[int] = []
+        self.statustexts: list[str] = []  # every STATUSTEXT received, in order
 
     def close(self) -> None:
         self.sock.close()
@@ -62,7 +63,9 @@ class Client:
             return []
         self.peer = addr
         self.first_bytes.append(data[0])
-        return [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        msgs = [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        self.statustexts.extend(m.text for m in msgs if m.get_type() == "STATUSTEXT")
+        return msgs
 
     def wait(self, pred: Callable[[mavlink.MAVLink_message], bool], timeout: float = 3.0):
         end = time.monotonic() + timeout
@@ -274,24 +277,34 @@ def test_do_set_mode_is_acked_twice_and_only_the_heartbeat_proves_it() -> None:
 
 # ----------------------------------------------------------------------------- offboard
 def test_offboard_gating_flight_and_loss_failsafe() -> None:
+    """Recordings 5 and 6 of PX4 1.16 (docs/PX4-COMMANDER.md): OFFBOARD without any setpoint is
+    ACCEPTED then TEMPORARILY_REJECTED; one setpoint and DO_SET_MODE at once -> ACCEPTED twice and
+    the next heartbeat shows OFFBOARD; on loss, STATUSTEXT CRITICAL "Failsafe activated" to the
+    GCS-type link only, then POSCTL."""
     with running_app() as (app, off, gcs):
         off.connect()
         gcs.connect()  # a GCS-type heartbeat: STATUSTEXT flows to it
         arm(off)
-        off.set_mode("OFFBOARD")  # armed, no setpoints yet
+        off.set_mode("OFFBOARD")  # armed, no setpoint ever
         assert off.acks(mavlink.MAV_CMD_DO_SET_MODE, n=2) == [
             mavlink.MAV_RESULT_ACCEPTED,
             mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
         ]
-        stream_setpoints(off, 1.2, thrust=0.5)
+        assert off.wait_mode("OFFBOARD", timeout=1.2) is None, "mode unchanged"
+        assert app.state.mode.value == "LOITER"
+        off.setpoint(0.5)  # one setpoint, then DO_SET_MODE in the same millisecond (MAVSDK's start())
         off.set_mode("OFFBOARD")
+        t_cmd = time.monotonic()
         assert off.acks(mavlink.MAV_CMD_DO_SET_MODE, n=2) == [mavlink.MAV_RESULT_ACCEPTED] * 2
         z0 = app.vehicle.p_ned_m[2]
+        hb = None
+        end = time.monotonic() + 1.5
+        while hb is None and time.monotonic() < end:  # keep streaming, as MAVSDK does at 20 Hz
+            off.setpoint(0.5)
+            hb = off.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 0.05)
+        assert hb is not None and hb.custom_mode == 0x00060000, "the next heartbeat shows OFFBOARD"
+        assert time.monotonic() - t_cmd < 1.5
         stream_setpoints(off, 1.0, thrust=0.7)  # thrust/weight 2: 0.7 climbs
-        assert (
-            off.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 2.0).custom_mode
-            == 0x00060000
-        )
         # refused setpoints: NaN, inf, out of range -> ignored, still OFFBOARD and level
         for bad in (NAN, math.inf, 5.0, -1.0):
             off.setpoint(bad)
@@ -300,10 +313,10 @@ def test_offboard_gating_flight_and_loss_failsafe() -> None:
         assert z0 - app.vehicle.p_ned_m[2] > 1.0, "climbed more than 1 m"
         assert app.bad_input.get("SET_ATTITUDE_TARGET refused: not_finite") == 3
         assert app.bad_input.get("SET_ATTITUDE_TARGET refused: thrust_out_of_range") == 2
-        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and b"offboard" in bytes(m.text, "ascii"), 3.0)
-        assert text is not None
+        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Failsafe activated", 3.0)
+        assert text is not None and text.severity == mavlink.MAV_SEVERITY_CRITICAL
         lag = time.monotonic() - last
-        assert 0.9 < lag < 1.6, f"failsafe {lag:.2f} s after the last setpoint (COM_OF_LOSS_T = 1.0 s)"
+        assert 0.9 < lag < 1.6, f"failsafe {lag:.2f} s after the last setpoint (PX4: 1.1 s)"
         hb = off.wait(
             lambda m: (
                 m.get_type() == "HEARTBEAT"
@@ -313,13 +326,14 @@ def test_offboard_gating_flight_and_loss_failsafe() -> None:
             2.5,
         )
         assert hb is not None and hb.base_mode == 157  # position hold, still armed (PX4 1.16 default)
+        assert off.statustexts == [], "a companion (type 18) gets no STATUSTEXT, as on PX4"
 
 
 def test_offboard_loss_action_land_from_params() -> None:
     with running_app(autopilot=AutopilotConfig(COM_OBL_RC_ACT=4, COM_OF_LOSS_T=0.5)) as (app, off, _gcs):
         off.connect()
         arm(off)
-        stream_setpoints(off, 1.2, thrust=0.5)
+        off.setpoint(0.5)
         off.set_mode("OFFBOARD")
         assert off.acks(mavlink.MAV_CMD_DO_SET_MODE, n=2) == [mavlink.MAV_RESULT_ACCEPTED] * 2
         stream_setpoints(off, 0.8, thrust=0.7)
