@@ -41,9 +41,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from missionfile import Mission
+from sitl import authority, sensors
 from sitl import autopilot as ap
 from sitl import poscontrol as pc
-from sitl import sensors
 from sitl import telemetry as tm
 from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell
 from sitl.clock import (
@@ -398,6 +398,7 @@ class SitlApp:
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
         }
         self._gcs_type_seen: set[LinkName] = set()
+        self._gcs_sysids: set[int] = set()  # systems that sent a GCS-type HEARTBEAT
         self._pending: deque[Received] = deque()
         # the platform gets its own converter: its anchor follows the platform, the vehicle's the vehicle
         platform_geo = tm.LocalGeodetic(
@@ -640,6 +641,7 @@ class SitlApp:
         if mtype == "HEARTBEAT":
             if msg.type == _GCS_TYPE:
                 self._gcs_type_seen.add(rx.link)
+                self._gcs_sysids.add(msg.get_srcSystem())
             return
         target_sys = getattr(msg, "target_system", None)
         target_comp = getattr(msg, "target_component", None)
@@ -725,8 +727,21 @@ class SitlApp:
             if not math.isfinite(mid) or not math.isfinite(params[1]):
                 result = mavlink.MAV_RESULT_DENIED
             else:
-                sched, result = tm.set_interval(self.schedules[rx.link], int(mid), params[1], self.t_us)
-                self.schedules[rx.link] = sched
+                refusal = authority.interval_refusal(
+                    int(mid), params[1], src, offboard_link=rx.link is LinkName.OFFBOARD
+                )
+                if refusal is None:
+                    sched, result = tm.set_interval(self.schedules[rx.link], int(mid), params[1], self.t_us)
+                    self.schedules[rx.link] = sched
+                else:
+                    result = refusal
+                    if refusal == mavlink.MAV_RESULT_DENIED:
+                        self._bad(
+                            t_s,
+                            "SET_MESSAGE_INTERVAL refused: would stop another peer's stream",
+                            msg_id=int(mid),
+                            source=list(src),
+                        )
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             mid = int(params[0]) if math.isfinite(params[0]) else -1
             if mid in tm.REQUESTABLE_IDS:
@@ -793,6 +808,15 @@ class SitlApp:
         spec = self.params.spec(name)
         if spec is None:
             self._bad(t_s, "PARAM_SET for an unknown parameter", name=name)
+            return
+        src = (msg.get_srcSystem(), msg.get_srcComponent())
+        if not authority.may_set_param(src, frozenset(self._gcs_sysids)):
+            # answered as a refusal is: the unchanged value, and a word to the ground station
+            self._bad(t_s, "PARAM_SET refused: not from a GCS or the companion", name=name, source=list(src))
+            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Param {name} not set: {src[0]}/{src[1]} not a GCS"[:50])
+            idx = self.params.index_of(name)
+            assert idx is not None
+            self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
             return
         value = decode_wire(spec, msg.param_value, msg.param_type)
         store, outcome = set_param(self.params, name, value)

@@ -15,6 +15,7 @@ truncated frame cannot swallow the next datagram.
 from __future__ import annotations
 
 import enum
+import math
 import socket
 import time
 from collections.abc import Callable, Iterable
@@ -202,8 +203,18 @@ def signing_timestamp_now(unix_s: float) -> int:
     return max(0, int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000))
 
 
+#: A link's peer that has been silent this long (wall seconds) may be replaced by another sender.
+PEER_TIMEOUT_S = 3.0
+
+
 class UdpLink:
-    """A bound UDP socket speaking MAVLink 2 to one peer (the last one heard, else the default)."""
+    """A bound UDP socket speaking MAVLink 2 to one peer.
+
+    The peer is the default remote until a valid frame arrives; then it is the address of the
+    first sender, as PX4's UDP link keeps its first client.  Another sender takes over only once
+    the peer has been silent for ``peer_timeout_s`` (a restarted client on a new port), so a
+    stranger's datagram cannot divert the link's streams and answers from its rightful peer.
+    """
 
     def __init__(
         self,
@@ -214,11 +225,16 @@ class UdpLink:
         signing_key: bytes | None = None,
         unix_time: Callable[[], float] = time.time,
         on_bad: Callable[[LinkName, BadInput], None] | None = None,
+        monotonic: Callable[[], float] = time.monotonic,
+        peer_timeout_s: float = PEER_TIMEOUT_S,
     ) -> None:
         self.name = name
         self.counters = LinkCounters()
         self.remote: tuple[str, int] = default_remote
         self.heard_from: tuple[str, int] | None = None
+        self._monotonic = monotonic
+        self._peer_timeout_s = peer_timeout_s
+        self._peer_heard_at = -math.inf
         self._signing_key = signing_key
         self._signing_ts = signing_timestamp_now(unix_time()) if signing_key else 0
         self._encoders: dict[tuple[int, int], FrameEncoder] = {}
@@ -303,8 +319,11 @@ class UdpLink:
                 if self._on_bad is not None:
                     self._on_bad(self.name, kind)
             if good:
-                self.remote = addr
-                self.heard_from = addr
+                now = self._monotonic()
+                if addr == self.heard_from or now - self._peer_heard_at > self._peer_timeout_s:
+                    self.remote = addr
+                    self.heard_from = addr
+                    self._peer_heard_at = now
             for m in good:
                 self.counters.frames_in += 1
                 out.append(Received(self.name, m))

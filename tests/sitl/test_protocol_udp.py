@@ -417,6 +417,77 @@ def test_set_message_interval_rates_are_measured() -> None:
         assert not any(m.get_type() == "HIGHRES_IMU" for _, m in gcs_msgs)
 
 
+def acks_for(client: Client, command: int, target: tuple[int, int], timeout: float = 2.0) -> list[int]:
+    """Results of the COMMAND_ACKs for ``command`` addressed to ``target`` that ``client`` receives."""
+    out: list[int] = []
+    end = time.monotonic() + timeout
+    while not out and (left := end - time.monotonic()) > 0:
+        for m in client.recv(left):
+            if m.get_type() == "COMMAND_ACK" and m.command == command and (m.target_system, m.target_component) == target:
+                out.append(m.result)
+    return out
+
+
+def test_a_stranger_cannot_stop_the_heartbeat_or_the_control_stream() -> None:
+    """Unsigned links: SET_MESSAGE_INTERVAL on HEARTBEAT is FAILED as on PX4; stopping ATTITUDE on
+    the offboard link is DENIED to anyone but the companion; and the stranger's datagrams do not
+    divert the links: answers and streams stay with the peers first heard (docs/SIGNING.md)."""
+    with running_app() as (app, off, gcs):
+        off.connect()
+        gcs.connect()
+        stranger = Client(sysid=7, compid=1)
+        try:
+            for link_client in (off, gcs):
+                stranger.peer = link_client.peer
+                stranger.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0.0, -1.0)
+                assert acks_for(link_client, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (7, 1)) == [
+                    mavlink.MAV_RESULT_FAILED
+                ]
+            stranger.peer = off.peer
+            for interval_us in (-1.0, 1e6):
+                stranger.command(
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), interval_us
+                )
+                assert acks_for(off, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (7, 1)) == [mavlink.MAV_RESULT_DENIED]
+            # the companion's own stream is the companion's to set
+            off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 20_000.0)
+            assert off.acks(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED]
+            for c in (off, gcs):
+                c.drain()
+                msgs = [m for _, m in c.collect(1.3) if m.get_srcSystem() == 1 and m.get_srcComponent() == 1]
+                assert [m for m in msgs if m.get_type() == "HEARTBEAT"], "the heartbeat goes on"
+            att = [m for _, m in off.collect(1.0) if m.get_type() == "ATTITUDE"]
+            assert sim_rate_hz(att, 1.0) == pytest.approx(50.0, rel=0.05)
+            assert stranger.recv(0.2) == [], "nothing was diverted to the stranger"
+        finally:
+            stranger.close()
+        assert app.bad_input["SET_MESSAGE_INTERVAL refused: would stop another peer's stream"] == 2
+
+
+def test_parameters_are_set_only_by_a_ground_station_or_the_companion() -> None:
+    with running_app() as (app, off, gcs):
+        off.connect()
+        gcs.connect()
+        stranger = Client(sysid=42, compid=1)
+        try:
+            stranger.peer = off.peer
+            stranger.send(
+                mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 40.0, mavlink.MAV_PARAM_TYPE_REAL32)
+            )
+            pv = off.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT", 2.0)
+            assert pv is not None and pv.param_value == pytest.approx(2.5), "answered with the unchanged value"
+        finally:
+            stranger.close()
+        assert app.settings.MIS_TAKEOFF_ALT == 2.5
+        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and "MIS_TAKEOFF_ALT" in m.text, 2.0)
+        assert text is not None and text.severity == mavlink.MAV_SEVERITY_WARNING
+        assert app.bad_input["PARAM_SET refused: not from a GCS or the companion"] == 1
+        # the companion (1/191) may
+        off.send(mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        pv = off.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT", 2.0)
+        assert pv is not None and pv.param_value == pytest.approx(4.0) and app.settings.MIS_TAKEOFF_ALT == 4.0
+
+
 # ----------------------------------------------------------------------------- params, mission
 def test_parameter_protocol() -> None:
     with running_app() as (app, _off, gcs):
