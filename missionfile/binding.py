@@ -100,7 +100,7 @@ def _build(cls: type[T], raw: dict[str, Any], source: str, where: str, allow: fr
     fields = {f.name: f for f in dataclasses.fields(cls) if f.init}
     for key in raw:
         if key not in fields and key not in allow:
-            known = ", ".join(sorted(fields))
+            known = ", ".join(sorted({*fields, *allow}))
             raise MissionFileError(source, f"{where} {key}", f"unknown key (known keys: {known})")
     kwargs: dict[str, Any] = {}
     for name, f in fields.items():

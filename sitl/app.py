@@ -7,9 +7,13 @@ One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
 2. telemetry due at t_k on each link (PX4 default rates, SET_MESSAGE_INTERVAL), the tick
    participants' messages (platform system, camera), and on the offboard link ATTITUDE last;
    then the truth row of t_k (written while a lockstep client computes its answer);
-3. receive: in lockstep, process messages in order until the SET_ATTITUDE_TARGET answering
-   that ATTITUDE arrives (docs/CONTRACTS.md "Lockstep"); in real time, until the tick's wall
-   deadline.  Commands, setpoints, parameter and mission requests are answered at once;
+3. receive: in lockstep, read datagrams in order until the SET_ATTITUDE_TARGET answering
+   each ATTITUDE that left this tick has arrived (docs/CONTRACTS.md "Lockstep"), resending an
+   unanswered ATTITUDE after ``[sitl] lockstep_resend_s``; in real time, read every tick
+   however late it runs (late ticks counted), then until the tick's wall deadline.  With link
+   impairment (``[link] latency_s`` ..., sitl/netem.py) what arrives is acted on when its
+   sim-time delay ends, and what is sent leaves when its delay ends.  Commands, setpoints,
+   parameter and mission requests are answered at once;
 4. control: the mode decides the controller (offboard rate setpoint, or internal position
    control for TAKEOFF / Hold / POSCTL / LAND) -> rate controller -> mixer -> rotor commands,
    integrated at ``physics_rate_hz`` with contact checked at every step (sitl.world).
@@ -60,6 +64,7 @@ from sitl.config import PhysicsConfig, load_physics
 from sitl.disturbances import disturbance_at
 from sitl.dynamics import VehicleState, acceleration_ned, euler_from_quat, initial_state
 from sitl.link import BadInput, LinkName, Received, UdpLink
+from sitl.netem import Direction, NetemPath
 from sitl.params import (
     ParamStore,
     SetOutcome,
@@ -393,6 +398,14 @@ class SitlApp:
         self.tick_us = self.shell.sitl.tick_us
         self.tick_index = 0
         self.gate = LockstepGate()
+        # receive-loop bookkeeping: the ATTITUDEs out and unanswered (for the lockstep resend),
+        # the one being packed (tags its datagram for the impairment queue), lateness counts
+        self._unanswered: dict[int, mavlink.MAVLink_message] = {}
+        self._attitude_out: tuple[int, mavlink.MAVLink_message] | None = None
+        self.late_ticks = 0
+        self.max_lateness_s = 0.0
+        self.realtime_resyncs = 0
+        self.lockstep_resends = 0
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
@@ -412,6 +425,15 @@ class SitlApp:
         key = link_cfg.signing_key
         self.links: dict[LinkName, UdpLink] = {}
         try:
+            if link_cfg.platform_port:  # sent first in a tick: a client reads it before ATTITUDE
+                self.links[LinkName.PLATFORM] = UdpLink(
+                    LinkName.PLATFORM,
+                    (link_cfg.bind_host, link_cfg.platform_bind_port),
+                    (link_cfg.host, link_cfg.platform_port),
+                    signing_key=key,
+                    unix_time=unix_time,
+                    on_bad=self._on_bad_frame,
+                )
             self.links[LinkName.OFFBOARD] = UdpLink(
                 LinkName.OFFBOARD,
                 (link_cfg.bind_host, link_cfg.offboard_bind_port),
@@ -433,6 +455,15 @@ class SitlApp:
             for link in self.links.values():
                 link.close()
             raise
+        # link impairment in sim time (sitl/netem.py) on the offboard and platform links
+        self._out_paths: dict[LinkName, NetemPath] = {}
+        self._in_paths: dict[LinkName, NetemPath] = {}
+        if self.shell.netem.active:
+            for stream, name in enumerate((LinkName.OFFBOARD, LinkName.PLATFORM)):
+                if name in self.links:
+                    self._out_paths[name] = NetemPath(self.shell.netem, seed, stream, Direction.OUT)
+                    self._in_paths[name] = NetemPath(self.shell.netem, seed, stream, Direction.IN)
+                    self.links[name].egress = self._egress_for(name)
         self.truth = TruthLog(out_dir) if out_dir is not None else None
         self._event(0.0, "BOOT", mode=self.state.mode.px4_name, clock=self.clock_mode.value, seed=seed)
 
@@ -478,7 +509,22 @@ class SitlApp:
         """Close the sockets and flush the truth log (idempotent)."""
         counters = {name.value: link.counters.as_dict() for name, link in self.links.items()}
         if self.truth is not None:
-            self._event(self.t_s, "STOP", links=counters, bad_input=dict(self.bad_input))
+            netem = {
+                f"{name.value}_{d}": path.counters.as_dict()
+                for d, paths in (("out", self._out_paths), ("in", self._in_paths))
+                for name, path in paths.items()
+            }
+            self._event(
+                self.t_s,
+                "STOP",
+                links=counters,
+                bad_input=dict(self.bad_input),
+                late_ticks=self.late_ticks,
+                max_lateness_s=round(self.max_lateness_s, 6),
+                realtime_resyncs=self.realtime_resyncs,
+                lockstep_resends=self.lockstep_resends,
+                **({"netem": netem} if netem else {}),
+            )
             self.truth.close()
             self.truth = None
         for link in self.links.values():
@@ -517,32 +563,49 @@ class SitlApp:
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 
+        self._release_outgoing()  # impaired datagrams whose sim-time delay ends now go first
+        own_platform_link = LinkName.PLATFORM in self.links
         for name, link in self.links.items():
-            sched, ids = tm.due(self.schedules[name], t_us)
-            self.schedules[name] = sched
+            if name is LinkName.PLATFORM:
+                ids: tuple[int, ...] = ()
+            else:
+                sched, ids = tm.due(self.schedules[name], t_us)
+                self.schedules[name] = sched
             if frame is None and ids:
                 frame = self._frame(t_us, est, nav)
             ends_tick = bool(ids) and ids[-1] == tm.ID_ATTITUDE
             head = [msg_for(i) for i in (ids[:-1] if ends_tick else ids)]
             groups: list[tuple[list[mavlink.MAVLink_message], int, int]] = [(head, *_AUTOPILOT)]
             for p in self.participants:
-                if name is LinkName.OFFBOARD or getattr(p, "gcs", False):
+                is_platform = p.sysid == PlatformSystem.sysid
+                if name is LinkName.PLATFORM:
+                    carried = is_platform
+                elif name is LinkName.OFFBOARD:
+                    carried = not (own_platform_link and is_platform)
+                else:
+                    carried = getattr(p, "gcs", False)
+                if carried:
                     msgs = self._participant_tick(p, t_s, world_snap)
                     if msgs:
                         groups.append((msgs, p.sysid, p.compid))
+            attitude = None
             if ends_tick:
-                groups.append(([msg_for(tm.ID_ATTITUDE)], *_AUTOPILOT))
+                attitude = msg_for(tm.ID_ATTITUDE)
+                groups.append(([attitude], *_AUTOPILOT))
                 if name is LinkName.OFFBOARD:
                     attitude_sent_ms = time_boot_ms(t_us)
+                    self._attitude_out = (attitude_sent_ms, attitude)
             link.send_groups(groups)
+            if self._attitude_out is not None:
+                if link.egress is None:  # unimpaired: it left now
+                    self._attitude_left(*self._attitude_out)
+                self._attitude_out = None
 
         # the truth row of t_k (after the sends: it overlaps the client's turn in lockstep)
         self._log_row(t_s, plat)
 
         # receive
         if self.clock_mode is ClockMode.LOCKSTEP:
-            if attitude_sent_ms is not None:
-                self.gate = gate_attitude_sent(self.gate, attitude_sent_ms)
             self._lockstep_wait(t_s, nav)
         else:
             self._realtime_wait(pacer, t_s, nav)
@@ -576,26 +639,32 @@ class SitlApp:
                 last_hb = now
                 est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
                 frame = self._frame(0, est, self._nav(est))
-                for link in self.links.values():
-                    link.send([tm.heartbeat(frame)], *_AUTOPILOT)
+                for link in self.links.values():  # discovery on the wall clock: past the impairment
+                    link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
             self._poll(0.1)
+            self._release_incoming()
             while self._pending and self.gate.holding:
                 rx = self._pending.popleft()
                 est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
                 self._handle(rx, 0.0, self._nav(est))
 
     def _lockstep_wait(self, t_s: float, nav: ap.Nav) -> None:
+        """Read until every ATTITUDE that left this tick is answered (docs/CONTRACTS.md "Lockstep").
+
+        Only datagrams that physically arrive count for the gate, so impairment inside the SITL
+        never stalls it: a ATTITUDE that the model loses never left, an answer that the model
+        delays or loses has arrived.  A datagram lost outside (a relay, a full buffer) is
+        covered by resending the unanswered ATTITUDE every ``lockstep_resend_s``; the client
+        answers a repeat with the same setpoint.
+        """
+        self._release_incoming()
         deadline = WallDeadline(self.shell.sitl.lockstep_timeout_s, self._monotonic)
+        resend = WallDeadline(self.shell.sitl.lockstep_resend_s, self._monotonic)
         spin_until = self._monotonic() + self.shell.sitl.lockstep_spin_us * 1e-6
         while True:
             while self._pending:
-                rx = self._pending.popleft()
-                self._handle(rx, t_s, nav)
-                if self.gate.may_advance:
-                    return
-            if self.gate.may_advance:
-                return
-            if self._stop.is_set():
+                self._handle(self._pending.popleft(), t_s, nav)
+            if self.gate.may_advance or self._stop.is_set():
                 return
             remaining = deadline.remaining()
             if remaining <= 0.0:
@@ -604,15 +673,32 @@ class SitlApp:
                     f"within {self.shell.sitl.lockstep_timeout_s} s of wall time; the companion must answer every "
                     "ATTITUDE on the offboard link (docs/CONTRACTS.md 'Lockstep'). Stopping."
                 )
+            if resend.expired:
+                self._resend_unanswered()
+                resend.restart()
             if self._monotonic() < spin_until:
                 self._poll(0.0)  # poll without sleeping: the answer usually comes within microseconds
             else:
-                self._poll(min(remaining, 0.1))
+                self._poll(min(remaining, resend.remaining(), 0.1))
 
     def _realtime_wait(self, pacer: RealTimePacer, t_s: float, nav: ap.Nav) -> None:
+        """Read the links however late the tick runs, then listen until the next tick's deadline.
+
+        A tick whose next deadline has already passed is late (counted, with the worst
+        lateness); later than ``realtime_resync_s`` the schedule restarts from now rather than
+        running the missed ticks back to back.  Either way one tick is integrated per pass of
+        the loop, after a read: the physics never flies a stale setpoint past what has come.
+        """
         nxt = self.tick_index + 1
-        if pacer.remaining(nxt) < -0.5:  # stalled (debugger, overload): do not try to catch up
-            pacer.resync(nxt)
+        late_s = -pacer.remaining(nxt)
+        if late_s > 0.0:
+            self.late_ticks += 1
+            self.max_lateness_s = max(self.max_lateness_s, late_s)
+            if late_s > self.shell.sitl.realtime_resync_s:
+                pacer.resync(nxt)
+                self.realtime_resyncs += 1
+        self._release_incoming()
+        self._poll(0.0)
         while True:
             while self._pending:
                 self._handle(self._pending.popleft(), t_s, nav)
@@ -622,21 +708,103 @@ class SitlApp:
             self._poll(remaining)
 
     def _poll(self, timeout_s: float) -> None:
-        """Wait up to ``timeout_s`` for datagrams and queue their frames in arrival order."""
+        """Wait up to ``timeout_s`` for datagrams and take them in arrival order.
+
+        In lockstep the offboard socket is read no further once the gate may advance: what
+        comes after the tick's answer belongs to the next tick.
+        """
         socks = list(self.links.values())
         try:
             ready, _, _ = select.select(socks, [], [], max(0.0, timeout_s))
         except (InterruptedError, ValueError):
             return
+        lockstep = self.clock_mode is ClockMode.LOCKSTEP
         for link in ready:
-            self._pending.extend(link.receive())
+            gated = lockstep and link.name is LinkName.OFFBOARD
+            for _ in range(256):
+                if gated and self.gate.may_advance:
+                    break
+                got = link.recv_datagram()
+                if got is None:
+                    break
+                self._arrived(link.name, link.accept(*got))
+
+    def _arrived(self, name: LinkName, frames: list[Received]) -> None:
+        """One datagram's frames arrived now: the gate sees them at once, the handlers when the
+        impairment model delivers them (at once on a perfect link)."""
+        if not frames:
+            return
+        if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
+            gate = self.gate
+            for rx in frames:
+                gate = gate_offboard_message(gate, rx.msg.get_type(), getattr(rx.msg, "time_boot_ms", None))
+            self.gate = gate
+            if not gate.awaiting:
+                self._unanswered.clear()
+        path = self._in_paths.get(name)
+        if path is None:
+            self._pending.extend(frames)
+            return
+        path.submit(self.t_us, tuple(frames))
+        for held in path.due(self.t_us):
+            self._pending.extend(held.payload)
+
+    def _release_incoming(self) -> None:
+        for path in self._in_paths.values():
+            for held in path.due(self.t_us):
+                self._pending.extend(held.payload)
+
+    def _egress_for(self, name: LinkName) -> Callable[[bytes, bool], None]:
+        path = self._out_paths[name]
+
+        def egress(data: bytes, final: bool) -> None:
+            tag = self._attitude_out if final and name is LinkName.OFFBOARD else None
+            path.submit(self.t_us, data, tag)
+            self._flush_out(name)
+
+        return egress
+
+    def _release_outgoing(self) -> None:
+        for name in self._out_paths:
+            self._flush_out(name)
+
+    def _flush_out(self, name: LinkName) -> None:
+        link = self.links[name]
+        for held in self._out_paths[name].due(self.t_us):
+            link.transmit(held.payload)
+            if held.tag is not None:
+                self._attitude_left(*held.tag)
+
+    def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
+        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer."""
+        if self.clock_mode is ClockMode.LOCKSTEP:
+            self.gate = gate_attitude_sent(self.gate, ms)
+            self._unanswered[ms] = msg
+
+    def _resend_unanswered(self) -> None:
+        """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside)."""
+        link = self.links[LinkName.OFFBOARD]
+        for ms in sorted(set(self.gate.awaiting)):
+            msg = self._unanswered.get(ms)
+            if msg is not None:
+                link.send_groups([([msg], *_AUTOPILOT)], direct=True)
+        self.lockstep_resends += 1
+        log.warning(
+            "lockstep: no answer to ATTITUDE time_boot_ms=%s after %.2f s; sent it again",
+            self.gate.awaiting_ms,
+            self.shell.sitl.lockstep_resend_s,
+        )
 
     # ------------------------------------------------------------------ message handling
     def _handle(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
         mtype = msg.get_type()
-        if rx.link is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
-            self.gate = gate_offboard_message(self.gate, mtype, getattr(msg, "time_boot_ms", None))
+        if rx.link is LinkName.PLATFORM:
+            # the platform's own link carries the platform system only (it takes no commands)
+            for p in self.participants:
+                if p.sysid == PlatformSystem.sysid:
+                    self._to_participant(p, rx)
+            return
         if mtype == "HEARTBEAT":
             if msg.type == _GCS_TYPE:
                 self._gcs_type_seen.add(rx.link)

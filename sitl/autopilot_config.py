@@ -15,6 +15,7 @@ import math
 from dataclasses import dataclass, field
 
 from missionfile import Mission, bind
+from sitl.netem import NETEM_KEYS, NetemConfig
 
 
 class OffboardLossAction(enum.IntEnum):
@@ -129,6 +130,12 @@ class LinkConfig:
     Once a datagram arrives on a link, the SITL answers to the address it came from.
     ``signing_key_hex`` (64 hex digits) enables MAVLink 2 signing: outgoing frames are signed
     and unsigned or badly signed incoming frames are dropped and counted.
+    ``platform_port`` (0: none) puts the platform system (2/1) on a link of its own, sent to
+    ``host:platform_port`` from ``platform_bind_port`` (0 = any free port), so that like a real
+    PX4 only the autopilot and its components are on the offboard link.
+    The link impairment keys of the same table (``latency_s``, ``jitter_s``,
+    ``loss_probability``, ``duplicate_probability``, ``reorder_probability``,
+    ``reorder_hold_s``) are :class:`sitl.netem.NetemConfig`'s.
     """
 
     host: str = "127.0.0.1"
@@ -139,6 +146,8 @@ class LinkConfig:
     gcs_bind_port: int = 18570
     gcs_enabled: bool = True
     signing_key_hex: str = ""
+    platform_port: int = 0
+    platform_bind_port: int = 0
 
     def __post_init__(self) -> None:
         for key in ("host", "bind_host"):
@@ -150,7 +159,12 @@ class LinkConfig:
         for key in ("offboard_port", "gcs_port"):
             value = getattr(self, key)
             _check(1 <= value <= 65535, key, f"must be a UDP port in [1, 65535] (got {value})")
-        for key in ("offboard_bind_port", "gcs_bind_port"):
+        _check(
+            0 <= self.platform_port <= 65535,
+            "platform_port",
+            f"must be a UDP port in [1, 65535], or 0 for the platform on the offboard link (got {self.platform_port})",
+        )
+        for key in ("offboard_bind_port", "gcs_bind_port", "platform_bind_port"):
             value = getattr(self, key)
             _check(0 <= value <= 65535, key, f"must be a UDP port in [0, 65535], 0 = any (got {value})")
         if self.signing_key_hex:
@@ -175,6 +189,10 @@ class SitlConfig:
       companion's answer after every tick on which it sent ATTITUDE on the offboard link.
       The body-rate controller runs at every physics step (``sitl.world.advance_rate_controlled``).
     - ``lockstep_timeout_s``: wall-clock wait for that answer before the SITL gives up.
+    - ``lockstep_resend_s``: wall-clock wait for that answer before the SITL sends the ATTITUDE
+      again (a datagram lost outside the SITL; the companion answers a repeat idempotently).
+    - ``realtime_resync_s``: in real time, a tick later than this restarts the schedule from now
+      instead of running the missed ticks back to back (the sim clock slips; counted).
     - ``lockstep_spin_us``: poll for the answer without sleeping for this long before blocking
       (0: block at once).  Process wakeups cost 50-200 us on small VMs; spinning trades CPU
       for real-time factor when the client answers quickly.
@@ -184,7 +202,9 @@ class SitlConfig:
     physics_rate_hz: int = 1000
     control_rate_hz: int = 100
     lockstep_timeout_s: float = 10.0
+    lockstep_resend_s: float = 0.25
     lockstep_spin_us: int = 0
+    realtime_resync_s: float = 0.05
     duration_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -215,6 +235,10 @@ class SitlConfig:
             "lockstep_timeout_s",
             f"must be > 0 (got {self.lockstep_timeout_s})",
         )
+        for key in ("lockstep_resend_s", "realtime_resync_s"):
+            value = getattr(self, key)
+            _finite(key, value)
+            _check(0.0 < value <= 60.0, key, f"must be in (0, 60] s (got {value})")
         _finite("duration_s", self.duration_s)
         _check(self.duration_s >= 0.0, "duration_s", f"must be >= 0 (got {self.duration_s})")
 
@@ -229,17 +253,19 @@ class SitlConfig:
 
 @dataclass(frozen=True, slots=True)
 class ShellConfig:
-    """The three shell tables together."""
+    """The three shell tables together (``netem``: the impairment keys of ``[link]``)."""
 
     autopilot: AutopilotConfig = field(default_factory=AutopilotConfig)
     link: LinkConfig = field(default_factory=LinkConfig)
     sitl: SitlConfig = field(default_factory=SitlConfig)
+    netem: NetemConfig = field(default_factory=NetemConfig)
 
 
 def load_shell(mission: Mission | None) -> ShellConfig:
     """Bind ``[autopilot]``, ``[link]`` and ``[sitl]`` (``None``: the defaults)."""
     return ShellConfig(
         autopilot=bind(mission, "autopilot", AutopilotConfig),
-        link=bind(mission, "link", LinkConfig),
+        link=bind(mission, "link", LinkConfig, allow=NETEM_KEYS),
         sitl=bind(mission, "sitl", SitlConfig),
+        netem=bind(mission, "link", NetemConfig, allow=frozenset(LinkConfig.__dataclass_fields__)),
     )

@@ -7,11 +7,13 @@ What differs between the clocks is only *when* the loop may advance:
 - :class:`RealTimePacer` (shell): tick ``k`` starts at wall time ``start + k * tick``; the loop
   listens for messages until that deadline.
 - :class:`LockstepGate` (pure): the loop holds at t = 0 until a client on the offboard link has
-  sent a HEARTBEAT; afterwards, each time the SITL sends ATTITUDE with ``time_boot_ms = k`` on
-  the offboard link, it processes incoming messages in order until a SET_ATTITUDE_TARGET with
-  ``time_boot_ms >= k`` arrives, and only then integrates to the next tick.  Messages that
-  arrive before that answer act at tick ``k``.  :class:`WallDeadline` (shell) bounds the wait:
-  after ``[sitl] lockstep_timeout_s`` of wall time without an answer the SITL stops with
+  sent a HEARTBEAT; afterwards, each time an ATTITUDE with ``time_boot_ms = k`` leaves on the
+  offboard socket, the loop reads incoming datagrams in order until a SET_ATTITUDE_TARGET with
+  ``time_boot_ms = k`` (or later) has arrived for each, and only then integrates to the next
+  tick.  The datagrams read up to that answer act at this tick (or, with link impairment, at the
+  tick their sim-time delay ends: sitl/netem.py).  :class:`WallDeadline` (shell) bounds the
+  wait: after ``[sitl] lockstep_resend_s`` without an answer the SITL sends the ATTITUDE again
+  (a datagram lost outside the SITL), after ``[sitl] lockstep_timeout_s`` it stops with
   :class:`LockstepTimeout`.
 """
 
@@ -39,14 +41,20 @@ def time_boot_ms(t_us: int) -> int:
 
 @dataclass(frozen=True, slots=True)
 class LockstepGate:
-    """Pure lockstep state: has the client shown up, and which tick awaits its answer.
+    """Pure lockstep state: has the client shown up, and which ATTITUDEs await their answers.
 
-    ``awaiting_ms`` is the ``time_boot_ms`` of the last ATTITUDE sent on the offboard link
-    that has not been answered yet (None: nothing to wait for).
+    ``awaiting`` holds the ``time_boot_ms`` of every ATTITUDE handed to the offboard socket
+    and not answered yet, one entry per datagram copy (with link impairment one tick may put
+    out several, or none: sitl/netem.py).  The loop may advance when it is empty.
     """
 
     client_seen: bool = False
-    awaiting_ms: int | None = None
+    awaiting: tuple[int, ...] = ()
+
+    @property
+    def awaiting_ms(self) -> int | None:
+        """The oldest ATTITUDE still unanswered (None: nothing to wait for)."""
+        return self.awaiting[0] if self.awaiting else None
 
     @property
     def holding(self) -> bool:
@@ -56,25 +64,33 @@ class LockstepGate:
     @property
     def may_advance(self) -> bool:
         """True when the loop may integrate to the next tick."""
-        return self.client_seen and self.awaiting_ms is None
+        return self.client_seen and not self.awaiting
 
 
 def gate_attitude_sent(gate: LockstepGate, time_boot_ms_k: int) -> LockstepGate:
-    """ATTITUDE with ``time_boot_ms = k`` went out on the offboard link: await its answer."""
-    return LockstepGate(gate.client_seen, time_boot_ms_k)  # replace() spelled out: runs every tick
+    """ATTITUDE with ``time_boot_ms = k`` went out on the offboard socket: await its answer."""
+    return LockstepGate(gate.client_seen, (*gate.awaiting, time_boot_ms_k))
 
 
 def gate_offboard_message(gate: LockstepGate, msg_type: str, msg_time_boot_ms: int | None) -> LockstepGate:
-    """A message arrived on the offboard link (``msg_type`` is pymavlink's name)."""
+    """A message arrived on the offboard socket (``msg_type`` is pymavlink's name).
+
+    A SET_ATTITUDE_TARGET with ``time_boot_ms = m`` answers the awaited ATTITUDE ``m`` if there
+    is one, else the oldest awaited one older than ``m`` (a client that stamps later times);
+    an answer older than every awaited ATTITUDE answers none.
+    """
     if msg_type == "HEARTBEAT" and not gate.client_seen:
-        return LockstepGate(True, gate.awaiting_ms)
-    if (
-        msg_type == "SET_ATTITUDE_TARGET"
-        and gate.awaiting_ms is not None
-        and msg_time_boot_ms is not None
-        and msg_time_boot_ms >= gate.awaiting_ms
-    ):
-        return LockstepGate(gate.client_seen, None)
+        return LockstepGate(True, gate.awaiting)
+    if msg_type == "SET_ATTITUDE_TARGET" and gate.awaiting and msg_time_boot_ms is not None:
+        aw = gate.awaiting
+        if msg_time_boot_ms in aw:
+            i = aw.index(msg_time_boot_ms)
+        else:
+            older = [j for j, k in enumerate(aw) if k <= msg_time_boot_ms]
+            if not older:
+                return gate
+            i = min(older, key=lambda j: aw[j])
+        return LockstepGate(gate.client_seen, aw[:i] + aw[i + 1 :])
     return gate
 
 

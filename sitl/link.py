@@ -38,6 +38,7 @@ class LinkName(enum.Enum):
 
     OFFBOARD = "offboard"
     GCS = "gcs"
+    PLATFORM = "platform"  # the platform system on its own port ([link] platform_port)
 
 
 class BadInput(enum.Enum):
@@ -224,6 +225,10 @@ class UdpLink:
         self._encoders: dict[tuple[int, int], FrameEncoder] = {}
         self._parser = FrameParser(signing_key)
         self._on_bad = on_bad
+        #: Where packed datagrams go instead of the socket (the SITL's link impairment,
+        #: sitl/netem.py): ``egress(data, final)``, ``final`` marking the last datagram of one
+        #: :meth:`send_groups` call.  The egress hands them back to :meth:`transmit` later.
+        self.egress: Callable[[bytes, bool], None] | None = None
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -259,8 +264,13 @@ class UdpLink:
         """
         self.send_groups(((msgs, sysid, compid),))
 
-    def send_groups(self, groups: Iterable[tuple[Iterable[mavlink.MAVLink_message], int, int]]) -> None:
-        """Like :meth:`send` for several sources at once: ``(msgs, sysid, compid)`` in order."""
+    def send_groups(
+        self, groups: Iterable[tuple[Iterable[mavlink.MAVLink_message], int, int]], *, direct: bool = False
+    ) -> None:
+        """Like :meth:`send` for several sources at once: ``(msgs, sysid, compid)`` in order.
+
+        ``direct``: straight to the socket, past :attr:`egress` (the lockstep resend).
+        """
         batch = bytearray()
         frames = 0
         for msgs, sysid, compid in groups:
@@ -268,47 +278,63 @@ class UdpLink:
             for msg in msgs:
                 buf = enc.pack(msg)
                 if batch and len(batch) + len(buf) > MAX_DATAGRAM_PAYLOAD:
-                    self._sendto(batch, frames)
+                    self._sendto(batch, frames, False, direct)
                     batch = bytearray()
                     frames = 0
                 batch += buf
                 frames += 1
         if batch:
-            self._sendto(batch, frames)
+            self._sendto(batch, frames, True, direct)
 
-    def _sendto(self, data: bytes | bytearray, frames: int) -> None:
+    def _sendto(self, data: bytes | bytearray, frames: int, final: bool, direct: bool) -> None:
+        self.counters.frames_out += frames
+        if self.egress is not None and not direct:
+            self.egress(bytes(data), final)
+        else:
+            self.transmit(data)
+
+    def transmit(self, data: bytes | bytearray) -> None:
+        """One datagram to the current remote, now."""
         try:
             self._sock.sendto(data, self.remote)
         except OSError:
             self.counters.send_errors += 1
             return
-        self.counters.frames_out += frames
         self.counters.bytes_out += len(data)
 
     def receive(self, max_datagrams: int = 256) -> list[Received]:
         """Every frame waiting on the socket (non-blocking), in arrival order."""
         out: list[Received] = []
         for _ in range(max_datagrams):
-            try:
-                data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
-            except (BlockingIOError, InterruptedError):
+            got = self.recv_datagram()
+            if got is None:
                 break
+            out.extend(self.accept(*got))
+        return out
+
+    def recv_datagram(self) -> tuple[bytes, tuple[str, int]] | None:
+        """The next datagram waiting on the socket and its sender (non-blocking), or None."""
+        while True:
+            try:
+                return self._sock.recvfrom(_MAX_DATAGRAM)
+            except (BlockingIOError, InterruptedError):
+                return None
             except OSError:  # e.g. ICMP port unreachable reported on some platforms
                 self.counters.send_errors += 1
-                continue
-            self.counters.datagrams_in += 1
-            good, bad = self._parser.parse_datagram(data)
-            for kind in bad:
-                self.counters.bad[kind] += 1
-                if self._on_bad is not None:
-                    self._on_bad(self.name, kind)
-            if good:
-                self.remote = addr
-                self.heard_from = addr
-            for m in good:
-                self.counters.frames_in += 1
-                out.append(Received(self.name, m))
-        return out
+
+    def accept(self, data: bytes, addr: tuple[str, int]) -> list[Received]:
+        """Parse one received datagram (on its own) into frames; count the bad parts."""
+        self.counters.datagrams_in += 1
+        good, bad = self._parser.parse_datagram(data)
+        for kind in bad:
+            self.counters.bad[kind] += 1
+            if self._on_bad is not None:
+                self._on_bad(self.name, kind)
+        if good:
+            self.remote = addr
+            self.heard_from = addr
+        self.counters.frames_in += len(good)
+        return [Received(self.name, m) for m in good]
 
     def close(self) -> None:
         self._sock.close()

@@ -56,10 +56,13 @@ def test_each_tick_waits_for_the_answer_to_its_attitude() -> None:
         stamped = [m for m in before if hasattr(m, "time_boot_ms") and m.get_srcSystem() == 1]
         assert stamped and all(m.time_boot_ms == att.time_boot_ms for m in stamped)
         k = att.time_boot_ms
-        # no answer: the SITL does not move on
-        assert next_attitude(off, 0.4)[0] is None and app.t_us == k * 1000
+        # no answer: the SITL does not move on; it sends the same ATTITUDE again (lockstep_resend_s)
+        again, between = next_attitude(off, 0.6)
+        assert again is not None and again.time_boot_ms == k and app.t_us == k * 1000
+        assert not [m for m in between if m.get_srcSystem() == 1], "the repeat is the ATTITUDE alone"
         off.setpoint(0.0, time_boot_ms=k - 10)  # an answer to an older tick does not count
-        assert next_attitude(off, 0.4)[0] is None
+        again, _ = next_attitude(off, 0.6)
+        assert again is not None and again.time_boot_ms == k and app.t_us == k * 1000
         # what arrives before the answer acts at tick k
         off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         off.setpoint(0.0, time_boot_ms=k)
