@@ -1,7 +1,8 @@
 """The companion daemon: the imperative shell around :class:`~companion.core.CompanionCore`.
 
-It owns the MAVLink connection (any pymavlink connection string), the tlog, the
-controller log and the signals. The wall clock is used here only for the shell's own
+It owns the MAVLink connections (any pymavlink connection string: the autopilot's, and
+optionally the platform's own, ``--platform``; companion/link.py parses each datagram on its
+own and speaks to one peer per connection), the tlog, the controller log and the signals. The wall clock is used here only for the shell's own
 concerns: discovery heartbeats before the autopilot answers, the link-loss watchdog,
 tlog timestamps and the bounded goodbye on SIGTERM. Every flight decision is the core's,
 in autopilot time.
@@ -10,6 +11,7 @@ in autopilot time.
 from __future__ import annotations
 
 import csv
+import select
 import signal
 import struct
 import sys
@@ -20,6 +22,7 @@ from pathlib import Path
 from typing import IO
 
 from companion.core import OUR_COMPONENT, CompanionConfig, CompanionCore, heartbeat
+from companion.link import AnswerCache, PeerLink, handle_tick_once
 from companion.sequencer import Outcome
 
 
@@ -62,6 +65,7 @@ class DiagCsv:
 @dataclass(frozen=True, slots=True)
 class DaemonOptions:
     connect: str
+    platform: str | None = None  # the platform's own connection (None: it is on ``connect``)
     tlog: Path | None = None
     diag_csv: Path | None = None
     discovery_heartbeat_s: float = 1.0
@@ -76,23 +80,25 @@ class Daemon:
 
         self.opts = opts
         self.clock = clock
-        self.conn = mavutil.mavlink_connection(
-            opts.connect,
-            source_system=1,
-            source_component=OUR_COMPONENT,
-            dialect="common",
-            autoreconnect=True,
-        )
-        _speak_mavlink2(self.conn)
-        if cfg.link.signing_key is not None:
-            # outgoing frames signed; incoming unsigned or badly signed frames are dropped by pymavlink
-            self.conn.setup_signing(cfg.link.signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+        def connect(url: str):
+            conn = mavutil.mavlink_connection(
+                url, source_system=1, source_component=OUR_COMPONENT, dialect="common", autoreconnect=True
+            )
+            _speak_mavlink2(conn)
+            if cfg.link.signing_key is not None:
+                # outgoing frames signed; incoming unsigned or badly signed frames are dropped by pymavlink
+                conn.setup_signing(cfg.link.signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+            return conn
+
+        self.conn = connect(opts.connect)
+        self.link = PeerLink(self.conn, (1, 1))
+        self.platform = PeerLink(connect(opts.platform), (2, 1)) if opts.platform else None
+        self.answers = AnswerCache()
         self.tlog = Tlog(opts.tlog, time.time) if opts.tlog else None
         self.diag = DiagCsv(opts.diag_csv) if opts.diag_csv else None
         self.core = CompanionCore(cfg, on_step=self.diag)
         self.link_timeout_s = cfg.link.link_timeout_s
         self._stop = False
-        self.bad_frames = 0  # frames that failed pymavlink's checks (CRC, signature, ...)
 
     def request_stop(self, *_args) -> None:
         self._stop = True
@@ -113,7 +119,7 @@ class Daemon:
             bufs.append(buf)
             if self.tlog is not None:
                 self.tlog.write(buf)
-        self.conn.write(b"".join(bufs))
+        self.link.write(b"".join(bufs))
 
     def run(self) -> int:
         """Fly until the sequence ends, the link is lost or a signal arrives. Returns the exit code."""
@@ -126,9 +132,10 @@ class Daemon:
             while not self._stop:
                 now = self.clock()
                 ticking = self.core.inputs.attitude_t_s is not None
-                if not ticking and now - last_hb >= self.opts.discovery_heartbeat_s:
+                platform_unheard = self.platform is not None and self.platform.peer_address is None
+                if (not ticking or platform_unheard) and now - last_hb >= self.opts.discovery_heartbeat_s:
                     last_hb = now
-                    self._send_discovery_heartbeat()
+                    self._send_discovery_heartbeat(autopilot=not ticking)
                 msgs = self._receive(0.05)
                 if not msgs:
                     if heard and self.clock() - last_rx > self.link_timeout_s:
@@ -136,15 +143,12 @@ class Daemon:
                         return 3
                     continue
                 for msg in msgs:
-                    if msg.get_type() == "BAD_DATA":
-                        self.bad_frames += 1
-                        continue
                     if self.tlog is not None:
                         self.tlog.write(msg.get_msgbuf())
                     if msg.get_srcSystem() == 1 and msg.get_srcComponent() == 1:
                         heard = True
                         last_rx = self.clock()
-                    outs = self.core.handle(msg)
+                    outs = handle_tick_once(self.core, self.answers, msg)
                     if outs:
                         self.send_all(outs)
                     if self.core.ticked:
@@ -160,22 +164,44 @@ class Daemon:
             self.close()
 
     def _receive(self, timeout_s: float) -> list:
-        """The frames of the next datagram (or chunk of a stream), parsed by pymavlink.
+        """The frames of the next autopilot datagram (or chunk of a stream), parsed by pymavlink
+        (CRC, signing) on its own; before it, everything the platform's own connection holds.
 
-        This is mavutil's own ``recv`` and its MAVLink parser (CRC, signing), without the
-        per-message bookkeeping of ``recv_match`` that the companion does not use.
+        The platform's datagrams of a tick are sent before the tick's ATTITUDE (docs/CONTRACTS.md
+        "Lockstep"), so draining them first keeps their order with the autopilot's.
         """
-        if not self.conn.select(timeout_s):
-            return []
-        data = self.conn.recv()
-        if not data:
-            return []
-        return self.conn.mav.parse_buffer(data) or []
+        out = self._drain_platform()
+        if out:
+            return out + self.link.receive()
+        if self.platform is None:
+            if not self.link.wait(timeout_s):
+                return []
+        else:
+            try:
+                select.select([self.link.selectable(), self.platform.selectable()], [], [], timeout_s)
+            except (InterruptedError, ValueError):
+                return []
+            out = self._drain_platform()
+        return out + self.link.receive()
 
-    def _send_discovery_heartbeat(self) -> None:
+    def _drain_platform(self) -> list:
+        out: list = []
+        if self.platform is not None:
+            for _ in range(64):
+                msgs = self.platform.receive()
+                if not msgs and not self.platform.wait(0.0):
+                    break
+                out.extend(msgs)
+        return out
+
+    def _send_discovery_heartbeat(self, autopilot: bool = True) -> None:
         # Until the autopilot's attitude stream (and with it autopilot time) starts, this wall-clock
-        # beacon lets it find us; a lockstep SITL holds at t = 0 until it hears one.
-        self.send(heartbeat())
+        # beacon lets it find us; a lockstep SITL holds at t = 0 until it hears one.  A platform
+        # connection behind a router gets it too until the platform is heard.
+        if autopilot:
+            self.send(heartbeat())
+        if self.platform is not None and self.platform.peer_address is None:
+            self.platform.write(heartbeat().pack(self.platform.conn.mav))
 
     def _goodbye(self) -> None:
         """On SIGTERM: leave the vehicle in a safe mode (Hold) before exiting, bounded in time."""
@@ -186,10 +212,12 @@ class Daemon:
         deadline = self.clock() + self.opts.goodbye_timeout_s
         self.send_all(msgs)
         while self.clock() < deadline:
-            ack = self.conn.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.1)
-            if ack is not None and ack.command == msgs[0].command:
-                log(f"Hold: {ack.result}")
-                return
+            if not self.link.wait(0.1):
+                continue
+            for ack in self.link.receive():
+                if ack.get_type() == "COMMAND_ACK" and ack.command == msgs[0].command:
+                    log(f"Hold: {ack.result}")
+                    return
 
     def _report(self) -> int:
         outcome = self.core.outcome
@@ -199,8 +227,12 @@ class Daemon:
 
     def close(self) -> None:
         vision = self.core.vision.stats()
+        c = self.link.counters
+        bad = c.bad_frames + (self.platform.counters.bad_frames if self.platform else 0)
         log(
-            f"link: {self.bad_frames} bad frames dropped; vision: {vision['frames_ok']} frames, "
+            f"link: {bad} bad frames dropped, {c.truncated_datagrams} truncated datagrams, "
+            f"{c.foreign_datagrams} datagrams from strangers ignored, {self.answers.repeats} repeated "
+            f"and {self.answers.stale} overtaken ticks answered from the cache; vision: {vision['frames_ok']} frames, "
             f"{vision['frames_dropped']} dropped, {vision.get('fixes', 0)} fixes; "
             f"{self.core.rejected_samples} samples refused by the flight core"
         )
@@ -208,7 +240,9 @@ class Daemon:
             self.tlog.close()
         if self.diag is not None:
             self.diag.close()
-        self.conn.close()
+        self.link.close()
+        if self.platform is not None:
+            self.platform.close()
 
 
 def _speak_mavlink2(conn) -> None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from companion.core import OUR_COMPONENT, CompanionCore, load_companion_config
+from companion.link import AnswerCache, handle_tick_once
 from missionfile import Mission
 
 
@@ -53,6 +54,7 @@ def replay(tlog: Path, mission: Mission | None) -> ReplayResult:
     packer = mavlink.MAVLink(None, srcSystem=1, srcComponent=OUR_COMPONENT)
     decoder = mavlink.MAVLink(None)
     core = CompanionCore(load_companion_config(mission))
+    cache = AnswerCache()  # repeated ATTITUDEs answered from the cache, as the daemon did
     recorded: list[tuple[int, tuple[float, ...]]] = []
     replayed: list[tuple[int, tuple[float, ...]]] = []
     log = mavutil.mavlink_connection(str(tlog), dialect="common")
@@ -67,7 +69,7 @@ def replay(tlog: Path, mission: Mission | None) -> ReplayResult:
                 if msg.get_type() == "SET_ATTITUDE_TARGET":
                     recorded.append((msg.time_boot_ms, _values(msg)))
                 continue
-            for out in core.handle(msg):
+            for out in handle_tick_once(core, cache, msg):
                 if out.get_type() == "SET_ATTITUDE_TARGET":
                     # round-trip through the wire's float32, as the recorded values did
                     wire = decoder.decode(bytearray(out.pack(packer)))

@@ -39,6 +39,7 @@ def _shell(mission, args: argparse.Namespace):
         "gcs_port": args.gcs_port,
         "offboard_bind_port": args.bind_offboard_port,
         "gcs_bind_port": args.bind_gcs_port,
+        "platform_port": args.platform_port,
     }
     link = replace(shell.link, **{k: v for k, v in overrides.items() if v is not None})
     sitl = replace(shell.sitl, duration_s=args.duration) if args.duration else shell.sitl
@@ -66,6 +67,11 @@ def main(argv: list[str] | None = None) -> int:
     ports.add_argument("--gcs-port", type=int, help="send the GCS link here (PX4: 14550)")
     ports.add_argument("--bind-offboard-port", type=int, help="bind the offboard link here (PX4: 14580)")
     ports.add_argument("--bind-gcs-port", type=int, help="bind the GCS link here (PX4: 18570)")
+    ports.add_argument(
+        "--platform-port",
+        type=int,
+        help="send the platform system (2/1) here on a link of its own instead of the offboard link",
+    )
     parser.add_argument("--duration", type=float, help="stop after this much sim time (s)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="sitl: %(message)s")

@@ -1,0 +1,200 @@
+"""The companion's MAVLink connections: one peer per connection (a thin shell over mavutil).
+
+:class:`PeerLink` wraps one pymavlink connection (any ``mavutil`` connection string):
+
+- **Each datagram is parsed on its own** on UDP (UDP keeps message boundaries): a datagram that
+  ends inside a frame leaves nothing behind in pymavlink's parser, so it cannot swallow the
+  next datagram's frames (a stream connection, TCP or serial, keeps pymavlink's buffering:
+  there a frame may legitimately span reads).
+- **One peer.** On a UDP server connection (``udpin:``) the peer's address is learnt from its
+  first HEARTBEAT (the autopilot's 1/1; the platform's 2/1 on its own connection); from then
+  on datagrams from any other address are dropped unread and counted, and everything sent
+  goes to that address alone (pymavlink's ``udpin`` sends to every address it ever heard,
+  which would make any sender a permanent recipient).  Before the peer is known, frames from
+  anyone are taken and replies go where pymavlink would send them.
+
+:class:`AnswerCache` (pure bookkeeping, no I/O) makes the answer to a control tick idempotent:
+the lockstep SITL sends an ATTITUDE again when its answer is late or lost, and a lossy or
+duplicating link can deliver one twice; the companion then answers the same ``time_boot_ms``
+with the same messages, without running the flight core a second time.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import select
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import common as mavlink
+
+_MAX_DATAGRAM = 65535
+
+
+@dataclass(slots=True)
+class PeerCounters:
+    """What one connection dropped (mutable: owned by its link)."""
+
+    datagrams: int = 0
+    foreign_datagrams: int = 0  # from an address other than the peer's, once it was known
+    truncated_datagrams: int = 0  # ended inside a frame: the partial frame was discarded
+    bad_frames: int = 0  # failed pymavlink's checks (CRC, signature, ...)
+
+
+class PeerLink:
+    """A pymavlink connection that speaks to one peer (see the module docstring).
+
+    ``peer``: the (sysid, compid) whose first HEARTBEAT fixes the peer's address.
+    """
+
+    def __init__(self, conn: Any, peer: tuple[int, int]) -> None:
+        self.conn = conn
+        self.peer = peer
+        self.peer_address: tuple[str, int] | None = None
+        self.counters = PeerCounters()
+        # mavutil's UDP server connection (udpin): datagrams with sender addresses
+        self._udp_server = bool(getattr(conn, "udp_server", False)) and hasattr(conn, "port")
+
+    def selectable(self) -> Any:
+        """What ``select`` waits on for this connection."""
+        return self.conn.port if self._udp_server else self.conn.fd
+
+    def wait(self, timeout_s: float) -> bool:
+        """True when something is ready to read within ``timeout_s``."""
+        if self._udp_server:
+            try:
+                ready, _, _ = select.select([self.conn.port], [], [], max(0.0, timeout_s))
+            except (InterruptedError, ValueError):
+                return False
+            return bool(ready)
+        return bool(self.conn.select(timeout_s))
+
+    def receive(self) -> list:
+        """The frames of the next datagram (or read, on a stream), non-blocking; [] if none."""
+        if not self._udp_server:
+            data = self.conn.recv()
+            if not data:
+                return []
+            return self._good(self.conn.mav.parse_buffer(data) or [])
+        try:
+            data, addr = self.conn.port.recvfrom(_MAX_DATAGRAM)
+        except (BlockingIOError, InterruptedError):
+            return []
+        except OSError:  # e.g. ICMP port unreachable reported on some platforms
+            return []
+        self.counters.datagrams += 1
+        if self.peer_address is not None and addr != self.peer_address:
+            self.counters.foreign_datagrams += 1
+            return []
+        msgs = self._parse_datagram(data)
+        if self.peer_address is None:
+            self.conn.clients.add(addr)  # as mavutil's own recv: replies go where it would send them
+            if any(m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == self.peer for m in msgs):
+                self.lock_peer(addr)
+        return msgs
+
+    def lock_peer(self, addr: tuple[str, int]) -> None:
+        """From now on, take datagrams from ``addr`` only and send to it alone."""
+        self.peer_address = addr
+        self.conn.clients = {addr}
+        self.conn.clients_last_alive = {addr: 0.0}
+
+    def _parse_datagram(self, data: bytes) -> list:
+        mav = self.conn.mav
+        msgs = mav.parse_buffer(data) or []
+        if mav.buf_len() > 0:  # the datagram ended inside a frame: drop the partial frame
+            self.counters.truncated_datagrams += 1
+            _reset_parser(mav)
+        return self._good(msgs)
+
+    def _good(self, msgs: Sequence) -> list:
+        out = []
+        for m in msgs:
+            if m.get_type() == "BAD_DATA":
+                self.counters.bad_frames += 1
+            else:
+                out.append(m)
+        return out
+
+    def write(self, data: bytes) -> None:
+        if self._udp_server and self.peer_address is not None:
+            with contextlib.suppress(OSError):  # as mavutil's write: a send error is not fatal
+                self.conn.port.sendto(data, self.peer_address)
+            return
+        self.conn.write(data)
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def _reset_parser(mav: mavlink.MAVLink) -> None:
+    """Empty pymavlink's parse buffer (it has no public reset): the state of a fresh parser."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False
+
+
+@dataclass(slots=True)
+class AnswerCache:
+    """The answers to the last ``depth`` control ticks, by the ATTITUDE's ``time_boot_ms``.
+
+    :meth:`lookup` decides what a received ATTITUDE is: ``None`` for a new tick (newer than any
+    answered: run the core, then :meth:`store` its answer); the cached messages for a repeat;
+    for an older ATTITUDE never answered (overtaken on the link), the latest setpoint stamped
+    with its time, the core not run (it never steps back in time).
+    """
+
+    depth: int = 64
+    _answers: dict[int, list] = field(default_factory=dict)
+    _latest_ms: int | None = None
+    repeats: int = 0
+    stale: int = 0
+
+    def lookup(self, time_boot_ms: int) -> list | None:
+        if self._latest_ms is None or time_boot_ms > self._latest_ms:
+            return None
+        cached = self._answers.get(time_boot_ms)
+        if cached is not None:
+            self.repeats += 1
+            return list(cached)
+        self.stale += 1
+        last = self._answers.get(self._latest_ms, [])
+        sp = next((m for m in reversed(last) if m.get_type() == "SET_ATTITUDE_TARGET"), None)
+        if sp is None:
+            return []
+        return [
+            mavlink.MAVLink_set_attitude_target_message(
+                time_boot_ms,
+                sp.target_system,
+                sp.target_component,
+                sp.type_mask,
+                list(sp.q),
+                sp.body_roll_rate,
+                sp.body_pitch_rate,
+                sp.body_yaw_rate,
+                sp.thrust,
+            )
+        ]
+
+    def store(self, time_boot_ms: int, msgs: list) -> None:
+        self._answers[time_boot_ms] = list(msgs)
+        self._latest_ms = time_boot_ms
+        while len(self._answers) > self.depth:
+            del self._answers[next(iter(self._answers))]
+
+
+def handle_tick_once(core: Any, cache: AnswerCache, msg: Any) -> list:
+    """``core.handle(msg)``, but a repeated or overtaken ATTITUDE of the autopilot (1/1) is
+    answered from ``cache`` without running the core (the daemon and replay both use this, so
+    a replayed tlog with repeats reproduces every setpoint)."""
+    if msg.get_type() == "ATTITUDE" and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1):
+        cached = cache.lookup(msg.time_boot_ms)
+        if cached is not None:
+            core.ticked = False  # nothing new to process in the background
+            return cached
+        outs = core.handle(msg)
+        cache.store(msg.time_boot_ms, outs)
+        return outs
+    return core.handle(msg)
