@@ -2,7 +2,10 @@
 
 python -m missions run [MISSION] [--out DIR] [--seed N] [--realtime] [--controller NAME]
 python -m missions report RUN_DIR
-python -m missions compare MISSION [--seeds N] [--out DIR]
+python -m missions compare MISSION [--seeds N] [--out DIR] [--workers K]
+python -m missions campaign MISSION... [--seeds N] [--controller paper,baseline] [--workers K]
+                            [--scheduler tcp://HOST:8786] [--out DIR] [--resume]
+python -m missions faults [--out DIR] [--workers K] [--only NAME,...]
 """
 
 from __future__ import annotations
@@ -102,8 +105,73 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.out
         else Path("runs") / f"compare-{mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
-    table = compare(mission, seeds=args.seeds, out=out)
+    table = compare(mission, seeds=args.seeds, out=out, workers=args.workers)
     print(table)
+    return 0
+
+
+def _controllers(text: str | None) -> list[str] | None:
+    if not text:
+        return None
+    known = ("paper", "paper-literal", "baseline")
+    names = [c.strip() for c in text.split(",") if c.strip()]
+    for c in names:
+        if c not in known:
+            raise SystemExit(f"missions campaign: --controller {c!r}: not one of {', '.join(known)}")
+    return names
+
+
+def cmd_campaign(args: argparse.Namespace) -> int:
+    from missions.campaign import (
+        CampaignExistsError,
+        flight_specs,
+        format_aggregates,
+        mission_ref,
+        run_campaign,
+    )
+
+    refs = [mission_ref(_resolve_mission(m)) for m in args.missions]
+    if args.seeds < 1:
+        print("missions campaign: --seeds must be >= 1", file=sys.stderr)
+        return 2
+    specs = flight_specs(
+        refs, _controllers(args.controller), range(args.first_seed, args.first_seed + args.seeds),
+        realtime=args.realtime, wall_timeout_s=args.timeout,
+    )  # fmt: skip
+    stem = "-".join(r.name for r in refs)
+    out = Path(args.out) if args.out else Path("runs") / f"campaign-{stem}-{time.strftime('%Y%m%d-%H%M%S')}"
+    where = args.scheduler or f"local pool of {args.workers or 'all'} workers"
+    print(f"[missions] campaign of {len(specs)} flights -> {out} ({where})", file=sys.stderr)
+    try:
+        result = run_campaign(
+            specs, out, workers=args.workers, scheduler=args.scheduler, resume=args.resume,
+            progress=not args.no_progress,
+        )  # fmt: skip
+    except CampaignExistsError as exc:
+        print(f"missions campaign: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"[missions] interrupted: every worker stopped; partial results in {out}/campaign.csv "
+              "(--resume finishes the campaign)", file=sys.stderr)  # fmt: skip
+        return 130
+    print(format_aggregates(result.aggregates))
+    fpm = result.aggregates.get("flights_per_minute")
+    rate = f", {fpm:.1f} flights/min" if fpm else ""
+    print(f"[missions] {result.flown} flights flown in {result.wall_s:.0f} s{rate}; {out}/campaign.csv",
+          file=sys.stderr)  # fmt: skip
+    return 0
+
+
+def cmd_faults(args: argparse.Namespace) -> int:
+    from missions.faults import format_faults, run_faults
+
+    out = Path(args.out) if args.out else Path("runs") / f"faults-{time.strftime('%Y%m%d-%H%M%S')}"
+    only = [x.strip() for x in args.only.split(",")] if args.only else None
+    rows = run_faults(_resolve_mission(args.mission), out, workers=args.workers, only=only,
+                      resume=args.resume, progress=not args.no_progress)  # fmt: skip
+    text = format_faults(rows)
+    (out / "faults.txt").write_text(text + "\n")
+    print(text)
     return 0
 
 
@@ -124,7 +192,29 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument("mission")
     c.add_argument("--seeds", type=int, default=3)
     c.add_argument("--out")
+    c.add_argument("--workers", type=int, help="parallel flights (default: the number of cores)")
     c.set_defaults(func=cmd_compare)
+    k = sub.add_parser("campaign", help="many seeds, randomised conditions, in parallel (local or Dask)")
+    k.add_argument("missions", nargs="+", metavar="MISSION")
+    k.add_argument("--seeds", type=int, default=10, help="flights per mission and controller (default 10)")
+    k.add_argument("--first-seed", type=int, default=1)
+    k.add_argument("--controller", help="comma-separated: paper,baseline (default: each mission's own)")
+    k.add_argument("--workers", type=int, help="local pool size (default: the number of cores)")
+    k.add_argument("--scheduler", help="Dask scheduler address, e.g. tcp://HOST:8786 (one task per flight)")
+    k.add_argument("--out", help="campaign folder (default: runs/campaign-<missions>-<time>)")
+    k.add_argument("--resume", action="store_true", help="skip the flights already finished in --out")
+    k.add_argument("--realtime", action="store_true", help="fly in real time instead of lockstep")
+    k.add_argument("--timeout", type=float, help="wall-clock limit per flight, s (default: 4 x duration + 60)")
+    k.add_argument("--no-progress", action="store_true", help="no progress bar")
+    k.set_defaults(func=cmd_campaign)
+    f = sub.add_parser("faults", help="the fault matrix (issue 9): one mission overlay per row")
+    f.add_argument("mission", nargs="?", default="paper")
+    f.add_argument("--out")
+    f.add_argument("--workers", type=int, help="parallel rows (default: the number of cores)")
+    f.add_argument("--only", help="comma-separated row names")
+    f.add_argument("--resume", action="store_true")
+    f.add_argument("--no-progress", action="store_true")
+    f.set_defaults(func=cmd_faults)
     args = ap.parse_args(argv)
     try:
         return args.func(args)

@@ -1,24 +1,74 @@
 """Launch one run: the SITL and the companion as two processes on loopback UDP.
 
 The shell of the missions package: processes, ports, files and the wall clock live here.
-Both processes are stopped by their PIDs in a ``finally``; each run gets its own free
-UDP ports so that runs never meet one another.
+Every process the runner starts (SITL, companion, a restarted companion, CPU hogs) is stopped
+by its PID in a ``finally``; each run holds its own UDP port block (missions/ports.py) so that
+parallel runs never meet.  The PIDs of the children are written to ``pids.json`` in the run
+folder while they live, so a campaign can stop them by PID if the runner itself is killed.
+
+Fault hooks (:class:`FaultHooks`, used by ``python -m missions faults``): busy-loop processes
+beside the flight, a companion killed by PID when the feet fall below a height above the deck
+(and optionally restarted), and a rogue sender that commands a disarm from a stranger's address.
 """
 
 from __future__ import annotations
 
 import contextlib
+import enum
 import json
+import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from missionfile import load
+from missions.ports import PortBlock, port_block
 from missions.scenario import load_scenario
+
+
+@dataclass(frozen=True, slots=True)
+class FaultHooks:
+    """What the runner does to a flight besides flying it (all off by default).
+
+    ``kill_companion_below_m``: SIGKILL the companion by PID once the vehicle is in OFFBOARD and
+    its feet are less than this high above the deck top.  ``restart_companion_after_s``: start a
+    new companion this long (wall clock) after the kill.  ``observe_after_kill_s``: without a
+    restart, how much sim time to keep flying after the kill before the run ends.
+    ``rogue_disarm_at_s``: at this sim time a stranger (system 255) sends forced-disarm
+    COMMAND_LONGs, unsigned, to the SITL's offboard port (``rogue_count`` of them, 20 ms apart).
+    ``cpu_hogs``: that many busy-loop processes run beside the flight.
+    """
+
+    cpu_hogs: int = 0
+    kill_companion_below_m: float | None = None
+    restart_companion_after_s: float | None = None
+    observe_after_kill_s: float = 8.0
+    rogue_disarm_at_s: float | None = None
+    rogue_count: int = 20
+
+    def __post_init__(self) -> None:
+        if self.cpu_hogs < 0:
+            raise ValueError(f"cpu_hogs must be >= 0 (got {self.cpu_hogs})")
+        if self.restart_companion_after_s is not None and self.kill_companion_below_m is None:
+            raise ValueError("restart_companion_after_s needs kill_companion_below_m")
+
+
+class EndReason(enum.Enum):
+    """Why the runner stopped the flight."""
+
+    DURATION = "duration"  # the mission's sim duration was reached
+    COMPANION_EXIT = "companion_exit"  # the companion's sequence ended
+    SITL_EXIT = "sitl_exit"  # the SITL stopped by itself (e.g. its lockstep timeout)
+    CRASH = "crash"  # a CRASH event
+    OBSERVED = "observed"  # a fault hook's observation window after a kill ended
+    WALL_TIMEOUT = "wall_timeout"  # the wall-clock limit: a hung flight
+    STOPPED = "stopped"  # asked to stop (Ctrl-C of a campaign)
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,6 +81,8 @@ class RunOptions:
     progress: bool = True
     controller: str | None = None  # override [companion] controller
     camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
+    ports: PortBlock | None = None  # None: the runner takes a free block for the run
+    hooks: FaultHooks = field(default_factory=FaultHooks)
 
 
 @dataclass(frozen=True, slots=True)
@@ -40,10 +92,13 @@ class RunResult:
     companion_rc: int | None
     wall_s: float
     sim_s: float
+    ended_by: EndReason = EndReason.DURATION
+    cpu_s: float | None = None  # user + system CPU of the SITL and the companion(s)
+    hook_events: tuple[dict, ...] = ()  # what the fault hooks did, with wall and sim times
 
 
 def free_udp_ports(n: int) -> list[int]:
-    """``n`` distinct UDP ports that are free on 127.0.0.1 right now."""
+    """``n`` distinct UDP ports that are free on 127.0.0.1 right now (for tests of one process)."""
     socks, ports = [], []
     try:
         while len(ports) < n:
@@ -57,18 +112,48 @@ def free_udp_ports(n: int) -> list[int]:
     return ports
 
 
-def _stop(proc: subprocess.Popen | None, grace_s: float = 5.0) -> int | None:
-    """Stop a child by its PID: SIGTERM, then SIGKILL after ``grace_s``."""
-    if proc is None:
-        return None
-    if proc.poll() is None:
-        proc.terminate()
+class Child:
+    """A child process reaped with ``os.wait4`` so that its CPU time is known exactly."""
+
+    def __init__(self, name: str, cmd: list[str], log) -> None:
+        self.name = name
+        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        self.cpu_s: float | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def _reap(self, flags: int) -> bool:
+        if self.proc.returncode is not None:
+            return True
         try:
-            proc.wait(timeout=grace_s)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(timeout=grace_s)
-    return proc.returncode
+            pid, status, ru = os.wait4(self.proc.pid, flags)
+        except ChildProcessError:
+            self.proc.returncode = self.proc.returncode if self.proc.returncode is not None else -1
+            return True
+        if pid == 0:
+            return False
+        self.proc.returncode = os.waitstatus_to_exitcode(status)
+        self.cpu_s = ru.ru_utime + ru.ru_stime
+        return True
+
+    def exited(self) -> bool:
+        return self._reap(os.WNOHANG)
+
+    def stop(self, grace_s: float = 5.0, sig: int = signal.SIGTERM) -> int | None:
+        """Stop by PID: ``sig`` (SIGTERM), then SIGKILL after ``grace_s``; returns the exit code."""
+        if not self.exited():
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(self.proc.pid, sig)
+            deadline = time.monotonic() + grace_s
+            while not self.exited() and time.monotonic() < deadline:
+                time.sleep(0.02)
+            if not self.exited():
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(self.proc.pid, signal.SIGKILL)
+                self._reap(0)
+        return self.proc.returncode
 
 
 def _last_truth_row(path: Path) -> dict[str, str] | None:
@@ -126,76 +211,221 @@ def validate_mission(path: Path) -> None:
     load_companion_config(mission)
 
 
-def run(opts: RunOptions) -> RunResult:
-    """Fly one mission and leave its files in ``opts.out``; scoring is the caller's."""
+def feet_height_above_deck_m(row: dict[str, str], feet_below_cog_m: float) -> float | None:
+    """Height of the vehicle's feet above the deck top (NED z grows downwards)."""
+    try:
+        return float(row["plat_p_d_m"]) - float(row["p_d_m"]) - feet_below_cog_m
+    except (KeyError, ValueError):
+        return None
+
+
+def send_rogue_disarm(port: int, count: int, interval_s: float = 0.02) -> int:
+    """A stranger (system 255, component 190) sends forced-disarm commands, unsigned, to ``port``."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    class _Sink:
+        def write(self, _b: bytes) -> None:  # pymavlink wants a file; we send the bytes ourselves
+            pass
+
+    mav = mavlink.MAVLink(_Sink(), srcSystem=255, srcComponent=190)
+    msg = mavlink.MAVLink_command_long_message(
+        1, 1, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0
+    )
+    sent = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for _ in range(count):
+            s.sendto(msg.pack(mav), ("127.0.0.1", port))
+            sent += 1
+            time.sleep(interval_s)
+    return sent
+
+
+def _hog_cmd() -> list[str]:
+    return [sys.executable, "-c", "while True: pass"]
+
+
+def _write_pids(out: Path, children: list[Child]) -> None:
+    live = {c.name: c.pid for c in children if c.proc.returncode is None}
+    tmp = out / "pids.json.tmp"
+    tmp.write_text(json.dumps(live))
+    tmp.replace(out / "pids.json")
+
+
+@contextlib.contextmanager
+def _ports(opts: RunOptions) -> Iterator[PortBlock]:
+    if opts.ports is not None:
+        yield opts.ports
+    else:
+        with port_block() as block:
+            yield block
+
+
+def run(opts: RunOptions, stop_requested: Callable[[], bool] | None = None) -> RunResult:
+    """Fly one mission and leave its files in ``opts.out``; scoring is the caller's.
+
+    ``stop_requested`` is asked about once a second; when it answers True the flight is stopped
+    (``EndReason.STOPPED``).
+    """
     scenario = load_scenario(opts.mission)
     validate_mission(opts.mission)
     out = opts.out
     out.mkdir(parents=True, exist_ok=True)
     mission_copy = out / "mission.toml"
-    shutil.copyfile(opts.mission, mission_copy)
-    off_port, gcs_port, sitl_off_port, sitl_gcs_port = free_udp_ports(4)
+    if Path(opts.mission).resolve() != mission_copy.resolve():
+        shutil.copyfile(opts.mission, mission_copy)
+    with _ports(opts) as ports:
+        return _fly(opts, scenario, mission_copy, ports, stop_requested)
+
+
+def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_requested) -> RunResult:
+    from sitl.config import load_physics
+
+    out = opts.out
+    hooks = opts.hooks
+    feet_m = load_physics(load(mission_copy)).vehicle.feet_below_cog_m
     seed = scenario.seed if opts.seed is None else opts.seed
     duration_s = scenario.duration_s
     wall_timeout = opts.wall_timeout_s or (duration_s * 4.0 + 60.0)
     py = sys.executable
     sitl_cmd = [
         py, "-m", "sitl", str(mission_copy), "--out", str(out), "--seed", str(seed),
-        "--offboard-port", str(off_port), "--gcs-port", str(gcs_port),
-        "--bind-offboard-port", str(sitl_off_port), "--bind-gcs-port", str(sitl_gcs_port),
+        "--offboard-port", str(ports.offboard_port), "--gcs-port", str(ports.gcs_port),
+        "--bind-offboard-port", str(ports.sitl_offboard_port), "--bind-gcs-port", str(ports.sitl_gcs_port),
         "--duration", str(duration_s),
     ]  # fmt: skip
     if not opts.realtime:
         sitl_cmd.append("--lockstep")
     if not opts.camera:
         sitl_cmd.append("--no-camera")
-    comp_cmd = [
-        py, "-m", "companion", "--connect", f"udpin:127.0.0.1:{off_port}", "--mission", str(mission_copy),
-        "--log", str(out / "flight.tlog"), "--diag", str(out / "controller.csv"),
-    ]  # fmt: skip
-    if opts.controller:
-        comp_cmd += ["--controller", opts.controller]
-    sitl = comp = None
+
+    def comp_cmd(n: int) -> list[str]:
+        tag = "" if n == 1 else f"-{n}"
+        cmd = [
+            py, "-m", "companion", "--connect", f"udpin:127.0.0.1:{ports.offboard_port}",
+            "--mission", str(mission_copy),
+            "--log", str(out / f"flight{tag}.tlog"), "--diag", str(out / f"controller{tag}.csv"),
+        ]  # fmt: skip
+        return cmd + (["--controller", opts.controller] if opts.controller else [])
+
+    children: list[Child] = []
+    hook_events: list[dict] = []
     t0 = time.monotonic()
     sim_s = 0.0
+    ended_by = EndReason.DURATION
+    sitl = comp = None
     with open(out / "sitl.log", "wb") as sitl_log, open(out / "companion.log", "wb") as comp_log:
         try:
-            comp = subprocess.Popen(comp_cmd, stdout=comp_log, stderr=subprocess.STDOUT)
-            sitl = subprocess.Popen(sitl_cmd, stdout=sitl_log, stderr=subprocess.STDOUT)
-            last_print = 0.0
+            for i in range(hooks.cpu_hogs):
+                children.append(Child(f"cpu_hog_{i}", _hog_cmd(), subprocess.DEVNULL))
+            comp = Child("companion", comp_cmd(1), comp_log)
+            sitl = Child("sitl", sitl_cmd, sitl_log)
+            children += [comp, sitl]
+            _write_pids(out, children)
+            last_print = last_stop_check = 0.0
             crash_watch = CrashWatch(out / "events.jsonl")
+            killed_at_sim = killed_at_wall = None
+            restarts = 0
+            rogue_sent = False
             while True:
                 time.sleep(0.05)
                 now = time.monotonic()
                 row = _last_truth_row(out / "truth.csv")
                 if row is not None:
                     sim_s = float(row.get("t_s", 0.0))
-                if comp.poll() is not None or sitl.poll() is not None:
+                if sitl.exited():
+                    row = _last_truth_row(out / "truth.csv") or row
+                    done = row is not None and float(row.get("t_s", 0.0)) >= duration_s - 0.05
+                    ended_by = EndReason.DURATION if done and sitl.proc.returncode == 0 else EndReason.SITL_EXIT
+                    break
+                if killed_at_sim is None and comp.exited():
+                    ended_by = EndReason.COMPANION_EXIT
                     break
                 if sim_s >= duration_s:
                     break
                 if crash_watch.crashed():
+                    ended_by = EndReason.CRASH
                     time.sleep(0.5)
                     break
                 if now - t0 > wall_timeout:
                     print(
                         f"[missions] wall-clock limit {wall_timeout:.0f} s reached; stopping", file=sys.stderr
                     )
+                    ended_by = EndReason.WALL_TIMEOUT
                     break
+                if stop_requested is not None and now - last_stop_check >= 1.0:
+                    last_stop_check = now
+                    if stop_requested():
+                        ended_by = EndReason.STOPPED
+                        break
+                # ---- fault hooks
+                if (
+                    hooks.kill_companion_below_m is not None
+                    and killed_at_sim is None
+                    and row is not None
+                    and row.get("mode") == "OFFBOARD"
+                ):
+                    h = feet_height_above_deck_m(row, feet_m)
+                    if h is not None and h < hooks.kill_companion_below_m:
+                        comp.stop(grace_s=1.0, sig=signal.SIGKILL)
+                        killed_at_sim, killed_at_wall = sim_s, now
+                        hook_events.append({"hook": "companion_killed", "t_s": sim_s, "feet_above_deck_m": h,
+                                            "pid": comp.pid})  # fmt: skip
+                        _write_pids(out, children)
+                if (
+                    killed_at_wall is not None
+                    and hooks.restart_companion_after_s is not None
+                    and restarts == 0
+                    and now - killed_at_wall >= hooks.restart_companion_after_s
+                ):
+                    restarts = 1
+                    comp = Child("companion_2", comp_cmd(2), comp_log)
+                    children.append(comp)
+                    hook_events.append({"hook": "companion_restarted", "t_s": sim_s, "pid": comp.pid})
+                    _write_pids(out, children)
+                if restarts and comp.exited():
+                    ended_by = EndReason.COMPANION_EXIT
+                    break
+                if (
+                    killed_at_sim is not None
+                    and hooks.restart_companion_after_s is None
+                    and sim_s - killed_at_sim >= hooks.observe_after_kill_s
+                ):
+                    ended_by = EndReason.OBSERVED
+                    break
+                if hooks.rogue_disarm_at_s is not None and not rogue_sent and sim_s >= hooks.rogue_disarm_at_s:
+                    rogue_sent = True
+                    n = send_rogue_disarm(ports.sitl_offboard_port, hooks.rogue_count)
+                    hook_events.append({"hook": "rogue_disarm_sent", "t_s": sim_s, "count": n,
+                                        "to_port": ports.sitl_offboard_port})  # fmt: skip
                 if opts.progress and now - last_print >= 1.0 and row is not None:
                     last_print = now
                     _progress(row, comp_log.name)
             # in real time, let the SITL write its last rows after the companion finished (in
             # lockstep it cannot advance without the companion: its logs are flushed on SIGTERM)
-            if opts.realtime and comp.poll() is not None and sitl.poll() is None:
+            if opts.realtime and comp.proc.returncode is not None and not sitl.exited():
                 time.sleep(0.3)
         finally:
-            sitl_rc = _stop(sitl)
-            comp_rc = _stop(comp)
+            for c in [c for c in children if c.name.startswith("cpu_hog")]:
+                c.stop(grace_s=1.0)
+            for c in reversed(children):  # the SITL first: it flushes its logs on SIGTERM
+                c.stop()
+            with contextlib.suppress(OSError):
+                (out / "pids.json").unlink()
     row = _last_truth_row(out / "truth.csv")
     if row is not None:
         sim_s = float(row.get("t_s", sim_s))
-    return RunResult(out, sitl_rc, comp_rc, time.monotonic() - t0, sim_s)
+    cpus = [c.cpu_s for c in children if not c.name.startswith("cpu_hog")]
+    cpu_s = sum(c for c in cpus if c is not None) if any(c is not None for c in cpus) else None
+    return RunResult(
+        out,
+        sitl.proc.returncode if sitl else None,
+        comp.proc.returncode if comp else None,
+        time.monotonic() - t0,
+        sim_s,
+        ended_by,
+        cpu_s,
+        tuple(hook_events),
+    )
 
 
 def _progress(row: dict[str, str], companion_log: str) -> None:

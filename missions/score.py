@@ -156,6 +156,9 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
         s["max_tilt_deg"] = s["max_thrust_to_weight"] = None
     s.update(_controller_scores(ctrl))
     s["gains"] = _jsonable(comp_cfg.flight)
+    conditions = run_dir / "conditions.json"  # drawn by a campaign (missions/conditions.py)
+    if conditions.exists():
+        s["conditions"] = json.loads(conditions.read_text())
     return s
 
 
