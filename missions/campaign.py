@@ -370,11 +370,14 @@ def _row(summary: dict[str, Any], condition_names: Sequence[str], run_dir: str) 
     return row
 
 
-def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
+def csv_columns(condition_names: Sequence[str]) -> list[str]:
+    """The header of campaign.csv."""
+    return ["mission", "scenario", "controller", "seed", *condition_names, "outcome", "passed", "ended_by",
+            *(col for _, col in CSV_SCORES), "run_dir"]  # fmt: skip
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]], cols: Sequence[str]) -> None:
     """Write atomically (a reader or an interrupted campaign never sees half a file)."""
-    cols: list[str] = []
-    for r in rows:
-        cols += [c for c in r if c not in cols]
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
@@ -533,7 +536,7 @@ def run_campaign(
     def write_tables() -> None:
         summaries = [done[k] for k in keys if k in done]
         rows = [_row(done[k], cond_names, str(Path("flights") / k)) for k in keys if k in done]
-        write_csv(out / "campaign.csv", rows)
+        write_csv(out / "campaign.csv", rows, csv_columns(cond_names))
         agg = aggregate(summaries)
         tmp = out / "campaign.json.tmp"
         tmp.write_text(json.dumps(agg, indent=2, sort_keys=True) + "\n")

@@ -28,7 +28,12 @@ class Outcome(enum.Enum):
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
-    """A CSV with a header row as columns: numeric columns as float arrays, others as str arrays."""
+    """A CSV with a header row as columns: numeric columns as float arrays, others as str arrays.
+
+    A missing file (a run stopped before it wrote one) is an empty table.
+    """
+    if not Path(path).exists():
+        return {}
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
