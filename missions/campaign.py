@@ -209,8 +209,9 @@ def fly_one(
         ):
             summary["outcome"] = "HUNG"  # ended by the wall clock or a stalled SITL, not by the sim duration
             summary["passed"] = False
-    except MissionFileError as exc:
-        summary = {**head, "outcome": "ERROR", "passed": False, "error": str(exc)}
+    except MissionFileError as exc:  # the flown mission was refused: a key it needs does not exist
+        summary = {**head, "outcome": "ERROR", "passed": False, "refused": True, "error": str(exc),
+                   "refused_key": f"{exc.key}: {exc.reason}"}  # fmt: skip
     except Exception:
         summary = {**head, "outcome": "ERROR", "passed": False, "error": traceback.format_exc()}
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")

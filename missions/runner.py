@@ -38,8 +38,10 @@ class FaultHooks:
 
     ``kill_companion_below_m``: SIGKILL the companion by PID once the vehicle is in OFFBOARD and
     its feet are less than this high above the deck top.  ``restart_companion_after_s``: start a
-    new companion this long (wall clock) after the kill.  ``observe_after_kill_s``: without a
+    new companion this long (wall clock) after the kill.  ``observe_s``: without a
     restart, how much sim time to keep flying after the kill before the run ends.
+    In real time, when the companion ends by itself while a hook is set, the SITL flies on for
+    ``observe_s`` of sim time too (a disarmed vehicle falls; a failsafe hovers).
     ``rogue_disarm_at_s``: at this sim time a stranger (system 255) sends forced-disarm
     COMMAND_LONGs, unsigned, to the SITL's offboard port (``rogue_count`` of them, 20 ms apart).
     ``cpu_hogs``: that many busy-loop processes run beside the flight.
@@ -48,7 +50,7 @@ class FaultHooks:
     cpu_hogs: int = 0
     kill_companion_below_m: float | None = None
     restart_companion_after_s: float | None = None
-    observe_after_kill_s: float = 8.0
+    observe_s: float = 8.0
     rogue_disarm_at_s: float | None = None
     rogue_count: int = 20
 
@@ -57,6 +59,10 @@ class FaultHooks:
             raise ValueError(f"cpu_hogs must be >= 0 (got {self.cpu_hogs})")
         if self.restart_companion_after_s is not None and self.kill_companion_below_m is None:
             raise ValueError("restart_companion_after_s needs kill_companion_below_m")
+
+    @property
+    def active(self) -> bool:
+        return bool(self.cpu_hogs) or self.kill_companion_below_m is not None or self.rogue_disarm_at_s is not None
 
 
 class EndReason(enum.Enum):
@@ -338,8 +344,11 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                     ended_by = EndReason.DURATION if done and sitl.proc.returncode == 0 else EndReason.SITL_EXIT
                     break
                 if killed_at_sim is None and comp.exited():
-                    ended_by = EndReason.COMPANION_EXIT
-                    break
+                    if not (opts.realtime and hooks.active and hooks.observe_s > 0):
+                        ended_by = EndReason.COMPANION_EXIT
+                        break
+                    killed_at_sim = sim_s  # a hook's flight: watch what the vehicle does without it
+                    hook_events.append({"hook": "companion_ended", "t_s": sim_s, "rc": comp.proc.returncode})
                 if sim_s >= duration_s:
                     break
                 if crash_watch.crashed():
@@ -388,7 +397,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                 if (
                     killed_at_sim is not None
                     and hooks.restart_companion_after_s is None
-                    and sim_s - killed_at_sim >= hooks.observe_after_kill_s
+                    and sim_s - killed_at_sim >= hooks.observe_s
                 ):
                     ended_by = EndReason.OBSERVED
                     break
