@@ -28,7 +28,12 @@ class Outcome(enum.Enum):
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
-    """A CSV with a header row as columns: numeric columns as float arrays, others as str arrays."""
+    """A CSV with a header row as columns: numeric columns as float arrays, others as str arrays.
+
+    A missing file (a run stopped before it wrote one) is an empty table.
+    """
+    if not Path(path).exists():
+        return {}
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
@@ -156,6 +161,9 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
         s["max_tilt_deg"] = s["max_thrust_to_weight"] = None
     s.update(_controller_scores(ctrl))
     s["gains"] = _jsonable(comp_cfg.flight)
+    conditions = run_dir / "conditions.json"  # drawn by a campaign (missions/conditions.py)
+    if conditions.exists():
+        s["conditions"] = json.loads(conditions.read_text())
     return s
 
 
