@@ -168,6 +168,8 @@ async def example_flight(port: int) -> dict[str, Any]:
         await bounded("takeoff", 5.0, action.takeoff())
         await bounded("in air", 20.0, first(tel.subscribe_in_air(), bool))
         await bounded("Hold after the take-off", 25.0, first(tel.subscribe_flight_mode(), lambda m: m.name == "HOLD"))
+        # PX4 hands over to Hold within NAV_MC_ALT_RAD of the target, still climbing: let Hold finish
+        await bounded("climb settled", 15.0, first(tel.subscribe_velocity_ned(), lambda v: abs(v.down_m_s) < 0.1))
         seen["alt_hold_m"] = (await tel.position()).relative_altitude_m
         yaw0_deg = (await tel.attitude_euler()).yaw_deg
 
