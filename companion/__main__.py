@@ -47,15 +47,31 @@ def _daemon(argv: list[str]) -> int:
     ap.add_argument(
         "--controller", choices=("paper", "paper-literal", "baseline"), help="override [companion] controller"
     )
+    ap.add_argument("--signing-key-file", help="sign the link with the key in this file (64 hex digits)")
+    ap.add_argument("--signing-state-file", help="keep the signing stream table here between runs")
     args = ap.parse_args(argv)
+    from dataclasses import replace
+
     from companion.core import load_companion_config
     from companion.daemon import Daemon, DaemonOptions
+    from mavsign import SigningStateError, load_key_file
 
     mission = _mission(args.mission)
     if args.controller:
         mission = _with_controller(mission, args.controller)
     cfg = load_companion_config(mission)
-    return Daemon(cfg, DaemonOptions(connect=args.connect, tlog=args.log, diag_csv=args.diag)).run()
+    try:
+        link = cfg.link
+        if args.signing_key_file:
+            link = replace(link, signing_key_hex=load_key_file(args.signing_key_file).hex())
+        if args.signing_state_file:
+            link = replace(link, signing_state_file=args.signing_state_file)
+        cfg = replace(cfg, link=link)
+        daemon = Daemon(cfg, DaemonOptions(connect=args.connect, tlog=args.log, diag_csv=args.diag))
+    except SigningStateError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    return daemon.run()
 
 
 def _replay(argv: list[str]) -> int:

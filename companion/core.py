@@ -63,6 +63,7 @@ class LinkTable:
     """``[companion.link]``: the shell's link settings."""
 
     signing_key_hex: str = ""  # 64 hex digits: MAVLink 2 signing on; unsigned/badly signed frames refused
+    signing_state_file: str = ""  # keeps the signing stream table between runs ("" = none; docs/SIGNING.md)
     link_timeout_s: float = 5.0  # wall seconds without an autopilot message: the link is lost
 
     def __post_init__(self) -> None:

@@ -21,6 +21,7 @@ from typing import IO
 
 from companion.core import OUR_COMPONENT, CompanionConfig, CompanionCore, heartbeat
 from companion.sequencer import Outcome
+from mavsign import SigningGuard
 
 
 class Tlog:
@@ -84,9 +85,12 @@ class Daemon:
             autoreconnect=True,
         )
         _speak_mavlink2(self.conn)
+        self.signing: SigningGuard | None = None
         if cfg.link.signing_key is not None:
-            # outgoing frames signed; incoming unsigned or badly signed frames are dropped by pymavlink
-            self.conn.setup_signing(cfg.link.signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+            # outgoing frames signed by pymavlink; incoming ones checked by the guard (signature
+            # before timestamp, one stream table, persisted if asked: docs/SIGNING.md)
+            self.signing = SigningGuard(cfg.link.signing_key, state_file=cfg.link.signing_state_file or None)
+            self.signing.attach(self.conn.mav, sign_outgoing=True)
         self.tlog = Tlog(opts.tlog, time.time) if opts.tlog else None
         self.diag = DiagCsv(opts.diag_csv) if opts.diag_csv else None
         self.core = CompanionCore(cfg, on_step=self.diag)
@@ -204,6 +208,9 @@ class Daemon:
             f"{vision['frames_dropped']} dropped, {vision.get('fixes', 0)} fixes; "
             f"{self.core.rejected_samples} samples refused by the flight core"
         )
+        if self.signing is not None:
+            self.signing.close()
+            log(f"signing: {self.signing.counts_dict()}")
         if self.tlog is not None:
             self.tlog.close()
         if self.diag is not None:

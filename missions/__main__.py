@@ -1,6 +1,6 @@
 """``python -m missions``: fly a mission, redraw its figures, compare controllers.
 
-python -m missions run [MISSION] [--out DIR] [--seed N] [--realtime] [--controller NAME]
+python -m missions run [MISSION] [--out DIR] [--seed N] [--realtime] [--controller NAME] [--unsigned]
 python -m missions report RUN_DIR
 python -m missions compare MISSION [--seeds N] [--out DIR]
 """
@@ -53,7 +53,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     result = run(
         RunOptions(
-            mission=mission, out=out, seed=args.seed, realtime=args.realtime, controller=args.controller
+            mission=mission,
+            out=out,
+            seed=args.seed,
+            realtime=args.realtime,
+            controller=args.controller,
+            signed=not args.unsigned,
         )
     )
     summary = score_run(out, wall_s=result.wall_s)
@@ -116,6 +121,11 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=int, help="override the mission's seed")
     r.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
     r.add_argument("--controller", choices=("paper", "paper-literal", "baseline"))
+    r.add_argument(
+        "--unsigned",
+        action="store_true",
+        help="no per-run signing key (for third-party tools such as QGroundControl or MAVProxy)",
+    )
     r.set_defaults(func=cmd_run)
     p = sub.add_parser("report", help="rescore a run folder and redraw its figures")
     p.add_argument("run_dir")

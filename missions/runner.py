@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import secrets
 import shutil
 import socket
 import subprocess
@@ -17,6 +18,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavsign import write_key_file
 from missionfile import load
 from missions.scenario import load_scenario
 
@@ -31,6 +33,7 @@ class RunOptions:
     progress: bool = True
     controller: str | None = None  # override [companion] controller
     camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
+    signed: bool = True  # MAVLink 2 signing with a fresh key per run (False: the mission's own setting)
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +158,11 @@ def run(opts: RunOptions) -> RunResult:
     ]  # fmt: skip
     if opts.controller:
         comp_cmd += ["--controller", opts.controller]
+    if opts.signed:  # a fresh key for this run only: frames of other runs fail their signature
+        key_file = out / "signing.key"
+        write_key_file(key_file, secrets.token_bytes(32))
+        sitl_cmd += ["--signing-key-file", str(key_file)]
+        comp_cmd += ["--signing-key-file", str(key_file)]
     sitl = comp = None
     t0 = time.monotonic()
     sim_s = 0.0

@@ -15,6 +15,7 @@ import sys
 from dataclasses import replace
 from pathlib import Path
 
+from mavsign import SigningStateError, load_key_file
 from missionfile import MissionFileError, load
 from sitl.app import SitlApp
 from sitl.autopilot_config import load_shell
@@ -40,6 +41,9 @@ def _shell(mission, args: argparse.Namespace):
         "offboard_bind_port": args.bind_offboard_port,
         "gcs_bind_port": args.bind_gcs_port,
     }
+    if args.signing_key_file:
+        overrides["signing_key_hex"] = load_key_file(args.signing_key_file).hex()
+    overrides["signing_state_file"] = args.signing_state_file
     link = replace(shell.link, **{k: v for k, v in overrides.items() if v is not None})
     sitl = replace(shell.sitl, duration_s=args.duration) if args.duration else shell.sitl
     return replace(shell, link=link, sitl=sitl)
@@ -66,6 +70,9 @@ def main(argv: list[str] | None = None) -> int:
     ports.add_argument("--gcs-port", type=int, help="send the GCS link here (PX4: 14550)")
     ports.add_argument("--bind-offboard-port", type=int, help="bind the offboard link here (PX4: 14580)")
     ports.add_argument("--bind-gcs-port", type=int, help="bind the GCS link here (PX4: 18570)")
+    sign = parser.add_argument_group("MAVLink 2 signing (default: the mission's [link] table)")
+    sign.add_argument("--signing-key-file", help="sign both links with the key in this file (64 hex digits)")
+    sign.add_argument("--signing-state-file", help="keep the signing stream table here between runs")
     parser.add_argument("--duration", type=float, help="stop after this much sim time (s)")
     args = parser.parse_args(argv)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="sitl: %(message)s")
@@ -78,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         if not args.no_camera:
             app.add_participant(camera_participant(mission, app.physics, seed=app.seed))
-    except MissionFileError as exc:
+    except (MissionFileError, SigningStateError) as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return EXIT_BAD_MISSION
     except OSError as exc:

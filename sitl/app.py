@@ -40,6 +40,7 @@ from typing import Any, Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import SigningGuard
 from missionfile import Mission
 from sitl import authority, sensors
 from sitl import autopilot as ap
@@ -411,13 +412,20 @@ class SitlApp:
 
         link_cfg = self.shell.link
         key = link_cfg.signing_key
+        # one signing state (stream table, own timestamp, state file) for both links
+        self.signing = (
+            SigningGuard(key, state_file=link_cfg.signing_state_file or None, unix_time=unix_time)
+            if key is not None
+            else None
+        )
         self.links: dict[LinkName, UdpLink] = {}
         try:
             self.links[LinkName.OFFBOARD] = UdpLink(
                 LinkName.OFFBOARD,
                 (link_cfg.bind_host, link_cfg.offboard_bind_port),
                 (link_cfg.host, link_cfg.offboard_port),
-                signing_key=key,
+                signing=self.signing,
+                link_id=0,
                 unix_time=unix_time,
                 on_bad=self._on_bad_frame,
             )
@@ -426,7 +434,8 @@ class SitlApp:
                     LinkName.GCS,
                     (link_cfg.bind_host, link_cfg.gcs_bind_port),
                     (link_cfg.host, link_cfg.gcs_port),
-                    signing_key=key,
+                    signing=self.signing,
+                    link_id=1,
                     unix_time=unix_time,
                     on_bad=self._on_bad_frame,
                 )
@@ -478,8 +487,11 @@ class SitlApp:
     def close(self) -> None:
         """Close the sockets and flush the truth log (idempotent)."""
         counters = {name.value: link.counters.as_dict() for name, link in self.links.items()}
+        if self.signing is not None:
+            self.signing.close()  # persists the stream table (docs/SIGNING.md)
         if self.truth is not None:
-            self._event(self.t_s, "STOP", links=counters, bad_input=dict(self.bad_input))
+            extra = {"signing": self.signing.counts_dict()} if self.signing is not None else {}
+            self._event(self.t_s, "STOP", links=counters, bad_input=dict(self.bad_input), **extra)
             self.truth.close()
             self.truth = None
         for link in self.links.values():

@@ -124,7 +124,9 @@ class LinkConfig:
     and sends to ``host:gcs_port`` (14550, the GCS link with "normal" rates), both from boot.
     Once a datagram arrives on a link, the SITL answers to the address it came from.
     ``signing_key_hex`` (64 hex digits) enables MAVLink 2 signing: outgoing frames are signed
-    and unsigned or badly signed incoming frames are dropped and counted.
+    and unsigned or badly signed incoming frames are dropped and counted.  ``signing_state_file``
+    (a path, "" = none) keeps the signing stream table between runs, so that frames captured
+    in an earlier run are refused as replays (docs/SIGNING.md).
     """
 
     host: str = "127.0.0.1"
@@ -135,6 +137,7 @@ class LinkConfig:
     gcs_bind_port: int = 18570
     gcs_enabled: bool = True
     signing_key_hex: str = ""
+    signing_state_file: str = ""
 
     def __post_init__(self) -> None:
         for key in ("host", "bind_host"):

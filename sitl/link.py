@@ -23,11 +23,11 @@ from dataclasses import dataclass, field
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import SigningGuard, timestamp_at
+
 _MAX_DATAGRAM = 65535
 #: Frames sent together share a datagram up to this size (as PX4 does; fits an Ethernet MTU).
 MAX_DATAGRAM_PAYLOAD = 1472
-#: Signing timestamps count 10 us units since 2015-01-01 00:00:00 UTC.
-_SIGNING_EPOCH_UNIX_S = 1420070400
 _IFLAG_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
 _V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC
@@ -102,14 +102,20 @@ def classify_bad(msg: mavlink.MAVLink_message) -> BadInput | None:
 
 
 class FrameParser:
-    """pymavlink's parser in robust mode, fed one datagram at a time."""
+    """pymavlink's parser in robust mode, fed one datagram at a time.
 
-    def __init__(self, signing_key: bytes | None = None) -> None:
+    With signing (a key, or a :class:`mavsign.SigningGuard` shared with other parsers: one
+    stream table across links), every frame must be signed; the guard checks the signature
+    before it records the timestamp (docs/SIGNING.md).
+    """
+
+    def __init__(self, signing: bytes | SigningGuard | None = None) -> None:
         self._mav = mavlink.MAVLink(None)
         self._mav.robust_parsing = True
-        if signing_key is not None:
-            self._mav.signing.secret_key = signing_key
-            self._mav.signing.allow_unsigned_callback = None
+        if isinstance(signing, bytes):
+            signing = SigningGuard(signing)
+        if signing is not None:
+            signing.attach(self._mav, sign_outgoing=False)
 
     def parse_datagram(self, data: bytes) -> tuple[list[mavlink.MAVLink_message], list[BadInput]]:
         """The frames of one datagram and the bad parts found in it.
@@ -182,13 +188,19 @@ class FrameEncoder:
     """Packs messages from one source (sysid, compid) with its own sequence numbers."""
 
     def __init__(
-        self, sysid: int, compid: int, signing_key: bytes | None = None, signing_timestamp: int = 0
+        self,
+        sysid: int,
+        compid: int,
+        signing_key: bytes | None = None,
+        signing_timestamp: int = 0,
+        link_id: int = 0,
     ) -> None:
         self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
         if signing_key is not None:
             self._mav.signing.secret_key = signing_key
             self._mav.signing.sign_outgoing = True
             self._mav.signing.timestamp = signing_timestamp
+            self._mav.signing.link_id = link_id
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """The MAVLink 2 frame of ``msg`` with this source's next sequence number (pymavlink's
@@ -200,7 +212,7 @@ class FrameEncoder:
 
 def signing_timestamp_now(unix_s: float) -> int:
     """MAVLink 2 signing timestamp (10 us units since 2015-01-01) for a Unix time."""
-    return max(0, int((unix_s - _SIGNING_EPOCH_UNIX_S) * 100_000))
+    return timestamp_at(unix_s)
 
 
 #: A link's peer that has been silent this long (wall seconds) may be replaced by another sender.
@@ -227,7 +239,11 @@ class UdpLink:
         on_bad: Callable[[LinkName, BadInput], None] | None = None,
         monotonic: Callable[[], float] = time.monotonic,
         peer_timeout_s: float = PEER_TIMEOUT_S,
+        signing: SigningGuard | None = None,
+        link_id: int = 0,
     ) -> None:
+        """``signing``: the guard shared by the SITL's links (one stream table); a bare
+        ``signing_key`` gets a guard of its own.  ``link_id`` goes into our signatures."""
         self.name = name
         self.counters = LinkCounters()
         self.remote: tuple[str, int] = default_remote
@@ -235,10 +251,14 @@ class UdpLink:
         self._monotonic = monotonic
         self._peer_timeout_s = peer_timeout_s
         self._peer_heard_at = -math.inf
-        self._signing_key = signing_key
-        self._signing_ts = signing_timestamp_now(unix_time()) if signing_key else 0
+        if signing is None and signing_key is not None:
+            signing = SigningGuard(signing_key, unix_time=unix_time)
+        self.signing = signing
+        self._signing_key = signing.key if signing is not None else None
+        self._signing_ts = signing.first_outgoing_timestamp() if signing is not None else 0
+        self._link_id = link_id
         self._encoders: dict[tuple[int, int], FrameEncoder] = {}
-        self._parser = FrameParser(signing_key)
+        self._parser = FrameParser(signing)
         self._on_bad = on_bad
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -263,7 +283,7 @@ class UdpLink:
         key = (sysid, compid)
         enc = self._encoders.get(key)
         if enc is None:
-            enc = FrameEncoder(sysid, compid, self._signing_key, self._signing_ts)
+            enc = FrameEncoder(sysid, compid, self._signing_key, self._signing_ts, self._link_id)
             self._encoders[key] = enc
         return enc
 

@@ -9,6 +9,7 @@ import socket
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import timestamp_at
 from sitl.link import MAX_DATAGRAM_PAYLOAD, BadInput, FrameEncoder, FrameParser, LinkName, UdpLink
 
 pytestmark = pytest.mark.timeout(30)
@@ -155,14 +156,13 @@ def test_signing_signs_outgoing_and_refuses_unsigned_incoming(peer: socket.socke
         wrong = mavlink.MAVLink(None, 1, 191)
         wrong.signing.secret_key = bytes(32)
         wrong.signing.sign_outgoing = True
-        wrong.signing.timestamp = 10**12
+        now_ts = timestamp_at(1.7e9)  # the link's clock
+        wrong.signing.timestamp = now_ts + 10**9  # far in the future: must not lock the stream
         peer.sendto(bytes(hb(6).pack(wrong)), link.local_address)
         good = mavlink.MAVLink(None, 1, 191)
         good.signing.secret_key = KEY
         good.signing.sign_outgoing = True
-        good.signing.timestamp = (
-            10**12 + 100
-        )  # pymavlink records the stream's timestamp even on a bad signature
+        good.signing.timestamp = now_ts  # behind the stranger's: accepted all the same
         peer.sendto(bytes(hb(6).pack(good)), link.local_address)
         got = []
         while link.counters.datagrams_in < 3 and select.select([link], [], [], 1.0)[0]:

@@ -24,6 +24,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import timestamp_at
 from sitl.app import SitlApp
 from sitl.autopilot_config import AutopilotConfig, LinkConfig, ShellConfig, SitlConfig
 from sitl.link import BadInput, LinkName
@@ -672,7 +673,7 @@ def test_signing_refuses_unsigned_commands_and_setpoints() -> None:
         assert app.links[LinkName.OFFBOARD].counters.bad[BadInput.BAD_SIGNATURE] == 1
         off.mav.signing.secret_key = key
         off.mav.signing.sign_outgoing = True
-        off.mav.signing.timestamp = 10**13
+        off.mav.signing.timestamp = timestamp_at(time.time())
         off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         assert off.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
     finally:
