@@ -40,6 +40,7 @@ def _shell(mission, args: argparse.Namespace):
         "gcs_port": args.gcs_port,
         "offboard_bind_port": args.bind_offboard_port,
         "gcs_bind_port": args.bind_gcs_port,
+        "platform_port": args.platform_port,
     }
     if args.signing_key_file:
         overrides["signing_key_hex"] = load_key_file(args.signing_key_file).hex()
@@ -70,8 +71,13 @@ def main(argv: list[str] | None = None) -> int:
     ports.add_argument("--gcs-port", type=int, help="send the GCS link here (PX4: 14550)")
     ports.add_argument("--bind-offboard-port", type=int, help="bind the offboard link here (PX4: 14580)")
     ports.add_argument("--bind-gcs-port", type=int, help="bind the GCS link here (PX4: 18570)")
+    ports.add_argument(
+        "--platform-port",
+        type=int,
+        help="send the platform system (2/1) here on a link of its own instead of the offboard link",
+    )
     sign = parser.add_argument_group("MAVLink 2 signing (default: the mission's [link] table)")
-    sign.add_argument("--signing-key-file", help="sign both links with the key in this file (64 hex digits)")
+    sign.add_argument("--signing-key-file", help="sign every link with the key in this file (64 hex digits)")
     sign.add_argument("--signing-state-file", help="keep the signing stream table here between runs")
     parser.add_argument("--duration", type=float, help="stop after this much sim time (s)")
     args = parser.parse_args(argv)
