@@ -36,6 +36,7 @@ class FaultRow:
     hooks: FaultHooks = field(default_factory=FaultHooks)
     realtime: bool = False
     note: str = ""
+    signed: bool = False  # fault rows fly as their mission says (SIGNED rows carry their own key)
 
 
 def _link(**keys: float) -> dict[str, Any]:
@@ -85,6 +86,7 @@ def fault_specs(mission: Path, rows: tuple[FaultRow, ...] = ROWS, seed: int | No
         FlightSpec(
             mission=ref.name, mission_source=ref.source, mission_text=ref.text, controller=ref.default_controller,
             seed=seed, patch=r.patch, scenario=r.name, realtime=r.realtime, hooks=r.hooks,
+            signed=r.signed,
         )
         for r in rows
     ]

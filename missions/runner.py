@@ -17,6 +17,7 @@ import contextlib
 import enum
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -27,6 +28,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mavsign import write_key_file
 from missionfile import load
 from missions.ports import PortBlock, port_block
 from missions.scenario import load_scenario
@@ -89,6 +91,7 @@ class RunOptions:
     camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
     ports: PortBlock | None = None  # None: the runner takes a free block for the run
     hooks: FaultHooks = field(default_factory=FaultHooks)
+    signed: bool = True  # MAVLink 2 signing with a fresh key per run (False: the mission's own setting)
 
 
 @dataclass(frozen=True, slots=True)
@@ -303,6 +306,12 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         sitl_cmd.append("--lockstep")
     if not opts.camera:
         sitl_cmd.append("--no-camera")
+    signing: list[str] = []
+    if opts.signed:  # a fresh key for this run only: frames of other runs fail their signature
+        key_file = out / "signing.key"
+        write_key_file(key_file, secrets.token_bytes(32))
+        signing = ["--signing-key-file", str(key_file)]
+        sitl_cmd += signing
 
     def comp_cmd(n: int) -> list[str]:
         tag = "" if n == 1 else f"-{n}"
@@ -311,7 +320,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
             "--mission", str(mission_copy),
             "--log", str(out / f"flight{tag}.tlog"), "--diag", str(out / f"controller{tag}.csv"),
         ]  # fmt: skip
-        return cmd + (["--controller", opts.controller] if opts.controller else [])
+        return cmd + (["--controller", opts.controller] if opts.controller else []) + signing
 
     children: list[Child] = []
     hook_events: list[dict] = []

@@ -126,7 +126,9 @@ class LinkConfig:
     and sends to ``host:gcs_port`` (14550, the GCS link with "normal" rates), both from boot.
     Once a datagram arrives on a link, the SITL answers to the address it came from.
     ``signing_key_hex`` (64 hex digits) enables MAVLink 2 signing: outgoing frames are signed
-    and unsigned or badly signed incoming frames are dropped and counted.
+    and unsigned or badly signed incoming frames are dropped and counted.  ``signing_state_file``
+    (a path, "" = none) keeps the signing stream table between runs, so that frames captured
+    in an earlier run are refused as replays (docs/SIGNING.md).
     ``platform_port`` (0: none) puts the platform system (2/1) on a link of its own, sent to
     ``host:platform_port`` from ``platform_bind_port`` (0 = any free port), so that like a real
     PX4 only the autopilot and its components are on the offboard link.
@@ -143,6 +145,7 @@ class LinkConfig:
     gcs_bind_port: int = 18570
     gcs_enabled: bool = True
     signing_key_hex: str = ""
+    signing_state_file: str = ""
     platform_port: int = 0
     platform_bind_port: int = 0
 
