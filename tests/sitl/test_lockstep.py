@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import threading
 import time
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 import pytest
@@ -12,6 +14,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig, SitlConfig
 from sitl.clock import LockstepTimeout
+from sitl.netem import NetemConfig
 from sitl.truthlog import COLUMNS
 from tests.sitl.test_protocol_udp import Client, running_app
 
@@ -103,32 +106,55 @@ def _run_catching(app: SitlApp, out: list[BaseException]) -> None:
         out.append(exc)
 
 
-def scripted_flight(out_dir: Path, seed: int = 3) -> tuple[str, str]:
-    """A lockstep run driven by a scripted client; returns (truth.csv, events.jsonl)."""
+def scripted_flight(
+    out_dir: Path,
+    seed: int = 3,
+    netem: NetemConfig | None = None,
+    deaf_at: Iterable[int] = (),
+    mute_at: Iterable[int] = (),
+    resend_s: float = 5.0,
+    on_attitude: Callable[[SitlApp, int], None] | None = None,
+) -> tuple[str, str]:
+    """A lockstep run driven by a scripted client; returns (truth.csv, events.jsonl).
+
+    The client answers every ATTITUDE it receives (a repeat with the same setpoint). It plays
+    a lossy link outside the SITL on request: the first copy of an ATTITUDE in ``deaf_at`` is
+    dropped unread, the answer to the first copy of one in ``mute_at`` is never sent.
+    """
     off = Client()
     shell = ShellConfig(
         link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
-        sitl=SitlConfig(duration_s=4.0),
+        sitl=SitlConfig(duration_s=4.0, lockstep_resend_s=resend_s),
+        netem=netem or NetemConfig(),
     )
     app = SitlApp(None, lockstep=True, shell=shell, out_dir=out_dir, seed=seed)
     errors: list[BaseException] = []
     th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
+    deaf, mute = set(deaf_at), set(mute_at)
+    seen: set[int] = set()
     th.start()
     try:
         off.connect()
-        while True:
-            att, _ = next_attitude(off, 3.0)
+        while th.is_alive():
+            att, _ = next_attitude(off, 0.5)
             if att is None:
-                break
+                continue
             t_ms = att.time_boot_ms
-            if t_ms == 300:
+            if t_ms in deaf:
+                deaf.discard(t_ms)
+                continue
+            if on_attitude is not None:
+                on_attitude(app, t_ms)
+            first = t_ms not in seen
+            seen.add(t_ms)
+            if first and t_ms == 300:
                 off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-            if t_ms == 1500:
+            if first and t_ms == 1500:
                 off.set_mode("OFFBOARD")
+            if first and t_ms in mute:
+                continue
             thrust = 0.62 if 1500 <= t_ms < 3000 else 0.47
             off.setpoint(thrust, rates=(0.05 if 2500 <= t_ms < 2700 else 0.0, 0.0, 0.0), time_boot_ms=t_ms)
-            if t_ms >= 3990:  # the last tick before duration_s
-                break
         th.join(timeout=10)
     finally:
         app.stop()
@@ -137,6 +163,15 @@ def scripted_flight(out_dir: Path, seed: int = 3) -> tuple[str, str]:
         off.close()
     assert not errors, errors
     return (out_dir / "truth.csv").read_text(), (out_dir / "events.jsonl").read_text()
+
+
+def without_stop(events: str) -> list[str]:
+    """The events but the STOP line (its traffic counters count the lossy link's repeats)."""
+    return [line for line in events.splitlines() if '"kind":"STOP"' not in line]
+
+
+def stop_event(events: str) -> dict:
+    return json.loads(events.splitlines()[-1])
 
 
 def test_two_lockstep_runs_give_identical_truth_logs(tmp_path: Path) -> None:
@@ -280,3 +315,53 @@ def test_land_auth_follows_the_schedule_at_5_hz() -> None:
     times = [t for t, _ in auth]
     assert times == list(range(0, 16_001, 200))  # 5 Hz, on the sim clock
     assert {v for t, v in auth if t < 15_000} == {0} and {v for t, v in auth if t >= 15_000} == {1}
+
+
+# ------------------------------------------------------------------ loss and delay (issue 8.2, 9.2)
+def first_row_with(truth: str, needle: str) -> float:
+    return next(float(r.split(",")[0]) for r in truth.splitlines()[1:] if needle in r)
+
+
+def test_an_attitude_or_answer_lost_outside_the_sitl_is_resent_and_changes_nothing(tmp_path: Path) -> None:
+    """A datagram lost on a relay: the SITL sends the unanswered ATTITUDE again after
+    lockstep_resend_s of wall time, the client answers the repeat, and the flight is the same
+    to the byte as without the loss (lost ATTITUDEs at 0.5 and 2.6 s, a lost answer at 0.8 s)."""
+    truth0, events0 = scripted_flight(tmp_path / "clean", resend_s=0.05)
+    truth1, events1 = scripted_flight(tmp_path / "lossy", deaf_at=(500, 2600), mute_at=(800,), resend_s=0.05)
+    assert truth1 == truth0 and without_stop(events1) == without_stop(events0)
+    assert stop_event(events0)["lockstep_resends"] == 0
+    assert stop_event(events1)["lockstep_resends"] == 3
+
+
+IMPAIRED = NetemConfig(
+    latency_s=0.05, jitter_s=0.01, loss_probability=0.05, duplicate_probability=0.02, reorder_probability=0.02
+)
+
+
+def test_a_lockstep_run_with_loss_and_latency_finishes_and_is_reproducible(tmp_path: Path) -> None:
+    truth1, events1 = scripted_flight(tmp_path / "a", netem=IMPAIRED)
+    truth2, events2 = scripted_flight(tmp_path / "b", netem=IMPAIRED)
+    assert truth1 == truth2 and without_stop(events1) == without_stop(events2)
+    assert len(truth1.splitlines()) == 1 + 400, "never stalled: every tick to duration_s"
+    netem = stop_event(events1)["netem"]
+    for direction in ("offboard_out", "offboard_in"):
+        c = netem[direction]
+        assert c["lost"] > 0 and c["duplicated"] > 0, c
+    assert stop_event(events1)["lockstep_resends"] == 0, "loss inside the SITL is never waited for"
+    truth3, _ = scripted_flight(tmp_path / "c", netem=IMPAIRED, seed=4)
+    assert truth3 != truth1, "another seed: other noise and other fates"
+
+
+def test_with_latency_the_sitl_runs_ahead_and_a_command_takes_the_round_trip(tmp_path: Path) -> None:
+    """50 ms one way: ATTITUDE k reaches the client when the SITL is at k + 50 ms (waiting for
+    its answer there), and what the client sends on it acts 100 ms after k."""
+    ahead: list[int] = []
+    truth_l, _ = scripted_flight(
+        tmp_path / "late", netem=NetemConfig(latency_s=0.05), on_attitude=lambda app, k: ahead.append(app.t_us - k * 1000)
+    )
+    truth_0, _ = scripted_flight(tmp_path / "now")
+    assert ahead and set(ahead) == {50_000}
+    t0 = first_row_with(truth_0, ",OFFBOARD,")
+    assert first_row_with(truth_l, ",OFFBOARD,") == pytest.approx(t0 + 0.1)
+    truth_l2, _ = scripted_flight(tmp_path / "late2", netem=NetemConfig(latency_s=0.05))
+    assert truth_l2 == truth_l
