@@ -1,6 +1,6 @@
 """``python -m companion``: the companion daemon, and ``python -m companion replay``.
 
-python -m companion --connect udpin:127.0.0.1:14540 [--mission FILE] [--log FILE.tlog] [--diag FILE.csv]
+python -m companion --connect udpin:127.0.0.1:14540 [--platform URL] [--mission FILE] [--log FILE.tlog] [--diag FILE.csv]
 python -m companion replay RUN_DIR/flight.tlog [--mission FILE]
 """
 
@@ -41,6 +41,10 @@ def _with_controller(mission, controller: str):
 def _daemon(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m companion", description="Land on the moving platform.")
     ap.add_argument("--connect", default="udpin:127.0.0.1:14540", help="pymavlink connection string")
+    ap.add_argument(
+        "--platform",
+        help="the platform's own pymavlink connection (e.g. udpin:127.0.0.1:14541); default: it is on --connect",
+    )
     ap.add_argument("--mission", help="mission TOML file (its [companion] tables)")
     ap.add_argument("--log", type=Path, help="write every message sent and received to this tlog")
     ap.add_argument("--diag", type=Path, help="write the flight core's diagnostics to this CSV")
@@ -55,7 +59,8 @@ def _daemon(argv: list[str]) -> int:
     if args.controller:
         mission = _with_controller(mission, args.controller)
     cfg = load_companion_config(mission)
-    return Daemon(cfg, DaemonOptions(connect=args.connect, tlog=args.log, diag_csv=args.diag)).run()
+    opts = DaemonOptions(connect=args.connect, platform=args.platform, tlog=args.log, diag_csv=args.diag)
+    return Daemon(cfg, opts).run()
 
 
 def _replay(argv: list[str]) -> int:

@@ -31,6 +31,7 @@ class RunOptions:
     progress: bool = True
     controller: str | None = None  # override [companion] controller
     camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
+    platform_link: bool = False  # True: the platform system on its own port (as behind a router)
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,7 +135,7 @@ def run(opts: RunOptions) -> RunResult:
     out.mkdir(parents=True, exist_ok=True)
     mission_copy = out / "mission.toml"
     shutil.copyfile(opts.mission, mission_copy)
-    off_port, gcs_port, sitl_off_port, sitl_gcs_port = free_udp_ports(4)
+    off_port, gcs_port, sitl_off_port, sitl_gcs_port, platform_port = free_udp_ports(5)
     seed = scenario.seed if opts.seed is None else opts.seed
     duration_s = scenario.duration_s
     wall_timeout = opts.wall_timeout_s or (duration_s * 4.0 + 60.0)
@@ -149,12 +150,16 @@ def run(opts: RunOptions) -> RunResult:
         sitl_cmd.append("--lockstep")
     if not opts.camera:
         sitl_cmd.append("--no-camera")
+    if opts.platform_link:
+        sitl_cmd += ["--platform-port", str(platform_port)]
     comp_cmd = [
         py, "-m", "companion", "--connect", f"udpin:127.0.0.1:{off_port}", "--mission", str(mission_copy),
         "--log", str(out / "flight.tlog"), "--diag", str(out / "controller.csv"),
     ]  # fmt: skip
     if opts.controller:
         comp_cmd += ["--controller", opts.controller]
+    if opts.platform_link:
+        comp_cmd += ["--platform", f"udpin:127.0.0.1:{platform_port}"]
     sitl = comp = None
     t0 = time.monotonic()
     sim_s = 0.0

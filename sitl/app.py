@@ -639,8 +639,9 @@ class SitlApp:
                 last_hb = now
                 est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
                 frame = self._frame(0, est, self._nav(est))
-                for link in self.links.values():  # discovery on the wall clock: past the impairment
-                    link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
+                for name, link in self.links.items():  # discovery on the wall clock: past the impairment
+                    if name is not LinkName.PLATFORM:
+                        link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
             self._poll(0.1)
             self._release_incoming()
             while self._pending and self.gate.holding:

@@ -1,0 +1,62 @@
+"""The platform system on a link of its own ([link] platform_port, issue 8.4): like a real PX4,
+only the autopilot and its components are then on the offboard link."""
+
+from __future__ import annotations
+
+import threading
+
+import pytest
+
+from sitl.app import SitlApp
+from sitl.autopilot_config import LinkConfig, ShellConfig
+from sitl.link import LinkName
+from tests.sitl.test_lockstep import next_attitude
+from tests.sitl.test_protocol_udp import Client
+
+pytestmark = pytest.mark.timeout(60)
+
+
+def test_platform_frames_go_to_their_own_port_and_never_on_the_offboard_link() -> None:
+    off, plat = Client(), Client()
+    shell = ShellConfig(
+        link=LinkConfig(
+            offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0, platform_port=plat.port
+        )
+    )
+    app = SitlApp(None, lockstep=True, shell=shell)
+    th = threading.Thread(target=app.run, daemon=True)
+    th.start()
+    try:
+        off.connect()
+        on_offboard = []
+        while True:
+            att, before = next_attitude(off)
+            assert att is not None
+            on_offboard += before
+            off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
+            if att.time_boot_ms >= 1200:
+                break
+        on_platform = []
+        while frames := plat.recv(0.2):
+            on_platform += frames
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+        plat.close()
+    assert on_offboard and {m.get_srcSystem() for m in on_offboard} == {1}
+    assert {(m.get_srcSystem(), m.get_srcComponent()) for m in on_platform} == {(2, 1)}
+    kinds = [m.get_type() for m in on_platform]
+    assert {"HEARTBEAT", "GLOBAL_POSITION_INT", "NAMED_VALUE_INT"} <= set(kinds)
+    assert kinds.count("GLOBAL_POSITION_INT") == 13  # 10 Hz from t = 0 to 1.2 s, on the sim clock
+
+
+def test_without_platform_port_the_platform_shares_the_offboard_link() -> None:
+    off = Client()
+    app = SitlApp(None, lockstep=True, shell=ShellConfig(link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0)))
+    try:
+        assert LinkName.PLATFORM not in app.links
+    finally:
+        app.close()
+        off.close()
