@@ -202,7 +202,7 @@ class SitlConfig:
     physics_rate_hz: int = 1000
     control_rate_hz: int = 100
     lockstep_timeout_s: float = 10.0
-    lockstep_resend_s: float = 0.25
+    lockstep_resend_s: float = 0.5
     lockstep_spin_us: int = 0
     realtime_resync_s: float = 0.05
     duration_s: float = 0.0
