@@ -90,6 +90,7 @@ class RunOptions:
     controller: str | None = None  # override [companion] controller
     camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
     ports: PortBlock | None = None  # None: the runner takes a free block for the run
+    platform_link: bool = False  # True: the platform system on its own port (as behind a router)
     hooks: FaultHooks = field(default_factory=FaultHooks)
     signed: bool = True  # MAVLink 2 signing with a fresh key per run (False: the mission's own setting)
 
@@ -312,6 +313,8 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         write_key_file(key_file, secrets.token_bytes(32))
         signing = ["--signing-key-file", str(key_file)]
         sitl_cmd += signing
+    if opts.platform_link:
+        sitl_cmd += ["--platform-port", str(ports.platform_port)]
 
     def comp_cmd(n: int) -> list[str]:
         tag = "" if n == 1 else f"-{n}"
@@ -320,6 +323,8 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
             "--mission", str(mission_copy),
             "--log", str(out / f"flight{tag}.tlog"), "--diag", str(out / f"controller{tag}.csv"),
         ]  # fmt: skip
+        if opts.platform_link:
+            cmd += ["--platform", f"udpin:127.0.0.1:{ports.platform_port}"]
         return cmd + (["--controller", opts.controller] if opts.controller else []) + signing
 
     children: list[Child] = []
