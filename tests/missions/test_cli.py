@@ -89,3 +89,20 @@ def test_the_runner_sees_a_crash_event_as_the_sitl_appends_it(tmp_path):
     with open(events, "a") as f:
         f.write('SH","reason":"hit the side of the platform"}\n')
     assert watch.crashed()
+
+
+def test_a_campaign_with_a_bad_campaign_table_is_refused_before_any_flight(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('[mission]\nname = "bad"\n[campaign]\nwind_speed_m_s = { uniform = [4.0, 0.0] }\n')
+    p = missions("campaign", str(bad), "--seeds", "2", "--out", str(tmp_path / "out"))
+    assert p.returncode == 2
+    assert "bad.toml: [campaign] wind_speed_m_s.uniform: low must be <= high" in p.stderr
+    assert not (tmp_path / "out").exists()
+    bad.write_text('[mission]\nname = "bad"\n[campaign]\nwind_gust_m_s = 3.0\n')
+    p = missions("campaign", str(bad), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2 and "bad.toml: [campaign] wind_gust_m_s: unknown condition" in p.stderr
+
+
+def test_a_campaign_refuses_an_unknown_controller(tmp_path):
+    p = missions("campaign", "paper", "--controller", "paper,pid", "--out", str(tmp_path / "out"))
+    assert p.returncode != 0 and "--controller 'pid'" in p.stderr
