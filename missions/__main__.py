@@ -105,7 +105,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.out
         else Path("runs") / f"compare-{mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
-    table = compare(mission, seeds=args.seeds, out=out, workers=args.workers)
+    from missions.campaign import CampaignExistsError
+
+    try:
+        table = compare(mission, seeds=args.seeds, out=out, workers=args.workers)
+    except CampaignExistsError as exc:
+        print(f"missions compare: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"[missions] interrupted: every worker stopped; partial results in {out}", file=sys.stderr)
+        return 130
     print(table)
     return 0
 
@@ -167,8 +176,17 @@ def cmd_faults(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / f"faults-{time.strftime('%Y%m%d-%H%M%S')}"
     only = [x.strip() for x in args.only.split(",")] if args.only else None
-    rows = run_faults(_resolve_mission(args.mission), out, workers=args.workers, only=only,
-                      resume=args.resume, progress=not args.no_progress)  # fmt: skip
+    from missions.campaign import CampaignExistsError
+
+    try:
+        rows = run_faults(_resolve_mission(args.mission), out, workers=args.workers, only=only,
+                          resume=args.resume, progress=not args.no_progress)  # fmt: skip
+    except CampaignExistsError as exc:
+        print(f"missions faults: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"[missions] interrupted: every worker stopped; partial results in {out}", file=sys.stderr)
+        return 130
     text = format_faults(rows)
     (out / "faults.txt").write_text(text + "\n")
     print(text)
