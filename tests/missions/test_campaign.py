@@ -63,6 +63,8 @@ def test_a_dask_cluster_and_the_local_pool_fly_identical_flights(short_mission, 
     assert [s["seed"] for s in local.summaries] == [1, 2] == [s["seed"] for s in dask.summaries]
     for a, b in zip(local.summaries, dask.summaries):
         assert a["sim_time_s"] >= 4.9, "each flight flew its whole duration"
+        assert a["ended_by"] == b["ended_by"] == "duration"
+        assert a["cpu_time_s"] > 0.5 and b["cpu_time_s"] > 0.5, "the SITL's and companion's CPU, from wait4"
         assert _deterministic(a) == _deterministic(b)
     # the drawn conditions are in each summary and in the table, and differ between seeds
     assert local.summaries[0]["conditions"] != local.summaries[1]["conditions"]
