@@ -164,6 +164,9 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
     s["late_ticks"] = stop.get("late_ticks")
     s["max_lateness_s"] = _f(stop.get("max_lateness_s"))
     s["gains"] = _jsonable(comp_cfg.flight)
+    stop = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})
+    for key in ("late_ticks", "max_lateness_s", "lockstep_resends", "realtime_resyncs"):  # the SITL's loop
+        s[key] = stop.get(key)
     conditions = run_dir / "conditions.json"  # drawn by a campaign (missions/conditions.py)
     if conditions.exists():
         s["conditions"] = json.loads(conditions.read_text())
