@@ -14,7 +14,8 @@ The faults (docs/RESULTS.md, "Reference-checked fast paths"):
 a. ``sitl/dynamics.py:step``: stage 3's drag computed from the stage-2 velocity;
 b. ``sitl/dynamics.py:step``: stage 4's motor lag taken at the mid-step value (stage 2/3's);
 c. ``companion/flight.py:flight_step``: two arguments of the ``FlightState`` it builds swapped
-   (``last_p_e_norm_m`` and ``last_rel_speed_m_s``, both floats).
+   (``last_p_e_norm_m`` and ``last_rel_speed_m_s``, both floats);
+d. ``companion/homing.py:homing_step``: one entry of R_hat's inverse in (37) wrong (R12 for R11).
 """
 
 from __future__ import annotations
@@ -114,6 +115,13 @@ def swap_flight_state_arguments(src: str, a: str = "last_p_e_norm_m", b: str = "
     return src[:sa] + tb + src[ea:sb] + ta + src[eb:]
 
 
+def homing_r_hat_inverse_transposed(src: str) -> str:
+    old = "apx = (r21 * bx_ - r11 * by_) / det"
+    if src.count(old) != 1:
+        raise PlantError("companion/homing.py: the (37) R_hat inverse line not found")
+    return src.replace(old, "apx = (r21 * bx_ - r12 * by_) / det")
+
+
 DYNAMICS_TESTS = ("tests/sitl/test_dynamics_reference.py", "tests/sitl/test_dynamics.py")
 FLIGHT_TESTS = (
     "tests/companion/test_flight_state_reference.py",
@@ -125,6 +133,8 @@ FAULTS = (
     Fault("a: stage-3 drag from the stage-2 velocity", "sitl/dynamics.py", stage3_drag_from_stage2_velocity, DYNAMICS_TESTS),
     Fault("b: stage-4 motor lag at the mid-step value", "sitl/dynamics.py", stage4_motor_lag_from_mid_step, DYNAMICS_TESTS),
     Fault("c: FlightState arguments swapped in flight_step", "companion/flight.py", swap_flight_state_arguments, FLIGHT_TESTS),
+    Fault("d: (37) with a wrong entry of R_hat's inverse", "companion/homing.py", homing_r_hat_inverse_transposed,
+          ("tests/companion/test_homing_reference.py", "tests/companion/test_homing.py")),
 )
 
 
