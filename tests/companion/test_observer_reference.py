@@ -14,7 +14,6 @@ All to 1e-12 over random states, inside the innovation gate and the speed/accele
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
