@@ -62,6 +62,10 @@ class PortBlock:
     def spare_port(self) -> int:  # for a tool of the runner (e.g. a rogue sender's own address)
         return self.first + 4
 
+    @property
+    def platform_port(self) -> int:  # the platform's own link (RunOptions.platform_link)
+        return self.first + 5
+
 
 def _lock_dir() -> Path:
     d = Path(tempfile.gettempdir()) / "deckland-ports"

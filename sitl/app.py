@@ -44,6 +44,7 @@ from typing import Any, Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import SigningGuard
 from missionfile import Mission
 from sitl import authority, sensors
 from sitl import autopilot as ap
@@ -439,6 +440,12 @@ class SitlApp:
 
         link_cfg = self.shell.link
         key = link_cfg.signing_key
+        # one signing state (stream table, own timestamp, state file) for every link
+        self.signing = (
+            SigningGuard(key, state_file=link_cfg.signing_state_file or None, unix_time=unix_time)
+            if key is not None
+            else None
+        )
         self.links: dict[LinkName, UdpLink] = {}
         try:
             if link_cfg.platform_port:  # sent first in a tick: a client reads it before ATTITUDE
@@ -446,7 +453,8 @@ class SitlApp:
                     LinkName.PLATFORM,
                     (link_cfg.bind_host, link_cfg.platform_bind_port),
                     (link_cfg.host, link_cfg.platform_port),
-                    signing_key=key,
+                    signing=self.signing,
+                    link_id=2,
                     unix_time=unix_time,
                     on_bad=self._on_bad_frame,
                 )
@@ -454,7 +462,8 @@ class SitlApp:
                 LinkName.OFFBOARD,
                 (link_cfg.bind_host, link_cfg.offboard_bind_port),
                 (link_cfg.host, link_cfg.offboard_port),
-                signing_key=key,
+                signing=self.signing,
+                link_id=0,
                 unix_time=unix_time,
                 on_bad=self._on_bad_frame,
             )
@@ -463,7 +472,8 @@ class SitlApp:
                     LinkName.GCS,
                     (link_cfg.bind_host, link_cfg.gcs_bind_port),
                     (link_cfg.host, link_cfg.gcs_port),
-                    signing_key=key,
+                    signing=self.signing,
+                    link_id=1,
                     unix_time=unix_time,
                     on_bad=self._on_bad_frame,
                 )
@@ -524,6 +534,8 @@ class SitlApp:
     def close(self) -> None:
         """Close the sockets and flush the truth log (idempotent)."""
         counters = {name.value: link.counters.as_dict() for name, link in self.links.items()}
+        if self.signing is not None:
+            self.signing.close()  # persists the stream table (docs/SIGNING.md)
         if self.truth is not None:
             netem = {
                 f"{name.value}_{d}": path.counters.as_dict()
@@ -540,6 +552,7 @@ class SitlApp:
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
                 **({"netem": netem} if netem else {}),
+                **({"signing": self.signing.counts_dict()} if self.signing is not None else {}),
             )
             self.truth.close()
             self.truth = None
@@ -655,8 +668,9 @@ class SitlApp:
                 last_hb = now
                 est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
                 frame = self._frame(0, est, self._nav(est))
-                for link in self.links.values():  # discovery on the wall clock: past the impairment
-                    link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
+                for name, link in self.links.items():  # discovery on the wall clock: past the impairment
+                    if name is not LinkName.PLATFORM:
+                        link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
             self._poll(0.1)
             self._release_incoming()
             while self._pending and self.gate.holding:
