@@ -465,10 +465,17 @@ def test_a_stranger_cannot_stop_the_heartbeat_or_the_control_stream() -> None:
         assert app.bad_input["SET_MESSAGE_INTERVAL refused: would stop another peer's stream"] == 2
 
 
+def round_trip(client: Client) -> None:
+    """A request answered on ``client``'s link: everything it sent before has been handled."""
+    client.send(mavlink.MAVLink_param_request_read_message(1, 1, b"SIH_MASS", -1))
+    assert client.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIH_MASS", 2.0)
+
+
 def test_parameters_are_set_only_by_a_ground_station_or_the_companion() -> None:
     with running_app() as (app, off, gcs):
         off.connect()
         gcs.connect()
+        round_trip(gcs)  # its GCS-type heartbeat is known: STATUSTEXT goes to it
         stranger = Client(sysid=42, compid=1)
         try:
             stranger.peer = off.peer
