@@ -108,10 +108,16 @@ class SigningGuard:
         self.streams: dict[StreamKey, int] = streams
         self.counts: dict[Verdict, int] = {v: 0 for v in Verdict}
         self._saved_at = monotonic()
-        self._last_accepted_ts = 0
 
     def now_ts(self) -> int:
         return timestamp_at(self._unix_time())
+
+    def local_ts_now(self) -> int:
+        """Our own timestamp now: the clock, or more if we have accepted or persisted more."""
+        now = self.now_ts()
+        if now > self.local_ts:
+            self.local_ts = now
+        return self.local_ts
 
     def first_outgoing_timestamp(self) -> int:
         """Where our own signed frames start: after everything we have seen or sent before."""
@@ -129,17 +135,17 @@ class SigningGuard:
 
         def check_signature(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
             ok = self.verify(msgbuf, src_system, src_component)
-            if ok and sign_outgoing:  # as the spec (and pymavlink) do: never send behind what we accepted
-                mav.signing.timestamp = max(mav.signing.timestamp, self._last_accepted_ts)
+            if sign_outgoing and self.local_ts > mav.signing.timestamp:
+                # our frames follow the clock and never fall behind what we accepted (the spec;
+                # pymavlink only adds one per frame sent, which lags the clock more and more)
+                mav.signing.timestamp = self.local_ts
             return ok
 
         mav.check_signature = check_signature
 
     def verify(self, frame: bytes | bytearray, src_system: int, src_component: int) -> bool:
         """Check a whole signed frame; True if accepted (only then is its timestamp recorded)."""
-        now = self.now_ts()
-        if now > self.local_ts:
-            self.local_ts = now
+        self.local_ts_now()
         stream = stream_of(frame, src_system, src_component)
         v, stream, ts = verdict(self.key, frame, src_system, src_component, self.streams.get(stream), self.local_ts)
         self.counts[v] += 1
@@ -148,7 +154,6 @@ class SigningGuard:
         self.streams[stream] = ts
         if ts > self.local_ts:
             self.local_ts = ts
-        self._last_accepted_ts = ts
         if self._path is not None and self._monotonic() - self._saved_at >= self._save_period_s:
             self.save()
         return True

@@ -203,6 +203,13 @@ class FrameEncoder:
             self._mav.signing.timestamp = signing_timestamp
             self._mav.signing.link_id = link_id
 
+    def advance_timestamp(self, ts: int) -> None:
+        """Sign from ``ts`` on unless already past it: signing timestamps follow the clock
+        (pymavlink only adds one per frame, which falls behind the clock, and a receiver refuses a
+        new stream more than a minute behind its own time)."""
+        if ts > self._mav.signing.timestamp:
+            self._mav.signing.timestamp = ts
+
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
         """The MAVLink 2 frame of ``msg`` with this source's next sequence number (pymavlink's
         own framing: header, CRC, signing)."""
@@ -309,8 +316,11 @@ class UdpLink:
         """
         batch = bytearray()
         frames = 0
+        now_ts = self.signing.local_ts_now() if self.signing is not None else 0
         for msgs, sysid, compid in groups:
             enc = self.encoder(sysid, compid)
+            if now_ts:
+                enc.advance_timestamp(now_ts)
             for msg in msgs:
                 buf = enc.pack(msg)
                 if batch and len(batch) + len(buf) > MAX_DATAGRAM_PAYLOAD:

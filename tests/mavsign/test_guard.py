@@ -127,3 +127,19 @@ def test_key_files(tmp_path: Path) -> None:
         load_key_file(path)
     with pytest.raises(SigningStateError, match="missing"):
         load_key_file(tmp_path / "missing")
+
+
+def test_outgoing_timestamps_follow_the_clock_not_only_the_frame_count() -> None:
+    """pymavlink adds one tick (10 us) per frame sent, so a long-running sender falls behind the
+    clock, and after a minute a receiver that has not heard it before refuses it as stale."""
+    clock = Clock()
+    guard = SigningGuard(KEY, unix_time=clock)
+    mav = mavlink.MAVLink(None, 1, 191)
+    guard.attach(mav, sign_outgoing=True)
+    clock.t += 120.0
+    parse(mav, signed(OTHER, 0))  # whatever arrives (even a stranger's frame) brings the clock in
+    out = bytes(mavlink.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3).pack(mav))
+    ts = int.from_bytes(out[-12:-6], "little")
+    assert ts >= timestamp_at(clock.t)
+    newcomer = SigningGuard(KEY, unix_time=clock)  # a receiver that starts now accepts it
+    assert newcomer.verify(out, 1, 191)

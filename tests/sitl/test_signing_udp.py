@@ -4,6 +4,7 @@ runner's per-run keys make every earlier run's frames fail their signature."""
 
 from __future__ import annotations
 
+import socket
 import threading
 import time
 from collections.abc import Iterator
@@ -12,9 +13,10 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mavlink
 
-from mavsign import Verdict, timestamp_at
+from mavsign import SigningGuard, Verdict, timestamp_at
 from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig
+from sitl.link import LinkName, UdpLink
 from tests.sitl.test_protocol_udp import Client
 
 KEY = bytes(range(1, 33))
@@ -111,3 +113,28 @@ def test_a_strangers_far_future_frame_cannot_lock_the_companion_out() -> None:
     finally:
         off.close()
         stranger.close()
+
+
+def test_the_sitls_signing_timestamps_follow_the_clock() -> None:
+    """A client that joins minutes after boot must not find the SITL's streams a minute stale."""
+    t = [1.8e9]
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(2.0)
+    guard = SigningGuard(KEY, unix_time=lambda: t[0])
+    link = UdpLink(LinkName.OFFBOARD, ("127.0.0.1", 0), peer.getsockname(), signing=guard)
+    try:
+        hb = mavlink.MAVLink_heartbeat_message(2, 12, 29, 0x03040000, 3, 3)
+        for _ in range(3):
+            link.send([hb])
+            first = peer.recvfrom(65535)[0]
+        t[0] += 300.0  # five minutes of running
+        link.send([hb])
+        later = peer.recvfrom(65535)[0]
+        ts = [int.from_bytes(f[-12:-6], "little") for f in (first, later)]
+        assert ts[0] >= timestamp_at(1.8e9) and ts[1] >= timestamp_at(t[0])
+        newcomer = SigningGuard(KEY, unix_time=lambda: t[0])
+        assert newcomer.verify(later, 1, 1)
+    finally:
+        link.close()
+        peer.close()
