@@ -406,6 +406,8 @@ class SitlApp:
         self.max_lateness_s = 0.0
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
+        self.duplicate_answers = 0
+        self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
@@ -524,6 +526,7 @@ class SitlApp:
                 max_lateness_s=round(self.max_lateness_s, 6),
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
+                duplicate_answers=self.duplicate_answers,
                 **({"netem": netem} if netem else {}),
             )
             self.truth.close()
@@ -737,9 +740,21 @@ class SitlApp:
         if not frames:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
-            gate = self.gate
+            before = gate = self.gate
+            answers = []
             for rx in frames:
-                gate = gate_offboard_message(gate, rx.msg.get_type(), getattr(rx.msg, "time_boot_ms", None))
+                mtype = rx.msg.get_type()
+                ms = getattr(rx.msg, "time_boot_ms", None)
+                gate = gate_offboard_message(gate, mtype, ms)
+                if mtype == "SET_ATTITUDE_TARGET":
+                    answers.append(ms)
+            if answers and gate.awaiting == before.awaiting and max(answers) <= self._last_answered_ms:
+                # a second answer to a tick answered already (the client's answer to a resend that
+                # crossed the first one): dropped whole, so that it cannot act a tick late
+                self.duplicate_answers += 1
+                return
+            if answers:
+                self._last_answered_ms = max(self._last_answered_ms, *answers)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()

@@ -114,12 +114,14 @@ def scripted_flight(
     mute_at: Iterable[int] = (),
     resend_s: float = 5.0,
     on_attitude: Callable[[SitlApp, int], None] | None = None,
+    slow_at: Iterable[int] = (),
 ) -> tuple[str, str]:
     """A lockstep run driven by a scripted client; returns (truth.csv, events.jsonl).
 
     The client answers every ATTITUDE it receives (a repeat with the same setpoint). It plays
     a lossy link outside the SITL on request: the first copy of an ATTITUDE in ``deaf_at`` is
-    dropped unread, the answer to the first copy of one in ``mute_at`` is never sent.
+    dropped unread, the answer to the first copy of one in ``mute_at`` is never sent; the
+    answer to one in ``slow_at`` is sent 4 resend periods late (the repeats are answered too).
     """
     off = Client()
     shell = ShellConfig(
@@ -153,6 +155,8 @@ def scripted_flight(
                 off.set_mode("OFFBOARD")
             if first and t_ms in mute:
                 continue
+            if first and t_ms in slow_at:
+                time.sleep(4 * resend_s)
             thrust = 0.62 if 1500 <= t_ms < 3000 else 0.47
             off.setpoint(thrust, rates=(0.05 if 2500 <= t_ms < 2700 else 0.0, 0.0, 0.0), time_boot_ms=t_ms)
         th.join(timeout=10)
@@ -331,6 +335,16 @@ def test_an_attitude_or_answer_lost_outside_the_sitl_is_resent_and_changes_nothi
     assert truth1 == truth0 and without_stop(events1) == without_stop(events0)
     assert stop_event(events0)["lockstep_resends"] == 0
     assert stop_event(events1)["lockstep_resends"] == 3
+
+
+def test_a_late_answer_and_the_answers_to_its_resends_act_once(tmp_path: Path) -> None:
+    """The client is slow once (a loaded machine): the SITL resends, the client answers the
+    original and each repeat; the repeats' answers are dropped whole and the flight is unchanged."""
+    truth0, events0 = scripted_flight(tmp_path / "clean", resend_s=0.05)
+    truth1, events1 = scripted_flight(tmp_path / "slow", slow_at=(700, 1500), resend_s=0.05)
+    assert truth1 == truth0 and without_stop(events1) == without_stop(events0)
+    stop = stop_event(events1)
+    assert stop["lockstep_resends"] >= 4 and stop["duplicate_answers"] == stop["lockstep_resends"]
 
 
 IMPAIRED = NetemConfig(
