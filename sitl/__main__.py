@@ -2,7 +2,8 @@
 
 Boots on the ground, disarmed, in AUTO.LOITER (Hold), as PX4 does; binds UDP 14580 (sending to
 14540, the offboard/API link) and 18570 (sending to 14550, the GCS link) unless the mission's
-``[link]`` table says otherwise.  Ctrl-C or SIGTERM stop it cleanly (logs flushed, exit 0).
+``[link]`` table says otherwise; ``--platform-port`` (``[link] platform_port``) sends the platform
+system on a link of its own.  Ctrl-C or SIGTERM stop it cleanly (logs flushed, exit 0).
 A lockstep client that stops answering ends it with exit code 3; a bad mission file with 2.
 """
 
