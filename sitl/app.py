@@ -793,10 +793,16 @@ class SitlApp:
                 self._attitude_left(*held.tag)
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
-        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer."""
+        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
+
+        A copy of one awaited or answered already, or one overtaken by a later one (impairment:
+        duplication, reordering), is not awaited: its answer, if any, is a duplicate answer.
+        """
         if self.clock_mode is ClockMode.LOCKSTEP:
-            self.gate = gate_attitude_sent(self.gate, ms)
-            self._unanswered[ms] = msg
+            newest = max(self._last_answered_ms, max(self.gate.awaiting, default=-1))
+            if ms > newest:
+                self.gate = gate_attitude_sent(self.gate, ms)
+                self._unanswered[ms] = msg
 
     def _resend_unanswered(self) -> None:
         """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside)."""
