@@ -1,6 +1,6 @@
 """``python -m missions``: fly a mission, redraw its figures, compare controllers.
 
-python -m missions run [MISSION] [--out DIR] [--seed N] [--realtime] [--controller NAME]
+python -m missions run [MISSION] [--out DIR] [--seed N] [--realtime] [--controller NAME] [--unsigned]
 python -m missions report RUN_DIR
 python -m missions compare MISSION [--seeds N] [--out DIR] [--workers K]
 python -m missions campaign MISSION... [--seeds N] [--controller paper,baseline] [--workers K]
@@ -56,7 +56,12 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     result = run(
         RunOptions(
-            mission=mission, out=out, seed=args.seed, realtime=args.realtime, controller=args.controller
+            mission=mission,
+            out=out,
+            seed=args.seed,
+            realtime=args.realtime,
+            controller=args.controller,
+            signed=not args.unsigned,
         )
     )
     summary = score_run(out, wall_s=result.wall_s)
@@ -105,7 +110,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
         if args.out
         else Path("runs") / f"compare-{mission.stem}-{time.strftime('%Y%m%d-%H%M%S')}"
     )
-    table = compare(mission, seeds=args.seeds, out=out, workers=args.workers)
+    from missions.campaign import CampaignExistsError
+
+    try:
+        table = compare(mission, seeds=args.seeds, out=out, workers=args.workers)
+    except CampaignExistsError as exc:
+        print(f"missions compare: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"[missions] interrupted: every worker stopped; partial results in {out}", file=sys.stderr)
+        return 130
     print(table)
     return 0
 
@@ -167,8 +181,17 @@ def cmd_faults(args: argparse.Namespace) -> int:
 
     out = Path(args.out) if args.out else Path("runs") / f"faults-{time.strftime('%Y%m%d-%H%M%S')}"
     only = [x.strip() for x in args.only.split(",")] if args.only else None
-    rows = run_faults(_resolve_mission(args.mission), out, workers=args.workers, only=only,
-                      resume=args.resume, progress=not args.no_progress)  # fmt: skip
+    from missions.campaign import CampaignExistsError
+
+    try:
+        rows = run_faults(_resolve_mission(args.mission), out, workers=args.workers, only=only,
+                          resume=args.resume, progress=not args.no_progress)  # fmt: skip
+    except CampaignExistsError as exc:
+        print(f"missions faults: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"[missions] interrupted: every worker stopped; partial results in {out}", file=sys.stderr)
+        return 130
     text = format_faults(rows)
     (out / "faults.txt").write_text(text + "\n")
     print(text)
@@ -184,6 +207,11 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=int, help="override the mission's seed")
     r.add_argument("--realtime", action="store_true", help="real time instead of lockstep")
     r.add_argument("--controller", choices=("paper", "paper-literal", "baseline"))
+    r.add_argument(
+        "--unsigned",
+        action="store_true",
+        help="no per-run signing key (for third-party tools such as QGroundControl or MAVProxy)",
+    )
     r.set_defaults(func=cmd_run)
     p = sub.add_parser("report", help="rescore a run folder and redraw its figures")
     p.add_argument("run_dir")

@@ -17,6 +17,7 @@ import contextlib
 import enum
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -27,6 +28,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from mavsign import write_key_file
 from missionfile import load
 from missions.ports import PortBlock, port_block
 from missions.scenario import load_scenario
@@ -90,6 +92,7 @@ class RunOptions:
     ports: PortBlock | None = None  # None: the runner takes a free block for the run
     platform_link: bool = False  # True: the platform system on its own port (as behind a router)
     hooks: FaultHooks = field(default_factory=FaultHooks)
+    signed: bool = True  # MAVLink 2 signing with a fresh key per run (False: the mission's own setting)
 
 
 @dataclass(frozen=True, slots=True)
@@ -304,6 +307,12 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         sitl_cmd.append("--lockstep")
     if not opts.camera:
         sitl_cmd.append("--no-camera")
+    signing: list[str] = []
+    if opts.signed:  # a fresh key for this run only: frames of other runs fail their signature
+        key_file = out / "signing.key"
+        write_key_file(key_file, secrets.token_bytes(32))
+        signing = ["--signing-key-file", str(key_file)]
+        sitl_cmd += signing
     if opts.platform_link:
         sitl_cmd += ["--platform-port", str(ports.platform_port)]
 
@@ -316,7 +325,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         ]  # fmt: skip
         if opts.platform_link:
             cmd += ["--platform", f"udpin:127.0.0.1:{ports.platform_port}"]
-        return cmd + (["--controller", opts.controller] if opts.controller else [])
+        return cmd + (["--controller", opts.controller] if opts.controller else []) + signing
 
     children: list[Child] = []
     hook_events: list[dict] = []

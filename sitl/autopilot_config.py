@@ -30,6 +30,7 @@ class OffboardLossAction(enum.IntEnum):
 class RateControllerKind(enum.Enum):
     """Which body-rate controller turns rate setpoints into torques (sitl/ratecontrol.py)."""
 
+    PX4 = "px4"  # PX4 1.16's rate controller + control allocation, PX4's parameters (the default)
     PID = "pid"  # PX4-like PID with feed-forward and anti-windup
     PAPER46 = "paper46"  # the paper's torque law (46)
 
@@ -60,7 +61,7 @@ class AutopilotConfig:
     - OFFBOARD is accepted once one setpoint younger than ``COM_OF_LOSS_T`` has arrived, as on PX4
       (no stream length: the former ``offboard_stream_s`` rule was not PX4's).
     - ``arm_delay_s``: delay between the arm ACK and the armed state (PX4: 0.35-0.7 s).
-    - ``rate_controller``: "pid" | "paper46".
+    - ``rate_controller``: "px4" (default) | "pid" | "paper46" (docs/PX4-INNER-LOOP.md).
     """
 
     COM_OF_LOSS_T: float = 1.0
@@ -71,7 +72,7 @@ class AutopilotConfig:
     RTL_RETURN_ALT: float = 5.0
     MPC_THR_HOVER: float | None = None
     arm_delay_s: float = 0.4
-    rate_controller: RateControllerKind = RateControllerKind.PID
+    rate_controller: RateControllerKind = RateControllerKind.PX4
 
     def __post_init__(self) -> None:
         _finite("COM_OF_LOSS_T", self.COM_OF_LOSS_T)
@@ -125,7 +126,9 @@ class LinkConfig:
     and sends to ``host:gcs_port`` (14550, the GCS link with "normal" rates), both from boot.
     Once a datagram arrives on a link, the SITL answers to the address it came from.
     ``signing_key_hex`` (64 hex digits) enables MAVLink 2 signing: outgoing frames are signed
-    and unsigned or badly signed incoming frames are dropped and counted.
+    and unsigned or badly signed incoming frames are dropped and counted.  ``signing_state_file``
+    (a path, "" = none) keeps the signing stream table between runs, so that frames captured
+    in an earlier run are refused as replays (docs/SIGNING.md).
     ``platform_port`` (0: none) puts the platform system (2/1) on a link of its own, sent to
     ``host:platform_port`` from ``platform_bind_port`` (0 = any free port), so that like a real
     PX4 only the autopilot and its components are on the offboard link.
@@ -142,6 +145,7 @@ class LinkConfig:
     gcs_bind_port: int = 18570
     gcs_enabled: bool = True
     signing_key_hex: str = ""
+    signing_state_file: str = ""
     platform_port: int = 0
     platform_bind_port: int = 0
 
