@@ -152,9 +152,9 @@ def run_faults(
         if s is None:
             continue
         outcome, detail = classify(s, _events(out / "flights" / spec.key))
-        hooks = [h["hook"] for h in s.get("hook_events", [])]
+        hooks = [f"{h['hook']} at {h['t_s']:.1f} s" for h in s.get("hook_events", [])]
         if hooks:
-            detail = (detail + "; " if detail else "") + ", ".join(hooks)
+            detail = ", ".join(hooks) + ("; " + detail if detail else "")
         results.append(FaultResult(row.name, outcome, s.get("pad_distance_m"), s.get("max_tilt_deg"), detail))
     return results
 
@@ -163,7 +163,7 @@ def format_faults(results: list[FaultResult]) -> str:
     head = ["scenario", "outcome", "pad dist m", "worst tilt deg", "detail"]
     rows = [
         [r.scenario, r.outcome, "-" if r.pad_distance_m is None else f"{r.pad_distance_m:.3f}",
-         "-" if r.max_tilt_deg is None else f"{r.max_tilt_deg:.1f}", r.detail[:110]]
+         "-" if r.max_tilt_deg is None else f"{r.max_tilt_deg:.1f}", r.detail[:120]]
         for r in results
     ]  # fmt: skip
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
