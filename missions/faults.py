@@ -152,6 +152,12 @@ def run_faults(
         if s is None:
             continue
         outcome, detail = classify(s, _events(out / "flights" / spec.key))
+        fired = {h["hook"] for h in s.get("hook_events", [])}
+        missing = [name for name, wanted in (("companion_killed", row.hooks.kill_companion_below_m),
+                                             ("rogue_disarm_sent", row.hooks.rogue_disarm_at_s))
+                   if wanted is not None and name not in fired]  # fmt: skip
+        if missing and outcome not in ("REFUSED", "ERROR"):
+            detail = f"FAULT NOT INJECTED ({', '.join(missing)}: the flight ended first); " + detail
         hooks = [f"{h['hook']} at {h['t_s']:.1f} s" for h in s.get("hook_events", [])]
         if hooks:
             detail = ", ".join(hooks) + ("; " + detail if detail else "")
