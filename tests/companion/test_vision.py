@@ -215,6 +215,29 @@ def fly_static(chain, t0, p_body, euler, plat_p=(0.0, 0.0, 0.0), plat_yaw=0.0, t
     return new[-1] if new else None
 
 
+#: the poses of the property test below (and of the check that they cover both cases)
+POSES = dict(
+    h=st.floats(0.3, 10.0),
+    off=st.tuples(st.floats(-2.5, 2.5), st.floats(-2.5, 2.5)),
+    euler=st.tuples(st.floats(-0.35, 0.35), st.floats(-0.35, 0.35), st.floats(-math.pi, math.pi)),
+    plat=st.tuples(st.floats(-20, 20), st.floats(-20, 20), st.floats(-math.pi, math.pi)),
+)
+
+
+def view_case(h, off, euler, plat):
+    """(p_body, plat_p, the pad must be detected, the pad cannot be detected) for one pose."""
+    plat_p = (plat[0], plat[1], 0.0)
+    p_body = (plat_p[0] + off[0] * h, plat_p[1] + off[1] * h, -h)
+    px_in, d_in = marker_pixels(p_body, euler, plat_p, plat[2], 0.14)
+    px_out, d_out = marker_pixels(p_body, euler, plat_p, plat[2], 1.4)
+    inner_ok = fully_visible(px_in, d_in) and side_px(px_in) >= 22
+    outer_ok = fully_visible(px_out, d_out) and side_px(px_out) >= 22 and side_px(px_in) <= 10
+    outside = np.all(d_out <= 0) or any(
+        np.all(px_out[:, i] < 0) or np.all(px_out[:, i] > lim) for i, lim in ((0, 639), (1, 479))
+    )
+    return p_body, plat_p, bool(inner_ok or outer_ok), bool(outside)
+
+
 @settings(max_examples=120, deadline=None, derandomize=True)
 @given(
     h=st.floats(0.3, 10.0),
@@ -253,12 +276,40 @@ def test_random_poses_within_2_percent_of_range(h, off, euler, plat):
         assert abs(math.remainder(fix.yaw_rel_rad - yaw_rel_true, 2 * math.pi)) < math.radians(3)
 
 
+# The property test above tallies its cases here (its source, and with it hypothesis's derandomized
+# example sequence, is left as it was); nothing reads the tally: the coverage check below classifies
+# the same pose distribution on its own, so it holds whatever the test order.
 OUTCOMES = {"in view": 0, "out of view": 0}
 
 
-def test_the_random_poses_covered_both_cases():
-    """Runs after the property test (file order): it must have seen the pad in and out of view."""
-    assert OUTCOMES["in view"] >= 10 and OUTCOMES["out of view"] >= 10, OUTCOMES
+def test_the_random_poses_cover_both_cases():
+    """The property test's pose distribution puts the pad in view and out of view, often enough to
+    test both branches (classified geometrically, on its own: independent of test order)."""
+    seen = {"in view": 0, "out of view": 0}
+
+    @settings(max_examples=120, deadline=None, derandomize=True, database=None)
+    @given(**POSES)
+    def classify(h, off, euler, plat):
+        _, _, in_view, out_of_view = view_case(h, off, euler, plat)
+        seen["in view"] += in_view
+        seen["out of view"] += out_of_view
+
+    classify()
+    assert seen["in view"] >= 10 and seen["out of view"] >= 10, seen
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="known vision miss, found by the pose distribution above when the property test's example "
+    "sequence changed: the outer marker (67 px, 17 px inside the right edge, 9 m slant range, rolled "
+    "and pitched) is not detected",
+)
+def test_outer_marker_at_9_m_near_the_image_edge_is_detected():
+    h, off, euler, plat = 8.0, (-0.5625, 0.0), (0.15625, -0.25, -1.5), (0.0, -5.587249226480802, 0.0)
+    p_body, plat_p, in_view, _ = view_case(h, off, euler, plat)
+    chain = Chain()
+    fix = fly_static(chain, 1.0, p_body, euler, plat_p, plat[2])
+    assert in_view and chain.fe.counters.detections == 1 and fix is not None
 
 
 def test_latency_compensation_during_a_roll():
