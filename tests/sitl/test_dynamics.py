@@ -181,14 +181,43 @@ def test_non_finite_commands_are_refused():
             step(at_rest(), (1.0, 1.0, bad, 1.0), ZERO_WRENCH, PARAMS, DT)
 
 
-def test_step_n_equals_repeated_steps():
-    s0 = at_rest(v=(1.0, -0.5, 0.2), w=(0.2, -0.1, 0.3))
-    cmd = (2.0, 3.0, 2.5, 2.8)
-    a = step_n(s0, cmd, ZERO_WRENCH, PARAMS, DT, 10)
-    b = s0
-    for _ in range(10):
-        b = step(b, cmd, ZERO_WRENCH, PARAMS, DT)
-    assert a == b
+def _angular_momentum_ned(s):
+    r = np.asarray(rotation_ned_from_frd(s.q))
+    return r @ (np.asarray(PARAMS.inertia_kg_m2) * np.asarray(s.rate_frd_rad_s))
+
+
+def test_torque_free_tumbling_conserves_angular_momentum_and_energy():
+    """Equal rotor thrusts give no torque: R J omega (in NED) and omega^T J omega / 2 are invariants
+    of (11), whatever the tumbling (unequal principal inertias, so omega itself moves)."""
+    hover = PARAMS.mass_kg * G / 4.0
+    s0 = at_rest(w=(2.0, -1.0, 3.0), rotors=(hover,) * 4)
+    s1 = run(s0, (hover,) * 4, 1.0)
+    j = np.asarray(PARAMS.inertia_kg_m2)
+    assert np.linalg.norm(np.asarray(s1.rate_frd_rad_s) - s0.rate_frd_rad_s) > 0.5  # it does tumble
+    assert np.allclose(_angular_momentum_ned(s1), _angular_momentum_ned(s0), atol=1e-9)
+    e0 = 0.5 * np.sum(j * np.square(s0.rate_frd_rad_s))
+    assert 0.5 * np.sum(j * np.square(s1.rate_frd_rad_s)) == pytest.approx(e0, rel=1e-9)
+
+
+def test_step_n_converges_at_fourth_order():
+    """RK4: halving dt divides the error after a fixed time by about 2^4 = 16."""
+    s0 = at_rest(v=(3.0, -2.0, 1.0), w=(2.0, -1.0, 3.0), rotors=(2.0, 3.0, 2.5, 2.8))
+    cmd = (2.6, 2.9, 2.4, 3.0)
+
+    def flown(dt):
+        return step_n(s0, cmd, ZERO_WRENCH, PARAMS, dt, round(0.2 / dt))
+
+    fine = flown(1e-5)
+
+    def error(dt):
+        s = flown(dt)
+        return max(
+            np.max(np.abs(np.subtract(getattr(s, n), getattr(fine, n))))
+            for n in ("p_ned_m", "v_ned_m_s", "q", "rate_frd_rad_s")
+        )
+
+    ratio = error(0.004) / error(0.002)
+    assert 12.0 < ratio < 20.0, ratio
 
 
 # ------------------------------------------------------------------ sitl.disturbances
