@@ -69,22 +69,27 @@ def test_target_ahead_pitches_the_nose_down_and_target_above_adds_thrust():
 
 @settings(max_examples=50, deadline=None, derandomize=True)
 @given(
-    roll=st.floats(-1.2, 1.2),
-    pitch=st.floats(-1.2, 1.2),
+    roll=st.floats(-1.0, 1.0),
+    pitch=st.floats(-1.0, 1.0),
     yaw=st.floats(-3.1, 3.1),
-    p=st.floats(-3, 3),
-    q=st.floats(-3, 3),
+    p_e=st.tuples(st.floats(-0.5, 0.5), st.floats(-0.5, 0.5), st.floats(-0.5, 0.5)),
 )
-def test_eq32_thrust_axis_kinematics(roll, pitch, yaw, p, q):
-    """d/dt [R13, R23] = R_hat [p, q], R_hat = [[-R12, R11], [-R22, R21]], det R_hat = R33."""
+def test_eq37_rates_move_the_thrust_axis_as_eq38_demands(roll, pitch, yaw, p_e):
+    """(32) inverted in (37): flying the commanded [p, q] = alpha_R for an instant moves [R13, R23] at
+    R_hat alpha_R = -k3 Rb3e (fresh filters: dxi_hat/dt = 0; no cross term), the closed loop (38).
+    The attitude is propagated by scipy (dR/dt = R S(omega)), independently of the controller."""
+    cfg = replace(LAW, rate_max_rad_s=1e6, use_xi_dot_feedforward=False)
+    euler = (roll, pitch, yaw)
+    _, cmd = homing_step(cfg, AIR, homing_start(0.0, yaw), 0.0, 0.0, _ref(p_e=p_e, yaw=yaw), _veh(euler=euler))
+    p, q, _ = cmd.alpha_cmd_rad_s
     r = Rotation.from_euler("ZYX", [yaw, pitch, roll])
-    h = 1e-6
-    r2 = r * Rotation.from_rotvec(np.array([p, q, 0.0]) * h)
-    m1, m2 = r.as_matrix(), r2.as_matrix()
-    d = ((m2[0, 2] - m1[0, 2]) / h, (m2[1, 2] - m1[1, 2]) / h)
+    h = 1e-7
+    m1, m2 = r.as_matrix(), (r * Rotation.from_rotvec(np.array([p, q, 0.0]) * h)).as_matrix()
+    rate = ((m2[0, 2] - m1[0, 2]) / h, (m2[1, 2] - m1[1, 2]) / h)
+    expected = (-cfg.k3_1_s * cmd.rb3e[0], -cfg.k3_1_s * cmd.rb3e[1])
+    assert rate == pytest.approx(expected, rel=1e-5, abs=1e-5)
     r_hat = np.array([[-m1[0, 1], m1[0, 0]], [-m1[1, 1], m1[1, 0]]])
-    assert d == pytest.approx(tuple(r_hat @ [p, q]), abs=1e-4)
-    assert np.linalg.det(r_hat) == pytest.approx(m1[2, 2], abs=1e-12)
+    assert np.linalg.det(r_hat) == pytest.approx(m1[2, 2], abs=1e-12)  # (32): det R_hat = R33
 
 
 def test_yaw_reference_filter_matches_its_exact_discrete_response():
