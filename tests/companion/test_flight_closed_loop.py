@@ -60,7 +60,7 @@ class Flight:
     t: list[float] = field(default_factory=list)
     phase: list[Phase] = field(default_factory=list)
     p_e_norm: list[float] = field(default_factory=list)
-    p_rel: list[tuple[float, float, float]] = field(default_factory=list)  # vehicle minus deck centre
+    p_vehicle_from_deck_ned_m: list[tuple[float, float, float]] = field(default_factory=list)  # p_Q - p_R
     tilt_deg: list[float] = field(default_factory=list)
     ell: list[float] = field(default_factory=list)
     transitions: list = field(default_factory=list)
@@ -189,7 +189,7 @@ def fly(
         out.t.append(t)
         out.phase.append(o.phase)
         out.p_e_norm.append(math.sqrt(sum(x * x for x in o.diag.p_e_ned_m)))
-        out.p_rel.append((-rel[0], -rel[1], -rel[2]))
+        out.p_vehicle_from_deck_ned_m.append((-rel[0], -rel[1], -rel[2]))
         out.tilt_deg.append(math.degrees(tilt_rad(state.q)))
         out.ell.append(o.diag.ell_m)
         out.transitions.extend(o.transitions)
@@ -249,7 +249,7 @@ def test_orbit_holds_its_inclination_above_the_deck(paper_flight):
     """Before chi = 1 the vehicle stays at the orbit inclination on the 1 m sphere (Fig. 4)."""
     f = paper_flight
     t_orbit = f.first(Phase.ORBIT)
-    heights = [-r[2] for t, r in zip(f.t, f.p_rel) if t_orbit + 4.0 <= t < 15.0]
+    heights = [-r[2] for t, r in zip(f.t, f.p_vehicle_from_deck_ned_m) if t_orbit + 4.0 <= t < 15.0]
     expected = math.cos(math.radians(FlightConfig().guidance.orbit_inclination_deg))
     assert min(heights) > expected - 0.1
     assert max(heights) < expected + 0.1
@@ -262,7 +262,7 @@ def test_without_authorisation_it_never_descends():
     t_orbit = f.first(Phase.ORBIT)
     assert f.phase[-1] is Phase.ORBIT
     assert max(e for t, e in zip(f.t, f.p_e_norm) if t > t_orbit + 2.0) < 0.1
-    assert min(-r[2] for t, r in zip(f.t, f.p_rel) if t > t_orbit + 4.0) > 0.75
+    assert min(-r[2] for t, r in zip(f.t, f.p_vehicle_from_deck_ned_m) if t > t_orbit + 4.0) > 0.75
 
 
 def test_authorisation_withdrawn_during_descent_climbs_back_to_the_orbit():
@@ -310,12 +310,16 @@ def test_baseline_cascade_lands_too():
     assert math.hypot(*td.p_surface_m) < 0.15
 
 
-def test_paper_literal_gains_diverge():
-    """Documents the printed gains (k = 2, 2, 10, 10; kappa = 5 s; K_mu = 10; Gamma = 100): the
-    vehicle does not converge to the homing point; it tilts past 90 degrees or ends far away."""
+def test_paper_literal_gains_flip_the_vehicle_within_half_a_second():
+    """Documents the printed gains (k = 2, 2, 10, 10; kappa = 5 s; K_mu = 10; Gamma = 100): from the
+    1.9 m start they tilt the vehicle past 90 degrees within 0.5 s (docs/PAPER-MAP.md, section 4),
+    where the working set, from the same start, never tilts past its 35 degree limit."""
     f = fly(paper_literal_config(), duration_s=8.0, abort_tilt_deg=90.0)
-    assert Phase.ORBIT not in f.phase
-    assert max(f.tilt_deg) >= 90.0 or f.crashes() or min(f.p_e_norm[-100:]) > 1.0
+    t_flip = next((t for t, a in zip(f.t, f.tilt_deg, strict=True) if a >= 90.0), math.inf)
+    assert t_flip < 0.5
+    assert Phase.HOMING not in f.phase
+    ws = fly(FlightConfig(), duration_s=8.0, abort_tilt_deg=90.0)
+    assert max(ws.tilt_deg) < 35.0 and min(ws.p_e_norm[-100:]) < 0.1
 
 
 # ---------------------------------------------------------------- the interface itself
