@@ -25,10 +25,13 @@ from companion.flight import (
     FlightConfig,
     FlightInputError,
     FlightInputs,
+    FlightOutput,
+    FlightState,
     flight_step,
     initial_flight_state,
     load_flight_config,
 )
+from companion.measurements import VisionFix
 from companion.vision import VisionFrontEnd
 from companion.vision_config import VisionConfig, load_vision_config
 from missionfile import Mission, bind
@@ -121,12 +124,12 @@ class CompanionCore:
         self.cfg = cfg
         self.inputs = inp.InputState()
         self.seq = sq.SequencerState()
-        self.flight_state = None
-        self.flight_output = None
+        self.flight_state: FlightState | None = None
+        self.flight_output: FlightOutput | None = None
         self.vision = VisionFrontEnd(cfg.vision, defer_frames=True)
         self.ticked = False  # the last message handled was a control tick (then run background())
         self.on_step = on_step
-        self._fix = None
+        self._fix: VisionFix | None = None
         self._last_heartbeat_t_s: float | None = None
         self._log_sent = 0
         self._vision_requested_t_s: float | None = None
@@ -241,7 +244,8 @@ class CompanionCore:
         air = self.cfg.flight.airframe
         thrust_norm = out.thrust_n / (air.mass_kg * air.gravity_m_s2) * hover
         thrust_norm = min(1.0, max(0.0, thrust_norm)) if math.isfinite(thrust_norm) else hover
-        self._last_setpoint = (thrust_norm, tuple(out.rate_frd_rad_s))
+        r = out.rate_frd_rad_s
+        self._last_setpoint = (thrust_norm, (r[0], r[1], r[2]))
         return self._last_setpoint
 
     def _flight_inputs(self, t: float) -> FlightInputs:

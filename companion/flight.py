@@ -160,7 +160,7 @@ def load_flight_config(mission: Mission | None) -> FlightConfig:
     }
     for name, cls in _MINE.items():
         table = f"companion.{name}"
-        bound = bind(mission, table, cls)
+        bound: Any = bind(mission, table, cls)
         raw = mission.table(table) if mission is not None else {}
         given = {k: getattr(bound, k) for k in raw}
         try:

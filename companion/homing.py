@@ -491,7 +491,7 @@ def homing_step(
         (bfx, bfy, bfz),
         rho,
         th_new,
-        sig,  # type: ignore[arg-type]
+        sig,
     )
     cmd = _make_cmd(  # ControlCommand
         thrust,

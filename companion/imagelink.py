@@ -170,8 +170,8 @@ class ImageReassembler:
         problem = handshake_problem(msg, self.max_frame_bytes)
         if problem is None and trigger is None:
             problem = Drop.UNTIMED
-        if problem is not None:
-            self.stats.drop(problem)
+        if problem is not None or trigger is None:
+            self.stats.drop(problem or Drop.UNTIMED)
             return
         self._current = _Partial(
             link_seq=msg.get_seq(),

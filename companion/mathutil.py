@@ -10,9 +10,10 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeVar
 
 Vec3 = tuple[float, float, float]
+T = TypeVar("T")
 
 _TWO_PI = 2.0 * math.pi
 
@@ -80,7 +81,7 @@ def all_finite(values: tuple[float, ...]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def frozen_maker(cls: type) -> Callable[..., Any]:
+def frozen_maker(cls: type[T]) -> Callable[..., T]:
     """A positional constructor for a frozen, slotted dataclass that skips its generated __init__.
 
     The frozen __init__ assigns every field through object.__setattr__ (about 0.18 us a field here);
@@ -88,6 +89,8 @@ def frozen_maker(cls: type) -> Callable[..., Any]:
     half the time. Used for the few state objects rebuilt on every 100 Hz step. No validation runs:
     only for classes without __post_init__.
     """
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
     names = [f.name for f in dataclasses.fields(cls)]
     if hasattr(cls, "__post_init__"):
         raise TypeError(f"{cls.__name__} validates in __post_init__: build it normally")
@@ -96,4 +99,5 @@ def frozen_maker(cls: type) -> Callable[..., Any]:
     args = ", ".join(f"a{i}" for i in range(len(names)))
     body = "".join(f"    _s{i}(o, a{i})\n" for i in range(len(names)))
     exec(f"def make({args}):\n    o = _new(_cls)\n{body}    return o\n", env)
-    return env["make"]
+    make: Callable[..., T] = env["make"]
+    return make

@@ -261,9 +261,9 @@ def advance(
         # PX4 ends AUTO.TAKEOFF in Hold once it is at the altitude: that counts as reached too
         finished = seq.takeoff_seen and inputs.mode == "LOITER" and inputs.landed_state == LANDED_IN_AIR
         if (reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished:
-            alt = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
+            where = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
             seq = replace(
-                _to(seq, Stage.OFFBOARD, t, f"at {alt}"),
+                _to(seq, Stage.OFFBOARD, t, f"at {where}"),
                 queue=(set_mode("OFFBOARD", True),),
                 flight_started=True,
             )

@@ -99,7 +99,7 @@ class SigningGuard:
         self._monotonic = monotonic
         self._save_period_s = save_period_s
         self._path = Path(state_file) if state_file else None
-        local_ts, streams = 0, {}
+        local_ts, streams = 0, dict[StreamKey, int]()
         if self._path is not None:
             local_ts, streams = _state_from(_read_states(self._path).get(self.key_id))
         #: our own timestamp: never behind the clock, the persisted one, or an accepted frame

@@ -130,7 +130,7 @@ def _coerce(tp: Any, value: Any, source: str, key: str, allow_sub: frozenset[str
             except MissionFileError as exc:
                 errors.append(exc.reason)
         raise MissionFileError(source, key, " or ".join(errors))
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise MissionFileError(source, key, "must be a table")
         return _build(tp, value, source, key, allow_sub)

@@ -109,7 +109,8 @@ class RunResult:
 
 def free_udp_ports(n: int) -> list[int]:
     """``n`` distinct UDP ports that are free on 127.0.0.1 right now (for tests of one process)."""
-    socks, ports = [], []
+    socks: list[socket.socket] = []
+    ports: list[int] = []
     try:
         while len(ports) < n:
             s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

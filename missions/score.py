@@ -160,7 +160,7 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
     else:
         s["max_tilt_deg"] = s["max_thrust_to_weight"] = None
     s.update(_controller_scores(ctrl))
-    stop = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})  # the SITL's loop (link)
+    stop: dict[str, Any] = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})  # the SITL's loop
     s["late_ticks"] = stop.get("late_ticks")
     s["max_lateness_s"] = _f(stop.get("max_lateness_s"))
     s["gains"] = _jsonable(comp_cfg.flight)

@@ -80,7 +80,7 @@ from sitl.params import (
 )
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
-from sitl.ratecontrol import RateLaw, make_rate_controller
+from sitl.ratecontrol import RateController, RateLaw, make_rate_controller
 from sitl.truthlog import TruthLog, TruthRow
 from sitl.world import (
     ContactEvent,
@@ -185,6 +185,8 @@ class FlightControl:
 
     Holds the controllers' states and the held sensor samples; everything it calls is pure.
     """
+
+    rate_ctl: RateController  # set by _init_controllers (and set_params)
 
     RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
     IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
@@ -399,7 +401,7 @@ class SitlApp:
         cfg = self.physics
         self.world = make_world(cfg)
         self.vehicle = initial_state(cfg.vehicle)
-        self.landed = initial_landed(self.world, self.vehicle)
+        self.landed: Landed | None = initial_landed(self.world, self.vehicle)
         self.home_world_ned_m = cfg.vehicle.initial_position_ned_m
         self.geo = tm.LocalGeodetic(
             cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
@@ -574,7 +576,7 @@ class SitlApp:
         self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s)
 
         # telemetry, participants, ATTITUDE last on the offboard link
-        frame = None
+        frame: tm.TelemetryFrame | None = None
         world_snap = WorldSnapshot(
             t_s,
             VehicleTruth(
@@ -589,6 +591,7 @@ class SitlApp:
         def msg_for(msg_id: int) -> mavlink.MAVLink_message:
             m = built.get(msg_id)
             if m is None:
+                assert frame is not None  # built before the first message of a tick
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 

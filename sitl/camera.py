@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import cv2
 import numpy as np
@@ -401,7 +402,7 @@ def render(
     deck_z = float(platform_p_ned_m[2])
     deck_covers_all = False
     deck_visible = True
-    corners_px = None
+    corners_px: np.ndarray | None = None
     if cam_z < deck_z - 1e-4:
         hd = deck_homography(scene, pose, platform_p_ned_m, platform_yaw_rad)
         ax, ay = deck_axes(platform_yaw_rad)
@@ -453,7 +454,7 @@ def render(
             roi = img[y0:y1, x0:x1]  # a view: OpenCV writes into it in place
             # outside the texture the warp gives the deck's edge paint (a constant border costs
             # two thirds of a transparent one); the deck's outline then masks what is deck
-            warp = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=DECK_EDGE_GREY)
+            warp: dict[str, Any] = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=DECK_EDGE_GREY)
             if deck_covers_all:
                 out = cv2.warpPerspective(
                     scene.deck_levels[level], shift @ h_tex, (x1 - x0, y1 - y0), dst=roi, **warp
@@ -463,6 +464,7 @@ def render(
                     scene.deck_levels[level], shift @ h_tex, (x1 - x0, y1 - y0), **warp
                 )
                 mask = np.zeros_like(deck)
+                assert corners_px is not None  # (the deck does not fill the view: its outline is known)
                 outline = np.rint((corners_px - (x0, y0)) * 16.0).astype(np.int32)
                 cv2.fillConvexPoly(mask, outline, 255, shift=4)
                 out = cv2.copyTo(deck, mask, roi)

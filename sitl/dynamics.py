@@ -73,12 +73,9 @@ class VehicleState:
     rotor_thrust_n: Rotor4
 
 
+# the slots' member descriptors (getattr: on the class they are descriptors, not the annotated types)
 _SET_P, _SET_V, _SET_Q, _SET_W, _SET_T = (
-    VehicleState.p_ned_m.__set__,  # type: ignore[attr-defined]
-    VehicleState.v_ned_m_s.__set__,  # type: ignore[attr-defined]
-    VehicleState.q.__set__,  # type: ignore[attr-defined]
-    VehicleState.rate_frd_rad_s.__set__,  # type: ignore[attr-defined]
-    VehicleState.rotor_thrust_n.__set__,  # type: ignore[attr-defined]
+    getattr(VehicleState, name).__set__ for name in ("p_ned_m", "v_ned_m_s", "q", "rate_frd_rad_s", "rotor_thrust_n")
 )
 
 

@@ -220,6 +220,7 @@ class CameraParticipant:
     def scene(self) -> Scene:
         """The rendering scene (waits for it if it is still being built)."""
         if self._scene is None:
+            assert self._scene_job is not None  # built at construction when no scene was given
             self._scene = self._scene_job.result()
         return self._scene
 

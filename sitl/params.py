@@ -14,6 +14,7 @@ import struct
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -185,10 +186,10 @@ RATE_AXES = ("MC_ROLLRATE", "MC_PITCHRATE", "MC_YAWRATE")
 _RATE_GAIN_BOUNDS = {"P": (0.1, 200.0), "I": (0.0, 2000.0), "D": (0.0, 0.1)}
 
 
-def rate_gain_values(store: ParamStore) -> dict[str, tuple[float, float, float]]:
+def rate_gain_values(store: ParamStore) -> dict[str, Any]:
     """PidRateConfig field -> (roll, pitch, yaw) from the MC_*RATE_* parameters of ``store``."""
     return {
-        field: tuple(store[f"{axis}_{suffix}"] for axis in RATE_AXES)  # type: ignore[misc]
+        field: tuple(store[f"{axis}_{suffix}"] for axis in RATE_AXES)
         for suffix, field in RATE_GAIN_FIELDS
     }
 
@@ -222,7 +223,7 @@ def px4_rate_specs(px4_cfg) -> tuple[ParamSpec, ...]:
     return tuple(out)
 
 
-def px4_rate_values(store: ParamStore) -> dict[str, float]:
+def px4_rate_values(store: ParamStore) -> dict[str, Any]:
     """The px4 law's parameters present in ``store`` (name -> value, IMU_GYRO_RATEMAX as int)."""
     from sitl.ratecontrol import PX4_RATE_PARAM_NAMES
 

@@ -284,8 +284,8 @@ def update(
     dt: float,
 ) -> tuple[PosControlState, Vec3, float]:
     """One position-control tick: (new state, body-rate setpoint FRD rad/s, thrust 0..1)."""
-    for v in (*est.p_ned_m, *est.v_ned_m_s, *est.q, *sp.target_ned_m, sp.yaw_rad, dt):
-        if not math.isfinite(v):
+    for x in (*est.p_ned_m, *est.v_ned_m_s, *est.q, *sp.target_ned_m, sp.yaw_rad, dt):
+        if not math.isfinite(x):
             raise ValueError(
                 f"position controller input is not finite (estimate {est}, setpoint {sp}, dt {dt})"
             )

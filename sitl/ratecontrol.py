@@ -47,6 +47,7 @@ import enum
 import functools
 import math
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 Vec3 = tuple[float, float, float]
 _ZERO3: Vec3 = (0.0, 0.0, 0.0)
@@ -129,7 +130,7 @@ _STATE_SETTERS = tuple(
 )
 
 
-_PX4_SETTER = RateControlState.px4.__set__  # type: ignore[attr-defined]
+_PX4_SETTER = getattr(RateControlState, "px4").__set__  # noqa: B009 (the slot's descriptor, typed Any)
 
 
 def _new_state(integral: Vec3, d_filt: Vec3, prev: Vec3, sp_filt: Vec3, tau_hat: float) -> RateControlState:
@@ -552,7 +553,7 @@ def px4_rate_step(
 
 #: Angular acceleration (rad/s^2) that a normalised torque of 1 gives on PX4 SIH's default
 #: airframe (roll/pitch 4 x 0.707 x L_ROLL T_MAX / I = 2.83 N m / 0.025; yaw 4 x Q_MAX / I_ZZ).
-SIH_ACCEL_PER_UNIT_TORQUE: Vec3 = (4.0 * math.sqrt(0.5) * 0.2 * 5.0 / 0.025,) * 2 + (4.0 * 0.1 / 0.030,)  # type: ignore[assignment]
+SIH_ACCEL_PER_UNIT_TORQUE: Vec3 = (4.0 * math.sqrt(0.5) * 0.2 * 5.0 / 0.025,) * 2 + (4.0 * 0.1 / 0.030,)
 
 
 def _sig3(x: float) -> float:
@@ -565,7 +566,7 @@ def px4_rate_config_scaled(accel_per_unit_torque: Vec3) -> Px4RateConfig:
     loop has SIH's loop gain (the same crossover, PX4-like) on any inertia and rotor authority.
     Filters, K, FF, integrator limits stay PX4's."""
     base = Px4RateConfig()
-    values: dict[str, float] = {}
+    values: dict[str, Any] = {}
     for ax, name in enumerate(("ROLL", "PITCH", "YAW")):
         ratio = SIH_ACCEL_PER_UNIT_TORQUE[ax] / accel_per_unit_torque[ax]
         for g in ("P", "I", "D"):
