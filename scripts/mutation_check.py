@@ -160,6 +160,7 @@ def _env(copy: Path) -> dict[str, str]:
     env = dict(os.environ)
     env["PYTHONPATH"] = str(copy) + os.pathsep + env.get("PYTHONPATH", "")
     env["PYTHONDONTWRITEBYTECODE"] = "1"
+    env["HYPOTHESIS_PROFILE"] = "mutation"  # tests/conftest.py: no shrinking, only the verdict
     return env
 
 
