@@ -781,8 +781,9 @@ class SitlApp:
                 # crossed the first one): dropped whole, so that it cannot act a tick late
                 self.duplicate_answers += 1
                 return
-            if answers:
-                self._last_answered_ms = max(self._last_answered_ms, *answers)
+            answered = set(before.awaiting) - set(gate.awaiting)  # the ticks (not the stamps) answered
+            if answered:
+                self._last_answered_ms = max(self._last_answered_ms, *answered)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
