@@ -423,6 +423,7 @@ class SitlApp:
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
         self.duplicate_answers = 0
+        self._released_order: dict[LinkName, int] = {}  # per impaired link: the latest packed one out
         self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
@@ -776,9 +777,11 @@ class SitlApp:
                 gate = gate_offboard_message(gate, mtype, ms)
                 if mtype == "SET_ATTITUDE_TARGET":
                     answers.append(ms)
-            if answers and gate.awaiting == before.awaiting and max(answers) <= self._last_answered_ms:
-                # a second answer to a tick answered already (the client's answer to a resend that
-                # crossed the first one): dropped whole, so that it cannot act a tick late
+            if answers and gate.awaiting == before.awaiting:
+                # an answer to nothing awaited: a second answer to a tick answered already (to a
+                # resend that crossed the first answer, to a duplicated copy), or one to an
+                # ATTITUDE that was not awaited (overtaken): dropped whole, so that nothing in it
+                # acts at a tick that depends on when it happened to arrive
                 self.duplicate_answers += 1
                 return
             answered = set(before.awaiting) - set(gate.awaiting)  # the ticks (not the stamps) answered
@@ -818,7 +821,10 @@ class SitlApp:
         link = self.links[name]
         for held in self._out_paths[name].due(self.t_us):
             link.transmit(held.payload)
-            if held.tag is not None:
+            overtaken = held.order < self._released_order.get(name, -1)
+            self._released_order[name] = max(held.order, self._released_order.get(name, -1))
+            if held.tag is not None and not overtaken:
+                # (one packed before a datagram already out would be refused by a signing peer)
                 self._attitude_left(*held.tag)
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
