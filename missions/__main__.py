@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -193,6 +194,10 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m missions")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -234,6 +239,8 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--no-progress", action="store_true")
     f.set_defaults(func=cmd_faults)
     args = ap.parse_args(argv)
+    if args.cmd in ("campaign", "compare", "faults"):
+        signal.signal(signal.SIGTERM, _interrupt)  # `kill PID` stops a campaign as cleanly as Ctrl-C
     try:
         return args.func(args)
     except MissionFileError as exc:

@@ -222,16 +222,42 @@ def fly_one(
 
 
 # ---------------------------------------------------------------------------- executors
-def _local_worker_init(registry: str) -> None:
-    """In each pool worker: Ctrl-C is the parent's business; SIGTERM unwinds (children stopped by PID)."""
+def _ppid_of(pid: int) -> int | None:
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _orphan_watch(workdir: Path, parent_pid: int) -> None:
+    """A pool worker whose campaign died (SIGKILL) stops its flight's children by PID and exits."""
+    while os.getppid() == parent_pid:
+        time.sleep(1.0)
+    me = os.getpid()
+    for pids in workdir.glob("*/pids.json"):
+        with contextlib.suppress(OSError, ValueError):
+            for pid in json.loads(pids.read_text()).values():
+                if _ppid_of(pid) == me:
+                    with contextlib.suppress(ProcessLookupError):
+                        os.kill(pid, signal.SIGKILL)
+    os._exit(1)
+
+
+def _local_worker_init(workdir: str, parent_pid: int) -> None:
+    """In each pool worker: Ctrl-C is the parent's business; SIGTERM unwinds (children stopped by PID);
+    a worker whose parent died stops its children and exits (it could block for ever sending its result)."""
+    import threading
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def on_term(_signum: int, _frame: object) -> None:
         raise SystemExit(143)
 
     signal.signal(signal.SIGTERM, on_term)
-    Path(registry).mkdir(parents=True, exist_ok=True)
-    (Path(registry) / f"{os.getpid()}.pid").write_text(str(os.getpid()))
+    registry = Path(workdir) / "workers"
+    registry.mkdir(parents=True, exist_ok=True)
+    (registry / f"{os.getpid()}.pid").write_text(str(os.getpid()))
+    threading.Thread(target=_orphan_watch, args=(Path(workdir), parent_pid), daemon=True).start()
 
 
 def _alive(pid: int) -> bool:
@@ -289,7 +315,7 @@ def _iter_local(specs: Sequence[FlightSpec], workers: int, workdir: Path):
     workdir.mkdir(parents=True, exist_ok=True)
     ctx = multiprocessing.get_context("spawn")  # no fork of a parent with threads (the progress bar)
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_local_worker_init, initargs=(str(workdir / "workers"),)
+        max_workers=workers, mp_context=ctx, initializer=_local_worker_init, initargs=(str(workdir), os.getpid())
     )
     try:
         pending = {pool.submit(fly_one, s, str(workdir)): s for s in specs}

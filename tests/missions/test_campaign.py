@@ -132,7 +132,10 @@ def _alive(pid: int) -> bool:
 
 
 @pytest.mark.slow
-def test_ctrl_c_stops_every_worker_and_child_and_leaves_a_valid_partial_table(short_mission, tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL], ids=["ctrl-c", "sigkill"])
+def test_a_stopped_campaign_leaves_no_process_behind(sig, tmp_path):
+    """Ctrl-C stops every worker and flight child by PID and leaves a valid partial table; if the
+    campaign itself is SIGKILLed, each orphaned worker stops its flight's children and exits."""
     long = tmp_path / "long.toml"
     long.write_text('[mission]\nname = "long"\nduration_s = 60.0\n')
     out = tmp_path / "c"
@@ -151,19 +154,24 @@ def test_ctrl_c_stops_every_worker_and_child_and_leaves_a_valid_partial_table(sh
         time.sleep(1.0)
         workers = [int(p.stem) for p in (out / ".work" / "workers").glob("*.pid")]
         assert len(workers) == 2
-        proc.send_signal(signal.SIGINT)  # to the campaign alone, not its process group
+        proc.send_signal(sig)  # to the campaign alone, not its process group
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait(timeout=10)
-    assert proc.returncode == 130, err
-    assert "interrupted" in err
-    deadline = time.monotonic() + 10
+    if sig == signal.SIGKILL:
+        assert proc.returncode == -signal.SIGKILL
+    else:
+        assert proc.returncode == 130, err
+        assert "interrupted" in err
+    deadline = time.monotonic() + 20
     while any(_alive(p) for p in [*seen.values(), *workers]) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert not [k for k, p in seen.items() if _alive(p)], "a flight process outlived the campaign"
     assert not [p for p in workers if _alive(p)], "a worker outlived the campaign"
+    if sig == signal.SIGKILL:
+        return
     with open(out / "campaign.csv") as f:
         rows = list(csv.reader(f))
     assert rows[0][:4] == ["mission", "scenario", "controller", "seed"], "the header, even with no flight done"
