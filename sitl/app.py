@@ -44,6 +44,7 @@ from typing import Any, Protocol
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import SigningGuard
 from missionfile import Mission
 from sitl import authority, sensors
 from sitl import autopilot as ap
@@ -72,13 +73,14 @@ from sitl.params import (
     make_store,
     param_id_text,
     param_value_message,
+    px4_rate_values,
     rate_gain_values,
     set_param,
     sitl_param_specs,
 )
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
-from sitl.ratecontrol import make_rate_controller
+from sitl.ratecontrol import RateController, RateLaw, make_rate_controller
 from sitl.truthlog import TruthLog, TruthRow
 from sitl.world import (
     ContactEvent,
@@ -87,6 +89,7 @@ from sitl.world import (
     advance_rate_controlled,
     initial_landed,
     make_world,
+    px4_rate_config_for,
 )
 from sitl.world import advance as world_advance
 
@@ -183,6 +186,8 @@ class FlightControl:
     Holds the controllers' states and the held sensor samples; everything it calls is pure.
     """
 
+    rate_ctl: RateController  # set by _init_controllers (and set_params)
+
     RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
     IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
 
@@ -207,6 +212,11 @@ class FlightControl:
     def set_params(self, params: ParamStore) -> None:
         """New parameter values: the rate-loop gains take effect at the next step."""
         self.params = params
+        if self.rate_ctl.law is RateLaw.PX4:
+            px4 = replace(self.rate_ctl.px4, **px4_rate_values(params))
+            if px4 != self.rate_ctl.px4:
+                self.rate_ctl = replace(self.rate_ctl, px4=px4)
+            return
         gains = rate_gain_values(params)
         pid = replace(self.rate_ctl.pid, **gains)
         if pid != self.rate_ctl.pid:
@@ -244,6 +254,9 @@ class FlightControl:
             self._next_range_us = t_us + self.RANGE_PERIOD_US
         att = sensors.attitude(q, rng, sc)
         gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
+        px4_state = self.rate_state.px4
+        if px4_state is not None and px4_state.started:
+            gyro = px4_state.rate_filt_rad_s  # PX4 reports vehicle_angular_velocity (the filtered gyro)
         if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
             wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
             a_ned = (
@@ -280,6 +293,10 @@ class FlightControl:
     def _init_controllers(self) -> None:
         cfg = self.physics
         self.rate_ctl = make_rate_controller(self.autopilot_cfg.rate_controller, cfg.vehicle.inertia_kg_m2)
+        if self.rate_ctl.law is RateLaw.PX4:  # PX4's parameters: the store is their source
+            self.rate_ctl = replace(
+                self.rate_ctl, px4=replace(px4_rate_config_for(cfg), **px4_rate_values(self.params))
+            )
         self.rate_state = self.rate_ctl.initial_state()
         self.pos_cfg = pc.PosControlConfig()
         self.pos_state: pc.PosControlState | None = None
@@ -346,7 +363,8 @@ class FlightControl:
         pos_est = pc.Estimate(est.p_local_ned_m, est.v_ned_m_s, est.q_wxyz, est.range_m)
         sp = pc.PositionSetpoint(mode, demand.target_ned_m, demand.yaw_rad)
         if self.pos_state is None:
-            self.pos_state = pc.PosControlState()
+            on_ground = landed is not None and mode is pc.PosMode.TAKEOFF
+            self.pos_state = pc.takeoff_from_ground() if on_ground else pc.PosControlState()
         self.pos_state, rates, thrust = pc.update(
             self.pos_cfg, self.world.params, pos_est, sp, self.pos_state, dt
         )
@@ -383,7 +401,7 @@ class SitlApp:
         cfg = self.physics
         self.world = make_world(cfg)
         self.vehicle = initial_state(cfg.vehicle)
-        self.landed = initial_landed(self.world, self.vehicle)
+        self.landed: Landed | None = initial_landed(self.world, self.vehicle)
         self.home_world_ned_m = cfg.vehicle.initial_position_ned_m
         self.geo = tm.LocalGeodetic(
             cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
@@ -406,6 +424,8 @@ class SitlApp:
         self.max_lateness_s = 0.0
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
+        self.duplicate_answers = 0
+        self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
@@ -424,6 +444,12 @@ class SitlApp:
 
         link_cfg = self.shell.link
         key = link_cfg.signing_key
+        # one signing state (stream table, own timestamp, state file) for every link
+        self.signing = (
+            SigningGuard(key, state_file=link_cfg.signing_state_file or None, unix_time=unix_time)
+            if key is not None
+            else None
+        )
         self.links: dict[LinkName, UdpLink] = {}
         try:
             if link_cfg.platform_port:  # sent first in a tick: a client reads it before ATTITUDE
@@ -431,7 +457,8 @@ class SitlApp:
                     LinkName.PLATFORM,
                     (link_cfg.bind_host, link_cfg.platform_bind_port),
                     (link_cfg.host, link_cfg.platform_port),
-                    signing_key=key,
+                    signing=self.signing,
+                    link_id=2,
                     unix_time=unix_time,
                     on_bad=self._on_bad_frame,
                 )
@@ -439,7 +466,8 @@ class SitlApp:
                 LinkName.OFFBOARD,
                 (link_cfg.bind_host, link_cfg.offboard_bind_port),
                 (link_cfg.host, link_cfg.offboard_port),
-                signing_key=key,
+                signing=self.signing,
+                link_id=0,
                 unix_time=unix_time,
                 on_bad=self._on_bad_frame,
             )
@@ -448,7 +476,8 @@ class SitlApp:
                     LinkName.GCS,
                     (link_cfg.bind_host, link_cfg.gcs_bind_port),
                     (link_cfg.host, link_cfg.gcs_port),
-                    signing_key=key,
+                    signing=self.signing,
+                    link_id=1,
                     unix_time=unix_time,
                     on_bad=self._on_bad_frame,
                 )
@@ -509,6 +538,8 @@ class SitlApp:
     def close(self) -> None:
         """Close the sockets and flush the truth log (idempotent)."""
         counters = {name.value: link.counters.as_dict() for name, link in self.links.items()}
+        if self.signing is not None:
+            self.signing.close()  # persists the stream table (docs/SIGNING.md)
         if self.truth is not None:
             netem = {
                 f"{name.value}_{d}": path.counters.as_dict()
@@ -524,7 +555,9 @@ class SitlApp:
                 max_lateness_s=round(self.max_lateness_s, 6),
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
+                duplicate_answers=self.duplicate_answers,
                 **({"netem": netem} if netem else {}),
+                **({"signing": self.signing.counts_dict()} if self.signing is not None else {}),
             )
             self.truth.close()
             self.truth = None
@@ -546,7 +579,7 @@ class SitlApp:
         self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s)
 
         # telemetry, participants, ATTITUDE last on the offboard link
-        frame = None
+        frame: tm.TelemetryFrame | None = None
         world_snap = WorldSnapshot(
             t_s,
             VehicleTruth(
@@ -561,6 +594,7 @@ class SitlApp:
         def msg_for(msg_id: int) -> mavlink.MAVLink_message:
             m = built.get(msg_id)
             if m is None:
+                assert frame is not None  # built before the first message of a tick
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 
@@ -640,8 +674,9 @@ class SitlApp:
                 last_hb = now
                 est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
                 frame = self._frame(0, est, self._nav(est))
-                for link in self.links.values():  # discovery on the wall clock: past the impairment
-                    link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
+                for name, link in self.links.items():  # discovery on the wall clock: past the impairment
+                    if name is not LinkName.PLATFORM:
+                        link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
             self._poll(0.1)
             self._release_incoming()
             while self._pending and self.gate.holding:
@@ -736,9 +771,21 @@ class SitlApp:
         if not frames:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
-            gate = self.gate
+            before = gate = self.gate
+            answers = []
             for rx in frames:
-                gate = gate_offboard_message(gate, rx.msg.get_type(), getattr(rx.msg, "time_boot_ms", None))
+                mtype = rx.msg.get_type()
+                ms = getattr(rx.msg, "time_boot_ms", None)
+                gate = gate_offboard_message(gate, mtype, ms)
+                if mtype == "SET_ATTITUDE_TARGET":
+                    answers.append(ms)
+            if answers and gate.awaiting == before.awaiting and max(answers) <= self._last_answered_ms:
+                # a second answer to a tick answered already (the client's answer to a resend that
+                # crossed the first one): dropped whole, so that it cannot act a tick late
+                self.duplicate_answers += 1
+                return
+            if answers:
+                self._last_answered_ms = max(self._last_answered_ms, *answers)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
@@ -777,10 +824,16 @@ class SitlApp:
                 self._attitude_left(*held.tag)
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
-        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer."""
+        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
+
+        A copy of one awaited or answered already, or one overtaken by a later one (impairment:
+        duplication, reordering), is not awaited: its answer, if any, is a duplicate answer.
+        """
         if self.clock_mode is ClockMode.LOCKSTEP:
-            self.gate = gate_attitude_sent(self.gate, ms)
-            self._unanswered[ms] = msg
+            newest = max(self._last_answered_ms, max(self.gate.awaiting, default=-1))
+            if ms > newest:
+                self.gate = gate_attitude_sent(self.gate, ms)
+                self._unanswered[ms] = msg
 
     def _resend_unanswered(self) -> None:
         """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside)."""

@@ -24,6 +24,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import timestamp_at
 from sitl.app import SitlApp
 from sitl.autopilot_config import AutopilotConfig, LinkConfig, ShellConfig, SitlConfig
 from sitl.link import BadInput, LinkName
@@ -464,10 +465,17 @@ def test_a_stranger_cannot_stop_the_heartbeat_or_the_control_stream() -> None:
         assert app.bad_input["SET_MESSAGE_INTERVAL refused: would stop another peer's stream"] == 2
 
 
+def round_trip(client: Client) -> None:
+    """A request answered on ``client``'s link: everything it sent before has been handled."""
+    client.send(mavlink.MAVLink_param_request_read_message(1, 1, b"SIH_MASS", -1))
+    assert client.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIH_MASS", 2.0)
+
+
 def test_parameters_are_set_only_by_a_ground_station_or_the_companion() -> None:
     with running_app() as (app, off, gcs):
         off.connect()
         gcs.connect()
+        round_trip(gcs)  # its GCS-type heartbeat is known: STATUSTEXT goes to it
         stranger = Client(sysid=42, compid=1)
         try:
             stranger.peer = off.peer
@@ -526,12 +534,12 @@ def test_parameter_protocol() -> None:
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER", 2.0)
         assert pv.param_value == pytest.approx(0.5)
         gcs.send(
-            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 30.0, mavlink.MAV_PARAM_TYPE_REAL32)
+            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.2, mavlink.MAV_PARAM_TYPE_REAL32)
         )
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MC_ROLLRATE_P", 2.0)
-        assert pv.param_value == pytest.approx(30.0) and app.control.rate_ctl.pid.kp_s[0] == pytest.approx(
-            30.0
-        )
+        # the px4 rate law (the default) takes PX4's gain, in PX4's units, at once
+        assert pv.param_value == pytest.approx(0.2)
+        assert pytest.approx(0.2) == app.control.rate_ctl.px4.MC_ROLLRATE_P
         gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"SIH_MASS", -1))
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIH_MASS", 2.0)
         assert pv.param_value == pytest.approx(1.1)
@@ -672,7 +680,7 @@ def test_signing_refuses_unsigned_commands_and_setpoints() -> None:
         assert app.links[LinkName.OFFBOARD].counters.bad[BadInput.BAD_SIGNATURE] == 1
         off.mav.signing.secret_key = key
         off.mav.signing.sign_outgoing = True
-        off.mav.signing.timestamp = 10**13
+        off.mav.signing.timestamp = timestamp_at(time.time())
         off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         assert off.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
     finally:
