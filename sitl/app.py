@@ -424,6 +424,8 @@ class SitlApp:
         self.max_lateness_s = 0.0
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
+        self.duplicate_answers = 0
+        self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
@@ -553,6 +555,7 @@ class SitlApp:
                 max_lateness_s=round(self.max_lateness_s, 6),
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
+                duplicate_answers=self.duplicate_answers,
                 **({"netem": netem} if netem else {}),
                 **({"signing": self.signing.counts_dict()} if self.signing is not None else {}),
             )
@@ -768,9 +771,21 @@ class SitlApp:
         if not frames:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
-            gate = self.gate
+            before = gate = self.gate
+            answers = []
             for rx in frames:
-                gate = gate_offboard_message(gate, rx.msg.get_type(), getattr(rx.msg, "time_boot_ms", None))
+                mtype = rx.msg.get_type()
+                ms = getattr(rx.msg, "time_boot_ms", None)
+                gate = gate_offboard_message(gate, mtype, ms)
+                if mtype == "SET_ATTITUDE_TARGET":
+                    answers.append(ms)
+            if answers and gate.awaiting == before.awaiting and max(answers) <= self._last_answered_ms:
+                # a second answer to a tick answered already (the client's answer to a resend that
+                # crossed the first one): dropped whole, so that it cannot act a tick late
+                self.duplicate_answers += 1
+                return
+            if answers:
+                self._last_answered_ms = max(self._last_answered_ms, *answers)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
@@ -809,10 +824,16 @@ class SitlApp:
                 self._attitude_left(*held.tag)
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
-        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer."""
+        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
+
+        A copy of one awaited or answered already, or one overtaken by a later one (impairment:
+        duplication, reordering), is not awaited: its answer, if any, is a duplicate answer.
+        """
         if self.clock_mode is ClockMode.LOCKSTEP:
-            self.gate = gate_attitude_sent(self.gate, ms)
-            self._unanswered[ms] = msg
+            newest = max(self._last_answered_ms, max(self.gate.awaiting, default=-1))
+            if ms > newest:
+                self.gate = gate_attitude_sent(self.gate, ms)
+                self._unanswered[ms] = msg
 
     def _resend_unanswered(self) -> None:
         """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside)."""
