@@ -161,7 +161,7 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
         s["max_tilt_deg"] = s["max_thrust_to_weight"] = None
     s.update(_controller_scores(ctrl))
     s["gains"] = _jsonable(comp_cfg.flight)
-    stop = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})
+    stop: dict[str, Any] = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})
     for key in ("late_ticks", "max_lateness_s", "lockstep_resends", "realtime_resyncs"):  # the SITL's loop
         s[key] = stop.get(key)
     conditions = run_dir / "conditions.json"  # drawn by a campaign (missions/conditions.py)

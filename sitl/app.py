@@ -772,13 +772,13 @@ class SitlApp:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
             before = gate = self.gate
-            answers = []
+            answers: list[int] = []
             for rx in frames:
                 mtype = rx.msg.get_type()
                 ms = getattr(rx.msg, "time_boot_ms", None)
                 gate = gate_offboard_message(gate, mtype, ms)
                 if mtype == "SET_ATTITUDE_TARGET":
-                    answers.append(ms)
+                    answers.append(rx.msg.time_boot_ms)
             if answers and gate.awaiting == before.awaiting and max(answers) <= self._last_answered_ms:
                 # a second answer to a tick answered already (the client's answer to a resend that
                 # crossed the first one): dropped whole, so that it cannot act a tick late
