@@ -1,8 +1,10 @@
 """What the companion knows of the world, folded from the MAVLink messages it receives.
 
 Pure: :func:`fold` takes the current :class:`InputState` and one decoded pymavlink
-message and returns the next state; :func:`flight_inputs` turns it into the flight
-core's :class:`~companion.flight.FlightInputs` at the time of an attitude sample.
+message and returns the next state; the accessors (:func:`vehicle_position`,
+:func:`relative_gps_ned_m`, :func:`platform_velocity_ned_m_s`, :func:`chi`, :func:`range_m`) read
+it at the time of an attitude sample, and ``CompanionCore._flight_inputs`` (companion/core.py)
+builds the flight core's :class:`~companion.flight.FlightInputs` from them.
 
 Time is the autopilot's: ``t_s`` is the latest ``time_boot_ms`` (or ``time_usec``)
 seen from the autopilot (1/1). Messages from other systems (the platform, sysid 2)

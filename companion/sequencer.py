@@ -6,8 +6,10 @@ mode change only once the autopilot's HEARTBEAT shows it (PX4 1.16 ACKs DO_SET_M
 ACCEPTED at once and may then reject it). The landing itself (SEARCH .. LANDED) is the
 supervisor's, inside the flight core; this machine only hands over to it and takes back.
 
-``advance(cfg, seq, inputs, ctx) -> (seq, commands, notes)`` is called on every attitude
-sample and ``on_ack(cfg, seq, ack)`` on every COMMAND_ACK addressed to us.
+``advance(cfg, seq, inputs, platform_alt_amsl_m, flight_done, flight_aborted, abort_mode) ->
+(seq, commands)`` is called on every attitude sample (``commands`` pairs each command with its
+confirmation count; notes go to ``seq.log``) and ``on_ack(cfg, seq, t_s, command, result)`` on
+every COMMAND_ACK addressed to us.
 """
 
 from __future__ import annotations
