@@ -773,7 +773,7 @@ class SitlApp:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
             before = gate = self.gate
-            answers = []
+            answers: list[int] = []
             for rx in frames:
                 mtype = rx.msg.get_type()
                 ms = getattr(rx.msg, "time_boot_ms", None)
