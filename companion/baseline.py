@@ -103,7 +103,8 @@ def baseline_step(
     cx, cy, cz = -cfg.pos_p_xy_1_s * ex, -cfg.pos_p_xy_1_s * ey, -cfg.pos_p_z_1_s * ez
     cn = math.sqrt(cx * cx + cy * cy + cz * cz)
     saturated = False
-    vcap = cfg.search_speed_m_s if ref.search else cfg.max_speed_m_s
+    env = ref.envelope  # (E1), companion/entry.py
+    vcap = (cfg.search_speed_m_s if ref.search else cfg.max_speed_m_s) * env
     if cn > vcap:
         s = vcap / cn
         cx, cy, cz, saturated = cx * s, cy * s, cz * s, True
@@ -141,7 +142,7 @@ def baseline_step(
     elif fz < fz_min:
         fz, saturated = fz_min, True
     fh = math.sqrt(fx * fx + fy * fy)
-    fh_max = -fz * math.tan(math.radians(cfg.tilt_max_deg))
+    fh_max = -fz * math.tan(math.radians(cfg.tilt_max_deg)) * env
     if fh > fh_max:
         s = fh_max / fh
         fx, fy, saturated = fx * s, fy * s, True
@@ -180,7 +181,7 @@ def baseline_step(
     if abs(cf) < 0.2:
         cf = 0.2 if cf >= 0.0 else -0.2
     r_cmd = (math.cos(theta) * (-cfg.att_p_yaw_1_s * psi_e) - math.sin(phi) * q_cmd) / cf
-    rm = cfg.rate_max_rad_s
+    rm = cfg.rate_max_rad_s * env
     p_cmd = -rm if p_cmd < -rm else rm if p_cmd > rm else p_cmd
     q_cmd = -rm if q_cmd < -rm else rm if q_cmd > rm else q_cmd
     r_cmd = -rm if r_cmd < -rm else rm if r_cmd > rm else r_cmd

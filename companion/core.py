@@ -28,7 +28,9 @@ from companion.flight import (
     flight_step,
     initial_flight_state,
     load_flight_config,
+    schedule_gains,
 )
+from companion.innerloop import latency_from_round_trips
 from companion.vision import VisionFrontEnd
 from companion.vision_config import VisionConfig, load_vision_config
 from missionfile import Mission, bind
@@ -94,6 +96,7 @@ class CompanionConfig:
 # keys of [companion] that other binders own: the flight core's (controller, mass_kg) and the sub-tables
 OTHERS = frozenset(
     {"controller", "mass_kg", "observer", "guidance", "homing", "baseline", "supervisor", "vision", "link",
+     "entry", "inner_loop",
      "sequencer", "freshness"}
 )  # fmt: skip
 
@@ -122,6 +125,8 @@ class CompanionCore:
         self.seq = sq.SequencerState()
         self.flight_state = None
         self.flight_output = None
+        self.flight_cfg: FlightConfig | None = None  # cfg.flight with the scheduled gains (innerloop.py)
+        self.link_latency_s: float | None = None  # measured from the command round trips
         self.vision = VisionFrontEnd(cfg.vision, defer_frames=True)
         self.ticked = False  # the last message handled was a control tick (then run background())
         self.on_step = on_step
@@ -225,8 +230,17 @@ class CompanionCore:
         fi = self._flight_inputs(t)
         try:
             if self.flight_state is None:
-                self.flight_state = initial_flight_state(self.cfg.flight, fi)
-            self.flight_state, out = flight_step(self.cfg.flight, self.flight_state, fi)
+                tick_s = 1.0 / self.cfg.flight.inner_loop.control_rate_hz
+                self.link_latency_s = latency_from_round_trips(self.seq.round_trips_s, tick_s)
+                self.flight_cfg = schedule_gains(self.cfg.flight, self.link_latency_s)
+                self.flight_state = initial_flight_state(self.flight_cfg, fi)
+                h = self.flight_cfg.homing
+                self.transitions.append(
+                    f"gains for link latency {self.link_latency_s or 0.0:.3f} s: k3 {h.k3_1_s:.2f}, "
+                    f"K_mu {h.k_mu_1_s[0]:.2f}/{h.k_mu_1_s[2]:.2f}, k1 {h.k1_1_s:.2f}"
+                )
+            assert self.flight_cfg is not None
+            self.flight_state, out = flight_step(self.flight_cfg, self.flight_state, fi)
         except FlightInputError as exc:
             # a sample the core cannot use: keep the last setpoint, skip the sample, say so once
             self.rejected_samples += 1

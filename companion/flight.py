@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
+from companion.entry import EntryConfig, envelope
 from companion.guidance import (
     GuidanceConfig,
     GuidanceState,
@@ -49,6 +50,7 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
+from companion.innerloop import InnerLoopConfig, scheduled_baseline, scheduled_homing
 from companion.mathutil import Vec3, frozen_maker, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
@@ -86,6 +88,7 @@ __all__ = [
     "initial_flight_state",
     "load_flight_config",
     "paper_literal_config",
+    "schedule_gains",
 ]
 
 _MAX_DT_S = 0.1  # a longer gap between samples is integrated as this much
@@ -112,6 +115,21 @@ class FlightConfig:
     homing: HomingConfig = field(default_factory=HomingConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    entry: EntryConfig = field(default_factory=EntryConfig)
+    inner_loop: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+
+
+def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> FlightConfig:
+    """The flight config with the attitude/velocity/position gains from the inner-loop bandwidth
+    ((G1)-(G5), companion/innerloop.py). The link latency is the configured one, else the measured
+    one, else 0."""
+    loop = cfg.inner_loop
+    lat = loop.link_latency_s if loop.link_latency_s >= 0.0 else (measured_latency_s or 0.0)
+    return replace(
+        cfg,
+        homing=scheduled_homing(cfg.homing, loop, lat),
+        baseline=scheduled_baseline(cfg.baseline, loop, lat),
+    )
 
 
 def paper_literal_config() -> FlightConfig:
@@ -137,6 +155,8 @@ _MINE = {
     "homing": HomingConfig,
     "baseline": BaselineConfig,
     "supervisor": SupervisorConfig,
+    "entry": EntryConfig,
+    "inner_loop": InnerLoopConfig,
 }
 
 
@@ -289,6 +309,7 @@ class FlightState:
     last_thrust_n: float
     touchdown_thrust_n: float
     rejected_inputs: int
+    t_entry_s: float  # the OFFBOARD entry: the envelope (E1) opens from here
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -322,6 +343,7 @@ def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState
         last_thrust_n=cfg.airframe.mass_kg * cfg.airframe.gravity_m_s2,
         touchdown_thrust_n=0.0,
         rejected_inputs=0,
+        t_entry_s=t,
     )
 
 
@@ -442,6 +464,8 @@ def flight_step(
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
+    tilt_max = cfg.baseline.tilt_max_deg if cfg.controller is ControllerKind.BASELINE else cfg.homing.tilt_max_deg
+    env = envelope(cfg.entry, tilt_max, t - state.t_entry_s)
     ref = _make_ref(  # TrackingReference
         p_e,
         v_ff,
@@ -450,6 +474,7 @@ def flight_step(
         phase is Phase.ORBIT or phase is Phase.DESCENT,  # adapt
         phase is Phase.LANDED,  # level
         phase is Phase.SEARCH,  # search
+        env,  # envelope (E1)
     )
     r_b_i = rotation_zyx(*inputs.euler_rad)
     veh = _make_veh(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
@@ -496,6 +521,7 @@ def flight_step(
         thrust,
         touchdown_thrust,
         rejected,
+        state.t_entry_s,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m

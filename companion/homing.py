@@ -76,7 +76,7 @@ class HomingConfig:
     # slew limit of mu*'s feedback part (0 = none, as printed): gentle near the platform, because a
     # downward camera tilts *away* from the pad when the vehicle accelerates toward it
     mu_star_accel_max_m_s2: float = 1.5
-    search_accel_max_m_s2: float = 3.0  # the same while searching on GPS (ref.search)
+    search_accel_max_m_s2: float = 1.5  # the same while searching on GPS (ref.search); 3 swung the tilt by 30 deg through a PX4-slow rate loop
     backstep_accel_max_m_s2: float = 1.0  # cap of the k1 th_p term of (27)
     gamma: float = 1.0  # Gamma = gamma I9, (19)
     theta_max_m_s: float = 2.0  # projection of each Theta_hat entry
@@ -223,6 +223,7 @@ class TrackingReference:
     adapt: bool = True
     level: bool = False
     search: bool = False
+    envelope: float = 1.0  # (E1) of companion/entry.py: scales tan(tilt_max), rate, slew and speed limits
 
 
 @dataclass(frozen=True, slots=True)
@@ -309,7 +310,8 @@ def homing_step(
     # feedback part of mu*: -th_p - rho_hat th_p / sqrt(h_p + |th_p|^2) + Pi^T Theta_hat
     fx, fy, fz = -(1.0 + rob) * thx, -(1.0 + rob) * thy, -(1.0 + rob) * thz
     fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-    vcap = cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s
+    env = ref.envelope
+    vcap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
     if fn > vcap:
         s = vcap / fn
         fx, fy, fz = fx * s, fy * s, fz * s
@@ -328,7 +330,7 @@ def homing_step(
         vfx = vfy = vfz = afx = afy = afz = 0.0
     # acceleration limit on the feedback part (a reference that starts at the vehicle's own velocity
     # relative to the target and slews toward mu*: no bang-bang tilt when starting metres away)
-    amax = cfg.search_accel_max_m_s2 if ref.search else cfg.mu_star_accel_max_m_s2
+    amax = (cfg.search_accel_max_m_s2 if ref.search else cfg.mu_star_accel_max_m_s2) * env
     if amax > 0.0:
         if fresh:
             sx, sy, sz = mux - vfx, muy - vfy, muz - vfz
@@ -374,7 +376,7 @@ def homing_step(
     elif zz > z3max:
         zz, saturated = z3max, True
     zh = math.sqrt(zx * zx + zy * zy)
-    zh_max = zz * math.tan(math.radians(cfg.tilt_max_deg))
+    zh_max = zz * math.tan(math.radians(cfg.tilt_max_deg)) * env
     if zh > zh_max:
         s = zh_max / zh
         zx, zy, saturated = zx * s, zy * s, True
@@ -436,7 +438,7 @@ def homing_step(
     if abs(cf) < 0.2:
         cf = 0.2 if cf >= 0.0 else -0.2
     apz = -(sf / cf) * q_rate + (ct / cf) * (-cfg.k4_1_s * psi_e + dpsc)
-    rmax = cfg.rate_max_rad_s
+    rmax = cfg.rate_max_rad_s * env
     apx = -rmax if apx < -rmax else rmax if apx > rmax else apx
     apy = -rmax if apy < -rmax else rmax if apy > rmax else apy
     apz = -rmax if apz < -rmax else rmax if apz > rmax else apz

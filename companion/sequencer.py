@@ -58,6 +58,10 @@ class SequencerConfig:
     takeoff_timeout_s: float = 30.0
     takeoff_tolerance_m: float = 0.3
     retry_delay_s: float = 0.5
+    # hand over to OFFBOARD only once the climb has settled: PX4 ends AUTO.TAKEOFF 0.65-0.8 m below
+    # the target still climbing at ~0.6 m/s (docs/GAINS.md); |v_z| below this for handover_settle_s
+    handover_climb_rate_m_s: float = 0.25
+    handover_settle_s: float = 0.5
     message_rates_hz: tuple[tuple[int, float], ...] = (
         (mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0),
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
@@ -98,6 +102,8 @@ class SequencerState:
     flight_started: bool = False
     takeoff_seen: bool = False
     log: tuple[str, ...] = field(default=())
+    round_trips_s: tuple[float, ...] = ()  # COMMAND_LONG -> first COMMAND_ACK, autopilot time
+    settled_since_t_s: float | None = None  # climb rate below handover_climb_rate_m_s since
 
 
 def set_interval(msg_id: int, rate_hz: float) -> Command:
@@ -141,6 +147,8 @@ def on_ack(
     p = seq.pending
     if p is None or p.cmd.command != command:
         return seq
+    if p.tries == 1 and not p.accepted and len(seq.round_trips_s) < 16:
+        seq = replace(seq, round_trips_s=(*seq.round_trips_s, t_s - p.sent_t_s))
     if result == mavlink.MAV_RESULT_ACCEPTED:
         return replace(seq, pending=replace(p, accepted=True))
     if result == mavlink.MAV_RESULT_IN_PROGRESS:
@@ -260,10 +268,17 @@ def advance(
         reached = fix is not None and target is not None and abs(fix.alt_m - target) < cfg.takeoff_tolerance_m
         # PX4 ends AUTO.TAKEOFF in Hold once it is at the altitude: that counts as reached too
         finished = seq.takeoff_seen and inputs.mode == "LOITER" and inputs.landed_state == LANDED_IN_AIR
-        if (reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished:
+        slow = abs(inputs.v_ned_m_s[2]) < cfg.handover_climb_rate_m_s and inputs.landed_state == LANDED_IN_AIR
+        since = seq.settled_since_t_s if slow else None
+        if slow and since is None:
+            since = t
+        if since != seq.settled_since_t_s:
+            seq = replace(seq, settled_since_t_s=since)
+        settled = since is not None and t - since >= cfg.handover_settle_s
+        if ((reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished) and settled:
             alt = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
             seq = replace(
-                _to(seq, Stage.OFFBOARD, t, f"at {alt}"),
+                _to(seq, Stage.OFFBOARD, t, f"at {alt}, climb settled"),
                 queue=(set_mode("OFFBOARD", True),),
                 flight_started=True,
             )

@@ -2,6 +2,7 @@
 
 from dataclasses import replace
 
+import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
@@ -112,11 +113,50 @@ def _flying_to_offboard():
     s = replace(
         s, t_s=s.t_s + 4.0, mode="LOITER", custom_mode=px4_custom_mode("LOITER"),
         vehicle_fix=Fix(s.t_s + 4.0, 47.0, 8.0, alt - 0.1, (0.0, 0.0, 0.0)),
+        landed_state=mavlink.MAV_LANDED_STATE_IN_AIR,
     )  # fmt: skip
     seq, _ = step(seq, s)
+    seq, _ = step(seq, s)
+    s = replace(s, t_s=s.t_s + CFG.handover_settle_s)
     seq, cmds = step(seq, s)
     assert seq.stage is sq.Stage.OFFBOARD and seq.flight_started
     return seq, s, cmds
+
+
+def test_hand_over_waits_until_the_climb_has_settled():
+    """PX4 ends AUTO.TAKEOFF 0.65-0.8 m below the target still climbing at ~0.6 m/s, in LOITER:
+    OFFBOARD is asked for only after |v_z| has stayed below handover_climb_rate_m_s for
+    handover_settle_s."""
+    seq, s = _taking_off()
+    alt = seq.takeoff_alt_amsl_m
+    s = replace(
+        s, t_s=s.t_s + 0.5, mode="TAKEOFF", custom_mode=px4_custom_mode("TAKEOFF"),
+        landed_state=mavlink.MAV_LANDED_STATE_TAKEOFF,
+    )  # fmt: skip
+    seq, _ = step(seq, s)
+    t = s.t_s
+    climbing = replace(
+        s, mode="LOITER", custom_mode=px4_custom_mode("LOITER"),
+        landed_state=mavlink.MAV_LANDED_STATE_IN_AIR, v_ned_m_s=(0.0, 0.0, -0.6),
+        vehicle_fix=Fix(t, 47.0, 8.0, alt - 0.7, (0.0, 0.0, -0.6)),
+    )  # fmt: skip
+    for i in range(100):  # 1 s of LOITER while still climbing
+        seq, cmds = step(seq, replace(climbing, t_s=t + 0.01 * i))
+        assert seq.stage is sq.Stage.TAKEOFF and not cmds
+    t += 1.0
+    slow = replace(climbing, v_ned_m_s=(0.0, 0.0, -0.1))
+    for i in range(int(CFG.handover_settle_s / 0.01)):
+        seq, cmds = step(seq, replace(slow, t_s=t + 0.01 * i))
+        assert seq.stage is sq.Stage.TAKEOFF, f"handed over after {0.01 * i:.2f} s of settling"
+    seq, cmds = step(seq, replace(slow, t_s=t + CFG.handover_settle_s + 0.01))
+    assert seq.stage is sq.Stage.OFFBOARD and cmds[0][0].command == mavlink.MAV_CMD_DO_SET_MODE
+
+
+def test_command_round_trips_are_recorded_in_autopilot_time():
+    seq, cmds = step(sq.SequencerState(), ready_inputs(1.0))
+    seq = sq.on_ack(CFG, seq, 1.11, cmds[0][0].command, ACC)
+    seq = sq.on_ack(CFG, seq, 1.30, cmds[0][0].command, ACC)  # a second ACK (PX4 sends two) is not a round trip
+    assert seq.round_trips_s == (pytest.approx(0.11),)
 
 
 def test_offboard_counts_only_when_the_heartbeat_shows_it_and_temporary_rejection_is_retried():
@@ -179,5 +219,7 @@ def test_take_off_ends_when_px4_shows_hold_in_the_air_even_short_of_the_altitude
     assert seq.stage is sq.Stage.TAKEOFF
     hold = replace(climbing, t_s=climbing.t_s + 3.0, mode="LOITER", custom_mode=px4_custom_mode("LOITER"))
     seq, cmds = step(seq, hold)
+    assert seq.stage is sq.Stage.TAKEOFF, "the climb has not been seen settled yet"
+    seq, cmds = step(seq, replace(hold, t_s=hold.t_s + CFG.handover_settle_s))
     assert seq.stage is sq.Stage.OFFBOARD
     assert cmds[0][0].command == mavlink.MAV_CMD_DO_SET_MODE
