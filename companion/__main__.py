@@ -1,6 +1,7 @@
 """``python -m companion``: the companion daemon, and ``python -m companion replay``.
 
 python -m companion --connect udpin:127.0.0.1:14540 [--mission FILE] [--log FILE.tlog] [--diag FILE.csv]
+python -m companion --bringup [--mission FILE]   # first flight: take off, hold in OFFBOARD, land back
 python -m companion replay RUN_DIR/flight.tlog [--mission FILE]
 """
 
@@ -30,11 +31,11 @@ def _mission(path: str | None):
     return load(path) if path else None
 
 
-def _with_controller(mission, controller: str):
+def _with_companion_key(mission, key: str, value: str):
     from missionfile import Mission
 
     doc = dict(mission.doc) if mission else {}
-    doc["companion"] = {**doc.get("companion", {}), "controller": controller}
+    doc["companion"] = {**doc.get("companion", {}), key: value}
     return Mission(source=mission.source if mission else "<command line>", doc=doc)
 
 
@@ -47,13 +48,20 @@ def _daemon(argv: list[str]) -> int:
     ap.add_argument(
         "--controller", choices=("paper", "paper-literal", "baseline"), help="override [companion] controller"
     )
+    ap.add_argument(
+        "--bringup",
+        action="store_true",
+        help="bring-up flight ([companion] mode = 'bringup'): take off, hold in OFFBOARD, land back; no platform",
+    )
     args = ap.parse_args(argv)
     from companion.core import load_companion_config
     from companion.daemon import Daemon, DaemonOptions
 
     mission = _mission(args.mission)
     if args.controller:
-        mission = _with_controller(mission, args.controller)
+        mission = _with_companion_key(mission, "controller", args.controller)
+    if args.bringup:
+        mission = _with_companion_key(mission, "mode", "bringup")
     cfg = load_companion_config(mission)
     return Daemon(cfg, DaemonOptions(connect=args.connect, tlog=args.log, diag_csv=args.diag)).run()
 

@@ -13,6 +13,7 @@ docs/CONTRACTS.md), preceded by any command, heartbeat or STATUSTEXT due.
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -41,14 +42,21 @@ ABORT_MODES = {"hold": "LOITER", "land": "LAND", "rtl": "RTL"}
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
 
+class CompanionMode(enum.Enum):
+    LAND = "land"  # the mission: home on the platform and land on it
+    BRINGUP = "bringup"  # first flight on a new vehicle: take off, hold in OFFBOARD, land back; no platform
+
+
 @dataclass(frozen=True, slots=True)
 class CompanionTable:
     """The daemon's keys of the ``[companion]`` table."""
 
-    search_altitude_m: float = 2.5  # take-off height above the deck
+    mode: CompanionMode = CompanionMode.LAND
+    search_altitude_m: float = 2.5  # take-off height above the deck (bring-up: above the take-off point)
     hover_thrust: float = 0.5  # fallback for MPC_THR_HOVER when the autopilot does not tell
     heartbeat_period_s: float = 1.0
     vision_restart_s: float = 2.0  # re-request the image stream after this long without a frame
+    request_retry_s: float = 1.0  # unanswered requests (camera calibration, parameters) go again this often
     linger_s: float = 1.0  # keep answering ticks this long after the sequence ends
 
     def __post_init__(self) -> None:
@@ -105,7 +113,9 @@ def load_companion_config(mission: Mission | None) -> CompanionConfig:
     """Bind the ``[companion]`` tables of a mission file (errors name the file and the key)."""
     table = bind(mission, "companion", CompanionTable, allow=OTHERS)
     seq_cfg = bind(mission, "companion.sequencer", sq.SequencerConfig)
-    seq_cfg = replace(seq_cfg, search_altitude_m=table.search_altitude_m)
+    seq_cfg = replace(
+        seq_cfg, search_altitude_m=table.search_altitude_m, bringup=table.mode is CompanionMode.BRINGUP
+    )
     return CompanionConfig(
         table=table,
         sequencer=seq_cfg,
@@ -138,7 +148,6 @@ class CompanionCore:
         self._frames_seen = 0
         self._done_t_s: float | None = None
         self._param_t_s: float | None = None
-        self._param_tries = 0
         self._new_transitions: list = []
         self._last_setpoint: tuple[float, tuple[float, float, float]] = (
             cfg.table.hover_thrust,
@@ -225,7 +234,8 @@ class CompanionCore:
         hover = self.inputs.hover_thrust or self.cfg.table.hover_thrust
         flying = self.seq.stage in (sq.Stage.OFFBOARD, sq.Stage.FLIGHT)
         if not (self.seq.flight_started and flying):
-            idle = hover if self.inputs.landed_state != inp.LANDED_ON_GROUND else 0.0
+            # zero thrust until the autopilot says the vehicle is in the air (unknown = on the ground)
+            idle = hover if self.inputs.landed_state in sq.AIRBORNE else 0.0
             return idle, (0.0, 0.0, 0.0)
         fi = self._flight_inputs(t)
         try:
@@ -276,29 +286,30 @@ class CompanionCore:
         )
 
     def _param_requests(self, t: float) -> list:
-        """Ask for MPC_THR_HOVER (the autopilot's hover thrust) once a second until it answers."""
-        if (
-            self.inputs.hover_thrust is not None
-            or self.inputs.heartbeat_t_s is None
-            or self._param_tries >= 5
-        ):
+        """Ask for MPC_THR_HOVER (the autopilot's hover thrust) every request_retry_s until it answers."""
+        if self.inputs.hover_thrust is not None or self.inputs.heartbeat_t_s is None:
             return []
-        if self._param_t_s is not None and t - self._param_t_s < 1.0:
+        if self._param_t_s is not None and t - self._param_t_s < self.cfg.table.request_retry_s - 1e-9:
             return []
         self._param_t_s = t
-        self._param_tries += 1
         return [mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1)]
 
     def _vision_requests(self, t: float) -> list:
-        """(Re-)request the image stream at start and whenever no whole frame came for a while."""
+        """Camera requests, only once the camera (1/100) has sent a HEARTBEAT: the stream and the
+        calibration at once; the calibration again every request_retry_s until CAMERA_INFORMATION
+        is in (a restarted companion needs it while the images still flow); the stream again
+        whenever no whole frame came for vision_restart_s."""
         frames = self.vision.link.frames_ok
         if frames != self._frames_seen:
             self._frames_seen = frames
             self._last_frame_t_s = t
         last = self._last_frame_t_s if self._last_frame_t_s is not None else self._vision_requested_t_s
-        if self.inputs.heartbeat_t_s is None:
+        if self.inputs.camera_heartbeat_t_s is None:
             return []
-        if last is None or t - last >= self.cfg.table.vision_restart_s:
+        uncalibrated = self.vision.intrinsics is None and (
+            self._vision_requested_t_s is None or t - self._vision_requested_t_s >= self.cfg.table.request_retry_s - 1e-9
+        )
+        if uncalibrated or last is None or t - last >= self.cfg.table.vision_restart_s:
             self._vision_requested_t_s = t
             self._last_frame_t_s = None
             return list(self.vision.start_messages())

@@ -20,6 +20,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 AUTOPILOT = (1, 1)
+CAMERA = (1, 100)
 PLATFORM_SYSID = 2
 
 LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -73,6 +74,7 @@ class InputState:
     range_m: float | None = None
     range_t_s: float | None = None
     hover_thrust: float | None = None
+    camera_heartbeat_t_s: float | None = None  # the camera (1/100) has been heard
 
 
 def _time_of(msg) -> float | None:
@@ -97,6 +99,8 @@ def fold(s: InputState, msg) -> InputState:
         return _fold_autopilot(s, kind, msg)
     if src[0] == PLATFORM_SYSID:
         return _fold_platform(s, kind, msg)
+    if src == CAMERA and kind == "HEARTBEAT":
+        return replace(s, camera_heartbeat_t_s=s.t_s)
     return s
 
 

@@ -32,6 +32,7 @@ class Stage(enum.Enum):
     TAKEOFF = "takeoff"
     OFFBOARD = "offboard"
     FLIGHT = "flight"
+    LAND_BACK = "land_back"  # bring-up: the autopilot lands where it took off
     DISARM = "disarm"
     HOLD = "hold"
     DONE = "done"
@@ -62,6 +63,11 @@ class SequencerConfig:
     # the target still climbing at ~0.6 m/s (docs/GAINS.md); |v_z| below this for handover_settle_s
     handover_climb_rate_m_s: float = 0.25
     handover_settle_s: float = 0.5
+    # bring-up ([companion] mode = "bringup", or --bringup): take off to search_altitude_m above
+    # the take-off point, hold in OFFBOARD for bringup_hold_s, land back in AUTO.LAND; no platform
+    bringup: bool = False
+    bringup_hold_s: float = 10.0
+    land_back_timeout_s: float = 60.0
     message_rates_hz: tuple[tuple[int, float], ...] = (
         (mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0),
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
@@ -218,6 +224,25 @@ def _service(
     return seq, out
 
 
+AIRBORNE = (
+    mavlink.MAV_LANDED_STATE_IN_AIR,
+    mavlink.MAV_LANDED_STATE_TAKEOFF,
+    mavlink.MAV_LANDED_STATE_LANDING,
+)
+
+
+def missing_for_arming(cfg: SequencerConfig, inputs: InputState, platform_alt_amsl_m: float | None) -> list[str]:
+    """What is still missing before arming, each named (empty: ready)."""
+    missing = []
+    if not inputs.prearm_ok:
+        missing.append("the autopilot's pre-arm checks (SYS_STATUS)")
+    if inputs.vehicle_fix is None:
+        missing.append("vehicle GPS (GLOBAL_POSITION_INT from 1/1)")
+    if not cfg.bringup and platform_alt_amsl_m is None:
+        missing.append("platform GPS (GLOBAL_POSITION_INT from system 2)")
+    return missing
+
+
 def idle(seq: SequencerState) -> bool:
     return seq.pending is None and not seq.queue
 
@@ -245,10 +270,21 @@ def advance(
     elif st is Stage.CONFIGURE and idle(seq):
         seq = _to(seq, Stage.WAIT_READY, t, "message rates set")
     elif st is Stage.WAIT_READY:
+        airborne = inputs.armed and inputs.landed_state in AIRBORNE
         if inputs.armed and inputs.mode == "OFFBOARD":
             seq = replace(_to(seq, Stage.FLIGHT, t, "already flying offboard"), flight_started=True)
-        elif inputs.prearm_ok and inputs.vehicle_fix is not None and platform_alt_amsl_m is not None:
-            alt = platform_alt_amsl_m + cfg.search_altitude_m
+        elif airborne:
+            # a restarted companion takes over a flying vehicle, whatever mode it is in
+            seq = replace(
+                _to(seq, Stage.OFFBOARD, t, f"taking over a vehicle in the air ({inputs.mode})"),
+                queue=(set_mode("OFFBOARD", True),),
+                flight_started=True,
+            )
+        elif not missing_for_arming(cfg, inputs, platform_alt_amsl_m):
+            assert inputs.vehicle_fix is not None
+            base = inputs.vehicle_fix.alt_m if cfg.bringup else platform_alt_amsl_m
+            assert base is not None
+            alt = base + cfg.search_altitude_m
             if inputs.armed:
                 seq = replace(
                     _to(seq, Stage.TAKEOFF, t, "already armed"), takeoff_alt_amsl_m=alt, queue=(takeoff(alt),)
@@ -258,7 +294,7 @@ def advance(
                     _to(seq, Stage.ARM, t, "ready to arm"), takeoff_alt_amsl_m=alt, queue=(arm(True),)
                 )
         elif t - seq.stage_t_s > cfg.ready_timeout_s:
-            what = "pre-arm checks" if not inputs.prearm_ok else "vehicle or platform GPS"
+            what = ", ".join(missing_for_arming(cfg, inputs, platform_alt_amsl_m))
             seq = _fail(seq, t, f"not ready after {cfg.ready_timeout_s:.0f} s: waiting for {what}")
     elif st is Stage.ARM and idle(seq):
         seq = replace(_to(seq, Stage.TAKEOFF, t, "armed"), queue=(takeoff(seq.takeoff_alt_amsl_m or 0.0),))
@@ -286,6 +322,16 @@ def advance(
             seq = _fail(seq, t, "take-off did not reach the search altitude")
     elif st is Stage.OFFBOARD and idle(seq):
         seq = _to(seq, Stage.FLIGHT, t, "OFFBOARD shown by the heartbeat")
+    elif st is Stage.FLIGHT and cfg.bringup and inputs.mode == "OFFBOARD" and t - seq.stage_t_s >= cfg.bringup_hold_s:
+        seq = replace(
+            _to(seq, Stage.LAND_BACK, t, f"held {cfg.bringup_hold_s:g} s in OFFBOARD: landing back"),
+            queue=(set_mode("LAND", True),),
+        )
+    elif st is Stage.LAND_BACK:
+        if not inputs.armed:
+            seq = replace(_to(seq, Stage.DONE, t, "landed back and disarmed"), outcome=Outcome.LANDED)
+        elif t - seq.stage_t_s > cfg.land_back_timeout_s:
+            seq = _fail(seq, t, f"not disarmed {cfg.land_back_timeout_s:g} s after AUTO.LAND")
     elif st is Stage.FLIGHT:
         if flight_done:
             if inputs.armed:

@@ -48,22 +48,69 @@ def test_other_messages_and_other_systems_do_not_tick():
     assert core.handle(attitude(10, compid=100)) == []
 
 
+def camera_heartbeat():
+    return wire(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_CAMERA, 8, 0, 0, 4, 3), 1, 100)
+
+
+def camera_information():
+    from sitl.camera_config import CameraConfig
+    from sitl.imagestream import camera_information as info
+
+    return wire(info(CameraConfig(), 0.0), 1, 100)
+
+
+def camera_requests(out) -> list[str]:
+    got = [m.get_type() for m in out if m.get_type() == "DATA_TRANSMISSION_HANDSHAKE"]
+    got += [
+        "REQUEST_CAMERA_INFORMATION"
+        for m in out
+        if m.get_type() == "COMMAND_LONG" and m.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+    ]
+    return got
+
+
 def test_the_first_tick_introduces_us_and_starts_configuring():
     core = CompanionCore(CompanionConfig())
     core.handle(heartbeat())
     out = core.handle(attitude(10))
     hb = next(m for m in out if m.get_type() == "HEARTBEAT")
     assert hb.type == mavlink.MAV_TYPE_ONBOARD_CONTROLLER
-    assert "DATA_TRANSMISSION_HANDSHAKE" in kinds(out), "the image stream is requested"
     assert "PARAM_REQUEST_READ" in kinds(out), "MPC_THR_HOVER is asked for"
     commands = [m.command for m in out if m.get_type() == "COMMAND_LONG"]
     assert mavlink.MAV_CMD_SET_MESSAGE_INTERVAL in commands
-    assert mavlink.MAV_CMD_REQUEST_MESSAGE in commands, "CAMERA_INFORMATION is asked for"
+
+
+def test_no_camera_request_before_the_camera_has_sent_a_heartbeat():
+    """PX4 logs "Ignore command 512" for a CAMERA_INFORMATION request to a camera that is not there."""
+    core = CompanionCore(CompanionConfig())
+    core.handle(heartbeat())
+    for k in range(1, 501):  # 5 s
+        assert camera_requests(core.handle(attitude(10 * k))) == []
+    core.handle(camera_heartbeat())
+    out = core.handle(attitude(5010))
+    assert camera_requests(out) == ["DATA_TRANSMISSION_HANDSHAKE", "REQUEST_CAMERA_INFORMATION"]
+
+
+def test_the_calibration_is_asked_for_every_second_until_it_comes_even_while_frames_flow():
+    core = CompanionCore(CompanionConfig())
+    core.handle(heartbeat())
+    core.handle(camera_heartbeat())
+    asked = []
+    for k in range(1, 351):
+        if "REQUEST_CAMERA_INFORMATION" in camera_requests(core.handle(attitude(10 * k))):
+            asked.append(10 * k)
+    assert asked == [10, 1010, 2010, 3010]
+    core.handle(camera_information())
+    assert core.vision.intrinsics is not None
+    for k in range(351, 700):
+        assert "REQUEST_CAMERA_INFORMATION" not in camera_requests(core.handle(attitude(10 * k)))
 
 
 def test_without_frames_the_image_stream_is_requested_again_every_two_seconds_of_autopilot_time():
     core = CompanionCore(CompanionConfig())
     core.handle(heartbeat())
+    core.handle(camera_heartbeat())
+    core.handle(camera_information())
     requests = []
     for k in range(1, 701):  # 7 s at 100 Hz
         if "DATA_TRANSMISSION_HANDSHAKE" in kinds(core.handle(attitude(10 * k))):
@@ -71,3 +118,15 @@ def test_without_frames_the_image_stream_is_requested_again_every_two_seconds_of
     gaps = [b - a for a, b in itertools.pairwise(requests)]
     assert requests[0] == 10 and len(gaps) == 3
     assert all(2000 <= g <= 2020 for g in gaps), gaps
+
+
+def test_idle_setpoints_carry_zero_thrust_until_the_autopilot_says_it_is_in_the_air():
+    core = CompanionCore(CompanionConfig())
+    core.handle(heartbeat())
+    thrusts = [core.handle(attitude(10 * k))[-1].thrust for k in range(1, 20)]
+    assert thrusts == [0.0] * 19, "landed state unknown: zero thrust"
+    ext = mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_ON_GROUND)
+    core.handle(wire(ext))
+    assert core.handle(attitude(300))[-1].thrust == 0.0
+    core.handle(wire(mavlink.MAVLink_extended_sys_state_message(0, mavlink.MAV_LANDED_STATE_IN_AIR)))
+    assert core.handle(attitude(310))[-1].thrust == CompanionConfig().table.hover_thrust

@@ -223,3 +223,51 @@ def test_take_off_ends_when_px4_shows_hold_in_the_air_even_short_of_the_altitude
     seq, cmds = step(seq, replace(hold, t_s=hold.t_s + CFG.handover_settle_s))
     assert seq.stage is sq.Stage.OFFBOARD
     assert cmds[0][0].command == mavlink.MAV_CMD_DO_SET_MODE
+
+
+def test_not_ready_names_exactly_what_is_missing():
+    seq, inputs = drain_configure(sq.SequencerState(), 0.0)
+    no_platform = replace(inputs, t_s=inputs.t_s + CFG.ready_timeout_s + 1.0)
+    seq1, _ = step(seq, no_platform, platform_alt=None)
+    assert seq1.stage is sq.Stage.FAILED
+    assert "platform GPS" in seq1.reason and "vehicle GPS" not in seq1.reason and "pre-arm" not in seq1.reason
+    no_vehicle = replace(no_platform, vehicle_fix=None)
+    seq2, _ = step(seq, no_vehicle, platform_alt=488.0)
+    assert "vehicle GPS" in seq2.reason and "platform" not in seq2.reason
+    nothing = replace(no_vehicle, prearm_ok=False)
+    seq3, _ = step(seq, nothing, platform_alt=None)
+    assert all(w in seq3.reason for w in ("pre-arm", "vehicle GPS", "platform GPS"))
+
+
+BRINGUP = replace(CFG, bringup=True, bringup_hold_s=5.0)
+
+
+def test_bringup_arms_without_a_platform_takes_off_above_the_take_off_point_holds_and_lands_back():
+    seq, inputs = drain_configure(sq.SequencerState(), 0.0)
+    seq, cmds = sq.advance(BRINGUP, seq, inputs, None, False, False)
+    assert seq.stage is sq.Stage.ARM, "no platform needed"
+    assert seq.takeoff_alt_amsl_m == inputs.vehicle_fix.alt_m + BRINGUP.search_altitude_m
+    flying = replace(
+        inputs, armed=True, mode="OFFBOARD", custom_mode=px4_custom_mode("OFFBOARD"),
+        landed_state=mavlink.MAV_LANDED_STATE_IN_AIR,
+    )  # fmt: skip
+    seq = replace(seq, stage=sq.Stage.FLIGHT, stage_t_s=10.0, queue=(), pending=None, flight_started=True)
+    seq, cmds = sq.advance(BRINGUP, seq, replace(flying, t_s=14.9), None, False, False)
+    assert seq.stage is sq.Stage.FLIGHT and not cmds
+    seq, cmds = sq.advance(BRINGUP, seq, replace(flying, t_s=15.0), None, False, False)
+    assert seq.stage is sq.Stage.LAND_BACK
+    ((land, _),) = cmds
+    assert land.command == mavlink.MAV_CMD_DO_SET_MODE and land.params[2] == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+    on_ground = replace(flying, t_s=30.0, armed=False, mode="LAND", landed_state=mavlink.MAV_LANDED_STATE_ON_GROUND)
+    seq, _ = sq.advance(BRINGUP, seq, on_ground, None, False, False)
+    assert seq.outcome is sq.Outcome.LANDED
+
+
+def test_a_restarted_companion_takes_over_a_vehicle_flying_in_any_mode():
+    for mode in ("POSCTL", "LOITER", "LAND", "RTL"):
+        seq, inputs = drain_configure(sq.SequencerState(), 0.0)
+        flying = replace(inputs, armed=True, mode=mode, landed_state=mavlink.MAV_LANDED_STATE_IN_AIR, prearm_ok=False)
+        seq, cmds = step(seq, flying, platform_alt=None)
+        assert seq.stage is sq.Stage.OFFBOARD and seq.flight_started, mode
+        ((cmd, _),) = cmds
+        assert cmd.command == mavlink.MAV_CMD_DO_SET_MODE and cmd.params[1] == mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
