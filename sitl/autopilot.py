@@ -46,8 +46,9 @@ Vec3 = tuple[float, float, float]
 FORCE_MAGIC = 21196
 #: Body rates beyond this are refused as nonsense (PX4's acro maximum is 12.6 rad/s).
 MAX_RATE_RAD_S = 20.0
-#: Altitude error at which AUTO.TAKEOFF is complete and the vehicle switches to Hold.
-TAKEOFF_ACCEPT_M = 0.15
+#: Altitude error at which AUTO.TAKEOFF is complete and the vehicle switches to Hold (PX4's
+#: NAV_MC_ALT_RAD, 0.8 m: PX4 hands over while still climbing, and Hold finishes the climb).
+TAKEOFF_ACCEPT_M = 0.8
 #: PX4's commander runs its health and arming checks (the offboard signal among them) at 10 Hz.
 HEALTH_CHECK_PERIOD_S = 0.1
 #: What PX4 1.16 tells a ground station when a failsafe acts (STATUSTEXT, severity CRITICAL).
