@@ -27,6 +27,7 @@ from typing import Any
 
 from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
 from companion.entry import EntryConfig, envelope
+from companion.guards import GuardConfig, GuardState, GuardView, guards_step
 from companion.guidance import (
     GuidanceConfig,
     GuidanceState,
@@ -117,6 +118,7 @@ class FlightConfig:
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     entry: EntryConfig = field(default_factory=EntryConfig)
     inner_loop: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+    guards: GuardConfig = field(default_factory=GuardConfig)
 
 
 def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> FlightConfig:
@@ -157,6 +159,7 @@ _MINE = {
     "supervisor": SupervisorConfig,
     "entry": EntryConfig,
     "inner_loop": InnerLoopConfig,
+    "guards": GuardConfig,
 }
 
 
@@ -310,6 +313,7 @@ class FlightState:
     touchdown_thrust_n: float
     rejected_inputs: int
     t_entry_s: float  # the OFFBOARD entry: the envelope (E1) opens from here
+    guard: GuardState  # the divergence guards (companion/guards.py)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -344,6 +348,7 @@ def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState
         touchdown_thrust_n=0.0,
         rejected_inputs=0,
         t_entry_s=t,
+        guard=GuardState(),
     )
 
 
@@ -409,6 +414,20 @@ def flight_step(
         height,
     )
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
+    # ---- divergence guards: out of the envelope -> ABORT (climb, and the daemon hands over to Hold)
+    guard = state.guard
+    if cfg.guards.enabled and sup.phase not in _GUARD_FREE:
+        guard = guards_step(
+            cfg.guards,
+            guard,
+            GuardView(
+                t, inputs.euler_rad, inputs.v_ned_m_s[2], height, state.last_p_e_norm_m, sup.phase in _VISION_PHASES
+            ),
+        )
+        if guard.tripped:
+            tr = Transition(t, sup.phase, Phase.ABORT, f"guard: {guard.tripped}")
+            sup = replace(sup, phase=Phase.ABORT, t_phase_s=t)
+            transitions = (*transitions, tr)
     phase = sup.phase
 
     # ---- platform heading psi_t
@@ -522,6 +541,7 @@ def flight_step(
         touchdown_thrust,
         rejected,
         state.t_entry_s,
+        guard,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m
@@ -578,6 +598,7 @@ _make_output = frozen_maker(FlightOutput)
 
 
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
+_GUARD_FREE = (Phase.TOUCHDOWN, Phase.LANDED, Phase.ABORT)  # on the deck, or aborted already
 _SPHERE_MODE = {
     Phase.ORBIT: SphereMode.ORBIT,
     Phase.DESCENT: SphereMode.DESCEND,

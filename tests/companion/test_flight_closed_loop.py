@@ -508,3 +508,17 @@ def test_touchdown_ramp_yields_to_the_controller_while_the_vehicle_still_sinks_f
     assert resting.phase is sinking.phase is Phase.TOUCHDOWN
     assert resting.thrust_n == pytest.approx(10.0 * 0.49)
     assert sinking.thrust_n > 10.0 * 0.49  # the controller's thrust, not the ramp's
+
+
+def test_a_vehicle_tilted_beyond_the_guard_for_long_enough_aborts_the_landing():
+    cfg = FlightConfig()
+    st = initial_flight_state(cfg, _hover_inputs(1.0))
+    phases = []
+    for k in range(1, 60):
+        st, out = flight_step(cfg, st, _hover_inputs(1.0 + 0.01 * k, euler_rad=(math.radians(70.0), 0.0, 0.0)))
+        phases.append(out.phase)
+    assert phases[0] is Phase.SEARCH and phases[-1] is Phase.ABORT
+    assert phases.index(Phase.ABORT) >= int(cfg.guards.tilt_hold_s / 0.01) - 1
+    assert any(tr.to_phase is Phase.ABORT and tr.reason.startswith("guard: tilt") for tr in out.transitions) or (
+        st.guard.tripped.startswith("tilt")
+    )
