@@ -57,8 +57,8 @@ from companion.measurements import VisionFix
 from companion.observer import (
     ObserverConfig,
     ObserverState,
-    observer_correct,
     observer_correct_delayed,
+    observer_correct_gps,
     observer_fuse_platform_velocity,
     observer_predict,
     observer_start,
@@ -395,7 +395,7 @@ def flight_step(
             obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
             t_plat = t
         elif gps is not None and not vision_recent:
-            obs = observer_correct(cfg.observer, obs, gps, dt)
+            obs = observer_correct_gps(cfg.observer, obs, gps, dt)
             t_plat = t
         if vplat is not None:
             obs = observer_fuse_platform_velocity(cfg.observer, obs, vplat, dt)

@@ -54,6 +54,17 @@ class ObserverConfig:
     outliers_before_reset: int = 3  # ... unless this many come in a row: then p_hat jumps to them
     max_platform_accel_m_s2: float = 5.0
     max_platform_speed_m_s: float = 40.0
+    # GPS difference (observer_correct_gps): its noise is learnt from the innovations (O1); the
+    # correction's poles move from w0 to f w0, f = min(1, gps_full_gain_sigma_m / sigma) (O2); an
+    # innovation beyond max(gps_gate_min_m, gps_gate_sigmas sigma) is refused (O3), unless refused
+    # innovations persist for gps_reset_s (the platform is elsewhere: p_hat jumps to it)
+    gps_noise_tau_s: float = 1.0
+    gps_sigma_prior_m: float = 0.5  # per receiver, until learnt: plain GPS (pessimistic; RTK is learnt in ~4 s)
+    gps_full_gain_sigma_m: float = 0.1
+    gps_gate_sigmas: float = 4.0
+    gps_gate_min_m: float = 2.0
+    gps_reset_s: float = 1.0
+    platform_velocity_gate_m_s: float = 3.0  # a broadcast velocity this far from v_hat_R is refused
 
     def __post_init__(self) -> None:
         for name in ("k_p_1_s", "k_v_1_s2", "innovation_gate_m", "max_platform_accel_m_s2"):
@@ -108,6 +119,9 @@ class ObserverState:
     history: tuple[tuple[float, float, float, float], ...]
     resets: int = 0  # re-initialisations by the innovation gate
     outliers: int = 0  # measurements refused in a row
+    gps_noise_m2: float = 0.0  # running mean of the GPS innovations' squared norm (observer_correct_gps)
+    gps_outlier_since_s: float | None = None  # GPS innovations beyond the gate since then
+    gps_refused: int = 0  # GPS samples refused by the gate (steps)
 
 
 _make_state = frozen_maker(ObserverState)  # ObserverState(...) without the frozen __init__'s cost
@@ -164,6 +178,9 @@ def observer_predict(cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_
         hist,
         st.resets,
         st.outliers,
+        st.gps_noise_m2,
+        st.gps_outlier_since_s,
+        st.gps_refused,
     )
 
 
@@ -219,12 +236,53 @@ def observer_correct_delayed(
     return replace(out, t_last_fix_s=t_meas_s)
 
 
+def observer_correct_gps(cfg: ObserverConfig, st: ObserverState, p_meas_ned_m: Vec3, dt_s: float) -> ObserverState:
+    """Apply the GPS difference p = p_R - p_Q (given every step, held between GPS samples).
+
+    (O1) sigma^2 = running mean of |e|^2 / 3 over gps_noise_tau_s (innovations inside the gate);
+    (O2) the correction of (9) with its poles at f w0: K_p f, K_v f^2, K_a f^3,
+         f = min(1, gps_full_gain_sigma_m / sigma) (plain GPS is 0.5-2 m: a full-gain observer
+         passes that noise on to v_hat_R and a_hat_R, i.e. to the controller's feed-forward);
+    (O3) |e| > max(gps_gate_min_m, gps_gate_sigmas sqrt(3) sigma): refused, unless refusals have
+         lasted gps_reset_s (then p_hat jumps to the measurement, as the vision gate does).
+    """
+    e = (
+        p_meas_ned_m[0] - st.p_hat_ned_m[0],
+        p_meas_ned_m[1] - st.p_hat_ned_m[1],
+        p_meas_ned_m[2] - st.p_hat_ned_m[2],
+    )
+    e2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
+    if st.gps_noise_m2 == 0.0:  # not learnt yet: the prior, two receivers in three axes
+        st = replace(st, gps_noise_m2=6.0 * cfg.gps_sigma_prior_m**2)
+    sigma2 = st.gps_noise_m2 / 3.0
+    gate = max(cfg.gps_gate_min_m, cfg.gps_gate_sigmas * math.sqrt(st.gps_noise_m2))
+    t = st.t_s
+    if e2 > gate * gate:
+        since = st.gps_outlier_since_s if st.gps_outlier_since_s is not None else t
+        if t - since < cfg.gps_reset_s:
+            return replace(st, gps_outlier_since_s=since, gps_refused=st.gps_refused + 1)
+        return replace(
+            st, p_hat_ned_m=p_meas_ned_m, a_hat_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1,
+            gps_outlier_since_s=None, gps_noise_m2=e2,
+        )  # fmt: skip
+    noise = st.gps_noise_m2 + (e2 - st.gps_noise_m2) * lowpass_gain(dt_s, cfg.gps_noise_tau_s)
+    sigma = math.sqrt(sigma2) if sigma2 > 0.0 else 0.0
+    f = 1.0 if sigma <= cfg.gps_full_gain_sigma_m else cfg.gps_full_gain_sigma_m / sigma
+    scaled = replace(cfg, k_p_1_s=cfg.k_p_1_s * f, k_v_1_s2=cfg.k_v_1_s2 * f * f, k_a_1_s3=cfg.k_a_1_s3 * f**3) if f < 1.0 else cfg
+    out = _apply_innovation(scaled, replace(st, gps_noise_m2=noise, gps_outlier_since_s=None), e, dt_s, p_meas_ned_m)
+    return out
+
+
 def observer_fuse_platform_velocity(
     cfg: ObserverConfig, st: ObserverState, v_platform_ned_m_s: Vec3, dt_s: float
 ) -> ObserverState:
     """Pull v_hat_R toward the platform's broadcast GPS velocity with time constant platform_velocity_tau_s."""
     if cfg.platform_velocity_tau_s <= 0.0 or not dt_s > 0.0:
         return st
+    v0 = st.v_hat_ned_m_s
+    dvx, dvy, dvz = v_platform_ned_m_s[0] - v0[0], v_platform_ned_m_s[1] - v0[1], v_platform_ned_m_s[2] - v0[2]
+    if dvx * dvx + dvy * dvy + dvz * dvz > cfg.platform_velocity_gate_m_s**2:
+        return st  # an implausible broadcast velocity: refused (the innovation gate on velocity)
     g = lowpass_gain(dt_s, cfg.platform_velocity_tau_s)
     v = st.v_hat_ned_m_s
     v_new = (
@@ -233,8 +291,9 @@ def observer_fuse_platform_velocity(
         v[2] + (v_platform_ned_m_s[2] - v[2]) * g,
     )
     return _make_state(
-        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets, st.outliers
-    )
+        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets, st.outliers,
+        st.gps_noise_m2, st.gps_outlier_since_s, st.gps_refused,
+    )  # fmt: skip
 
 
 def _apply_innovation(
@@ -261,7 +320,10 @@ def _apply_innovation(
             a_new = (a_new[0] * s, a_new[1] * s, a_new[2] * s)
     else:
         a_new = a
-    return _make_state(st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets, 0)
+    return _make_state(
+        st.t_s, p_new, v_new, a_new, st.t_last_fix_s, st.history, st.resets, 0,
+        st.gps_noise_m2, st.gps_outlier_since_s, st.gps_refused,
+    )  # fmt: skip
 
 
 def _cap_speed(cfg: ObserverConfig, v: Vec3) -> Vec3:

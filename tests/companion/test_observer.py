@@ -217,3 +217,59 @@ def test_repeated_timestamp_predicts_nothing():
 def test_bad_gains_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         ObserverConfig(**kwargs)
+
+
+def _gps_run(sigma_m: float, steps: int = 1500, seed: int = 3):
+    """A platform at rest 2 m below, GPS difference with noise sigma per receiver at 10 Hz, held at 100 Hz."""
+    import numpy as np
+
+    from companion.observer import ObserverConfig, observer_correct_gps, observer_predict, observer_start
+
+    rng = np.random.default_rng(seed)
+    cfg = ObserverConfig()
+    st = observer_start(0.0, (0.0, 0.0, 2.0))
+    v_err = []
+    meas = (0.0, 0.0, 2.0)
+    for k in range(1, steps):
+        t = 0.01 * k
+        if k % 10 == 0:
+            n = rng.normal(0.0, sigma_m * math.sqrt(2.0), 3)
+            meas = (float(n[0]), float(n[1]), 2.0 + float(n[2]))
+        st = observer_predict(cfg, st, t, (0.0, 0.0, 0.0))
+        st = observer_correct_gps(cfg, st, meas, 0.01)
+        if k > 500:
+            v_err.append(math.hypot(*st.v_hat_ned_m_s))
+    return st, float(np.sqrt(np.mean(np.square(v_err))))
+
+
+def test_noisy_gps_lowers_the_correction_bandwidth_so_the_velocity_estimate_stays_quiet():
+    """(O1)/(O2): plain GPS (0.5 m) through the full-gain observer would put ~1 m/s of noise on v_hat_R."""
+    st, v_rms = _gps_run(0.5)
+    assert math.sqrt(st.gps_noise_m2 / 3.0) == pytest.approx(0.5 * math.sqrt(2.0), rel=0.35)
+    assert v_rms < 0.25
+    _, v_rms_rtk = _gps_run(0.02)
+    assert v_rms_rtk < 0.1
+
+
+def test_a_gps_outlier_is_refused_and_a_lasting_offset_is_taken_after_gps_reset_s():
+    from companion.observer import ObserverConfig, observer_correct_gps, observer_predict, observer_start
+
+    cfg = ObserverConfig()
+    st = observer_start(0.0, (0.0, 0.0, 2.0))
+    st = observer_correct_gps(cfg, observer_predict(cfg, st, 0.01, (0.0, 0.0, 0.0)), (9.0, 0.0, 2.0), 0.01)
+    assert st.p_hat_ned_m == (0.0, 0.0, 2.0) and st.gps_refused == 1
+    t = 0.01
+    while t < 0.01 + cfg.gps_reset_s + 0.05:
+        t += 0.01
+        st = observer_correct_gps(cfg, observer_predict(cfg, st, t, (0.0, 0.0, 0.0)), (9.0, 0.0, 2.0), 0.01)
+    assert st.p_hat_ned_m == pytest.approx((9.0, 0.0, 2.0)) and st.resets == 1
+
+
+def test_an_implausible_platform_velocity_is_refused():
+    from companion.observer import ObserverConfig, observer_fuse_platform_velocity, observer_start
+
+    cfg = ObserverConfig()
+    st = observer_start(0.0, (0.0, 0.0, 2.0), (5.0, 0.0, 0.0))
+    assert observer_fuse_platform_velocity(cfg, st, (25.0, 0.0, 0.0), 0.01) is st
+    moved = observer_fuse_platform_velocity(cfg, st, (5.5, 0.0, 0.0), 0.01)
+    assert moved.v_hat_ned_m_s[0] > 5.0
