@@ -20,6 +20,7 @@ from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion import descentparams as dp
 from companion import inputs as inp
 from companion import sequencer as sq
 from companion.flight import (
@@ -148,6 +149,9 @@ class CompanionCore:
         self._frames_seen = 0
         self._done_t_s: float | None = None
         self._param_t_s: float | None = None
+        self._managed_original: dict[str, float] = {}  # the autopilot's values before we set any
+        self._managed_sent_t_s: dict[str, float] = {}
+        self._managed_read_t_s: float | None = None
         self._new_transitions: list = []
         self._last_setpoint: tuple[float, tuple[float, float, float]] = (
             cfg.table.hover_thrust,
@@ -212,6 +216,7 @@ class CompanionCore:
             out.append(heartbeat())
         out.extend(self._vision_requests(t))
         out.extend(self._param_requests(t))
+        out.extend(self._descent_params(t))
 
         flight_done = self.flight_output is not None and self.flight_output.request_disarm
         flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORT"
@@ -293,6 +298,36 @@ class CompanionCore:
             return []
         self._param_t_s = t
         return [mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1)]
+
+    def _descent_params(self, t: float) -> list:
+        """COM_OF_LOSS_T / COM_OBL_RC_ACT for the descent (companion/descentparams.py): read the
+        autopilot's values first, set the descent's at DESCENT, restore them after; every request
+        repeated each request_retry_s until the PARAM_VALUE shows it."""
+        sc = self.cfg.sequencer
+        if sc.descent_offboard_loss_s <= 0.0 or self.inputs.heartbeat_t_s is None:
+            return []
+        known = dict(self.inputs.params)
+        for name, value in known.items():
+            if name not in self._managed_original and name not in self._managed_sent_t_s:
+                self._managed_original[name] = value
+        retry = self.cfg.table.request_retry_s - 1e-9
+        out: list = []
+        unread = [n for n in dp.NAMES if n not in self._managed_original]
+        if unread and (self._managed_read_t_s is None or t - self._managed_read_t_s >= retry):
+            self._managed_read_t_s = t
+            out.extend(mavlink.MAVLink_param_request_read_message(1, 1, n.encode(), -1) for n in unread)
+        phase = self.flight_output.phase.name if self.flight_output is not None else ""
+        descending = phase in ("DESCENT", "TOUCHDOWN") and self.seq.stage is sq.Stage.FLIGHT
+        for name, value in dp.wanted(sc.descent_offboard_loss_s, sc.descent_loss_action, descending,
+                                     self._managed_original).items():  # fmt: skip
+            cur = known.get(name)
+            if cur is not None and dp.same(name, cur, value):
+                continue
+            last = self._managed_sent_t_s.get(name)
+            if last is None or t - last >= retry:
+                self._managed_sent_t_s[name] = t
+                out.append(dp.param_set(name, value))
+        return out
 
     def _vision_requests(self, t: float) -> list:
         """Camera requests, only once the camera (1/100) has sent a HEARTBEAT: the stream and the

@@ -19,6 +19,9 @@ import pymap3d
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.descentparams import NAMES as MANAGED_PARAMS
+from companion.descentparams import decode_value
+
 AUTOPILOT = (1, 1)
 CAMERA = (1, 100)
 PLATFORM_SYSID = 2
@@ -75,6 +78,7 @@ class InputState:
     range_t_s: float | None = None
     hover_thrust: float | None = None
     camera_heartbeat_t_s: float | None = None  # the camera (1/100) has been heard
+    params: tuple[tuple[str, float], ...] = ()  # PARAM_VALUEs of the parameters the companion manages
 
 
 def _time_of(msg) -> float | None:
@@ -148,6 +152,11 @@ def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:
         return replace(s, range_m=d_m * math.cos(roll) * math.cos(pitch), range_t_s=s.t_s)
     if kind == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER" and 0.0 < msg.param_value < 1.0:
         return replace(s, hover_thrust=float(msg.param_value))
+    if kind == "PARAM_VALUE" and msg.param_id in MANAGED_PARAMS:
+        value = decode_value(msg)
+        if math.isfinite(value):
+            kept = tuple(p for p in s.params if p[0] != msg.param_id)
+            return replace(s, params=(*kept, (msg.param_id, value)))
     return s
 
 

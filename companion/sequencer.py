@@ -68,6 +68,15 @@ class SequencerConfig:
     bringup: bool = False
     bringup_hold_s: float = 10.0
     land_back_timeout_s: float = 60.0
+    # near-deck loss of the companion (companion/descentparams.py): during the descent the autopilot's
+    # COM_OF_LOSS_T is this (0 = leave it) and COM_OBL_RC_ACT this action (3 = Return: climbs first)
+    descent_offboard_loss_s: float = 0.3
+    descent_loss_action: int = 3
+
+    def __post_init__(self) -> None:
+        from companion.descentparams import check
+
+        check(self.descent_offboard_loss_s, self.descent_loss_action)
     message_rates_hz: tuple[tuple[int, float], ...] = (
         (mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0),
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
