@@ -483,7 +483,10 @@ def flight_step(
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
-    tilt_max = cfg.baseline.tilt_max_deg if cfg.controller is ControllerKind.BASELINE else cfg.homing.tilt_max_deg
+    if cfg.controller is ControllerKind.BASELINE:
+        tilt_max = cfg.baseline.tilt_max_deg
+    else:
+        tilt_max = cfg.homing.search_tilt_max_deg if phase is Phase.SEARCH else cfg.homing.tilt_max_deg
     env = envelope(cfg.entry, tilt_max, t - state.t_entry_s)
     ref = _make_ref(  # TrackingReference
         p_e,

@@ -80,7 +80,8 @@ class HomingConfig:
     theta_max_m_s: float = 2.0  # projection of each Theta_hat entry
     theta_leak_1_s: float = 0.0
     lambda_sigma: float = 1.0  # Lambda = lambda I3, (28)
-    sigma_max_m_s2: float = 5.0
+    sigma_max_m_s2: float = 8.0  # PX4 SIH's 1 N/(m/s) drag on 1 kg at 7 m/s is 7 m/s^2
+    sigma_adapt_speed_error_m_s: float = 3.0  # sigma_hat adapts while |mu_e| is below this
     rho_max_m_s: float = 0.5
     rho_leak_1_s: float = 0.05
     h_alpha_1_s: float = 0.1  # h_p(t) = e^{-alpha t} + h_min
@@ -90,6 +91,7 @@ class HomingConfig:
     max_feedback_speed_m_s: float = 3.0  # |mu* - feed-forward| cap
     search_feedback_speed_m_s: float = 5.0  # the same cap while searching on GPS (ref.search)
     tilt_max_deg: float = 35.0
+    search_tilt_max_deg: float = 40.0  # while searching on GPS: catching a platform through drag
     zeta3_min_g: float = 0.2
     zeta3_max_g: float = 2.0
     thrust_min_g: float = 0.05  # T in [thrust_min_g, thrust_max_g] m g
@@ -146,8 +148,11 @@ class HomingConfig:
         ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
-        if not 0.0 < self.tilt_max_deg < 90.0:
-            raise ValueError(f"tilt_max_deg must be in (0, 90) (got {self.tilt_max_deg})")
+        for name in ("tilt_max_deg", "search_tilt_max_deg"):
+            if not 0.0 < getattr(self, name) < 90.0:
+                raise ValueError(f"{name} must be in (0, 90) (got {getattr(self, name)})")
+        if not self.sigma_adapt_speed_error_m_s > 0.0:
+            raise ValueError(f"sigma_adapt_speed_error_m_s must be > 0 (got {self.sigma_adapt_speed_error_m_s})")
         if not 0.0 < self.zeta3_min_g < self.zeta3_max_g:
             raise ValueError(
                 f"need 0 < zeta3_min_g < zeta3_max_g (got {self.zeta3_min_g}, {self.zeta3_max_g})"
@@ -291,6 +296,7 @@ def homing_step(
     mux, muy, muz = veh.mu_ned_m_s
     fresh = st.fresh
     saturated = False
+    act_sat = False  # the actuator-side limits (zeta_3, tilt, thrust) only
 
     # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
     ex, ey, ez = ref.p_e_ned_m
@@ -370,22 +376,23 @@ def homing_step(
     # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (docs/PAPER-MAP.md D17)
     z3min, z3max = cfg.zeta3_min_g * g, cfg.zeta3_max_g * g
     if zz < z3min:
-        zz, saturated = z3min, True
+        zz, saturated, act_sat = z3min, True, True
     elif zz > z3max:
-        zz, saturated = z3max, True
+        zz, saturated, act_sat = z3max, True, True
     zh = math.sqrt(zx * zx + zy * zy)
-    zh_max = zz * math.tan(math.radians(cfg.tilt_max_deg)) * env
+    tilt_max = cfg.search_tilt_max_deg if ref.search else cfg.tilt_max_deg
+    zh_max = zz * math.tan(math.radians(tilt_max)) * env
     if zh > zh_max:
         s = zh_max / zh
-        zx, zy, saturated = zx * s, zy * s, True
+        zx, zy, saturated, act_sat = zx * s, zy * s, True, True
     # ---- (29): T = m zeta_3 / (c_phi c_theta), measured angles
     c = r33 if r33 > 0.2 else 0.2
     thrust = m * zz / c
     tmin, tmax = cfg.thrust_min_g * m * g, cfg.thrust_max_g * m * g
     if thrust < tmin:
-        thrust, saturated = tmin, True
+        thrust, saturated, act_sat = tmin, True, True
     elif thrust > tmax:
-        thrust, saturated = tmax, True
+        thrust, saturated, act_sat = tmax, True, True
     # ---- (30): xi = c_phi c_theta [zeta_1, zeta_2] / zeta_3 (desired R13, R23)
     xix, xiy = c * zx / zz, c * zy / zz
     # ---- (26) on xi (docs/PAPER-MAP.md D12): kappa1 dxi_hat/dt + xi_hat = xi
@@ -471,7 +478,11 @@ def homing_step(
                 _proj(th9[7] * lk + kg * thy, tmx),
                 _proj(th9[8] * lk + kg * thz, tmx),
             )
-    if gate and cfg.lambda_sigma > 0.0:
+    # sigma_hat (28) integrates a disturbance (drag, wind): gated on the velocity error and the
+    # actuator limits only, so that it also builds while the speed cap holds far from the target
+    mue2 = mex * mex + mey * mey + mez * mez
+    gate_sigma = not ref.level and not act_sat and mue2 < cfg.sigma_adapt_speed_error_m_s**2 and dt_s > 0.0
+    if gate_sigma and cfg.lambda_sigma > 0.0:
         # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2); in every phase
         ls = cfg.lambda_sigma * dt_s
         s0 = sbx + ls * (r11 * mex + r21 * mey + _r31 * mez)
