@@ -276,6 +276,11 @@ class CompanionCore:
         s, fresh = self.inputs, self.cfg.freshness
         p, v = inp.vehicle_position(s, t)
         fix, self._fix = self._fix, None
+        if self.cfg.sequencer.bringup:  # no platform in a bring-up: the flight core holds where it is
+            return FlightInputs(
+                t_s=t, p_ned_m=p, v_ned_m_s=v, euler_rad=s.euler_rad, rate_frd_rad_s=s.rate_frd_rad_s,
+                landed=s.landed_state == inp.LANDED_ON_GROUND,
+            )  # fmt: skip
         return FlightInputs(
             t_s=t,
             p_ned_m=p,

@@ -301,8 +301,11 @@ def homing_step(
     # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
     ex, ey, ez = ref.p_e_ned_m
     en = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if en > cfg.position_error_cap_m:
-        s = cfg.position_error_cap_m / en
+    # while searching, the cap lets k1 |e| reach the search speed cap (a low k1, from the gain rule,
+    # would otherwise cap the closing speed at k1 position_error_cap_m)
+    cap = max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s) if ref.search else cfg.position_error_cap_m
+    if en > cap:
+        s = cap / en
         ex, ey, ez = ex * s, ey * s, ez * s
         saturated = True
     k1 = cfg.k1_1_s
