@@ -1,6 +1,6 @@
 """``python -m companion``: the companion daemon, and ``python -m companion replay``.
 
-python -m companion --connect udpin:127.0.0.1:14540 [--mission FILE] [--log FILE.tlog] [--diag FILE.csv]
+python -m companion --connect udpin:127.0.0.1:14540 [--platform URL] [--mission FILE] [--log FILE.tlog] [--diag FILE.csv]
 python -m companion --bringup [--mission FILE]   # first flight: take off, hold in OFFBOARD, land back
 python -m companion replay RUN_DIR/flight.tlog [--mission FILE]
 """
@@ -42,6 +42,10 @@ def _with_companion_key(mission, key: str, value: str):
 def _daemon(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(prog="python -m companion", description="Land on the moving platform.")
     ap.add_argument("--connect", default="udpin:127.0.0.1:14540", help="pymavlink connection string")
+    ap.add_argument(
+        "--platform",
+        help="the platform's own pymavlink connection (e.g. udpin:127.0.0.1:14541); default: it is on --connect",
+    )
     ap.add_argument("--mission", help="mission TOML file (its [companion] tables)")
     ap.add_argument("--log", type=Path, help="write every message sent and received to this tlog")
     ap.add_argument("--diag", type=Path, help="write the flight core's diagnostics to this CSV")
@@ -53,9 +57,14 @@ def _daemon(argv: list[str]) -> int:
         action="store_true",
         help="bring-up flight ([companion] mode = 'bringup'): take off, hold in OFFBOARD, land back; no platform",
     )
+    ap.add_argument("--signing-key-file", help="sign the link with the key in this file (64 hex digits)")
+    ap.add_argument("--signing-state-file", help="keep the signing stream table here between runs")
     args = ap.parse_args(argv)
+    from dataclasses import replace
+
     from companion.core import load_companion_config
     from companion.daemon import Daemon, DaemonOptions
+    from mavsign import SigningStateError, load_key_file
 
     mission = _mission(args.mission)
     if args.controller:
@@ -63,7 +72,18 @@ def _daemon(argv: list[str]) -> int:
     if args.bringup:
         mission = _with_companion_key(mission, "mode", "bringup")
     cfg = load_companion_config(mission)
-    return Daemon(cfg, DaemonOptions(connect=args.connect, tlog=args.log, diag_csv=args.diag)).run()
+    try:
+        link = cfg.link
+        if args.signing_key_file:
+            link = replace(link, signing_key_hex=load_key_file(args.signing_key_file).hex())
+        if args.signing_state_file:
+            link = replace(link, signing_state_file=args.signing_state_file)
+        cfg = replace(cfg, link=link)
+        daemon = Daemon(cfg, DaemonOptions(connect=args.connect, platform=args.platform, tlog=args.log, diag_csv=args.diag))
+    except SigningStateError as exc:
+        print(f"companion: {exc}", file=sys.stderr)
+        return 2
+    return daemon.run()
 
 
 def _replay(argv: list[str]) -> int:

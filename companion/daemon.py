@@ -24,6 +24,7 @@ from typing import IO
 from companion.core import OUR_COMPONENT, CompanionConfig, CompanionCore, heartbeat
 from companion.link import AnswerCache, PeerLink, handle_tick_once
 from companion.sequencer import Outcome
+from mavsign import SigningGuard
 
 
 class Tlog:
@@ -80,19 +81,25 @@ class Daemon:
 
         self.opts = opts
         self.clock = clock
-        def connect(url: str):
+        # one signing guard for every connection: one stream table (docs/SIGNING.md)
+        self.signing: SigningGuard | None = None
+        if cfg.link.signing_key is not None:
+            self.signing = SigningGuard(cfg.link.signing_key, state_file=cfg.link.signing_state_file or None)
+
+        def connect(url: str, link_id: int):
             conn = mavutil.mavlink_connection(
                 url, source_system=1, source_component=OUR_COMPONENT, dialect="common", autoreconnect=True
             )
             _speak_mavlink2(conn)
-            if cfg.link.signing_key is not None:
-                # outgoing frames signed; incoming unsigned or badly signed frames are dropped by pymavlink
-                conn.setup_signing(cfg.link.signing_key, sign_outgoing=True, allow_unsigned_callback=None)
+            if self.signing is not None:
+                # outgoing frames signed by pymavlink; incoming ones checked by the guard
+                # (signature before timestamp; unsigned frames refused)
+                self.signing.attach(conn.mav, sign_outgoing=True, link_id=link_id)
             return conn
 
-        self.conn = connect(opts.connect)
+        self.conn = connect(opts.connect, 0)
         self.link = PeerLink(self.conn, (1, 1))
-        self.platform = PeerLink(connect(opts.platform), (2, 1)) if opts.platform else None
+        self.platform = PeerLink(connect(opts.platform, 1), (2, 1)) if opts.platform else None
         self.answers = AnswerCache()
         self.tlog = Tlog(opts.tlog, time.time) if opts.tlog else None
         self.diag = DiagCsv(opts.diag_csv) if opts.diag_csv else None
@@ -236,6 +243,9 @@ class Daemon:
             f"{vision['frames_dropped']} dropped, {vision.get('fixes', 0)} fixes; "
             f"{self.core.rejected_samples} samples refused by the flight core"
         )
+        if self.signing is not None:
+            self.signing.close()
+            log(f"signing: {self.signing.counts_dict()}")
         if self.tlog is not None:
             self.tlog.close()
         if self.diag is not None:

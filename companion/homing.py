@@ -507,7 +507,7 @@ def homing_step(
         (bfx, bfy, bfz),
         rho,
         th_new,
-        sig,  # type: ignore[arg-type]
+        sig,
     )
     cmd = _make_cmd(  # ControlCommand
         thrust,

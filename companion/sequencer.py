@@ -321,9 +321,9 @@ def advance(
             seq = replace(seq, settled_since_t_s=since)
         settled = since is not None and t - since >= cfg.handover_settle_s
         if ((reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished) and settled:
-            alt = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
+            where = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
             seq = replace(
-                _to(seq, Stage.OFFBOARD, t, f"at {alt}, climb settled"),
+                _to(seq, Stage.OFFBOARD, t, f"at {where}, climb settled"),
                 queue=(set_mode("OFFBOARD", True),),
                 flight_started=True,
             )

@@ -83,6 +83,7 @@ class FlightSpec:
     realtime: bool = False
     wall_timeout_s: float | None = None
     hooks: FaultHooks = field(default_factory=FaultHooks)
+    signed: bool = True  # the runner's fresh per-run signing key (False: the mission's own [link] setting)
 
     @property
     def key(self) -> str:
@@ -196,6 +197,7 @@ def fly_one(
         opts = RunOptions(
             mission=mission_path, out=run_dir, seed=spec.seed, realtime=spec.realtime,
             wall_timeout_s=spec.wall_timeout_s, progress=False, controller=spec.controller, hooks=spec.hooks,
+            signed=spec.signed,
         )  # fmt: skip
         r = run(opts, stop_requested=stop_requested)
         summary = score_run(run_dir, wall_s=r.wall_s)
