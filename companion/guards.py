@@ -14,7 +14,7 @@ sample cannot abort a landing:
 - tracking error: |p_Q - p_t| above ``tracking_error_max_m`` for ``tracking_hold_s`` in the vision
   phases (HOMING, ORBIT, DESCENT: there the error is centimetres; metres mean divergence).
 
-``enabled = false`` switches them off (the PAPER-NOTES experiments of the printed controller).
+``enabled = false`` switches them off (experiments with the printed controller, docs/PAPER-MAP.md).
 """
 
 from __future__ import annotations
