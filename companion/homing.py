@@ -74,13 +74,14 @@ class HomingConfig:
     # slew limit of mu*'s feedback part (0 = none, as printed): gentle near the platform, because a
     # downward camera tilts *away* from the pad when the vehicle accelerates toward it
     mu_star_accel_max_m_s2: float = 1.5
-    search_accel_max_m_s2: float = 3.0  # the same while searching on GPS (ref.search)
+    search_accel_max_m_s2: float = 1.5  # the same while searching on GPS (ref.search); 3 swung the tilt by 30 deg through a PX4-slow rate loop
     backstep_accel_max_m_s2: float = 1.0  # cap of the k1 th_p term of (27)
     gamma: float = 1.0  # Gamma = gamma I9, (19)
     theta_max_m_s: float = 2.0  # projection of each Theta_hat entry
     theta_leak_1_s: float = 0.0
     lambda_sigma: float = 1.0  # Lambda = lambda I3, (28)
-    sigma_max_m_s2: float = 5.0
+    sigma_max_m_s2: float = 8.0  # PX4 SIH's 1 N/(m/s) drag on 1 kg at 7 m/s is 7 m/s^2
+    sigma_adapt_speed_error_m_s: float = 3.0  # sigma_hat adapts while |mu_e| is below this
     rho_max_m_s: float = 0.5
     rho_leak_1_s: float = 0.05
     h_alpha_1_s: float = 0.1  # h_p(t) = e^{-alpha t} + h_min
@@ -90,6 +91,7 @@ class HomingConfig:
     max_feedback_speed_m_s: float = 3.0  # |mu* - feed-forward| cap
     search_feedback_speed_m_s: float = 5.0  # the same cap while searching on GPS (ref.search)
     tilt_max_deg: float = 35.0
+    search_tilt_max_deg: float = 40.0  # while searching on GPS: catching a platform through drag
     zeta3_min_g: float = 0.2
     zeta3_max_g: float = 2.0
     thrust_min_g: float = 0.05  # T in [thrust_min_g, thrust_max_g] m g
@@ -146,8 +148,11 @@ class HomingConfig:
         ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
-        if not 0.0 < self.tilt_max_deg < 90.0:
-            raise ValueError(f"tilt_max_deg must be in (0, 90) (got {self.tilt_max_deg})")
+        for name in ("tilt_max_deg", "search_tilt_max_deg"):
+            if not 0.0 < getattr(self, name) < 90.0:
+                raise ValueError(f"{name} must be in (0, 90) (got {getattr(self, name)})")
+        if not self.sigma_adapt_speed_error_m_s > 0.0:
+            raise ValueError(f"sigma_adapt_speed_error_m_s must be > 0 (got {self.sigma_adapt_speed_error_m_s})")
         if not 0.0 < self.zeta3_min_g < self.zeta3_max_g:
             raise ValueError(
                 f"need 0 < zeta3_min_g < zeta3_max_g (got {self.zeta3_min_g}, {self.zeta3_max_g})"
@@ -221,6 +226,7 @@ class TrackingReference:
     adapt: bool = True
     level: bool = False
     search: bool = False
+    envelope: float = 1.0  # (E1) of companion/entry.py: scales tan(tilt_max), rate, slew and speed limits
 
 
 @dataclass(frozen=True, slots=True)
@@ -290,12 +296,16 @@ def homing_step(
     mux, muy, muz = veh.mu_ned_m_s
     fresh = st.fresh
     saturated = False
+    act_sat = False  # the actuator-side limits (zeta_3, tilt, thrust) only
 
     # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
     ex, ey, ez = ref.p_e_ned_m
     en = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if en > cfg.position_error_cap_m:
-        s = cfg.position_error_cap_m / en
+    # while searching, the cap lets k1 |e| reach the search speed cap (a low k1, from the gain rule,
+    # would otherwise cap the closing speed at k1 position_error_cap_m)
+    cap = max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s) if ref.search else cfg.position_error_cap_m
+    if en > cap:
+        s = cap / en
         ex, ey, ez = ex * s, ey * s, ez * s
         saturated = True
     k1 = cfg.k1_1_s
@@ -307,7 +317,8 @@ def homing_step(
     # feedback part of mu*: -th_p - rho_hat th_p / sqrt(h_p + |th_p|^2) + Pi^T Theta_hat
     fx, fy, fz = -(1.0 + rob) * thx, -(1.0 + rob) * thy, -(1.0 + rob) * thz
     fn = math.sqrt(fx * fx + fy * fy + fz * fz)
-    vcap = cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s
+    env = ref.envelope
+    vcap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
     if fn > vcap:
         s = vcap / fn
         fx, fy, fz = fx * s, fy * s, fz * s
@@ -326,7 +337,7 @@ def homing_step(
         vfx = vfy = vfz = afx = afy = afz = 0.0
     # acceleration limit on the feedback part (a reference that starts at the vehicle's own velocity
     # relative to the target and slews toward mu*: no bang-bang tilt when starting metres away)
-    amax = cfg.search_accel_max_m_s2 if ref.search else cfg.mu_star_accel_max_m_s2
+    amax = (cfg.search_accel_max_m_s2 if ref.search else cfg.mu_star_accel_max_m_s2) * env
     if amax > 0.0:
         if fresh:
             sx, sy, sz = mux - vfx, muy - vfy, muz - vfz
@@ -368,22 +379,23 @@ def homing_step(
     # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (docs/PAPER-MAP.md D17)
     z3min, z3max = cfg.zeta3_min_g * g, cfg.zeta3_max_g * g
     if zz < z3min:
-        zz, saturated = z3min, True
+        zz, saturated, act_sat = z3min, True, True
     elif zz > z3max:
-        zz, saturated = z3max, True
+        zz, saturated, act_sat = z3max, True, True
     zh = math.sqrt(zx * zx + zy * zy)
-    zh_max = zz * math.tan(math.radians(cfg.tilt_max_deg))
+    tilt_max = cfg.search_tilt_max_deg if ref.search else cfg.tilt_max_deg
+    zh_max = zz * math.tan(math.radians(tilt_max)) * env
     if zh > zh_max:
         s = zh_max / zh
-        zx, zy, saturated = zx * s, zy * s, True
+        zx, zy, saturated, act_sat = zx * s, zy * s, True, True
     # ---- (29): T = m zeta_3 / (c_phi c_theta), measured angles
     c = r33 if r33 > 0.2 else 0.2
     thrust = m * zz / c
     tmin, tmax = cfg.thrust_min_g * m * g, cfg.thrust_max_g * m * g
     if thrust < tmin:
-        thrust, saturated = tmin, True
+        thrust, saturated, act_sat = tmin, True, True
     elif thrust > tmax:
-        thrust, saturated = tmax, True
+        thrust, saturated, act_sat = tmax, True, True
     # ---- (30): xi = c_phi c_theta [zeta_1, zeta_2] / zeta_3 (desired R13, R23)
     xix, xiy = c * zx / zz, c * zy / zz
     # ---- (26) on xi (docs/PAPER-MAP.md D12): kappa1 dxi_hat/dt + xi_hat = xi
@@ -434,7 +446,7 @@ def homing_step(
     if abs(cf) < 0.2:
         cf = 0.2 if cf >= 0.0 else -0.2
     apz = -(sf / cf) * q_rate + (ct / cf) * (-cfg.k4_1_s * psi_e + dpsc)
-    rmax = cfg.rate_max_rad_s
+    rmax = cfg.rate_max_rad_s * env
     apx = -rmax if apx < -rmax else rmax if apx > rmax else apx
     apy = -rmax if apy < -rmax else rmax if apy > rmax else apy
     apz = -rmax if apz < -rmax else rmax if apz > rmax else apz
@@ -469,7 +481,11 @@ def homing_step(
                 _proj(th9[7] * lk + kg * thy, tmx),
                 _proj(th9[8] * lk + kg * thz, tmx),
             )
-    if gate and cfg.lambda_sigma > 0.0:
+    # sigma_hat (28) integrates a disturbance (drag, wind): gated on the velocity error and the
+    # actuator limits only, so that it also builds while the speed cap holds far from the target
+    mue2 = mex * mex + mey * mey + mez * mez
+    gate_sigma = not ref.level and not act_sat and mue2 < cfg.sigma_adapt_speed_error_m_s**2 and dt_s > 0.0
+    if gate_sigma and cfg.lambda_sigma > 0.0:
         # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2); in every phase
         ls = cfg.lambda_sigma * dt_s
         s0 = sbx + ls * (r11 * mex + r21 * mey + _r31 * mez)
