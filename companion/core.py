@@ -128,6 +128,7 @@ class CompanionCore:
         self._fix = None
         self._last_heartbeat_t_s: float | None = None
         self._log_sent = 0
+        self._statustext_id = 0  # STATUSTEXT.id of the last long (chunked) text
         self._vision_requested_t_s: float | None = None
         self._last_frame_t_s: float | None = None
         self._frames_seen = 0
@@ -296,7 +297,12 @@ class CompanionCore:
         lines.extend(f"{tr.to_phase.name}: {tr.reason}" for tr in self._new_transitions)
         self._new_transitions.clear()
         self.transitions.extend(lines)
-        return [statustext(line) for line in lines]
+        msgs: list = []
+        for line in lines:
+            if len(line) > STATUSTEXT_CHUNK:
+                self._statustext_id = self._statustext_id % 65535 + 1
+            msgs.extend(statustext_chunks(line, self._statustext_id))
+        return msgs
 
 
 def _for_us(msg) -> bool:
@@ -311,8 +317,27 @@ def heartbeat() -> mavlink.MAVLink_heartbeat_message:
     )
 
 
+STATUSTEXT_CHUNK = 50  # characters of text in one STATUSTEXT
+
+
 def statustext(text: str) -> mavlink.MAVLink_statustext_message:
     return mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, text[:50].encode("ascii", "replace"))
+
+
+def statustext_chunks(text: str, text_id: int) -> list[mavlink.MAVLink_statustext_message]:
+    """A text longer than 50 characters as MAVLink 2 STATUSTEXT chunks: the same ``id`` (1..65535),
+    ``chunk_seq`` 0, 1, ...; the last chunk is shorter than 50 (or an empty one follows), which
+    ends the text for the receiver. A short text is one message with id 0 (not chunked)."""
+    raw = text.encode("ascii", "replace")
+    if len(raw) <= STATUSTEXT_CHUNK:
+        return [statustext(text)]
+    parts = [raw[i : i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
+    if len(parts[-1]) == STATUSTEXT_CHUNK:
+        parts.append(b"")
+    return [
+        mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, part, text_id, seq)
+        for seq, part in enumerate(parts)
+    ]
 
 
 def attitude_target(

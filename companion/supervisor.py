@@ -15,6 +15,14 @@ withdrawn (chi = 0, which includes a stale platform link) during DESCENT -> ORBI
 below ``commit_height_m``; tracking error too large in DESCENT -> ORBIT, in ORBIT -> HOMING.
 Every transition carries its time and a reason.
 
+HOLD is not a dead end (issue 10.4): exhausted retries are a pause, not a verdict. While the total
+landing-time budget ``landing_budget_s`` (counted from the supervisor's start, i.e. OFFBOARD) is
+not spent, a target in steady view again (consecutive fixes, none further apart than
+``vision_gap_s``, spanning ``steady_view_s``) starts a new attempt: HOLD -> HOMING with the
+re-acquisition count reset. Once the budget is spent the hold stays, and it says so once (a
+HOLD -> HOLD transition carrying the reason). Landing itself still waits for chi in ORBIT, so a
+new attempt with chi = 0 only brings the vehicle back into the orbit.
+
 Pure: the supervisor sees a ``SupervisorView`` of the step and returns its new state and the
 transitions it took (at most one per step).
 """
@@ -89,6 +97,8 @@ class SupervisorConfig:
     reacquire_timeout_s: float = 10.0
     on_retries_exhausted: SafeAction = SafeAction.HOLD
     abort_action: AbortAction = AbortAction.HOLD
+    landing_budget_s: float = 240.0  # from OFFBOARD: no new attempt from HOLD once this is spent
+    steady_view_s: float = 1.0  # consecutive fixes spanning this long start a new attempt from HOLD
 
     def __post_init__(self) -> None:
         if self.vision_frames_to_acquire < 1:
@@ -107,6 +117,7 @@ class SupervisorConfig:
             "touchdown_ramp_s",
             "touchdown_max_sink_m_s",
             "reacquire_timeout_s",
+            "landing_budget_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:
@@ -118,6 +129,7 @@ class SupervisorConfig:
             "commit_height_m",
             "contact_margin_m",
             "contact_hold_s",
+            "steady_view_s",
         ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
@@ -151,11 +163,26 @@ class SupervisorState:
     converged_since_s: float | None
     contact_since_s: float | None
     retries: int
+    t_start_s: float = 0.0  # when the landing began (the budget's origin)
+    attempt: int = 1  # 1 for the first approach, +1 for every new attempt from HOLD
+    t_view_since_s: float = -math.inf  # first fix of the current run of consecutive fixes
+    budget_spent_told: bool = False  # the "budget spent" decision has been announced
 
 
 def supervisor_start(t_s: float, phase: Phase = Phase.SEARCH) -> SupervisorState:
     """A supervisor entering ``phase`` at t_s (a vision phase counts the target as just seen)."""
-    return SupervisorState(phase, t_s, 0, t_s if phase in VISION_PHASES else -math.inf, None, None, 0)
+    seen = t_s if phase in VISION_PHASES else -math.inf
+    return SupervisorState(phase, t_s, 0, seen, None, None, 0, t_s, 1, seen, False)
+
+
+def steady_view(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> bool:
+    """Enough consecutive fixes (vision_frames_to_acquire) spanning at least steady_view_s."""
+    return st.vision_count >= cfg.vision_frames_to_acquire and t_s - st.t_view_since_s >= cfg.steady_view_s
+
+
+def budget_left_s(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> float:
+    """Seconds of the landing budget left (negative once spent)."""
+    return cfg.landing_budget_s - (t_s - st.t_start_s)
 
 
 def vision_lost(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> bool:
@@ -166,8 +193,13 @@ def vision_lost(cfg: SupervisorConfig, st: SupervisorState, t_s: float) -> bool:
 def _go(
     st: SupervisorState, t: float, to: Phase, reason: str, retries: int | None = None
 ) -> tuple[SupervisorState, tuple[Transition, ...]]:
-    new = SupervisorState(
-        to, t, st.vision_count, st.t_last_vision_s, None, None, st.retries if retries is None else retries
+    new = replace(
+        st,
+        phase=to,
+        t_phase_s=t,
+        converged_since_s=None,
+        contact_since_s=None,
+        retries=st.retries if retries is None else retries,
     )
     return new, (Transition(t, st.phase, to, reason),)
 
@@ -186,7 +218,17 @@ def _exhausted(
     cfg: SupervisorConfig, st: SupervisorState, t: float, why: str
 ) -> tuple[SupervisorState, tuple[Transition, ...]]:
     if cfg.on_retries_exhausted is SafeAction.HOLD:
-        return _go(st, t, Phase.HOLD, f"{why}: safe hold above the platform")
+        left = budget_left_s(cfg, st, t)
+        if left > 0.0:
+            return _go(
+                st, t, Phase.HOLD, f"{why}: safe hold, new attempt once in steady view ({left:.0f} s budget left)"
+            )
+        return _go(
+            replace(st, budget_spent_told=True),
+            t,
+            Phase.HOLD,
+            f"{why}: safe hold; landing budget of {cfg.landing_budget_s:g} s spent, no new attempt",
+        )
     return _go(st, t, Phase.ABORT, f"{why}: abort ({cfg.abort_action.value})")
 
 
@@ -195,10 +237,10 @@ def supervisor_step(
 ) -> tuple[SupervisorState, tuple[Transition, ...]]:
     t = v.t_s
     if v.vision_new:
-        count = st.vision_count + 1 if t - st.t_last_vision_s <= cfg.vision_gap_s else 1
-        st = SupervisorState(
-            st.phase, st.t_phase_s, count, t, st.converged_since_s, st.contact_since_s, st.retries
-        )
+        if t - st.t_last_vision_s <= cfg.vision_gap_s:
+            st = replace(st, vision_count=st.vision_count + 1, t_last_vision_s=t)
+        else:
+            st = replace(st, vision_count=1, t_last_vision_s=t, t_view_since_s=t)
     elif st.vision_count and t - st.t_last_vision_s > cfg.vision_gap_s:
         st = replace(st, vision_count=0)
     lost = vision_lost(cfg, st, t)
@@ -281,4 +323,34 @@ def supervisor_step(
             return _go(st, t, Phase.LANDED, f"thrust ramped down over {cfg.touchdown_ramp_s:g} s: disarm")
         return st, ()
 
-    return st, ()  # LANDED, HOLD, ABORT are final
+    if ph is Phase.HOLD:
+        return _hold_step(cfg, st, t)
+
+    return st, ()  # LANDED and ABORT are final
+
+
+def _hold_step(
+    cfg: SupervisorConfig, st: SupervisorState, t: float
+) -> tuple[SupervisorState, tuple[Transition, ...]]:
+    """HOLD: a new attempt when the target is in steady view and the budget allows (issue 10.4)."""
+    left = budget_left_s(cfg, st, t)
+    if left <= 0.0:
+        if st.budget_spent_told:
+            return st, ()
+        return _go(
+            replace(st, budget_spent_told=True),
+            t,
+            Phase.HOLD,
+            f"landing budget of {cfg.landing_budget_s:g} s spent after {st.attempt} attempt(s): "
+            "staying in the safe hold",
+        )
+    if steady_view(cfg, st, t):
+        return _go(
+            replace(st, attempt=st.attempt + 1),
+            t,
+            Phase.HOMING,
+            f"attempt {st.attempt + 1}: target in steady view for {t - st.t_view_since_s:.1f} s "
+            f"({st.vision_count} fixes), {left:.0f} s of the landing budget left",
+            retries=0,
+        )
+    return st, ()

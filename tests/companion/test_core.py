@@ -71,3 +71,17 @@ def test_without_frames_the_image_stream_is_requested_again_every_two_seconds_of
     gaps = [b - a for a, b in itertools.pairwise(requests)]
     assert requests[0] == 10 and len(gaps) == 3
     assert all(2000 <= g <= 2020 for g in gaps), gaps
+
+
+def test_a_long_decision_goes_out_whole_as_statustext_chunks():
+    from companion.core import statustext_chunks
+
+    text = "HOMING: attempt 2: target in steady view for 1.0 s (31 fixes), 183 s of the landing budget left"
+    chunks = [wire(m) for m in statustext_chunks(text, 7)]
+    assert len(chunks) == 2 and {c.id for c in chunks} == {7}
+    assert [c.chunk_seq for c in chunks] == [0, 1]
+    assert "".join(c.text for c in chunks) == text
+    exact = [wire(m) for m in statustext_chunks("x" * 100, 8)]
+    assert [len(c.text) for c in exact] == [50, 50, 0]  # an empty chunk ends a text of whole chunks
+    short = statustext_chunks("LANDED: disarm", 9)
+    assert len(short) == 1 and short[0].id == 0

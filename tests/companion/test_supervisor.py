@@ -188,8 +188,60 @@ def test_retries_are_bounded_then_the_safe_action(action, final):
     assert "2 re-acquisitions used" in r.last().reason
     if final is Phase.ABORT:
         assert "land" in r.last().reason
+        r.run(2.0, vision=True)
+        assert r.phase is Phase.ABORT  # the hand-over to the autopilot is final
+    else:
+        assert "budget left" in r.last().reason
+
+
+def test_hold_is_not_final_a_steady_view_starts_a_new_attempt():
+    cfg = replace(CFG, max_reacquire_retries=0, steady_view_s=1.0, landing_budget_s=100.0)
+    r = Run(cfg, Phase.HOMING)
+    r.run(0.6, vision=False)
+    assert r.phase is Phase.HOLD
+    r.run(0.9, vision=True)
+    assert r.phase is Phase.HOLD  # seen, but not yet for steady_view_s
+    r.run(0.2, vision=True)
+    assert r.phase is Phase.HOMING
+    why = r.last().reason
+    assert why.startswith("attempt 2: target in steady view for 1.0") and "budget left" in why
+    assert r.st.retries == 0 and r.st.attempt == 2
+    r.run(0.6, vision=False)  # lost again: retries were reset, but there are none: HOLD again
+    assert r.phase is Phase.HOLD
+    r.run(1.2, vision=True)
+    assert r.phase is Phase.HOMING and r.st.attempt == 3
+
+
+def test_a_flickering_target_is_not_a_steady_view():
+    cfg = replace(CFG, max_reacquire_retries=0, steady_view_s=1.0)
+    r = Run(cfg, Phase.HOMING).run(0.6, vision=False)
+    assert r.phase is Phase.HOLD
+    for _ in range(10):  # 0.3 s of fixes, then a gap longer than vision_gap_s
+        r.run(0.3, vision=True)
+        r.run(0.25, vision=False)
+    assert r.phase is Phase.HOLD
+
+
+def test_no_new_attempt_once_the_landing_budget_is_spent_and_it_says_so_once():
+    cfg = replace(CFG, max_reacquire_retries=0, landing_budget_s=5.0)
+    r = Run(cfg, Phase.HOMING)
+    r.run(0.6, vision=False)
+    assert r.phase is Phase.HOLD and "budget left" in r.last().reason
+    r.run(5.0, vision=False)
+    assert r.last().from_phase is Phase.HOLD and r.last().to_phase is Phase.HOLD
+    assert "landing budget of 5 s spent" in r.last().reason
+    n = len(r.log)
+    r.run(3.0, vision=True)
+    assert r.phase is Phase.HOLD and len(r.log) == n  # no attempt, no repeated announcement
+
+
+def test_retries_exhausted_after_the_budget_hold_at_once_without_a_promise():
+    cfg = replace(CFG, max_reacquire_retries=0, landing_budget_s=1.0)
+    r = Run(cfg, Phase.HOMING).run(2.0, vision=True)
+    r.run(0.6, vision=False)
+    assert r.phase is Phase.HOLD and "no new attempt" in r.last().reason
     r.run(2.0, vision=True)
-    assert r.phase is final  # final
+    assert r.phase is Phase.HOLD
 
 
 def test_reacquire_times_out_into_the_safe_action():
@@ -215,6 +267,8 @@ def test_transitions_carry_time_and_at_most_one_per_step():
         ({"descent_entry_error_m": 0.6, "descent_abort_error_m": 0.5}, "descent_entry_error_m"),
         ({"max_reacquire_retries": -1}, "max_reacquire_retries"),
         ({"contact_margin_m": -0.1}, "contact_margin_m"),
+        ({"landing_budget_s": 0.0}, "landing_budget_s"),
+        ({"steady_view_s": -1.0}, "steady_view_s"),
     ],
 )
 def test_bad_thresholds_are_refused(kwargs, message):
