@@ -27,15 +27,19 @@ from typing import Any
 
 from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
 from companion.guidance import (
+    UP,
     GuidanceConfig,
     GuidanceState,
     SphereMode,
     YawMode,
-    near_side_target,
+    near_side_target_about,
     platform_heading,
     sphere_advance,
-    sphere_start,
-    sphere_target,
+    sphere_start_about,
+    sphere_target_about,
+    to_heading_frame,
+    view_geometry,
+    view_pole,
     zero_motion,
 )
 from companion.homing import (
@@ -49,7 +53,8 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
-from companion.mathutil import Vec3, frozen_maker, rotation_zyx
+from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity
+from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
     ObserverConfig,
@@ -112,6 +117,7 @@ class FlightConfig:
     homing: HomingConfig = field(default_factory=HomingConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    intercept: InterceptConfig = field(default_factory=InterceptConfig)
 
 
 def paper_literal_config() -> FlightConfig:
@@ -137,6 +143,7 @@ _MINE = {
     "homing": HomingConfig,
     "baseline": BaselineConfig,
     "supervisor": SupervisorConfig,
+    "intercept": InterceptConfig,
 }
 
 
@@ -289,6 +296,8 @@ class FlightState:
     last_thrust_n: float
     touchdown_thrust_n: float
     rejected_inputs: int
+    pole_ned: Vec3 = UP  # the low-passed view pole (guidance.view_pole), NED
+    view_error_m: float = 0.0  # low-passed |p_e| of the orbit and descent (guidance.view_geometry)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -395,17 +404,33 @@ def flight_step(
         v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
         psi_t, dpsi_t = platform_heading(v_src, obs.a_hat_ned_m_s2, psi_t, cfg.guidance.heading_min_speed_m_s)
 
-    # ---- guidance: p_rt and its derivatives for this phase
+    # ---- the view pole and the orbit's geometry (issue 10.1, guidance module docstring)
     gcfg = cfg.guidance
+    pole = state.pole_ned
+    if obs is not None and gcfg.align_with_thrust and dt > 0.0:
+        drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
+        raw = view_pole(gcfg, obs.a_hat_ned_m_s2, drag_r, air.gravity_m_s2)
+        k = lowpass_gain(dt, gcfg.pole_tau_s)
+        px, py, pz = (pole[0] + (raw[0] - pole[0]) * k, pole[1] + (raw[1] - pole[1]) * k, pole[2] + (raw[2] - pole[2]) * k)
+        pn = math.sqrt(px * px + py * py + pz * pz)
+        pole = (px / pn, py / pn, pz / pn)
+    pole_h = to_heading_frame(pole, psi_t)
+    view_err = state.view_error_m
+    ell_view, rho_orbit = view_geometry(gcfg, view_err)
+    if ell_view != gcfg.sphere_radius_m or rho_orbit != math.radians(gcfg.orbit_inclination_deg):
+        gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
+    # ---- guidance: p_rt and its derivatives for this phase
     guid = state.guid
-    max_incl = math.radians(gcfg.max_homing_inclination_deg)
+    max_incl = min(math.radians(gcfg.max_homing_inclination_deg), max(rho_orbit, 0.0) + 1e-6)
     blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in _VISION_PHASES)
     hold_p = state.hold_p_ned_m
     touchdown_thrust = state.touchdown_thrust_n
     for tr in transitions:
         if tr.to_phase in (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT):
             if guid is None and obs is not None:
-                guid = sphere_start(near_side_target(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl), psi_t)
+                guid = sphere_start_about(
+                    near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole), psi_t, pole_h
+                )
         elif tr.to_phase in (Phase.SEARCH, Phase.HOMING):
             guid = None
         if tr.to_phase is Phase.TOUCHDOWN:
@@ -423,9 +448,9 @@ def flight_step(
         assert obs is not None
         mode = _SPHERE_MODE.get(phase)
         if mode is None or guid is None:
-            motion = zero_motion(near_side_target(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl))
+            motion = zero_motion(near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole))
         else:
-            motion, rates = sphere_target(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t)
+            motion, rates = sphere_target_about(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t, pole_h)
         ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
         p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
         vh, ah = obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2
@@ -439,6 +464,15 @@ def flight_step(
             ah[1] + motion.a_rt_ned_m_s2[1],
             ah[2] + motion.a_rt_ned_m_s2[2],
         )
+        icfg = cfg.intercept
+        if phase is Phase.SEARCH and icfg.enabled and math.hypot(p_e[0], p_e[1]) > icfg.min_range_m:
+            # issue 10.3: a collision course to the predicted meeting point, no position feedback
+            ic = intercept_velocity(icfg, air.mass_kg, (-p_e[0], -p_e[1]), (vh[0], vh[1]), (ah[0], ah[1]))
+            v_ff = (ic.v_cmd_h_m_s[0], ic.v_cmd_h_m_s[1], v_ff[2])
+            a_ff = (0.0, 0.0, a_ff[2])
+            p_e = (0.0, 0.0, p_e[2])
+        drag_t = drag_acceleration(icfg, air.mass_kg, v_ff)
+        a_ff = (a_ff[0] + drag_t[0], a_ff[1] + drag_t[1], a_ff[2] + drag_t[2])
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
@@ -479,6 +513,8 @@ def flight_step(
 
     mu = inputs.v_ned_m_s
     p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
+    if phase is Phase.ORBIT or phase is Phase.DESCENT:
+        view_err += (min(p_e_norm, 1.0) - view_err) * lowpass_gain(dt, gcfg.view_error_tau_s)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
     new_state = _make_state(  # FlightState, in field order
         t,
@@ -496,6 +532,8 @@ def flight_step(
         thrust,
         touchdown_thrust,
         rejected,
+        pole,
+        view_err,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m

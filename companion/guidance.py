@@ -16,6 +16,30 @@ Two forms, both NED, p = p_R - p_Q (platform relative to the vehicle):
 
 dp_rt/dt comes analytically from the chain rule through the state rates; d2p_rt/dt2 likewise,
 treating the state rates as locally constant (it is then exact on a steady orbit or descent).
+
+Departure for speed (issue 10.1): the view pole. The paper's sphere has its pole on the
+platform's vertical: rho_t is the inclination from "up". A downward camera looks along the body
+down axis, which is where the thrust points away from; a vehicle following a platform that turns,
+accelerates or drives against the drag leans by the tilt that the specific force
+f = a_R + (c_1 + c_2 |v_R|) v_R / m - g e3 needs (e.g. 25 deg at 10 m/s in a 0.3 rad/s turn), so
+on the paper's sphere the pad sits that far off the optical axis and leaves the image (a 37 deg
+half field of view across the narrow side). With ``align_with_thrust`` the sphere's pole is the
+direction of -f instead (:func:`view_pole`): p_rt = R_pole (48), with R_pole the rotation taking
+"up" onto the pole. rho_t = 0 is then the point from which the pad is in the image centre while
+the vehicle holds the needed tilt; the orbit (52) circles the pole at orbit_inclination; the
+descent (53) runs down the pole's line into the pad. The states (ell, lambda_t, rho_t) and their
+laws (52)-(54) are unchanged; with the platform at rest or at constant slow speed the pole is
+"up" within a degree and this is the paper's sphere. The pole is expressed in the platform's
+heading frame (it turns with psi_t in a steady turn, which the chain rule below carries) and
+low-passed by the flight core (``pole_tau_s``: the observer's acceleration is noisy).
+
+The orbit's geometry at speed, :func:`view_geometry`: the pad (radius r) must stay within the
+camera's narrow half field of view ``camera_half_fov_deg`` (less a margin) with the expected
+tracking error e on top of the orbit's inclination: rho + atan((r + e) / ell) <= half_fov - margin.
+First the inclination gives way (down to hover-follow, rho = 0, Remark 3.6), then the range grows:
+ell = (r + e) / tan(half_fov - margin) (:func:`view_range_m`). e is the low-passed tracking error
+of the orbit and descent (``view_error_tau_s``), floored at ``view_error_floor_m``; on the
+paper's mission (e ~ 3 cm) this leaves the configured 25 deg orbit at 1 m as it was.
 """
 
 from __future__ import annotations
@@ -62,6 +86,16 @@ class GuidanceConfig:
     docking_range_m: float = 0.0
     heading_min_speed_m_s: float = 0.2  # psi_t is held below this platform speed
     yaw_mode: YawMode = YawMode.HOLD  # the yaw reference (an atan2(mu*) reference swings at hover)
+    # issue 10.1, the view pole and the view range (module docstring)
+    align_with_thrust: bool = True  # the sphere's pole along the thrust the platform's motion needs
+    pole_tau_s: float = 0.5  # low-pass of the pole (the observer's acceleration is noisy)
+    max_pole_tilt_deg: float = 35.0  # the pole is not tilted further than the airframe can lean
+    camera_half_fov_deg: float = 36.87  # narrow half field of view (640 x 480 at 90 deg: atan(240/320))
+    view_margin_deg: float = 3.0  # attitude jitter at the image edge
+    view_marker_radius_m: float = 0.1  # the part of the pad that must stay in view (inner marker)
+    view_error_floor_m: float = 0.05
+    view_error_tau_s: float = 2.0  # low-pass of |p_e| in orbit and descent
+    max_view_range_m: float = 4.0
 
     def __post_init__(self) -> None:
         for name in ("sphere_radius_m", "w_lam_rad_s", "d_lam_rad", "w_rho_rad_s", "d_rho_tilde_rad"):
@@ -82,6 +116,20 @@ class GuidanceConfig:
             raise ValueError(
                 f"docking_range_m must be in [-0.5, sphere_radius_m) (got {self.docking_range_m}, "
                 f"sphere_radius_m = {self.sphere_radius_m})"
+            )
+        for name in ("pole_tau_s", "view_error_tau_s", "view_marker_radius_m", "view_error_floor_m"):
+            if not getattr(self, name) >= 0.0:
+                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        if not 0.0 <= self.max_pole_tilt_deg < 90.0:
+            raise ValueError(f"max_pole_tilt_deg must be in [0, 90) (got {self.max_pole_tilt_deg})")
+        if not 0.0 < self.view_margin_deg < self.camera_half_fov_deg < 90.0:
+            raise ValueError(
+                f"need 0 < view_margin_deg < camera_half_fov_deg < 90 (got {self.view_margin_deg}, "
+                f"{self.camera_half_fov_deg})"
+            )
+        if not self.max_view_range_m >= self.sphere_radius_m:
+            raise ValueError(
+                f"max_view_range_m ({self.max_view_range_m}) must be >= sphere_radius_m ({self.sphere_radius_m})"
             )
         if self.heading_min_speed_m_s < 0.0:
             raise ValueError(f"heading_min_speed_m_s must be >= 0 (got {self.heading_min_speed_m_s})")
@@ -260,3 +308,125 @@ def platform_heading(
 def zero_motion(p_rt_ned_m: Vec3) -> TargetMotion:
     """A target fixed relative to the platform (homing form: its rates are not fed forward)."""
     return TargetMotion(p_rt_ned_m, _ZERO, _ZERO)
+
+
+# ------------------------------------------------------------------ the view pole (issue 10.1)
+UP: Vec3 = (0.0, 0.0, -1.0)
+
+
+def view_pole(cfg: GuidanceConfig, a_ned_m_s2: Vec3, drag_acc_ned_m_s2: Vec3, gravity_m_s2: float) -> Vec3:
+    """The unit vector along the thrust the platform's motion needs, -f/|f| with
+    f = a + drag/m - g e3 (NED, so "up" at rest), tilted at most max_pole_tilt_deg from up."""
+    if not cfg.align_with_thrust:
+        return UP
+    fx = a_ned_m_s2[0] + drag_acc_ned_m_s2[0]
+    fy = a_ned_m_s2[1] + drag_acc_ned_m_s2[1]
+    fz = a_ned_m_s2[2] + drag_acc_ned_m_s2[2] - gravity_m_s2
+    h = math.hypot(fx, fy)
+    up = -fz if fz < 0.0 else 1e-9
+    tilt = min(math.atan2(h, up), math.radians(cfg.max_pole_tilt_deg))
+    if h < 1e-12:
+        return UP
+    s = math.sin(tilt)
+    return (s * fx / h, s * fy / h, -math.cos(tilt))
+
+
+def to_heading_frame(v: Vec3, psi_rad: float) -> Vec3:
+    """Rz(-psi) v: a NED vector in the platform's heading frame."""
+    c, s = math.cos(psi_rad), math.sin(psi_rad)
+    return (c * v[0] + s * v[1], -s * v[0] + c * v[1], v[2])
+
+
+def _rz(v: Vec3, psi_rad: float) -> Vec3:
+    c, s = math.cos(psi_rad), math.sin(psi_rad)
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1], v[2])
+
+
+def _pole_rotate(pole: Vec3, v: Vec3) -> Vec3:
+    """R_pole v: the rotation taking UP onto ``pole`` (about the horizontal axis UP x pole; Rodrigues)."""
+    px, py, pz = pole
+    # UP x pole = (0, 0, -1) x (px, py, pz) = (py, -px, 0); cos = UP . pole = -pz
+    kx, ky = py, -px
+    sn = math.hypot(kx, ky)
+    if sn < 1e-12:
+        return v
+    kx, ky = kx / sn, ky / sn
+    cs = -pz
+    vx, vy, vz = v
+    kv = kx * vx + ky * vy  # k . v (k_z = 0)
+    cx, cy, cz = ky * vz, -kx * vz, kx * vy - ky * vx  # k x v
+    return (
+        vx * cs + cx * sn + kx * kv * (1.0 - cs),
+        vy * cs + cy * sn + ky * kv * (1.0 - cs),
+        vz * cs + cz * sn,
+    )
+
+
+def _pole_unrotate(pole: Vec3, v: Vec3) -> Vec3:
+    """R_pole^T v."""
+    return _pole_rotate((-pole[0], -pole[1], pole[2]), v)
+
+
+def near_side_target_about(p_rel_ned_m: Vec3, ell_m: float, max_inclination_rad: float, pole_ned: Vec3) -> Vec3:
+    """(2)/(3) as :func:`near_side_target`, the inclination measured from the view pole."""
+    local = _pole_unrotate(pole_ned, p_rel_ned_m)
+    return _pole_rotate(pole_ned, near_side_target(local, ell_m, max_inclination_rad))
+
+
+def sphere_target_about(
+    cfg: GuidanceConfig,
+    st: GuidanceState,
+    mode: SphereMode,
+    p_e_norm_m: float,
+    psi_t_rad: float,
+    dpsi_t_rad_s: float,
+    pole_heading: Vec3,
+) -> tuple[TargetMotion, tuple[float, float, float, float]]:
+    """(48) about the view pole: p_rt = Rz(psi_t) R_pole q(ell, rho_t, lambda_t), the pole given in
+    the heading frame (held constant over the step). With the pole up this is :func:`sphere_target`.
+
+    v = Rz (R q' + dpsi e3 x R q); a = Rz (R q'' + 2 dpsi e3 x R q' + dpsi^2 e3 x (e3 x R q)).
+    """
+    motion, rates = sphere_target(cfg, st, mode, p_e_norm_m, 0.0, 0.0)
+    dpsi = dpsi_t_rad_s if mode is not SphereMode.FREEZE else 0.0
+    q = _pole_rotate(pole_heading, motion.p_rt_ned_m)
+    dq = _pole_rotate(pole_heading, motion.v_rt_ned_m_s)
+    ddq = _pole_rotate(pole_heading, motion.a_rt_ned_m_s2)
+    v = (dq[0] - dpsi * q[1], dq[1] + dpsi * q[0], dq[2])
+    a = (
+        ddq[0] - 2.0 * dpsi * dq[1] - dpsi * dpsi * q[0],
+        ddq[1] + 2.0 * dpsi * dq[0] - dpsi * dpsi * q[1],
+        ddq[2],
+    )
+    return TargetMotion(_rz(q, psi_t_rad), _rz(v, psi_t_rad), _rz(a, psi_t_rad)), rates
+
+
+def sphere_start_about(p_rt_ned_m: Vec3, psi_t_rad: float, pole_heading: Vec3) -> GuidanceState:
+    """:func:`sphere_start` in the pole's frame (continuity at the homing -> orbit hand-over)."""
+    local = _pole_unrotate(pole_heading, to_heading_frame(p_rt_ned_m, psi_t_rad))
+    return sphere_start(local, 0.0)
+
+
+def view_range_m(cfg: GuidanceConfig, error_m: float, inclination_rad: float) -> float:
+    """The range from which the pad (radius view_marker_radius_m) and an error of ``error_m`` stay
+    within the half field of view less the margin, seen from ``inclination_rad`` off the pole:
+    (r + e) / ell <= tan(half_fov - margin - rho); at least the sphere radius, at most max_view_range_m."""
+    room = math.radians(cfg.camera_half_fov_deg - cfg.view_margin_deg) - inclination_rad
+    need = cfg.view_marker_radius_m + max(error_m, cfg.view_error_floor_m)
+    if room <= 0.0:
+        return cfg.max_view_range_m
+    return clamp(need / math.tan(room), cfg.sphere_radius_m, cfg.max_view_range_m)
+
+
+def view_geometry(cfg: GuidanceConfig, error_m: float) -> tuple[float, float]:
+    """(sphere radius, orbit inclination in rad) keeping the pad in view with a tracking error e:
+    the inclination shrinks first (to 0), then the radius grows (module docstring)."""
+    room = math.radians(cfg.camera_half_fov_deg - cfg.view_margin_deg)
+    need = cfg.view_marker_radius_m + max(error_m, cfg.view_error_floor_m)
+    rho_max = room - math.atan2(need, cfg.sphere_radius_m)
+    rho = math.radians(cfg.orbit_inclination_deg)
+    if rho_max >= rho:
+        return cfg.sphere_radius_m, rho
+    if rho_max >= 0.0:
+        return cfg.sphere_radius_m, rho_max
+    return view_range_m(cfg, error_m, 0.0), 0.0

@@ -140,6 +140,8 @@ class Trajectory(enum.Enum):
     TURN = "turn"  # constant speed and yaw rate (a circle)
     STOP_AND_GO = "stop_and_go"  # straight line: ramp up, cruise, ramp down, stand still, repeat
     SEGMENTS = "segments"  # piecewise (duration_s, speed_m_s, yaw_rate_rad_s)
+    ACCELERATE = "accelerate"  # at rest, then constant acceleration to a cruise speed
+    FIGURE8 = "figure8"  # a lemniscate of Gerono (closed, speed varies by sqrt 2)
 
 
 @dataclass(frozen=True, slots=True)
@@ -155,6 +157,10 @@ class PlatformConfig:
       stop_s, with cosine speed ramps whose peak acceleration is accel_max_m_s2.
     - ``segments``: [[duration_s, speed_m_s, yaw_rate_rad_s], ...] ("segments"); the platform
       stops after the last segment.
+    - "accelerate": stands at start until ``accel_start_s``, then accelerates along heading_deg
+      at ``accel_max_m_s2`` up to ``speed_m_s`` and cruises.
+    - "figure8": a figure-8 ``figure8_length_m`` long (tip to tip) along heading_deg, centred on
+      start; ``speed_m_s`` is its top speed (at the crossing; V / sqrt 2 at the tips, 0.47 V at the slowest).
 
     ``auth_schedule`` = [[t_s, chi], ...] sorted by time: chi (0/1) holds from t_s on; before
     the first entry chi = 0.
@@ -172,6 +178,8 @@ class PlatformConfig:
     stop_s: float = 5.0
     accel_max_m_s2: float = 1.0
     segments: tuple[tuple[float, float, float], ...] = ()
+    accel_start_s: float = 0.0
+    figure8_length_m: float = 40.0
     auth_schedule: tuple[tuple[float, int], ...] = ((0.0, 0), (15.0, 1))
 
     def __post_init__(self) -> None:
@@ -185,6 +193,8 @@ class PlatformConfig:
         _positive("move_s", self.move_s)
         _non_negative("stop_s", self.stop_s)
         _positive("accel_max_m_s2", self.accel_max_m_s2)
+        _non_negative("accel_start_s", self.accel_start_s)
+        _positive("figure8_length_m", self.figure8_length_m)
         for i, seg in enumerate(self.segments):
             if len(seg) != 3:
                 raise ValueError(f"segments[{i}] must be [duration_s, speed_m_s, yaw_rate_rad_s]")

@@ -13,6 +13,12 @@ pure function of sim time with exact position, velocity and acceleration:
 - ``segments``: (duration_s, speed_m_s, yaw_rate_rad_s) pieces, each integrated exactly as a
   line or an arc from where the previous one ended; the speed may jump between segments.
   The platform stands still (yaw held) after the last one.
+- ``accelerate``: at rest at start until t_0 = accel_start_s, then along psi0 with
+  s(t) = a (t - t_0)^2 / 2 up to the speed V (reached at t_0 + V/a), then s grows at V.
+- ``figure8``: the lemniscate of Gerono, in the frame of psi0 about start:
+  [x, y] = [A sin wt, (A/2) sin 2wt], A = figure8_length_m / 2, w = V / (sqrt(2) A), so the
+  top speed |v(0)| = sqrt(2) A w = V (at the crossing), A w = V / sqrt(2) at the tips, 0.47 V
+  at the slowest (between them).
 
 Yaw is the heading of the velocity (held while stopped).  For ``segments`` the yaw integrates
 the segment's yaw rate, so a zero-speed segment with a yaw rate turns the platform in place.
@@ -70,6 +76,10 @@ def platform_state(cfg: PlatformConfig, t_s: float) -> PlatformState:
         return _arc(cfg.start_ned_m, psi0, cfg.speed_m_s, cfg.yaw_rate_rad_s, t_s)
     if kind is Trajectory.STOP_AND_GO:
         return _stop_and_go(cfg, psi0, t_s)
+    if kind is Trajectory.ACCELERATE:
+        return _accelerate(cfg, psi0, t_s)
+    if kind is Trajectory.FIGURE8:
+        return _figure8(cfg, psi0, t_s)
     return _segments(cfg, psi0, t_s)
 
 
@@ -182,3 +192,45 @@ def _segments(cfg: PlatformConfig, psi0: float, t: float) -> PlatformState:
     _, speed, rate = cfg.segments[i]
     p, psi = poses[i]
     return _arc(p, psi, speed, rate, t - times[i])
+
+
+def _accelerate(cfg: PlatformConfig, psi: float, t: float) -> PlatformState:
+    v_max, acc_max, p0 = cfg.speed_m_s, cfg.accel_max_m_s2, cfg.start_ned_m
+    tau = t - cfg.accel_start_s
+    t_ramp = v_max / acc_max
+    if tau <= 0.0:
+        dist, speed, acc = 0.0, 0.0, 0.0
+    elif tau < t_ramp:
+        dist, speed, acc = 0.5 * acc_max * tau * tau, acc_max * tau, acc_max
+    else:
+        dist, speed, acc = 0.5 * v_max * t_ramp + v_max * (tau - t_ramp), v_max, 0.0
+    c, s = math.cos(psi), math.sin(psi)
+    return PlatformState(
+        p_ned_m=(p0[0] + dist * c, p0[1] + dist * s, p0[2]),
+        v_ned_m_s=(speed * c, speed * s, 0.0),
+        a_ned_m_s2=(acc * c, acc * s, 0.0),
+        yaw_rad=psi,
+        yaw_rate_rad_s=0.0,
+    )
+
+
+def _figure8(cfg: PlatformConfig, psi0: float, t: float) -> PlatformState:
+    big_a = 0.5 * cfg.figure8_length_m
+    w = cfg.speed_m_s / (math.sqrt(2.0) * big_a)
+    s1, c1 = math.sin(w * t), math.cos(w * t)
+    s2, c2 = math.sin(2.0 * w * t), math.cos(2.0 * w * t)
+    x, y = big_a * s1, 0.5 * big_a * s2  # in the heading's frame
+    vx, vy = big_a * w * c1, big_a * w * c2
+    ax, ay = -big_a * w * w * s1, -2.0 * big_a * w * w * s2
+    c, s = math.cos(psi0), math.sin(psi0)
+    p0 = cfg.start_ned_m
+    v = (c * vx - s * vy, s * vx + c * vy, 0.0)
+    a = (c * ax - s * ay, s * ax + c * ay, 0.0)
+    s2v = vx * vx + vy * vy  # never 0: |v| >= A w
+    return PlatformState(
+        p_ned_m=(p0[0] + c * x - s * y, p0[1] + s * x + c * y, p0[2]),
+        v_ned_m_s=v,
+        a_ned_m_s2=a,
+        yaw_rad=math.atan2(v[1], v[0]),
+        yaw_rate_rad_s=(vx * ay - vy * ax) / s2v,
+    )

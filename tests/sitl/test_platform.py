@@ -27,6 +27,12 @@ CONFIGS = {
     "segments": PlatformConfig(
         trajectory=Trajectory.SEGMENTS, segments=((10.0, 1.0, 0.0), (math.pi, 2.0, 0.5), (5.0, 3.0, -0.2))
     ),
+    "accelerate": PlatformConfig(
+        trajectory=Trajectory.ACCELERATE, heading_deg=40.0, speed_m_s=12.0, accel_max_m_s2=1.5, accel_start_s=3.0
+    ),
+    "figure8": PlatformConfig(
+        trajectory=Trajectory.FIGURE8, heading_deg=-30.0, speed_m_s=6.0, figure8_length_m=40.0, start_ned_m=(5.0, 1.0, 0.0)
+    ),
 }
 TIMES = [0.37 + 1.713 * k for k in range(24)]  # 0.4 .. 39.8 s, off the phase boundaries
 
@@ -120,3 +126,34 @@ def test_auth_schedule_holds_the_last_entry():
         True,
     ]
     assert not auth_at(PlatformConfig(auth_schedule=()), 100.0)
+
+
+def test_accelerate_stands_then_ramps_at_the_set_acceleration_to_the_cruise_speed():
+    cfg = CONFIGS["accelerate"]
+    assert platform_state(cfg, 2.9).v_ned_m_s == (0.0, 0.0, 0.0)
+    assert platform_state(cfg, 2.9).p_ned_m == cfg.start_ned_m
+    mid = platform_state(cfg, 3.0 + 4.0)
+    assert math.hypot(*mid.v_ned_m_s[:2]) == pytest.approx(6.0)
+    assert math.hypot(*mid.a_ned_m_s2[:2]) == pytest.approx(1.5)
+    assert math.hypot(*mid.p_ned_m[:2]) == pytest.approx(0.5 * 1.5 * 16.0)
+    cruise = platform_state(cfg, 3.0 + 8.0 + 5.0)  # 12 / 1.5 = 8 s of ramp, then 5 s at 12 m/s
+    assert math.hypot(*cruise.v_ned_m_s[:2]) == pytest.approx(12.0)
+    assert math.hypot(*cruise.p_ned_m[:2]) == pytest.approx(0.5 * 12.0 * 8.0 + 12.0 * 5.0)
+    assert cruise.yaw_rad == pytest.approx(math.radians(40.0))
+
+
+def test_figure8_is_closed_with_its_top_speed_at_the_crossing_and_its_tips_at_half_length():
+    cfg = CONFIGS["figure8"]
+    big_a = 20.0
+    period = 2 * math.pi * math.sqrt(2.0) * big_a / 6.0
+    assert platform_state(cfg, period).p_ned_m == pytest.approx(platform_state(cfg, 0.0).p_ned_m, abs=1e-9)
+    speeds = [math.hypot(*platform_state(cfg, period * k / 400).v_ned_m_s[:2]) for k in range(400)]
+    assert max(speeds) == pytest.approx(6.0) and speeds[0] == pytest.approx(6.0)
+    assert speeds[100] == pytest.approx(6.0 / math.sqrt(2.0))  # at the tip
+    assert min(speeds) == pytest.approx(math.sqrt(7.0 / 32.0) * 6.0, rel=1e-4)  # sampled; min of (cos^2 x + cos^2 2x) / 2 at cos^2 x = 3/8
+    tip = platform_state(cfg, period / 4).p_ned_m
+    assert math.dist(tip, cfg.start_ned_m) == pytest.approx(big_a)
+    psi = math.radians(-30.0)
+    assert (tip[0] - 5.0, tip[1] - 1.0) == pytest.approx((big_a * math.cos(psi), big_a * math.sin(psi)))
+    yaw_rates = [platform_state(cfg, period * k / 400).yaw_rate_rad_s for k in range(400)]
+    assert min(yaw_rates) < 0.0 < max(yaw_rates)  # it turns both ways
