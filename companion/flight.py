@@ -75,6 +75,7 @@ from companion.supervisor import (
     supervisor_start,
     supervisor_step,
 )
+from companion.turnrate import TURN_START, TurnConfig, TurnState, blend_acceleration, turn_update
 from missionfile import Mission, MissionFileError, bind
 
 __all__ = [
@@ -118,6 +119,7 @@ class FlightConfig:
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     intercept: InterceptConfig = field(default_factory=InterceptConfig)
+    turn: TurnConfig = field(default_factory=TurnConfig)
 
 
 def paper_literal_config() -> FlightConfig:
@@ -144,6 +146,7 @@ _MINE = {
     "baseline": BaselineConfig,
     "supervisor": SupervisorConfig,
     "intercept": InterceptConfig,
+    "turn": TurnConfig,
 }
 
 
@@ -242,6 +245,7 @@ class FlightDiag:
     thrust_n: float
     saturated: float
     rejected_inputs: float
+    vision_fix: float = 0.0  # 1 when a vision fix was used this step (summary: time to the first fix)
 
     @staticmethod
     def fields() -> tuple[str, ...]:
@@ -298,6 +302,7 @@ class FlightState:
     rejected_inputs: int
     pole_ned: Vec3 = UP  # the low-passed view pole (guidance.view_pole), NED
     view_error_m: float = 0.0  # low-passed |p_e| of the orbit and descent (guidance.view_geometry)
+    turn: TurnState = TURN_START  # the platform's turn rate (companion/turnrate.py)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -398,18 +403,21 @@ def flight_step(
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
     phase = sup.phase
 
-    # ---- platform heading psi_t
+    # ---- the platform's acceleration (coordinated turn at speed) and heading psi_t
+    turn = turn_update(cfg.turn, state.turn, t, vplat)
+    a_plat: Vec3 = (0.0, 0.0, 0.0)
     psi_t, dpsi_t = state.psi_t_rad, 0.0
     if obs is not None:
+        a_plat = blend_acceleration(cfg.turn, turn, obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2)
         v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
-        psi_t, dpsi_t = platform_heading(v_src, obs.a_hat_ned_m_s2, psi_t, cfg.guidance.heading_min_speed_m_s)
+        psi_t, dpsi_t = platform_heading(v_src, a_plat, psi_t, cfg.guidance.heading_min_speed_m_s)
 
     # ---- the view pole and the orbit's geometry (issue 10.1, guidance module docstring)
     gcfg = cfg.guidance
     pole = state.pole_ned
     if obs is not None and gcfg.align_with_thrust and dt > 0.0:
         drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
-        raw = view_pole(gcfg, obs.a_hat_ned_m_s2, drag_r, air.gravity_m_s2)
+        raw = view_pole(gcfg, a_plat, drag_r, air.gravity_m_s2)
         k = lowpass_gain(dt, gcfg.pole_tau_s)
         px, py, pz = (pole[0] + (raw[0] - pole[0]) * k, pole[1] + (raw[1] - pole[1]) * k, pole[2] + (raw[2] - pole[2]) * k)
         pn = math.sqrt(px * px + py * py + pz * pz)
@@ -453,7 +461,7 @@ def flight_step(
             motion, rates = sphere_target_about(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t, pole_h)
         ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
         p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
-        vh, ah = obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2
+        vh, ah = obs.v_hat_ned_m_s, a_plat
         v_ff = (
             vh[0] + motion.v_rt_ned_m_s[0],
             vh[1] + motion.v_rt_ned_m_s[1],
@@ -534,6 +542,7 @@ def flight_step(
         rejected,
         pole,
         view_err,
+        turn,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m
@@ -575,6 +584,7 @@ def flight_step(
         thrust,
         1.0 if cmd.saturated else 0.0,
         float(rejected),
+        1.0 if vision is not None else 0.0,
     )
     out = _make_output(thrust, rate_sp, phase, transitions, phase is Phase.LANDED, diag)
     return new_state, out

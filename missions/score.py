@@ -155,6 +155,7 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
     else:
         s["max_tilt_deg"] = s["max_thrust_to_weight"] = None
     s.update(_controller_scores(ctrl))
+    s["t_offboard_to_first_fix_s"] = _first_fix_after_offboard(truth, ctrl)
     s["gains"] = _jsonable(comp_cfg.flight)
     return s
 
@@ -182,6 +183,18 @@ def _touchdown_scores(touch: dict | None, truth: dict[str, np.ndarray]) -> dict[
         "touchdown_v_h_m_s": _f(math.hypot(v[0], v[1])) if v else None,
         "touchdown_tilt_deg": _f(tilt_deg),
     }
+
+
+def _first_fix_after_offboard(truth: dict[str, np.ndarray], ctrl: dict[str, np.ndarray]) -> float | None:
+    """Time from the autopilot's first OFFBOARD sample (truth) to the first vision fix the flight
+    core used (controller.csv vision_fix; added by the envelope issue, 10.3)."""
+    if "mode" not in truth or "vision_fix" not in ctrl or "t_s" not in ctrl:
+        return None
+    offboard = np.flatnonzero(truth["mode"] == "OFFBOARD")
+    fixes = np.flatnonzero(ctrl["vision_fix"] > 0.5)
+    if not len(offboard) or not len(fixes):
+        return None
+    return _f(ctrl["t_s"][fixes[0]] - truth["t_s"][offboard[0]])
 
 
 def _controller_scores(ctrl: dict[str, np.ndarray]) -> dict[str, Any]:

@@ -76,3 +76,24 @@ def test_the_comparison_table_gives_every_seed_and_the_median():
     assert lines[0].split()[:2] == ["controller", "seed"]
     assert sum(1 for line in lines if "median" in line) == 2
     assert "2/2 landed" in text and "1/2 landed" in text
+
+
+def test_time_from_offboard_to_the_first_vision_fix_comes_from_the_controller_log(tmp_path):
+    """truth.csv says when the autopilot was in OFFBOARD (from t = 0 here), controller.csv's
+    vision_fix column when the flight core first used a fix."""
+    from companion.flight import FlightDiag
+
+    d = run_folder(tmp_path, [])
+    names = FlightDiag.fields()
+    with open(d / "controller.csv", "w") as f:
+        f.write(",".join(("t_s", "phase", *names)) + "\n")
+        for i in range(100):
+            t = 1.0 + 0.1 * i
+            vals = {n: 0.0 for n in names}
+            vals["t_s"] = t
+            vals["vision_fix"] = 1.0 if i >= 42 else 0.0
+            f.write(",".join([f"{t:.3f}", "SEARCH", *(str(vals[n]) for n in names)]) + "\n")
+    s = score_run(d)
+    assert s["t_offboard_to_first_fix_s"] == pytest.approx(5.2)
+    (d / "controller.csv").unlink()
+    assert score_run(d)["t_offboard_to_first_fix_s"] is None
