@@ -53,7 +53,7 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
-from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity
+from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity, lead_limited
 from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
@@ -476,7 +476,8 @@ def flight_step(
         if phase is Phase.SEARCH and icfg.enabled and math.hypot(p_e[0], p_e[1]) > icfg.min_range_m:
             # issue 10.3: a collision course to the predicted meeting point, no position feedback
             ic = intercept_velocity(icfg, air.mass_kg, (-p_e[0], -p_e[1]), (vh[0], vh[1]), (ah[0], ah[1]))
-            v_ff = (ic.v_cmd_h_m_s[0], ic.v_cmd_h_m_s[1], v_ff[2])
+            v_cmd = lead_limited(icfg, ic.v_cmd_h_m_s, (inputs.v_ned_m_s[0], inputs.v_ned_m_s[1]))
+            v_ff = (v_cmd[0], v_cmd[1], v_ff[2])
             a_ff = (0.0, 0.0, a_ff[2])
             p_e = (0.0, 0.0, p_e[2])
         drag_t = drag_acceleration(icfg, air.mass_kg, v_ff)

@@ -47,6 +47,9 @@ class InterceptConfig:
     min_range_m: float = 4.0  # closer than this (horizontally) the ordinary homing takes over
     accel_horizon_s: float = 3.0  # the platform's acceleration is extrapolated at most this long
     max_lead_time_s: float = 60.0  # a meeting point later than this is not sought
+    # the command leads the vehicle's own velocity by at most this much (the velocity loop then asks
+    # for a bounded acceleration: a step of 13 m/s would saturate the tilt and overshoot it)
+    max_velocity_lead_m_s: float = 2.0
 
     def __post_init__(self) -> None:
         if not self.thrust_to_weight > 1.0:
@@ -60,7 +63,7 @@ class InterceptConfig:
             raise ValueError("drag_linear_n_per_m_s + drag_quadratic_n_per_m2_s2 must be > 0 (no drag: no top speed)")
         if not 0.0 < self.cruise_fraction <= 1.0:
             raise ValueError(f"cruise_fraction must be in (0, 1] (got {self.cruise_fraction})")
-        for name in ("brake_accel_m_s2", "min_range_m", "max_lead_time_s"):
+        for name in ("brake_accel_m_s2", "min_range_m", "max_lead_time_s", "max_velocity_lead_m_s"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not self.accel_horizon_s >= 0.0:
@@ -172,3 +175,13 @@ def intercept_velocity(
     s_max = -wu + math.sqrt(disc) if disc > 0.0 else 0.0
     s = min(s_max, math.sqrt(2.0 * cfg.brake_accel_m_s2 * d))
     return Intercept((wx + s * ux, wy + s * uy), tau, d, v_c)
+
+
+def lead_limited(cfg: InterceptConfig, v_cmd_h_m_s: tuple[float, float], mu_h_m_s: tuple[float, float]) -> tuple[float, float]:
+    """The command moved toward the vehicle's velocity mu until |v_cmd - mu| <= max_velocity_lead_m_s."""
+    dx, dy = v_cmd_h_m_s[0] - mu_h_m_s[0], v_cmd_h_m_s[1] - mu_h_m_s[1]
+    n = math.hypot(dx, dy)
+    if n <= cfg.max_velocity_lead_m_s:
+        return v_cmd_h_m_s
+    k = cfg.max_velocity_lead_m_s / n
+    return (mu_h_m_s[0] + dx * k, mu_h_m_s[1] + dy * k)
