@@ -198,3 +198,60 @@ def test_platform_heading_is_held_when_the_platform_is_slow():
 def test_bad_guidance_values_are_refused(kwargs, message):
     with pytest.raises(ValueError, match=message):
         GuidanceConfig(**kwargs)
+
+
+# ---------------------------------------------------------------- the view pole (issue 10.1)
+def test_with_the_pole_up_the_pole_form_is_the_papers_sphere():
+    from companion.guidance import UP, GuidanceState, SphereMode, sphere_target, sphere_target_about
+
+    cfg = GuidanceConfig()
+    st = GuidanceState(0.9, 0.4, 0.3, 0.3)
+    for mode in (SphereMode.ORBIT, SphereMode.DESCEND, SphereMode.CLIMB):
+        a, _ = sphere_target(cfg, st, mode, 0.1, 0.7, 0.2)
+        b, _ = sphere_target_about(cfg, st, mode, 0.1, 0.7, 0.2, UP)
+        for x, y in ((a.p_rt_ned_m, b.p_rt_ned_m), (a.v_rt_ned_m_s, b.v_rt_ned_m_s), (a.a_rt_ned_m_s2, b.a_rt_ned_m_s2)):
+            assert x == pytest.approx(y, abs=1e-12)
+
+
+def test_the_pole_form_derivatives_match_finite_differences_in_a_steady_turn():
+    from companion.guidance import GuidanceState, SphereMode, sphere_target_about
+
+    cfg = GuidanceConfig()
+    pole = (0.3, 0.2, -math.sqrt(1 - 0.13))
+    dpsi, h = 0.3, 1e-5
+    st = GuidanceState(1.0, 0.2, 0.2, math.radians(25.0))
+
+    def p_at(dt):
+        # the states on their steady orbit (rho and ell at their goals): lambda advances at w_orb
+        s = GuidanceState(st.ell_m, st.lam_rad + cfg.w_orb_rad_s * dt, st.lam_d_rad + cfg.w_orb_rad_s * dt, st.rho_rad)
+        return sphere_target_about(cfg, s, SphereMode.ORBIT, 0.0, 0.5 + dpsi * dt, dpsi, pole)[0]
+
+    m = p_at(0.0)
+    fd_v = [(a - b) / (2 * h) for a, b in zip(p_at(h).p_rt_ned_m, p_at(-h).p_rt_ned_m)]
+    fd_a = [(a - b) / (2 * h) for a, b in zip(p_at(h).v_rt_ned_m_s, p_at(-h).v_rt_ned_m_s)]
+    assert fd_v == pytest.approx(m.v_rt_ned_m_s, abs=1e-6)
+    assert fd_a == pytest.approx(m.a_rt_ned_m_s2, abs=1e-5)
+
+
+def test_the_pole_leans_with_the_thrust_a_turn_and_the_drag_need():
+    from companion.guidance import view_pole
+
+    cfg = GuidanceConfig()
+    pole = view_pole(cfg, (0.0, 3.0, 0.0), (3.2, 0.0, 0.0), 9.8)  # 3 m/s^2 to the right, drag ahead
+    tilt = math.degrees(math.acos(-pole[2]))
+    assert tilt == pytest.approx(math.degrees(math.atan2(math.hypot(3.0, 3.2), 9.8)))
+    assert pole[0] / pole[1] == pytest.approx(3.2 / 3.0)  # leaning forward-right, like the thrust
+    assert view_pole(cfg, (0.0, 30.0, 0.0), (0.0, 0.0, 0.0), 9.8)[2] == pytest.approx(-math.cos(math.radians(35.0)))
+
+
+def test_the_view_geometry_keeps_the_papers_orbit_and_gives_way_to_a_large_tracking_error():
+    from companion.guidance import view_geometry
+
+    cfg = GuidanceConfig()
+    assert view_geometry(cfg, 0.03) == (1.0, pytest.approx(math.radians(25.0)))
+    ell, rho = view_geometry(cfg, 0.3)  # the inclination shrinks first
+    assert ell == 1.0 and 0.0 < rho < math.radians(25.0)
+    room = math.radians(cfg.camera_half_fov_deg - cfg.view_margin_deg)
+    assert rho + math.atan2(0.1 + 0.3, 1.0) == pytest.approx(room)
+    ell, rho = view_geometry(cfg, 0.8)  # then the range grows
+    assert rho == 0.0 and (0.1 + 0.8) / ell == pytest.approx(math.tan(room))

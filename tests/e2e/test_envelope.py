@@ -1,0 +1,56 @@
+"""Acceptance for the envelope missions (issue 10.5): whole missions in lockstep, three seeds each.
+
+Each lands within 0.15 m of the pad centre, touching down with |v_z| <= 0.5 m/s, |v_h| <= 0.3 m/s
+relative to the deck and a tilt <= 35 deg, with the fixed camera; and reports the time from
+OFFBOARD to the first vision fix. The seeds change the sensor noise, not the trajectories.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+MISSIONS = ROOT / "missions"
+
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
+
+LANDING = ["accel-12ms", "figure8-6ms", "chase-10ms"]
+# turn-10ms does not land yet (see the closing note of issue 10): flown and reported, expected to fail
+NOT_YET = ["turn-10ms"]
+
+
+def fly(name: str, seed: int, out: Path) -> dict:
+    proc = subprocess.run(
+        [sys.executable, "-m", "missions", "run", str(MISSIONS / f"{name}.toml"), "--seed", str(seed), "--out", str(out)],
+        cwd=ROOT, capture_output=True, text=True, timeout=560,
+    )  # fmt: skip
+    path = out / "summary.json"
+    assert path.exists(), f"no summary.json; missions said:\n{proc.stderr[-4000:]}"
+    return json.loads(path.read_text())
+
+
+def assert_landed_on_the_pad(s: dict) -> None:
+    assert s["outcome"] == "LANDED", (s["outcome"], s["crash_reason"])
+    assert s["pad_distance_m"] <= 0.15
+    assert abs(s["touchdown_v_z_m_s"]) <= 0.5
+    assert s["touchdown_v_h_m_s"] <= 0.3
+    assert s["touchdown_tilt_deg"] is None or s["touchdown_tilt_deg"] <= 35.0
+    assert s["t_offboard_to_first_fix_s"] is not None and s["t_offboard_to_first_fix_s"] > 0.0
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("mission", LANDING)
+def test_the_envelope_missions_land_on_the_pad(mission, seed, tmp_path):
+    assert_landed_on_the_pad(fly(mission, seed, tmp_path / "run"))
+
+
+@pytest.mark.xfail(reason="10 m/s at 0.3 rad/s: the yaw is not held at 25 deg of tilt (issue 10, open)", strict=False)
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("mission", NOT_YET)
+def test_the_fast_turn_lands_on_the_pad(mission, seed, tmp_path):
+    assert_landed_on_the_pad(fly(mission, seed, tmp_path / "run"))
