@@ -28,7 +28,12 @@ class Outcome(enum.Enum):
 
 
 def read_table(path: Path) -> dict[str, np.ndarray]:
-    """A CSV with a header row as columns: numeric columns as float arrays, others as str arrays."""
+    """A CSV with a header row as columns: numeric columns as float arrays, others as str arrays.
+
+    A missing file (a run stopped before it wrote one) is an empty table.
+    """
+    if not Path(path).exists():
+        return {}
     with open(path, newline="") as f:
         rows = list(csv.reader(f))
     if not rows:
@@ -155,8 +160,17 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
     else:
         s["max_tilt_deg"] = s["max_thrust_to_weight"] = None
     s.update(_controller_scores(ctrl))
-    s["t_offboard_to_first_fix_s"] = _first_fix_after_offboard(truth, ctrl)
+    s["t_offboard_to_first_fix_s"] = _first_fix_after_offboard(truth, ctrl)  # envelope (issue 10.3)
+    stop = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})  # the SITL's loop (link)
+    s["late_ticks"] = stop.get("late_ticks")
+    s["max_lateness_s"] = _f(stop.get("max_lateness_s"))
     s["gains"] = _jsonable(comp_cfg.flight)
+    stop = next((e for e in reversed(events) if e.get("kind") == "STOP"), {})
+    for key in ("late_ticks", "max_lateness_s", "lockstep_resends", "realtime_resyncs"):  # the SITL's loop
+        s[key] = stop.get(key)
+    conditions = run_dir / "conditions.json"  # drawn by a campaign (missions/conditions.py)
+    if conditions.exists():
+        s["conditions"] = json.loads(conditions.read_text())
     return s
 
 

@@ -1,4 +1,4 @@
-"""The SITL on the wire, as PX4 1.16 behaves (PX4-FACTS.md), with raw pymavlink over real UDP.
+"""The SITL on the wire, as PX4 1.16 behaves (docs/PX4-COMMANDER.md), with raw pymavlink over real UDP.
 
 Each test runs a real :class:`sitl.app.SitlApp` on a thread (or ``python -m sitl`` as a
 subprocess) bound to ephemeral ports on 127.0.0.1, and talks to it with pymavlink framing.
@@ -24,6 +24,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign import timestamp_at
 from sitl.app import SitlApp
 from sitl.autopilot_config import AutopilotConfig, LinkConfig, ShellConfig, SitlConfig
 from sitl.link import BadInput, LinkName
@@ -49,6 +50,7 @@ class Client:
         self.mav_type = mav_type
         self.peer: tuple[str, int] | None = None
         self.first_bytes: list[int] = []
+        self.statustexts: list[str] = []  # every STATUSTEXT received, in order
 
     def close(self) -> None:
         self.sock.close()
@@ -62,7 +64,9 @@ class Client:
             return []
         self.peer = addr
         self.first_bytes.append(data[0])
-        return [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        msgs = [m for m in (self.parser.parse_buffer(data) or []) if m.get_type() != "BAD_DATA"]
+        self.statustexts.extend(m.text for m in msgs if m.get_type() == "STATUSTEXT")
+        return msgs
 
     def wait(self, pred: Callable[[mavlink.MAVLink_message], bool], timeout: float = 3.0):
         end = time.monotonic() + timeout
@@ -274,24 +278,34 @@ def test_do_set_mode_is_acked_twice_and_only_the_heartbeat_proves_it() -> None:
 
 # ----------------------------------------------------------------------------- offboard
 def test_offboard_gating_flight_and_loss_failsafe() -> None:
+    """Recordings 5 and 6 of PX4 1.16 (docs/PX4-COMMANDER.md): OFFBOARD without any setpoint is
+    ACCEPTED then TEMPORARILY_REJECTED; one setpoint and DO_SET_MODE at once -> ACCEPTED twice and
+    the next heartbeat shows OFFBOARD; on loss, STATUSTEXT CRITICAL "Failsafe activated" to the
+    GCS-type link only, then POSCTL."""
     with running_app() as (app, off, gcs):
         off.connect()
         gcs.connect()  # a GCS-type heartbeat: STATUSTEXT flows to it
         arm(off)
-        off.set_mode("OFFBOARD")  # armed, no setpoints yet
+        off.set_mode("OFFBOARD")  # armed, no setpoint ever
         assert off.acks(mavlink.MAV_CMD_DO_SET_MODE, n=2) == [
             mavlink.MAV_RESULT_ACCEPTED,
             mavlink.MAV_RESULT_TEMPORARILY_REJECTED,
         ]
-        stream_setpoints(off, 1.2, thrust=0.5)
+        assert off.wait_mode("OFFBOARD", timeout=1.2) is None, "mode unchanged"
+        assert app.state.mode.value == "LOITER"
+        off.setpoint(0.5)  # one setpoint, then DO_SET_MODE in the same millisecond (MAVSDK's start())
         off.set_mode("OFFBOARD")
+        t_cmd = time.monotonic()
         assert off.acks(mavlink.MAV_CMD_DO_SET_MODE, n=2) == [mavlink.MAV_RESULT_ACCEPTED] * 2
         z0 = app.vehicle.p_ned_m[2]
+        hb = None
+        end = time.monotonic() + 1.5
+        while hb is None and time.monotonic() < end:  # keep streaming, as MAVSDK does at 20 Hz
+            off.setpoint(0.5)
+            hb = off.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 0.05)
+        assert hb is not None and hb.custom_mode == 0x00060000, "the next heartbeat shows OFFBOARD"
+        assert time.monotonic() - t_cmd < 1.5
         stream_setpoints(off, 1.0, thrust=0.7)  # thrust/weight 2: 0.7 climbs
-        assert (
-            off.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1, 2.0).custom_mode
-            == 0x00060000
-        )
         # refused setpoints: NaN, inf, out of range -> ignored, still OFFBOARD and level
         for bad in (NAN, math.inf, 5.0, -1.0):
             off.setpoint(bad)
@@ -300,10 +314,10 @@ def test_offboard_gating_flight_and_loss_failsafe() -> None:
         assert z0 - app.vehicle.p_ned_m[2] > 1.0, "climbed more than 1 m"
         assert app.bad_input.get("SET_ATTITUDE_TARGET refused: not_finite") == 3
         assert app.bad_input.get("SET_ATTITUDE_TARGET refused: thrust_out_of_range") == 2
-        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and b"offboard" in bytes(m.text, "ascii"), 3.0)
-        assert text is not None
+        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text == "Failsafe activated", 3.0)
+        assert text is not None and text.severity == mavlink.MAV_SEVERITY_CRITICAL
         lag = time.monotonic() - last
-        assert 0.9 < lag < 1.6, f"failsafe {lag:.2f} s after the last setpoint (COM_OF_LOSS_T = 1.0 s)"
+        assert 0.9 < lag < 1.6, f"failsafe {lag:.2f} s after the last setpoint (PX4: 1.1 s)"
         hb = off.wait(
             lambda m: (
                 m.get_type() == "HEARTBEAT"
@@ -313,13 +327,14 @@ def test_offboard_gating_flight_and_loss_failsafe() -> None:
             2.5,
         )
         assert hb is not None and hb.base_mode == 157  # position hold, still armed (PX4 1.16 default)
+        assert off.statustexts == [], "a companion (type 18) gets no STATUSTEXT, as on PX4"
 
 
 def test_offboard_loss_action_land_from_params() -> None:
     with running_app(autopilot=AutopilotConfig(COM_OBL_RC_ACT=4, COM_OF_LOSS_T=0.5)) as (app, off, _gcs):
         off.connect()
         arm(off)
-        stream_setpoints(off, 1.2, thrust=0.5)
+        off.setpoint(0.5)
         off.set_mode("OFFBOARD")
         assert off.acks(mavlink.MAV_CMD_DO_SET_MODE, n=2) == [mavlink.MAV_RESULT_ACCEPTED] * 2
         stream_setpoints(off, 0.8, thrust=0.7)
@@ -403,6 +418,77 @@ def test_set_message_interval_rates_are_measured() -> None:
         assert not any(m.get_type() == "HIGHRES_IMU" for _, m in gcs_msgs)
 
 
+def acks_for(client: Client, command: int, target: tuple[int, int], timeout: float = 2.0) -> list[int]:
+    """Results of the COMMAND_ACKs for ``command`` addressed to ``target`` that ``client`` receives."""
+    out: list[int] = []
+    end = time.monotonic() + timeout
+    while not out and (left := end - time.monotonic()) > 0:
+        for m in client.recv(left):
+            if m.get_type() == "COMMAND_ACK" and m.command == command and (m.target_system, m.target_component) == target:
+                out.append(m.result)
+    return out
+
+
+def test_a_stranger_cannot_stop_the_heartbeat_or_the_control_stream() -> None:
+    """Unsigned links: SET_MESSAGE_INTERVAL on HEARTBEAT is FAILED as on PX4; stopping ATTITUDE on
+    the offboard link is DENIED to anyone but the companion; and the stranger's datagrams do not
+    divert the links: answers and streams stay with the peers first heard (docs/SIGNING.md)."""
+    with running_app() as (app, off, gcs):
+        off.connect()
+        gcs.connect()
+        stranger = Client(sysid=7, compid=1)
+        try:
+            for link_client in (off, gcs):
+                stranger.peer = link_client.peer
+                stranger.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, 0.0, -1.0)
+                assert acks_for(link_client, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (7, 1)) == [
+                    mavlink.MAV_RESULT_FAILED
+                ]
+            stranger.peer = off.peer
+            for interval_us in (-1.0, 1e6):
+                stranger.command(
+                    mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), interval_us
+                )
+                assert acks_for(off, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (7, 1)) == [mavlink.MAV_RESULT_DENIED]
+            # the companion's own stream is the companion's to set
+            off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 20_000.0)
+            assert off.acks(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED]
+            for c in (off, gcs):
+                c.drain()
+                msgs = [m for _, m in c.collect(1.3) if m.get_srcSystem() == 1 and m.get_srcComponent() == 1]
+                assert [m for m in msgs if m.get_type() == "HEARTBEAT"], "the heartbeat goes on"
+            att = [m for _, m in off.collect(1.0) if m.get_type() == "ATTITUDE"]
+            assert sim_rate_hz(att, 1.0) == pytest.approx(50.0, rel=0.05)
+            assert stranger.recv(0.2) == [], "nothing was diverted to the stranger"
+        finally:
+            stranger.close()
+        assert app.bad_input["SET_MESSAGE_INTERVAL refused: would stop another peer's stream"] == 2
+
+
+def test_parameters_are_set_only_by_a_ground_station_or_the_companion() -> None:
+    with running_app() as (app, off, gcs):
+        off.connect()
+        gcs.connect()
+        stranger = Client(sysid=42, compid=1)
+        try:
+            stranger.peer = off.peer
+            stranger.send(
+                mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 40.0, mavlink.MAV_PARAM_TYPE_REAL32)
+            )
+            pv = off.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT", 2.0)
+            assert pv is not None and pv.param_value == pytest.approx(2.5), "answered with the unchanged value"
+        finally:
+            stranger.close()
+        assert app.settings.MIS_TAKEOFF_ALT == 2.5
+        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and "MIS_TAKEOFF_ALT" in m.text, 2.0)
+        assert text is not None and text.severity == mavlink.MAV_SEVERITY_WARNING
+        assert app.bad_input["PARAM_SET refused: not from a GCS or the companion"] == 1
+        # the companion (1/191) may
+        off.send(mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        pv = off.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT", 2.0)
+        assert pv is not None and pv.param_value == pytest.approx(4.0) and app.settings.MIS_TAKEOFF_ALT == 4.0
+
+
 # ----------------------------------------------------------------------------- params, mission
 def test_parameter_protocol() -> None:
     with running_app() as (app, _off, gcs):
@@ -441,12 +527,12 @@ def test_parameter_protocol() -> None:
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER", 2.0)
         assert pv.param_value == pytest.approx(0.5)
         gcs.send(
-            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 30.0, mavlink.MAV_PARAM_TYPE_REAL32)
+            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.2, mavlink.MAV_PARAM_TYPE_REAL32)
         )
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MC_ROLLRATE_P", 2.0)
-        assert pv.param_value == pytest.approx(30.0) and app.control.rate_ctl.pid.kp_s[0] == pytest.approx(
-            30.0
-        )
+        # the px4 rate law (the default) takes PX4's gain, in PX4's units, at once
+        assert pv.param_value == pytest.approx(0.2)
+        assert pytest.approx(0.2) == app.control.rate_ctl.px4.MC_ROLLRATE_P
         gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"SIH_MASS", -1))
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIH_MASS", 2.0)
         assert pv.param_value == pytest.approx(1.1)
@@ -587,7 +673,7 @@ def test_signing_refuses_unsigned_commands_and_setpoints() -> None:
         assert app.links[LinkName.OFFBOARD].counters.bad[BadInput.BAD_SIGNATURE] == 1
         off.mav.signing.secret_key = key
         off.mav.signing.sign_outgoing = True
-        off.mav.signing.timestamp = 10**13
+        off.mav.signing.timestamp = timestamp_at(time.time())
         off.command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
         assert off.acks(mavlink.MAV_CMD_COMPONENT_ARM_DISARM) == [mavlink.MAV_RESULT_ACCEPTED]
     finally:
