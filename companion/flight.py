@@ -40,6 +40,7 @@ from companion.guidance import (
     to_heading_frame,
     view_geometry,
     view_pole,
+    view_range_m,
     zero_motion,
 )
 from companion.homing import (
@@ -424,12 +425,17 @@ def flight_step(
         pole = (px / pn, py / pn, pz / pn)
     pole_h = to_heading_frame(pole, psi_t)
     view_err = state.view_error_m
-    ell_view, rho_orbit = view_geometry(gcfg, view_err)
+    e_view = max(view_err, gcfg.view_error_per_accel_s2 * math.hypot(a_plat[0], a_plat[1]))
+    max_incl = math.radians(gcfg.max_homing_inclination_deg)
+    mode_now = _SPHERE_MODE.get(phase)
+    if mode_now is SphereMode.ORBIT or mode_now is SphereMode.DESCEND:
+        ell_view, rho_orbit = view_geometry(gcfg, e_view)
+    else:  # the near side of SEARCH / HOMING and the climb: room for max_incl plus the error
+        ell_view, rho_orbit = view_range_m(gcfg, e_view, max_incl), math.radians(gcfg.orbit_inclination_deg)
     if ell_view != gcfg.sphere_radius_m or rho_orbit != math.radians(gcfg.orbit_inclination_deg):
         gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
     # ---- guidance: p_rt and its derivatives for this phase
     guid = state.guid
-    max_incl = min(math.radians(gcfg.max_homing_inclination_deg), max(rho_orbit, 0.0) + 1e-6)
     blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in _VISION_PHASES)
     hold_p = state.hold_p_ned_m
     touchdown_thrust = state.touchdown_thrust_n
@@ -522,7 +528,7 @@ def flight_step(
 
     mu = inputs.v_ned_m_s
     p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
-    if phase is Phase.ORBIT or phase is Phase.DESCENT:
+    if phase in _FOLLOWING:
         view_err += (min(p_e_norm, 1.0) - view_err) * lowpass_gain(dt, gcfg.view_error_tau_s)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
     new_state = _make_state(  # FlightState, in field order
@@ -600,6 +606,7 @@ _make_diag = frozen_maker(FlightDiag)
 _make_output = frozen_maker(FlightOutput)
 
 
+_FOLLOWING = (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD)  # on the sphere, converged
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
 _SPHERE_MODE = {
     Phase.ORBIT: SphereMode.ORBIT,

@@ -37,9 +37,13 @@ The orbit's geometry at speed, :func:`view_geometry`: the pad (radius r) must st
 camera's narrow half field of view ``camera_half_fov_deg`` (less a margin) with the expected
 tracking error e on top of the orbit's inclination: rho + atan((r + e) / ell) <= half_fov - margin.
 First the inclination gives way (down to hover-follow, rho = 0, Remark 3.6), then the range grows:
-ell = (r + e) / tan(half_fov - margin) (:func:`view_range_m`). e is the low-passed tracking error
-of the orbit and descent (``view_error_tau_s``), floored at ``view_error_floor_m``; on the
-paper's mission (e ~ 3 cm) this leaves the configured 25 deg orbit at 1 m as it was.
+ell = (r + e) / tan(half_fov - margin) (:func:`view_range_m`). The homing, search and climb
+target (the near side, up to max_homing_inclination from the pole) gets the range from which
+that inclination plus e still fits. e is the larger of the low-passed tracking error while
+following on the sphere (orbit, descent, re-acquisition, hold; ``view_error_tau_s``) and a
+model, ``view_error_per_accel_s2`` times the platform's acceleration, floored at
+``view_error_floor_m``; on the paper's mission (e ~ 3 cm) this leaves the configured 25 deg orbit
+at 1 m and the homing at 1 m as they were.
 """
 
 from __future__ import annotations
@@ -94,7 +98,10 @@ class GuidanceConfig:
     view_margin_deg: float = 3.0  # attitude jitter at the image edge
     view_marker_radius_m: float = 0.1  # the part of the pad that must stay in view (inner marker)
     view_error_floor_m: float = 0.05
-    view_error_tau_s: float = 2.0  # low-pass of |p_e| in orbit and descent
+    view_error_tau_s: float = 2.0  # low-pass of |p_e| while following on the sphere
+    # the tracking error expected per m/s^2 of the platform's acceleration (before any is measured):
+    # measured 0.45 m at 3 m/s^2 (10 m/s, 0.3 rad/s), 0.03 m at 0.1 m/s^2 (the paper's platform)
+    view_error_per_accel_s2: float = 0.15
     max_view_range_m: float = 4.0
 
     def __post_init__(self) -> None:
@@ -117,7 +124,13 @@ class GuidanceConfig:
                 f"docking_range_m must be in [-0.5, sphere_radius_m) (got {self.docking_range_m}, "
                 f"sphere_radius_m = {self.sphere_radius_m})"
             )
-        for name in ("pole_tau_s", "view_error_tau_s", "view_marker_radius_m", "view_error_floor_m"):
+        for name in (
+            "pole_tau_s",
+            "view_error_tau_s",
+            "view_marker_radius_m",
+            "view_error_floor_m",
+            "view_error_per_accel_s2",
+        ):
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
         if not 0.0 <= self.max_pole_tilt_deg < 90.0:
