@@ -124,6 +124,31 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_envelope(args: argparse.Namespace) -> int:
+    from missions.envelope import run_envelope
+
+    try:
+        speeds = [float(x) for x in args.speeds.split(",") if x.strip()]
+        rates = [float(x) for x in args.turn_rates.split(",") if x.strip()]
+    except ValueError as exc:
+        print(f"missions envelope: --speeds / --turn-rates must be comma-separated numbers ({exc})", file=sys.stderr)
+        return 2
+    out = Path(args.out) if args.out else Path("runs") / f"envelope-{time.strftime('%Y%m%d-%H%M%S')}"
+    try:
+        rows = run_envelope(out, speeds, rates, _controllers(args.controller) or ["paper"],
+                            [m.strip() for m in args.mount.split(",")], range(1, args.seeds + 1), args.workers)  # fmt: skip
+    except ValueError as exc:
+        print(f"missions envelope: {exc}", file=sys.stderr)
+        return 2
+    for r in rows:
+        mark = "" if r["feasible"] else "  (beyond the airframe)"
+        pad = f"{r['median_pad_m']:.3f} m" if r["median_pad_m"] is not None else "-"
+        print(f"{r['controller']:8s} {r['mount']:6s} v={r['speed_m_s']:5.1f} r={r['turn_rate_rad_s']:.2f}: "
+              f"landed {r['landed_share']:.0%}, pad {pad}, {r['outcomes']}{mark}")  # fmt: skip
+    print(f"[missions] {out / 'envelope.csv'}, {out / 'envelope.png'}", file=sys.stderr)
+    return 0
+
+
 def _controllers(text: str | None) -> list[str] | None:
     if not text:
         return None
@@ -243,6 +268,15 @@ def main(argv: list[str] | None = None) -> int:
     f.add_argument("--resume", action="store_true")
     f.add_argument("--no-progress", action="store_true")
     f.set_defaults(func=cmd_faults)
+    e = sub.add_parser("envelope", help="speed x turn-rate grid as heat maps (issue 10.6)")
+    e.add_argument("--speeds", default="0,2,4,6,8,10,12,14", help="platform speeds, m/s")
+    e.add_argument("--turn-rates", default="0,0.1,0.2,0.3,0.4", help="turn rates, rad/s")
+    e.add_argument("--controller", default="paper,baseline")
+    e.add_argument("--mount", default="fixed", help="camera mounts (only fixed exists)")
+    e.add_argument("--seeds", type=int, default=1)
+    e.add_argument("--workers", type=int, default=None)
+    e.add_argument("--out", default=None)
+    e.set_defaults(func=cmd_envelope)
     args = ap.parse_args(argv)
     try:
         return args.func(args)
