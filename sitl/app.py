@@ -779,7 +779,7 @@ class SitlApp:
                 ms = getattr(rx.msg, "time_boot_ms", None)
                 gate = gate_offboard_message(gate, mtype, ms)
                 if mtype == "SET_ATTITUDE_TARGET":
-                    answers.append(ms)
+                    answers.append(int(ms or 0))
             if answers and gate.awaiting == before.awaiting:
                 # an answer to nothing awaited: a second answer to a tick answered already (to a
                 # resend that crossed the first answer, to a duplicated copy), or one to an
