@@ -61,7 +61,8 @@ class AutopilotConfig:
     - OFFBOARD is accepted once one setpoint younger than ``COM_OF_LOSS_T`` has arrived, as on PX4
       (no stream length: the former ``offboard_stream_s`` rule was not PX4's).
     - ``arm_delay_s``: delay between the arm ACK and the armed state (PX4: 0.35-0.7 s).
-    - ``rate_controller``: "px4" (default) | "pid" | "paper46" (docs/PX4-INNER-LOOP.md).
+    - ``rate_controller``: "px4" | "pid" | "paper46" (docs/PX4-INNER-LOOP.md); absent: the
+      airframe's default (:func:`rate_controller_for`: px4 on "px4-sih", pid on "paper").
     """
 
     COM_OF_LOSS_T: float = 1.0
@@ -72,7 +73,7 @@ class AutopilotConfig:
     RTL_RETURN_ALT: float = 5.0
     MPC_THR_HOVER: float | None = None
     arm_delay_s: float = 0.4
-    rate_controller: RateControllerKind = RateControllerKind.PX4
+    rate_controller: RateControllerKind | None = None
 
     def __post_init__(self) -> None:
         _finite("COM_OF_LOSS_T", self.COM_OF_LOSS_T)
@@ -114,6 +115,19 @@ class AutopilotConfig:
     @property
     def loss_action(self) -> OffboardLossAction:
         return OffboardLossAction(self.COM_OBL_RC_ACT)
+
+
+def rate_controller_for(cfg: AutopilotConfig, airframe: enum.Enum) -> RateControllerKind:
+    """The rate law to fly: ``[autopilot] rate_controller`` when given, else the airframe's.
+
+    "px4-sih" flies PX4's own loop.  The paper airframe keeps the pid law for now: with the px4
+    law the companion's current gains land every bundled mission, but paper-tv's transient at
+    the OFFBOARD entry reaches 36 deg of tilt (the acceptance bound is 35 deg; pid: 30 deg), so
+    px4 there waits for the companion's gentler entry (issue 8.3).
+    """
+    if cfg.rate_controller is not None:
+        return cfg.rate_controller
+    return RateControllerKind.PX4 if airframe.value == "px4-sih" else RateControllerKind.PID
 
 
 # ------------------------------------------------------------------------------ [link]

@@ -245,13 +245,13 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None, rate_px4=None) -
     thrust), which the physics fixed at boot.  ``autopilot_cfg`` is an
     :class:`sitl.autopilot_config.AutopilotConfig`, ``physics_cfg`` a
     :class:`sitl.config.PhysicsConfig`, ``rate_pid`` a :class:`sitl.ratecontrol.PidRateConfig`
-    (default: its defaults).  With ``[autopilot] rate_controller = "px4"`` (the default) the
+    (default: its defaults).  With the px4 rate law (``rate_controller_for``) the
     rate parameters are instead PX4's own, by PX4's names and in PX4's units (``px4_rate_specs``
     of ``rate_px4``, default :func:`sitl.world.px4_rate_config_for` the airframe).
     """
-    from sitl.autopilot_config import RateControllerKind
+    from sitl.autopilot_config import RateControllerKind, rate_controller_for
 
-    px4_law = autopilot_cfg.rate_controller is RateControllerKind.PX4
+    px4_law = rate_controller_for(autopilot_cfg, physics_cfg.vehicle.airframe) is RateControllerKind.PX4
     if rate_pid is None:
         from sitl.ratecontrol import PidRateConfig
 

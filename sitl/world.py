@@ -55,7 +55,6 @@ from sitl.dynamics import (
 if TYPE_CHECKING:
     import numpy as np
 from sitl.config import Airframe
-from sitl.config import PhysicsConfig as _PhysicsConfig
 from sitl.dynamics import rotor_wrench
 from sitl.mixer import MixerResult, Px4Allocation, _new_result, allocate_px4, mix, px4_allocation
 from sitl.platform import PlatformState, platform_state
@@ -405,7 +404,7 @@ def px4_accel_per_unit_torque(params: DynamicsParams, alloc: Px4Allocation = _PX
     return (out[0], out[1], out[2])
 
 
-def px4_rate_config_for(physics: _PhysicsConfig) -> Px4RateConfig:
+def px4_rate_config_for(physics: PhysicsConfig) -> Px4RateConfig:
     """The px4 law's default parameters for an airframe: PX4 1.16's own on ``px4-sih``; on
     any other airframe PX4's gains scaled to the same loop gain (``px4_rate_config_scaled``)."""
     if physics.vehicle.airframe is Airframe.PX4_SIH:

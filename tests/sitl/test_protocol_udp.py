@@ -527,12 +527,12 @@ def test_parameter_protocol() -> None:
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MPC_THR_HOVER", 2.0)
         assert pv.param_value == pytest.approx(0.5)
         gcs.send(
-            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 0.2, mavlink.MAV_PARAM_TYPE_REAL32)
+            mavlink.MAVLink_param_set_message(1, 1, b"MC_ROLLRATE_P", 30.0, mavlink.MAV_PARAM_TYPE_REAL32)
         )
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MC_ROLLRATE_P", 2.0)
-        # the px4 rate law (the default) takes PX4's gain, in PX4's units, at once
-        assert pv.param_value == pytest.approx(0.2)
-        assert pytest.approx(0.2) == app.control.rate_ctl.px4.MC_ROLLRATE_P
+        assert pv.param_value == pytest.approx(30.0) and app.control.rate_ctl.pid.kp_s[0] == pytest.approx(
+            30.0
+        )
         gcs.send(mavlink.MAVLink_param_request_read_message(1, 1, b"SIH_MASS", -1))
         pv = gcs.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "SIH_MASS", 2.0)
         assert pv.param_value == pytest.approx(1.1)

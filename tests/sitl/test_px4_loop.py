@@ -204,3 +204,16 @@ def test_rate_parameters_change_live() -> None:
     fc.set_params(store)
     assert pytest.approx(0.3) == fc.rate_ctl.px4.MC_YAWRATE_P
     assert px4_coeffs(fc.rate_ctl.px4).lpf == lpf2p_coeffs(250.0, 60.0)
+
+
+def test_the_rate_law_defaults_to_the_airframes() -> None:
+    """px4 on the px4-sih airframe; pid on the paper airframe until the companion's OFFBOARD
+    entry is gentler (docs/PX4-INNER-LOOP.md); an explicit [autopilot] rate_controller wins."""
+    from sitl.autopilot_config import RateControllerKind, rate_controller_for
+
+    assert rate_controller_for(AutopilotConfig(), Airframe.PX4_SIH) is RateControllerKind.PX4
+    assert rate_controller_for(AutopilotConfig(), Airframe.PAPER) is RateControllerKind.PID
+    explicit = AutopilotConfig(rate_controller=RateControllerKind.PX4)
+    assert rate_controller_for(explicit, Airframe.PAPER) is RateControllerKind.PX4
+    fc = FlightControl(PhysicsConfig(), explicit, make_store(sitl_param_specs(explicit, PhysicsConfig())))
+    assert fc.rate_ctl.px4.MC_ROLLRATE_P == pytest.approx(0.12)  # PX4's gains scaled to the paper airframe
