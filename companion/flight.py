@@ -26,6 +26,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
+from companion.entry import EntryConfig, envelope
+from companion.guards import GuardConfig, GuardState, GuardView, guards_step
 from companion.guidance import (
     GuidanceConfig,
     GuidanceState,
@@ -49,13 +51,14 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
+from companion.innerloop import InnerLoopConfig, scheduled_baseline, scheduled_homing
 from companion.mathutil import Vec3, frozen_maker, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
     ObserverConfig,
     ObserverState,
-    observer_correct,
     observer_correct_delayed,
+    observer_correct_gps,
     observer_fuse_platform_velocity,
     observer_predict,
     observer_start,
@@ -86,6 +89,7 @@ __all__ = [
     "initial_flight_state",
     "load_flight_config",
     "paper_literal_config",
+    "schedule_gains",
 ]
 
 _MAX_DT_S = 0.1  # a longer gap between samples is integrated as this much
@@ -112,6 +116,22 @@ class FlightConfig:
     homing: HomingConfig = field(default_factory=HomingConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    entry: EntryConfig = field(default_factory=EntryConfig)
+    inner_loop: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+    guards: GuardConfig = field(default_factory=GuardConfig)
+
+
+def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> FlightConfig:
+    """The flight config with the attitude/velocity/position gains from the inner-loop bandwidth
+    ((G1)-(G5), companion/innerloop.py). The link latency is the configured one, else the measured
+    one, else 0."""
+    loop = cfg.inner_loop
+    lat = loop.link_latency_s if loop.link_latency_s >= 0.0 else (measured_latency_s or 0.0)
+    return replace(
+        cfg,
+        homing=scheduled_homing(cfg.homing, loop, lat),
+        baseline=scheduled_baseline(cfg.baseline, loop, lat),
+    )
 
 
 def paper_literal_config() -> FlightConfig:
@@ -137,6 +157,9 @@ _MINE = {
     "homing": HomingConfig,
     "baseline": BaselineConfig,
     "supervisor": SupervisorConfig,
+    "entry": EntryConfig,
+    "inner_loop": InnerLoopConfig,
+    "guards": GuardConfig,
 }
 
 
@@ -160,7 +183,7 @@ def load_flight_config(mission: Mission | None) -> FlightConfig:
     }
     for name, cls in _MINE.items():
         table = f"companion.{name}"
-        bound = bind(mission, table, cls)
+        bound: Any = bind(mission, table, cls)
         raw = mission.table(table) if mission is not None else {}
         given = {k: getattr(bound, k) for k in raw}
         try:
@@ -289,6 +312,8 @@ class FlightState:
     last_thrust_n: float
     touchdown_thrust_n: float
     rejected_inputs: int
+    t_entry_s: float  # the OFFBOARD entry: the envelope (E1) opens from here
+    guard: GuardState  # the divergence guards (companion/guards.py)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -322,6 +347,8 @@ def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState
         last_thrust_n=cfg.airframe.mass_kg * cfg.airframe.gravity_m_s2,
         touchdown_thrust_n=0.0,
         rejected_inputs=0,
+        t_entry_s=t,
+        guard=GuardState(),
     )
 
 
@@ -368,7 +395,7 @@ def flight_step(
             obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
             t_plat = t
         elif gps is not None and not vision_recent:
-            obs = observer_correct(cfg.observer, obs, gps, dt)
+            obs = observer_correct_gps(cfg.observer, obs, gps, dt)
             t_plat = t
         if vplat is not None:
             obs = observer_fuse_platform_velocity(cfg.observer, obs, vplat, dt)
@@ -387,6 +414,20 @@ def flight_step(
         height,
     )
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
+    # ---- divergence guards: out of the envelope -> ABORT (climb, and the daemon hands over to Hold)
+    guard = state.guard
+    if cfg.guards.enabled and sup.phase not in _GUARD_FREE:
+        guard = guards_step(
+            cfg.guards,
+            guard,
+            GuardView(
+                t, inputs.euler_rad, inputs.v_ned_m_s[2], height, state.last_p_e_norm_m, sup.phase in _VISION_PHASES
+            ),
+        )
+        if guard.tripped:
+            tr = Transition(t, sup.phase, Phase.ABORT, f"guard: {guard.tripped}")
+            sup = replace(sup, phase=Phase.ABORT, t_phase_s=t)
+            transitions = (*transitions, tr)
     phase = sup.phase
 
     # ---- platform heading psi_t
@@ -442,6 +483,11 @@ def flight_step(
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
+    if cfg.controller is ControllerKind.BASELINE:
+        tilt_max = cfg.baseline.tilt_max_deg
+    else:
+        tilt_max = cfg.homing.search_tilt_max_deg if phase is Phase.SEARCH else cfg.homing.tilt_max_deg
+    env = envelope(cfg.entry, tilt_max, t - state.t_entry_s)
     ref = _make_ref(  # TrackingReference
         p_e,
         v_ff,
@@ -450,6 +496,7 @@ def flight_step(
         phase is Phase.ORBIT or phase is Phase.DESCENT,  # adapt
         phase is Phase.LANDED,  # level
         phase is Phase.SEARCH,  # search
+        env,  # envelope (E1)
     )
     r_b_i = rotation_zyx(*inputs.euler_rad)
     veh = _make_veh(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
@@ -496,6 +543,8 @@ def flight_step(
         thrust,
         touchdown_thrust,
         rejected,
+        state.t_entry_s,
+        guard,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m
@@ -552,6 +601,7 @@ _make_output = frozen_maker(FlightOutput)
 
 
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
+_GUARD_FREE = (Phase.TOUCHDOWN, Phase.LANDED, Phase.ABORT)  # on the deck, or aborted already
 _SPHERE_MODE = {
     Phase.ORBIT: SphereMode.ORBIT,
     Phase.DESCENT: SphereMode.DESCEND,

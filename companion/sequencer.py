@@ -6,8 +6,10 @@ mode change only once the autopilot's HEARTBEAT shows it (PX4 1.16 ACKs DO_SET_M
 ACCEPTED at once and may then reject it). The landing itself (SEARCH .. LANDED) is the
 supervisor's, inside the flight core; this machine only hands over to it and takes back.
 
-``advance(cfg, seq, inputs, ctx) -> (seq, commands, notes)`` is called on every attitude
-sample and ``on_ack(cfg, seq, ack)`` on every COMMAND_ACK addressed to us.
+``advance(cfg, seq, inputs, platform_alt_amsl_m, flight_done, flight_aborted, abort_mode) ->
+(seq, commands)`` is called on every attitude sample (``commands`` pairs each command with its
+confirmation count; notes go to ``seq.log``) and ``on_ack(cfg, seq, t_s, command, result)`` on
+every COMMAND_ACK addressed to us.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ class Stage(enum.Enum):
     TAKEOFF = "takeoff"
     OFFBOARD = "offboard"
     FLIGHT = "flight"
+    LAND_BACK = "land_back"  # bring-up: the autopilot lands where it took off
     DISARM = "disarm"
     HOLD = "hold"
     DONE = "done"
@@ -58,6 +61,24 @@ class SequencerConfig:
     takeoff_timeout_s: float = 30.0
     takeoff_tolerance_m: float = 0.3
     retry_delay_s: float = 0.5
+    # hand over to OFFBOARD only once the climb has settled: PX4 ends AUTO.TAKEOFF 0.65-0.8 m below
+    # the target still climbing at ~0.6 m/s (docs/GAINS.md); |v_z| below this for handover_settle_s
+    handover_climb_rate_m_s: float = 0.25
+    handover_settle_s: float = 0.5
+    # bring-up ([companion] mode = "bringup", or --bringup): take off to search_altitude_m above
+    # the take-off point, hold in OFFBOARD for bringup_hold_s, land back in AUTO.LAND; no platform
+    bringup: bool = False
+    bringup_hold_s: float = 10.0
+    land_back_timeout_s: float = 60.0
+    # near-deck loss of the companion (companion/descentparams.py): during the descent the autopilot's
+    # COM_OF_LOSS_T is this (0 = leave it) and COM_OBL_RC_ACT this action (3 = Return: climbs first)
+    descent_offboard_loss_s: float = 0.3
+    descent_loss_action: int = 3
+
+    def __post_init__(self) -> None:
+        from companion.descentparams import check
+
+        check(self.descent_offboard_loss_s, self.descent_loss_action)
     message_rates_hz: tuple[tuple[int, float], ...] = (
         (mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0),
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
@@ -98,6 +119,8 @@ class SequencerState:
     flight_started: bool = False
     takeoff_seen: bool = False
     log: tuple[str, ...] = field(default=())
+    round_trips_s: tuple[float, ...] = ()  # COMMAND_LONG -> first COMMAND_ACK, autopilot time
+    settled_since_t_s: float | None = None  # climb rate below handover_climb_rate_m_s since
 
 
 def set_interval(msg_id: int, rate_hz: float) -> Command:
@@ -141,6 +164,8 @@ def on_ack(
     p = seq.pending
     if p is None or p.cmd.command != command:
         return seq
+    if p.tries == 1 and not p.accepted and len(seq.round_trips_s) < 16:
+        seq = replace(seq, round_trips_s=(*seq.round_trips_s, t_s - p.sent_t_s))
     if result == mavlink.MAV_RESULT_ACCEPTED:
         return replace(seq, pending=replace(p, accepted=True))
     if result == mavlink.MAV_RESULT_IN_PROGRESS:
@@ -210,6 +235,25 @@ def _service(
     return seq, out
 
 
+AIRBORNE = (
+    mavlink.MAV_LANDED_STATE_IN_AIR,
+    mavlink.MAV_LANDED_STATE_TAKEOFF,
+    mavlink.MAV_LANDED_STATE_LANDING,
+)
+
+
+def missing_for_arming(cfg: SequencerConfig, inputs: InputState, platform_alt_amsl_m: float | None) -> list[str]:
+    """What is still missing before arming, each named (empty: ready)."""
+    missing = []
+    if not inputs.prearm_ok:
+        missing.append("the autopilot's pre-arm checks (SYS_STATUS)")
+    if inputs.vehicle_fix is None:
+        missing.append("vehicle GPS (GLOBAL_POSITION_INT from 1/1)")
+    if not cfg.bringup and platform_alt_amsl_m is None:
+        missing.append("platform GPS (GLOBAL_POSITION_INT from system 2)")
+    return missing
+
+
 def idle(seq: SequencerState) -> bool:
     return seq.pending is None and not seq.queue
 
@@ -237,10 +281,21 @@ def advance(
     elif st is Stage.CONFIGURE and idle(seq):
         seq = _to(seq, Stage.WAIT_READY, t, "message rates set")
     elif st is Stage.WAIT_READY:
+        airborne = inputs.armed and inputs.landed_state in AIRBORNE
         if inputs.armed and inputs.mode == "OFFBOARD":
             seq = replace(_to(seq, Stage.FLIGHT, t, "already flying offboard"), flight_started=True)
-        elif inputs.prearm_ok and inputs.vehicle_fix is not None and platform_alt_amsl_m is not None:
-            alt = platform_alt_amsl_m + cfg.search_altitude_m
+        elif airborne:
+            # a restarted companion takes over a flying vehicle, whatever mode it is in
+            seq = replace(
+                _to(seq, Stage.OFFBOARD, t, f"taking over a vehicle in the air ({inputs.mode})"),
+                queue=(set_mode("OFFBOARD", True),),
+                flight_started=True,
+            )
+        elif not missing_for_arming(cfg, inputs, platform_alt_amsl_m):
+            assert inputs.vehicle_fix is not None
+            base = inputs.vehicle_fix.alt_m if cfg.bringup else platform_alt_amsl_m
+            assert base is not None
+            alt = base + cfg.search_altitude_m
             if inputs.armed:
                 seq = replace(
                     _to(seq, Stage.TAKEOFF, t, "already armed"), takeoff_alt_amsl_m=alt, queue=(takeoff(alt),)
@@ -250,7 +305,7 @@ def advance(
                     _to(seq, Stage.ARM, t, "ready to arm"), takeoff_alt_amsl_m=alt, queue=(arm(True),)
                 )
         elif t - seq.stage_t_s > cfg.ready_timeout_s:
-            what = "pre-arm checks" if not inputs.prearm_ok else "vehicle or platform GPS"
+            what = ", ".join(missing_for_arming(cfg, inputs, platform_alt_amsl_m))
             seq = _fail(seq, t, f"not ready after {cfg.ready_timeout_s:.0f} s: waiting for {what}")
     elif st is Stage.ARM and idle(seq):
         seq = replace(_to(seq, Stage.TAKEOFF, t, "armed"), queue=(takeoff(seq.takeoff_alt_amsl_m or 0.0),))
@@ -260,10 +315,17 @@ def advance(
         reached = fix is not None and target is not None and abs(fix.alt_m - target) < cfg.takeoff_tolerance_m
         # PX4 ends AUTO.TAKEOFF in Hold once it is at the altitude: that counts as reached too
         finished = seq.takeoff_seen and inputs.mode == "LOITER" and inputs.landed_state == LANDED_IN_AIR
-        if (reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished:
-            alt = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
+        slow = abs(inputs.v_ned_m_s[2]) < cfg.handover_climb_rate_m_s and inputs.landed_state == LANDED_IN_AIR
+        since = seq.settled_since_t_s if slow else None
+        if slow and since is None:
+            since = t
+        if since != seq.settled_since_t_s:
+            seq = replace(seq, settled_since_t_s=since)
+        settled = since is not None and t - since >= cfg.handover_settle_s
+        if ((reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished) and settled:
+            where = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
             seq = replace(
-                _to(seq, Stage.OFFBOARD, t, f"at {alt}"),
+                _to(seq, Stage.OFFBOARD, t, f"at {where}, climb settled"),
                 queue=(set_mode("OFFBOARD", True),),
                 flight_started=True,
             )
@@ -271,6 +333,16 @@ def advance(
             seq = _fail(seq, t, "take-off did not reach the search altitude")
     elif st is Stage.OFFBOARD and idle(seq):
         seq = _to(seq, Stage.FLIGHT, t, "OFFBOARD shown by the heartbeat")
+    elif st is Stage.FLIGHT and cfg.bringup and inputs.mode == "OFFBOARD" and t - seq.stage_t_s >= cfg.bringup_hold_s:
+        seq = replace(
+            _to(seq, Stage.LAND_BACK, t, f"held {cfg.bringup_hold_s:g} s in OFFBOARD: landing back"),
+            queue=(set_mode("LAND", True),),
+        )
+    elif st is Stage.LAND_BACK:
+        if not inputs.armed:
+            seq = replace(_to(seq, Stage.DONE, t, "landed back and disarmed"), outcome=Outcome.LANDED)
+        elif t - seq.stage_t_s > cfg.land_back_timeout_s:
+            seq = _fail(seq, t, f"not disarmed {cfg.land_back_timeout_s:g} s after AUTO.LAND")
     elif st is Stage.FLIGHT:
         if flight_done:
             if inputs.armed:

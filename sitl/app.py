@@ -80,7 +80,7 @@ from sitl.params import (
 )
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
-from sitl.ratecontrol import RateLaw, make_rate_controller
+from sitl.ratecontrol import RateController, RateLaw, make_rate_controller
 from sitl.truthlog import TruthLog, TruthRow
 from sitl.world import (
     ContactEvent,
@@ -185,6 +185,8 @@ class FlightControl:
 
     Holds the controllers' states and the held sensor samples; everything it calls is pure.
     """
+
+    rate_ctl: RateController  # set by _init_controllers (and set_params)
 
     RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
     IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
@@ -401,7 +403,7 @@ class SitlApp:
         cfg = self.physics
         self.world = make_world(cfg)
         self.vehicle = initial_state(cfg.vehicle)
-        self.landed = initial_landed(self.world, self.vehicle)
+        self.landed: Landed | None = initial_landed(self.world, self.vehicle)
         self.home_world_ned_m = cfg.vehicle.initial_position_ned_m
         self.geo = tm.LocalGeodetic(
             cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
@@ -424,6 +426,9 @@ class SitlApp:
         self.max_lateness_s = 0.0
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
+        self.duplicate_answers = 0
+        self._released_order: dict[LinkName, int] = {}  # per impaired link: the latest packed one out
+        self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
@@ -553,6 +558,7 @@ class SitlApp:
                 max_lateness_s=round(self.max_lateness_s, 6),
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
+                duplicate_answers=self.duplicate_answers,
                 **({"netem": netem} if netem else {}),
                 **({"signing": self.signing.counts_dict()} if self.signing is not None else {}),
             )
@@ -576,7 +582,7 @@ class SitlApp:
         self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s)
 
         # telemetry, participants, ATTITUDE last on the offboard link
-        frame = None
+        frame: tm.TelemetryFrame | None = None
         world_snap = WorldSnapshot(
             t_s,
             VehicleTruth(
@@ -591,6 +597,7 @@ class SitlApp:
         def msg_for(msg_id: int) -> mavlink.MAVLink_message:
             m = built.get(msg_id)
             if m is None:
+                assert frame is not None  # built before the first message of a tick
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 
@@ -767,9 +774,24 @@ class SitlApp:
         if not frames:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
-            gate = self.gate
+            before = gate = self.gate
+            answers: list[int] = []
             for rx in frames:
-                gate = gate_offboard_message(gate, rx.msg.get_type(), getattr(rx.msg, "time_boot_ms", None))
+                mtype = rx.msg.get_type()
+                ms = getattr(rx.msg, "time_boot_ms", None)
+                gate = gate_offboard_message(gate, mtype, ms)
+                if mtype == "SET_ATTITUDE_TARGET":
+                    answers.append(ms)
+            if answers and gate.awaiting == before.awaiting:
+                # an answer to nothing awaited: a second answer to a tick answered already (to a
+                # resend that crossed the first answer, to a duplicated copy), or one to an
+                # ATTITUDE that was not awaited (overtaken): dropped whole, so that nothing in it
+                # acts at a tick that depends on when it happened to arrive
+                self.duplicate_answers += 1
+                return
+            answered = set(before.awaiting) - set(gate.awaiting)  # the ticks (not the stamps) answered
+            if answered:
+                self._last_answered_ms = max(self._last_answered_ms, *answered)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
@@ -804,14 +826,23 @@ class SitlApp:
         link = self.links[name]
         for held in self._out_paths[name].due(self.t_us):
             link.transmit(held.payload)
-            if held.tag is not None:
+            overtaken = held.order < self._released_order.get(name, -1)
+            self._released_order[name] = max(held.order, self._released_order.get(name, -1))
+            if held.tag is not None and not overtaken:
+                # (one packed before a datagram already out would be refused by a signing peer)
                 self._attitude_left(*held.tag)
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
-        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer."""
+        """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
+
+        A copy of one awaited or answered already, or one overtaken by a later one (impairment:
+        duplication, reordering), is not awaited: its answer, if any, is a duplicate answer.
+        """
         if self.clock_mode is ClockMode.LOCKSTEP:
-            self.gate = gate_attitude_sent(self.gate, ms)
-            self._unanswered[ms] = msg
+            newest = max(self._last_answered_ms, max(self.gate.awaiting, default=-1))
+            if ms > newest:
+                self.gate = gate_attitude_sent(self.gate, ms)
+                self._unanswered[ms] = msg
 
     def _resend_unanswered(self) -> None:
         """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside)."""
