@@ -216,4 +216,4 @@ def test_the_rate_law_defaults_to_the_airframes() -> None:
     explicit = AutopilotConfig(rate_controller=RateControllerKind.PX4)
     assert rate_controller_for(explicit, Airframe.PAPER) is RateControllerKind.PX4
     fc = FlightControl(PhysicsConfig(), explicit, make_store(sitl_param_specs(explicit, PhysicsConfig())))
-    assert fc.rate_ctl.px4.MC_ROLLRATE_P == pytest.approx(0.12)  # PX4's gains scaled to the paper airframe
+    assert pytest.approx(0.12) == fc.rate_ctl.px4.MC_ROLLRATE_P  # PX4's gains scaled to the paper airframe
