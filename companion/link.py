@@ -6,12 +6,13 @@
   ends inside a frame leaves nothing behind in pymavlink's parser, so it cannot swallow the
   next datagram's frames (a stream connection, TCP or serial, keeps pymavlink's buffering:
   there a frame may legitimately span reads).
-- **One peer.** On a UDP server connection (``udpin:``) the peer's address is learnt from its
-  first HEARTBEAT (the autopilot's 1/1; the platform's 2/1 on its own connection); from then
-  on datagrams from any other address are dropped unread and counted, and everything sent
-  goes to that address alone (pymavlink's ``udpin`` sends to every address it ever heard,
-  which would make any sender a permanent recipient).  Before the peer is known, frames from
-  anyone are taken and replies go where pymavlink would send them.
+- **One peer.** On UDP (``udpin:``, ``udpout:``) the peer's address is learnt from its first
+  HEARTBEAT (the autopilot's 1/1; the platform's 2/1 on its own connection); from then on
+  datagrams from any other address are dropped unread and counted, and on ``udpin`` everything
+  sent goes to that address alone (pymavlink's ``udpin`` sends to every address it ever heard,
+  which would make any sender a permanent recipient; ``udpout`` sends to its one destination).
+  Before the peer is known, frames from anyone are taken and replies go where pymavlink would
+  send them.
 
 :class:`AnswerCache` (pure bookkeeping, no I/O) makes the answer to a control tick idempotent:
 the lockstep SITL sends an ATTITUDE again when its answer is late or lost, and a lossy or
@@ -53,16 +54,19 @@ class PeerLink:
         self.peer = peer
         self.peer_address: tuple[str, int] | None = None
         self.counters = PeerCounters()
-        # mavutil's UDP server connection (udpin): datagrams with sender addresses
-        self._udp_server = bool(getattr(conn, "udp_server", False)) and hasattr(conn, "port")
+        from pymavlink import mavutil
+
+        # mavutil's UDP connections (udpin, udpout): datagrams, with their senders' addresses
+        self._udp = isinstance(conn, mavutil.mavudp)
+        self._udp_server = self._udp and bool(conn.udp_server)
 
     def selectable(self) -> Any:
         """What ``select`` waits on for this connection."""
-        return self.conn.port if self._udp_server else self.conn.fd
+        return self.conn.port if self._udp else self.conn.fd
 
     def wait(self, timeout_s: float) -> bool:
         """True when something is ready to read within ``timeout_s``."""
-        if self._udp_server:
+        if self._udp:
             try:
                 ready, _, _ = select.select([self.conn.port], [], [], max(0.0, timeout_s))
             except (InterruptedError, ValueError):
@@ -72,7 +76,7 @@ class PeerLink:
 
     def receive(self) -> list:
         """The frames of the next datagram (or read, on a stream), non-blocking; [] if none."""
-        if not self._udp_server:
+        if not self._udp:
             data = self.conn.recv()
             if not data:
                 return []
@@ -89,7 +93,8 @@ class PeerLink:
             return []
         msgs = self._parse_datagram(data)
         if self.peer_address is None:
-            self.conn.clients.add(addr)  # as mavutil's own recv: replies go where it would send them
+            if self._udp_server:
+                self.conn.clients.add(addr)  # as mavutil's own recv: replies go where it would send them
             if any(m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == self.peer for m in msgs):
                 self.lock_peer(addr)
         return msgs
@@ -97,8 +102,9 @@ class PeerLink:
     def lock_peer(self, addr: tuple[str, int]) -> None:
         """From now on, take datagrams from ``addr`` only and send to it alone."""
         self.peer_address = addr
-        self.conn.clients = {addr}
-        self.conn.clients_last_alive = {addr: 0.0}
+        if self._udp_server:
+            self.conn.clients = {addr}
+            self.conn.clients_last_alive = {addr: 0.0}
 
     def _parse_datagram(self, data: bytes) -> list:
         mav = self.conn.mav
