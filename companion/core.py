@@ -13,22 +13,29 @@ docs/CONTRACTS.md), preceded by any command, heartbeat or STATUSTEXT due.
 
 from __future__ import annotations
 
+import enum
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion import descentparams as dp
 from companion import inputs as inp
 from companion import sequencer as sq
 from companion.flight import (
     FlightConfig,
     FlightInputError,
     FlightInputs,
+    FlightOutput,
+    FlightState,
     flight_step,
     initial_flight_state,
     load_flight_config,
+    schedule_gains,
 )
+from companion.innerloop import latency_from_round_trips
+from companion.measurements import VisionFix
 from companion.vision import VisionFrontEnd
 from companion.vision_config import VisionConfig, load_vision_config
 from missionfile import Mission, bind
@@ -39,14 +46,21 @@ ABORT_MODES = {"hold": "LOITER", "land": "LAND", "rtl": "RTL"}
 ATTITUDE_IGNORE = mavlink.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE
 
 
+class CompanionMode(enum.Enum):
+    LAND = "land"  # the mission: home on the platform and land on it
+    BRINGUP = "bringup"  # first flight on a new vehicle: take off, hold in OFFBOARD, land back; no platform
+
+
 @dataclass(frozen=True, slots=True)
 class CompanionTable:
     """The daemon's keys of the ``[companion]`` table."""
 
-    search_altitude_m: float = 2.5  # take-off height above the deck
+    mode: CompanionMode = CompanionMode.LAND
+    search_altitude_m: float = 2.5  # take-off height above the deck (bring-up: above the take-off point)
     hover_thrust: float = 0.5  # fallback for MPC_THR_HOVER when the autopilot does not tell
     heartbeat_period_s: float = 1.0
     vision_restart_s: float = 2.0  # re-request the image stream after this long without a frame
+    request_retry_s: float = 1.0  # unanswered requests (camera calibration, parameters) go again this often
     linger_s: float = 1.0  # keep answering ticks this long after the sequence ends
 
     def __post_init__(self) -> None:
@@ -95,6 +109,7 @@ class CompanionConfig:
 # keys of [companion] that other binders own: the flight core's (controller, mass_kg) and the sub-tables
 OTHERS = frozenset(
     {"controller", "mass_kg", "observer", "guidance", "homing", "baseline", "supervisor", "vision", "link",
+     "entry", "inner_loop",
      "sequencer", "freshness"}
 )  # fmt: skip
 
@@ -103,7 +118,9 @@ def load_companion_config(mission: Mission | None) -> CompanionConfig:
     """Bind the ``[companion]`` tables of a mission file (errors name the file and the key)."""
     table = bind(mission, "companion", CompanionTable, allow=OTHERS)
     seq_cfg = bind(mission, "companion.sequencer", sq.SequencerConfig)
-    seq_cfg = replace(seq_cfg, search_altitude_m=table.search_altitude_m)
+    seq_cfg = replace(
+        seq_cfg, search_altitude_m=table.search_altitude_m, bringup=table.mode is CompanionMode.BRINGUP
+    )
     return CompanionConfig(
         table=table,
         sequencer=seq_cfg,
@@ -121,20 +138,25 @@ class CompanionCore:
         self.cfg = cfg
         self.inputs = inp.InputState()
         self.seq = sq.SequencerState()
-        self.flight_state = None
-        self.flight_output = None
+        self.flight_state: FlightState | None = None
+        self.flight_output: FlightOutput | None = None
+        self.flight_cfg: FlightConfig | None = None  # cfg.flight with the scheduled gains (innerloop.py)
+        self.link_latency_s: float | None = None  # measured from the command round trips
         self.vision = VisionFrontEnd(cfg.vision, defer_frames=True)
         self.ticked = False  # the last message handled was a control tick (then run background())
         self.on_step = on_step
-        self._fix = None
+        self._fix: VisionFix | None = None
         self._last_heartbeat_t_s: float | None = None
         self._log_sent = 0
+        self._statustext_id = 0  # STATUSTEXT.id of the last long (chunked) text
         self._vision_requested_t_s: float | None = None
         self._last_frame_t_s: float | None = None
         self._frames_seen = 0
         self._done_t_s: float | None = None
         self._param_t_s: float | None = None
-        self._param_tries = 0
+        self._managed_original: dict[str, float] = {}  # the autopilot's values before we set any
+        self._managed_sent_t_s: dict[str, float] = {}
+        self._managed_read_t_s: float | None = None
         self._new_transitions: list = []
         self._last_setpoint: tuple[float, tuple[float, float, float]] = (
             cfg.table.hover_thrust,
@@ -199,6 +221,7 @@ class CompanionCore:
             out.append(heartbeat())
         out.extend(self._vision_requests(t))
         out.extend(self._param_requests(t))
+        out.extend(self._descent_params(t))
 
         flight_done = self.flight_output is not None and self.flight_output.request_disarm
         flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORT"
@@ -221,13 +244,23 @@ class CompanionCore:
         hover = self.inputs.hover_thrust or self.cfg.table.hover_thrust
         flying = self.seq.stage in (sq.Stage.OFFBOARD, sq.Stage.FLIGHT)
         if not (self.seq.flight_started and flying):
-            idle = hover if self.inputs.landed_state != inp.LANDED_ON_GROUND else 0.0
+            # zero thrust until the autopilot says the vehicle is in the air (unknown = on the ground)
+            idle = hover if self.inputs.landed_state in sq.AIRBORNE else 0.0
             return idle, (0.0, 0.0, 0.0)
         fi = self._flight_inputs(t)
         try:
             if self.flight_state is None:
-                self.flight_state = initial_flight_state(self.cfg.flight, fi)
-            self.flight_state, out = flight_step(self.cfg.flight, self.flight_state, fi)
+                tick_s = 1.0 / self.cfg.flight.inner_loop.control_rate_hz
+                self.link_latency_s = latency_from_round_trips(self.seq.round_trips_s, tick_s)
+                self.flight_cfg = schedule_gains(self.cfg.flight, self.link_latency_s)
+                self.flight_state = initial_flight_state(self.flight_cfg, fi)
+                h = self.flight_cfg.homing
+                self.transitions.append(
+                    f"gains for link latency {self.link_latency_s or 0.0:.3f} s: k3 {h.k3_1_s:.2f}, "
+                    f"K_mu {h.k_mu_1_s[0]:.2f}/{h.k_mu_1_s[2]:.2f}, k1 {h.k1_1_s:.2f}"
+                )
+            assert self.flight_cfg is not None
+            self.flight_state, out = flight_step(self.flight_cfg, self.flight_state, fi)
         except FlightInputError as exc:
             # a sample the core cannot use: keep the last setpoint, skip the sample, say so once
             self.rejected_samples += 1
@@ -241,13 +274,19 @@ class CompanionCore:
         air = self.cfg.flight.airframe
         thrust_norm = out.thrust_n / (air.mass_kg * air.gravity_m_s2) * hover
         thrust_norm = min(1.0, max(0.0, thrust_norm)) if math.isfinite(thrust_norm) else hover
-        self._last_setpoint = (thrust_norm, tuple(out.rate_frd_rad_s))
+        r = out.rate_frd_rad_s
+        self._last_setpoint = (thrust_norm, (r[0], r[1], r[2]))
         return self._last_setpoint
 
     def _flight_inputs(self, t: float) -> FlightInputs:
         s, fresh = self.inputs, self.cfg.freshness
         p, v = inp.vehicle_position(s, t)
         fix, self._fix = self._fix, None
+        if self.cfg.sequencer.bringup:  # no platform in a bring-up: the flight core holds where it is
+            return FlightInputs(
+                t_s=t, p_ned_m=p, v_ned_m_s=v, euler_rad=s.euler_rad, rate_frd_rad_s=s.rate_frd_rad_s,
+                landed=s.landed_state == inp.LANDED_ON_GROUND,
+            )  # fmt: skip
         return FlightInputs(
             t_s=t,
             p_ned_m=p,
@@ -263,29 +302,60 @@ class CompanionCore:
         )
 
     def _param_requests(self, t: float) -> list:
-        """Ask for MPC_THR_HOVER (the autopilot's hover thrust) once a second until it answers."""
-        if (
-            self.inputs.hover_thrust is not None
-            or self.inputs.heartbeat_t_s is None
-            or self._param_tries >= 5
-        ):
+        """Ask for MPC_THR_HOVER (the autopilot's hover thrust) every request_retry_s until it answers."""
+        if self.inputs.hover_thrust is not None or self.inputs.heartbeat_t_s is None:
             return []
-        if self._param_t_s is not None and t - self._param_t_s < 1.0:
+        if self._param_t_s is not None and t - self._param_t_s < self.cfg.table.request_retry_s - 1e-9:
             return []
         self._param_t_s = t
-        self._param_tries += 1
         return [mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1)]
 
+    def _descent_params(self, t: float) -> list:
+        """COM_OF_LOSS_T / COM_OBL_RC_ACT for the descent (companion/descentparams.py): read the
+        autopilot's values first, set the descent's at DESCENT, restore them after; every request
+        repeated each request_retry_s until the PARAM_VALUE shows it."""
+        sc = self.cfg.sequencer
+        if sc.descent_offboard_loss_s <= 0.0 or self.inputs.heartbeat_t_s is None:
+            return []
+        known = dict(self.inputs.params)
+        for name, value in known.items():
+            if name not in self._managed_original and name not in self._managed_sent_t_s:
+                self._managed_original[name] = value
+        retry = self.cfg.table.request_retry_s - 1e-9
+        out: list = []
+        unread = [n for n in dp.NAMES if n not in self._managed_original]
+        if unread and (self._managed_read_t_s is None or t - self._managed_read_t_s >= retry):
+            self._managed_read_t_s = t
+            out.extend(mavlink.MAVLink_param_request_read_message(1, 1, n.encode(), -1) for n in unread)
+        phase = self.flight_output.phase.name if self.flight_output is not None else ""
+        descending = phase in ("DESCENT", "TOUCHDOWN") and self.seq.stage is sq.Stage.FLIGHT
+        for name, value in dp.wanted(sc.descent_offboard_loss_s, sc.descent_loss_action, descending,
+                                     self._managed_original).items():  # fmt: skip
+            cur = known.get(name)
+            if cur is not None and dp.same(name, cur, value):
+                continue
+            last = self._managed_sent_t_s.get(name)
+            if last is None or t - last >= retry:
+                self._managed_sent_t_s[name] = t
+                out.append(dp.param_set(name, value))
+        return out
+
     def _vision_requests(self, t: float) -> list:
-        """(Re-)request the image stream at start and whenever no whole frame came for a while."""
+        """Camera requests, only once the camera (1/100) has sent a HEARTBEAT: the stream and the
+        calibration at once; the calibration again every request_retry_s until CAMERA_INFORMATION
+        is in (a restarted companion needs it while the images still flow); the stream again
+        whenever no whole frame came for vision_restart_s."""
         frames = self.vision.link.frames_ok
         if frames != self._frames_seen:
             self._frames_seen = frames
             self._last_frame_t_s = t
         last = self._last_frame_t_s if self._last_frame_t_s is not None else self._vision_requested_t_s
-        if self.inputs.heartbeat_t_s is None:
+        if self.inputs.camera_heartbeat_t_s is None:
             return []
-        if last is None or t - last >= self.cfg.table.vision_restart_s:
+        uncalibrated = self.vision.intrinsics is None and (
+            self._vision_requested_t_s is None or t - self._vision_requested_t_s >= self.cfg.table.request_retry_s - 1e-9
+        )
+        if uncalibrated or last is None or t - last >= self.cfg.table.vision_restart_s:
             self._vision_requested_t_s = t
             self._last_frame_t_s = None
             return list(self.vision.start_messages())
@@ -297,7 +367,12 @@ class CompanionCore:
         lines.extend(f"{tr.to_phase.name}: {tr.reason}" for tr in self._new_transitions)
         self._new_transitions.clear()
         self.transitions.extend(lines)
-        return [statustext(line) for line in lines]
+        msgs: list = []
+        for line in lines:
+            if len(line) > STATUSTEXT_CHUNK:
+                self._statustext_id = self._statustext_id % 65535 + 1
+            msgs.extend(statustext_chunks(line, self._statustext_id))
+        return msgs
 
 
 def _for_us(msg) -> bool:
@@ -312,8 +387,27 @@ def heartbeat() -> mavlink.MAVLink_heartbeat_message:
     )
 
 
+STATUSTEXT_CHUNK = 50  # characters of text in one STATUSTEXT
+
+
 def statustext(text: str) -> mavlink.MAVLink_statustext_message:
     return mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, text[:50].encode("ascii", "replace"))
+
+
+def statustext_chunks(text: str, text_id: int) -> list[mavlink.MAVLink_statustext_message]:
+    """A text longer than 50 characters as MAVLink 2 STATUSTEXT chunks: the same ``id`` (1..65535),
+    ``chunk_seq`` 0, 1, ...; the last chunk is shorter than 50 (or an empty one follows), which
+    ends the text for the receiver. A short text is one message with id 0 (not chunked)."""
+    raw = text.encode("ascii", "replace")
+    if len(raw) <= STATUSTEXT_CHUNK:
+        return [statustext(text)]
+    parts = [raw[i : i + STATUSTEXT_CHUNK] for i in range(0, len(raw), STATUSTEXT_CHUNK)]
+    if len(parts[-1]) == STATUSTEXT_CHUNK:
+        parts.append(b"")
+    return [
+        mavlink.MAVLink_statustext_message(mavlink.MAV_SEVERITY_INFO, part, text_id, seq)
+        for seq, part in enumerate(parts)
+    ]
 
 
 def attitude_target(
