@@ -773,14 +773,12 @@ class SitlApp:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
             before = gate = self.gate
-            answers: list[int] = []
+            has_answer = False
             for rx in frames:
                 mtype = rx.msg.get_type()
-                ms = getattr(rx.msg, "time_boot_ms", None)
-                gate = gate_offboard_message(gate, mtype, ms)
-                if mtype == "SET_ATTITUDE_TARGET":
-                    answers.append(ms)
-            if answers and gate.awaiting == before.awaiting:
+                gate = gate_offboard_message(gate, mtype, getattr(rx.msg, "time_boot_ms", None))
+                has_answer = has_answer or mtype == "SET_ATTITUDE_TARGET"
+            if has_answer and gate.awaiting == before.awaiting:
                 # an answer to nothing awaited: a second answer to a tick answered already (to a
                 # resend that crossed the first answer, to a duplicated copy), or one to an
                 # ATTITUDE that was not awaited (overtaken): dropped whole, so that nothing in it
