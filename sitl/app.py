@@ -50,7 +50,7 @@ from sitl import authority, sensors
 from sitl import autopilot as ap
 from sitl import poscontrol as pc
 from sitl import telemetry as tm
-from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell, rate_controller_for
+from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell
 from sitl.clock import (
     ClockMode,
     LockstepGate,
@@ -254,10 +254,9 @@ class FlightControl:
             self._next_range_us = t_us + self.RANGE_PERIOD_US
         att = sensors.attitude(q, rng, sc)
         gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
-        rates = gyro
         px4_state = self.rate_state.px4
         if px4_state is not None and px4_state.started:
-            rates = px4_state.rate_filt_rad_s  # ATTITUDE: vehicle_angular_velocity (the filtered gyro), as PX4
+            gyro = px4_state.rate_filt_rad_s  # PX4 reports vehicle_angular_velocity (the filtered gyro)
         if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
             wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
             a_ned = (
@@ -277,7 +276,7 @@ class FlightControl:
             t_us=t_us,
             q_wxyz=att.q,
             euler_rad=(att.roll_rad, att.pitch_rad, att.yaw_rad),
-            rate_frd_rad_s=rates,
+            rate_frd_rad_s=gyro,
             p_local_ned_m=p_est,
             v_ned_m_s=v_est,
             gps_p_world_ned_m=(p[0] + dp[0], p[1] + dp[1], p[2] + dp[2]),
@@ -293,8 +292,7 @@ class FlightControl:
     # ---------------------------------------------------------------- control
     def _init_controllers(self) -> None:
         cfg = self.physics
-        law = rate_controller_for(self.autopilot_cfg, cfg.vehicle.airframe)
-        self.rate_ctl = make_rate_controller(law, cfg.vehicle.inertia_kg_m2)
+        self.rate_ctl = make_rate_controller(self.autopilot_cfg.rate_controller, cfg.vehicle.inertia_kg_m2)
         if self.rate_ctl.law is RateLaw.PX4:  # PX4's parameters: the store is their source
             self.rate_ctl = replace(
                 self.rate_ctl, px4=replace(px4_rate_config_for(cfg), **px4_rate_values(self.params))
@@ -775,14 +773,12 @@ class SitlApp:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
             before = gate = self.gate
-            answers: list[int] = []
+            has_answer = False
             for rx in frames:
                 mtype = rx.msg.get_type()
-                ms = getattr(rx.msg, "time_boot_ms", None)
-                gate = gate_offboard_message(gate, mtype, ms)
-                if mtype == "SET_ATTITUDE_TARGET":
-                    answers.append(int(ms or 0))
-            if answers and gate.awaiting == before.awaiting:
+                gate = gate_offboard_message(gate, mtype, getattr(rx.msg, "time_boot_ms", None))
+                has_answer = has_answer or mtype == "SET_ATTITUDE_TARGET"
+            if has_answer and gate.awaiting == before.awaiting:
                 # an answer to nothing awaited: a second answer to a tick answered already (to a
                 # resend that crossed the first answer, to a duplicated copy), or one to an
                 # ATTITUDE that was not awaited (overtaken): dropped whole, so that nothing in it
