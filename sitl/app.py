@@ -50,7 +50,7 @@ from sitl import authority, sensors
 from sitl import autopilot as ap
 from sitl import poscontrol as pc
 from sitl import telemetry as tm
-from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell
+from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell, rate_controller_for
 from sitl.clock import (
     ClockMode,
     LockstepGate,
@@ -254,9 +254,10 @@ class FlightControl:
             self._next_range_us = t_us + self.RANGE_PERIOD_US
         att = sensors.attitude(q, rng, sc)
         gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
+        rates = gyro
         px4_state = self.rate_state.px4
         if px4_state is not None and px4_state.started:
-            gyro = px4_state.rate_filt_rad_s  # PX4 reports vehicle_angular_velocity (the filtered gyro)
+            rates = px4_state.rate_filt_rad_s  # ATTITUDE: vehicle_angular_velocity (the filtered gyro), as PX4
         if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
             wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
             a_ned = (
@@ -276,7 +277,7 @@ class FlightControl:
             t_us=t_us,
             q_wxyz=att.q,
             euler_rad=(att.roll_rad, att.pitch_rad, att.yaw_rad),
-            rate_frd_rad_s=gyro,
+            rate_frd_rad_s=rates,
             p_local_ned_m=p_est,
             v_ned_m_s=v_est,
             gps_p_world_ned_m=(p[0] + dp[0], p[1] + dp[1], p[2] + dp[2]),
@@ -292,7 +293,8 @@ class FlightControl:
     # ---------------------------------------------------------------- control
     def _init_controllers(self) -> None:
         cfg = self.physics
-        self.rate_ctl = make_rate_controller(self.autopilot_cfg.rate_controller, cfg.vehicle.inertia_kg_m2)
+        law = rate_controller_for(self.autopilot_cfg, cfg.vehicle.airframe)
+        self.rate_ctl = make_rate_controller(law, cfg.vehicle.inertia_kg_m2)
         if self.rate_ctl.law is RateLaw.PX4:  # PX4's parameters: the store is their source
             self.rate_ctl = replace(
                 self.rate_ctl, px4=replace(px4_rate_config_for(cfg), **px4_rate_values(self.params))
