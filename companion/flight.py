@@ -52,7 +52,7 @@ from companion.homing import (
     paper_literal_homing,
 )
 from companion.innerloop import InnerLoopConfig, scheduled_baseline, scheduled_homing
-from companion.mathutil import Vec3, frozen_maker, rotation_zyx
+from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
     ObserverConfig,
@@ -527,6 +527,9 @@ def flight_step(
     mu = inputs.v_ned_m_s
     p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
+    # low-passed for the supervisor's convergence test: a noisy GPS velocity (plain GPS: 0.3 m/s)
+    # would otherwise keep |mu - v_ff| above homing_rel_speed_m_s however well it tracks
+    rel_speed = _lowpassed(state.last_rel_speed_m_s, rel_speed, dt, sup_cfg.rel_speed_tau_s)
     new_state = _make_state(  # FlightState, in field order
         t,
         phase,
@@ -611,6 +614,13 @@ _SPHERE_MODE = {
     Phase.TOUCHDOWN: SphereMode.DESCEND,  # keep pressing toward the deck while the thrust ramps down
     Phase.LANDED: SphereMode.FREEZE,
 }
+
+
+def _lowpassed(prev: float, new: float, dt_s: float, tau_s: float) -> float:
+    """First-order low-pass step (exact discretisation); a non-finite prev starts at new."""
+    if not math.isfinite(prev) or not dt_s > 0.0:
+        return new if not math.isfinite(prev) else prev
+    return prev + (new - prev) * lowpass_gain(dt_s, tau_s)
 
 
 def _finite3(v: Vec3 | None) -> bool:

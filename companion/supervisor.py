@@ -75,6 +75,7 @@ class SupervisorConfig:
     homing_error_m: float = 0.25
     homing_rel_speed_m_s: float = 0.5
     homing_hold_s: float = 0.5
+    rel_speed_tau_s: float = 0.5  # low-pass of the relative speed the convergence test reads
     descent_entry_error_m: float = 0.3
     descent_abort_error_m: float = 0.5
     rehome_error_m: float = 1.5
@@ -107,6 +108,7 @@ class SupervisorConfig:
             "touchdown_ramp_s",
             "touchdown_max_sink_m_s",
             "reacquire_timeout_s",
+            "rel_speed_tau_s",
         )
         for name in positive:
             if not getattr(self, name) > 0.0:

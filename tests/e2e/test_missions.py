@@ -97,7 +97,7 @@ def test_authorisation_withdrawn_during_descent_climbs_back_then_lands_when_gran
 
 def test_same_mission_and_seed_give_identical_runs(paper, paper_again):
     (a, sa), (b, sb) = paper, paper_again
-    volatile = {"wall_time_s", "real_time_factor"}
+    volatile = {"wall_time_s", "real_time_factor", "lockstep_resends"}  # resends follow wall-clock timeouts
     assert {k: v for k, v in sa.items() if k not in volatile} == {
         k: v for k, v in sb.items() if k not in volatile
     }
