@@ -136,7 +136,13 @@ def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> Fligh
 
 def paper_literal_config() -> FlightConfig:
     """The 'paper-literal' preset: the printed gains in the corrected equations (homing_literal)."""
-    return FlightConfig(controller=ControllerKind.PAPER_LITERAL, homing=paper_literal_homing())
+    return FlightConfig(
+        controller=ControllerKind.PAPER_LITERAL,
+        homing=paper_literal_homing(),
+        entry=EntryConfig(ramp_s=0.0),  # as printed: no entry envelope, no guards, no gain rule
+        guards=GuardConfig(enabled=False),
+        inner_loop=InnerLoopConfig(schedule=False),
+    )
 
 
 @dataclass(frozen=True, slots=True)

@@ -192,6 +192,7 @@ def paper_literal_homing() -> HomingConfig:
         search_feedback_speed_m_s=1e9,
         cross_term_gain=1.0,
         cross_term_max_rad_s=_INF,
+        sigma_adapt_speed_error_m_s=_INF,
         mu_star_accel_max_m_s2=0.0,
         search_accel_max_m_s2=0.0,
         backstep_accel_max_m_s2=_INF,
@@ -297,6 +298,7 @@ def homing_step(
     fresh = st.fresh
     saturated = False
     act_sat = False  # the actuator-side limits (zeta_3, tilt, thrust) only
+    slewed = False  # the slew limit of mu*'s feedback part acted this step
 
     # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
     ex, ey, ez = ref.p_e_ned_m
@@ -347,6 +349,7 @@ def homing_step(
         dn = math.sqrt(dx_ * dx_ + dy_ * dy_ + dz_ * dz_)
         step = amax * dt_s
         if dn > step:
+            slewed = True
             k = step / dn
             fx, fy, fz = sx + dx_ * k, sy + dy_ * k, sz + dz_ * k
     msx, msy, msz = vfx + fx, vfy + fy, vfz + fz
@@ -481,10 +484,12 @@ def homing_step(
                 _proj(th9[7] * lk + kg * thy, tmx),
                 _proj(th9[8] * lk + kg * thz, tmx),
             )
-    # sigma_hat (28) integrates a disturbance (drag, wind): gated on the velocity error and the
-    # actuator limits only, so that it also builds while the speed cap holds far from the target
+    # sigma_hat (28) integrates a disturbance (drag, wind). Near the target: the same gate as the
+    # path adaptation. Searching far away: a steady chase (the speed cap holding, mu* not slewing)
+    # with a lasting velocity error is drag, so there it adapts within the actuator limits too
     mue2 = mex * mex + mey * mey + mez * mez
-    gate_sigma = not ref.level and not act_sat and mue2 < cfg.sigma_adapt_speed_error_m_s**2 and dt_s > 0.0
+    chase = not ref.level and not act_sat and not slewed and mue2 < cfg.sigma_adapt_speed_error_m_s**2 and dt_s > 0.0
+    gate_sigma = (ref.search and chase) or (not ref.search and gate)
     if gate_sigma and cfg.lambda_sigma > 0.0:
         # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2); in every phase
         ls = cfg.lambda_sigma * dt_s
