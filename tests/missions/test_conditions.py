@@ -74,9 +74,12 @@ def test_normal_draws_follow_the_normal_law_clipped_to_min_max():
 
 
 def test_choice_draws_every_option_equally_often():
-    v = [draw(SPEC, s)["camera_drop_probability"] for s in SEEDS]
+    choice = spec_of("[campaign]\ncamera_drop_probability = { choice = [0.0, 0.2, 0.5] }\n")
+    seeds = range(1, 10001)
+    v = [draw(choice, s)["camera_drop_probability"] for s in seeds]
     counts = [v.count(o) for o in (0.0, 0.2, 0.5)]
-    assert sum(counts) == len(SEEDS)
+    assert sum(counts) == len(seeds)
+    assert v[:50] == [draw(SPEC, s)["camera_drop_probability"] for s in range(1, 51)], "same draws in SPEC"
     assert stats.chisquare(counts).pvalue > 0.01
 
 
