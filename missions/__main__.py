@@ -237,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--out", help="campaign folder (default: runs/campaign-<missions>-<time>)")
     k.add_argument("--resume", action="store_true", help="skip the flights already finished in --out")
     k.add_argument("--realtime", action="store_true", help="fly in real time instead of lockstep")
-    k.add_argument("--timeout", type=float, help="wall-clock limit per flight, s (default: 4 x duration + 60)")
+    k.add_argument("--timeout", type=float, help="wall-clock limit per flight, s (default: 20 x duration + 120; "
+                   "a flight whose sim time stands still for 60 s is ended as hung anyway)")
     k.add_argument("--no-progress", action="store_true", help="no progress bar")
     k.set_defaults(func=cmd_campaign)
     f = sub.add_parser("faults", help="the fault matrix (issue 9): one mission overlay per row")

@@ -207,7 +207,8 @@ def fly_one(
         if r.ended_by is EndReason.STOPPED:
             summary["outcome"] = "STOPPED"
         elif summary["outcome"] == "TIMEOUT" and (
-            r.ended_by is EndReason.WALL_TIMEOUT or (r.ended_by is EndReason.SITL_EXIT and r.sitl_rc not in (0, None))
+            r.ended_by in (EndReason.WALL_TIMEOUT, EndReason.STALLED)
+            or (r.ended_by is EndReason.SITL_EXIT and r.sitl_rc not in (0, None))
         ):
             summary["outcome"] = "HUNG"  # ended by the wall clock or a stalled SITL, not by the sim duration
             summary["passed"] = False

@@ -76,6 +76,7 @@ class EndReason(enum.Enum):
     CRASH = "crash"  # a CRASH event
     OBSERVED = "observed"  # a fault hook's observation window after a kill ended
     WALL_TIMEOUT = "wall_timeout"  # the wall-clock limit: a hung flight
+    STALLED = "stalled"  # sim time did not advance for stall_timeout_s of wall time: a hung flight
     STOPPED = "stopped"  # asked to stop (Ctrl-C of a campaign)
 
 
@@ -85,7 +86,8 @@ class RunOptions:
     out: Path
     seed: int | None = None
     realtime: bool = False
-    wall_timeout_s: float | None = None  # default: generous, from the mission's duration
+    wall_timeout_s: float | None = None  # default: 20 x the mission's duration + 120 s (a loaded machine is slow)
+    stall_timeout_s: float = 60.0  # wall time without the sim clock advancing before a flight counts as hung
     progress: bool = True
     controller: str | None = None  # override [companion] controller
     camera: bool = True  # False: the SITL runs without its camera (the companion flies on GPS only)
@@ -296,7 +298,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
     feet_m = load_physics(load(mission_copy)).vehicle.feet_below_cog_m
     seed = scenario.seed if opts.seed is None else opts.seed
     duration_s = scenario.duration_s
-    wall_timeout = opts.wall_timeout_s or (duration_s * 4.0 + 60.0)
+    wall_timeout = opts.wall_timeout_s or (duration_s * 20.0 + 120.0)
     py = sys.executable
     sitl_cmd = [
         py, "-m", "sitl", str(mission_copy), "--out", str(out), "--seed", str(seed),
@@ -343,6 +345,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
             children += [comp, sitl]
             _write_pids(out, children)
             last_print = last_stop_check = 0.0
+            last_sim_s, last_advance = -1.0, t0
             crash_watch = CrashWatch(out / "events.jsonl")
             killed_at_sim = killed_at_wall = None
             restarts = 0
@@ -353,6 +356,8 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                 row = _last_truth_row(out / "truth.csv")
                 if row is not None:
                     sim_s = float(row.get("t_s", 0.0))
+                if sim_s != last_sim_s:
+                    last_sim_s, last_advance = sim_s, now
                 if sitl.exited():
                     row = _last_truth_row(out / "truth.csv") or row
                     done = row is not None and float(row.get("t_s", 0.0)) >= duration_s - 0.05
@@ -369,6 +374,11 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                 if crash_watch.crashed():
                     ended_by = EndReason.CRASH
                     time.sleep(0.5)
+                    break
+                if sim_s > 0.0 and now - last_advance > opts.stall_timeout_s:  # start-up: the wall limit
+                    print(f"[missions] sim time stuck at {sim_s:.2f} s for {opts.stall_timeout_s:.0f} s; stopping",
+                          file=sys.stderr)  # fmt: skip
+                    ended_by = EndReason.STALLED
                     break
                 if now - t0 > wall_timeout:
                     print(
