@@ -425,6 +425,7 @@ class SitlApp:
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
         self.duplicate_answers = 0
+        self._released_order: dict[LinkName, int] = {}  # per impaired link: the latest packed one out
         self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
@@ -772,20 +773,23 @@ class SitlApp:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
             before = gate = self.gate
-            answers = []
+            answers: list[int] = []
             for rx in frames:
                 mtype = rx.msg.get_type()
                 ms = getattr(rx.msg, "time_boot_ms", None)
                 gate = gate_offboard_message(gate, mtype, ms)
                 if mtype == "SET_ATTITUDE_TARGET":
-                    answers.append(ms)
-            if answers and gate.awaiting == before.awaiting and max(answers) <= self._last_answered_ms:
-                # a second answer to a tick answered already (the client's answer to a resend that
-                # crossed the first one): dropped whole, so that it cannot act a tick late
+                    answers.append(int(ms or 0))
+            if answers and gate.awaiting == before.awaiting:
+                # an answer to nothing awaited: a second answer to a tick answered already (to a
+                # resend that crossed the first answer, to a duplicated copy), or one to an
+                # ATTITUDE that was not awaited (overtaken): dropped whole, so that nothing in it
+                # acts at a tick that depends on when it happened to arrive
                 self.duplicate_answers += 1
                 return
-            if answers:
-                self._last_answered_ms = max(self._last_answered_ms, *answers)
+            answered = set(before.awaiting) - set(gate.awaiting)  # the ticks (not the stamps) answered
+            if answered:
+                self._last_answered_ms = max(self._last_answered_ms, *answered)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
@@ -820,7 +824,10 @@ class SitlApp:
         link = self.links[name]
         for held in self._out_paths[name].due(self.t_us):
             link.transmit(held.payload)
-            if held.tag is not None:
+            overtaken = held.order < self._released_order.get(name, -1)
+            self._released_order[name] = max(held.order, self._released_order.get(name, -1))
+            if held.tag is not None and not overtaken:
+                # (one packed before a datagram already out would be refused by a signing peer)
                 self._attitude_left(*held.tag)
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
