@@ -54,7 +54,7 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
-from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity, lead_limited
+from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity, lead_limited, slewed
 from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
@@ -304,6 +304,7 @@ class FlightState:
     pole_ned: Vec3 = UP  # the low-passed view pole (guidance.view_pole), NED
     view_error_m: float = 0.0  # low-passed |p_e| of the orbit and descent (guidance.view_geometry)
     turn: TurnState = TURN_START  # the platform's turn rate (companion/turnrate.py)
+    intercept_v_h_m_s: tuple[float, float] | None = None  # the last intercept command (slew-limited)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -436,6 +437,7 @@ def flight_step(
         gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
     # ---- guidance: p_rt and its derivatives for this phase
     guid = state.guid
+    icept_v = None if phase is not Phase.SEARCH else state.intercept_v_h_m_s
     blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in _VISION_PHASES)
     hold_p = state.hold_p_ned_m
     touchdown_thrust = state.touchdown_thrust_n
@@ -479,13 +481,21 @@ def flight_step(
             ah[2] + motion.a_rt_ned_m_s2[2],
         )
         icfg = cfg.intercept
-        if phase is Phase.SEARCH and icfg.enabled and math.hypot(p_e[0], p_e[1]) > icfg.min_range_m:
-            # issue 10.3: a collision course to the predicted meeting point, no position feedback
+        d_h = math.hypot(p_e[0], p_e[1])
+        if phase is Phase.SEARCH and icfg.enabled and d_h > icfg.min_range_m:
+            # issue 10.3: a collision course to the predicted meeting point; from 2 min_range in to
+            # min_range it hands over linearly to the ordinary homing (position feedback)
             ic = intercept_velocity(icfg, air.mass_kg, (-p_e[0], -p_e[1]), (vh[0], vh[1]), (ah[0], ah[1]))
-            v_cmd = lead_limited(icfg, ic.v_cmd_h_m_s, (inputs.v_ned_m_s[0], inputs.v_ned_m_s[1]))
-            v_ff = (v_cmd[0], v_cmd[1], v_ff[2])
-            a_ff = (0.0, 0.0, a_ff[2])
-            p_e = (0.0, 0.0, p_e[2])
+            mu_h = (inputs.v_ned_m_s[0], inputs.v_ned_m_s[1])
+            v_cmd = lead_limited(icfg, ic.v_cmd_h_m_s, mu_h)
+            v_cmd = slewed(icfg, v_cmd, icept_v if icept_v is not None else mu_h, dt)
+            icept_v = v_cmd
+            w = min(1.0, (d_h - icfg.min_range_m) / icfg.min_range_m)
+            v_ff = (v_ff[0] + (v_cmd[0] - v_ff[0]) * w, v_ff[1] + (v_cmd[1] - v_ff[1]) * w, v_ff[2])
+            a_ff = (a_ff[0] * (1.0 - w), a_ff[1] * (1.0 - w), a_ff[2])
+            p_e = (p_e[0] * (1.0 - w), p_e[1] * (1.0 - w), p_e[2])
+        else:
+            icept_v = None
         drag_t = drag_acceleration(icfg, air.mass_kg, v_ff)
         a_ff = (a_ff[0] + drag_t[0], a_ff[1] + drag_t[1], a_ff[2] + drag_t[2])
 
@@ -550,6 +560,7 @@ def flight_step(
         pole,
         view_err,
         turn,
+        icept_v,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m

@@ -44,12 +44,13 @@ class InterceptConfig:
     drag_feedforward: bool = True
     cruise_fraction: float = 0.9  # of the top speed, kept for manoeuvre
     brake_accel_m_s2: float = 1.5  # the closing speed is at most sqrt(2 a d)
-    min_range_m: float = 4.0  # closer than this (horizontally) the ordinary homing takes over
+    min_range_m: float = 8.0  # closer than this (horizontally) the ordinary homing takes over (blend from 2x)
     accel_horizon_s: float = 3.0  # the platform's acceleration is extrapolated at most this long
     max_lead_time_s: float = 60.0  # a meeting point later than this is not sought
     # the command leads the vehicle's own velocity by at most this much (the velocity loop then asks
     # for a bounded acceleration: a step of 13 m/s would saturate the tilt and overshoot it)
     max_velocity_lead_m_s: float = 2.0
+    slew_accel_m_s2: float = 2.5  # the command changes at most this fast (no bang-bang tilt at the start)
 
     def __post_init__(self) -> None:
         if not self.thrust_to_weight > 1.0:
@@ -63,7 +64,8 @@ class InterceptConfig:
             raise ValueError("drag_linear_n_per_m_s + drag_quadratic_n_per_m2_s2 must be > 0 (no drag: no top speed)")
         if not 0.0 < self.cruise_fraction <= 1.0:
             raise ValueError(f"cruise_fraction must be in (0, 1] (got {self.cruise_fraction})")
-        for name in ("brake_accel_m_s2", "min_range_m", "max_lead_time_s", "max_velocity_lead_m_s"):
+        for name in ("brake_accel_m_s2", "min_range_m", "max_lead_time_s", "max_velocity_lead_m_s",
+                     "slew_accel_m_s2"):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not self.accel_horizon_s >= 0.0:
@@ -185,3 +187,15 @@ def lead_limited(cfg: InterceptConfig, v_cmd_h_m_s: tuple[float, float], mu_h_m_
         return v_cmd_h_m_s
     k = cfg.max_velocity_lead_m_s / n
     return (mu_h_m_s[0] + dx * k, mu_h_m_s[1] + dy * k)
+
+
+def slewed(
+    cfg: InterceptConfig, v_cmd_h_m_s: tuple[float, float], prev_h_m_s: tuple[float, float], dt_s: float
+) -> tuple[float, float]:
+    """The command moved from the previous one by at most slew_accel_m_s2 * dt."""
+    dx, dy = v_cmd_h_m_s[0] - prev_h_m_s[0], v_cmd_h_m_s[1] - prev_h_m_s[1]
+    n = math.hypot(dx, dy)
+    step = cfg.slew_accel_m_s2 * dt_s
+    if n <= step:
+        return v_cmd_h_m_s
+    return (prev_h_m_s[0] + dx * step / n, prev_h_m_s[1] + dy * step / n)
