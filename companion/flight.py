@@ -26,6 +26,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
+from companion.entry import EntryConfig, envelope
+from companion.guards import GuardConfig, GuardState, GuardView, guards_step
 from companion.guidance import (
     UP,
     GuidanceConfig,
@@ -54,14 +56,15 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
+from companion.innerloop import InnerLoopConfig, scheduled_baseline, scheduled_homing
 from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity, lead_limited, slewed
 from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
     ObserverConfig,
     ObserverState,
-    observer_correct,
     observer_correct_delayed,
+    observer_correct_gps,
     observer_fuse_platform_velocity,
     observer_predict,
     observer_start,
@@ -93,6 +96,7 @@ __all__ = [
     "initial_flight_state",
     "load_flight_config",
     "paper_literal_config",
+    "schedule_gains",
 ]
 
 _MAX_DT_S = 0.1  # a longer gap between samples is integrated as this much
@@ -119,8 +123,24 @@ class FlightConfig:
     homing: HomingConfig = field(default_factory=HomingConfig)
     baseline: BaselineConfig = field(default_factory=BaselineConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    entry: EntryConfig = field(default_factory=EntryConfig)
+    inner_loop: InnerLoopConfig = field(default_factory=InnerLoopConfig)
+    guards: GuardConfig = field(default_factory=GuardConfig)
     intercept: InterceptConfig = field(default_factory=InterceptConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
+
+
+def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> FlightConfig:
+    """The flight config with the attitude/velocity/position gains from the inner-loop bandwidth
+    ((G1)-(G5), companion/innerloop.py). The link latency is the configured one, else the measured
+    one, else 0."""
+    loop = cfg.inner_loop
+    lat = loop.link_latency_s if loop.link_latency_s >= 0.0 else (measured_latency_s or 0.0)
+    return replace(
+        cfg,
+        homing=scheduled_homing(cfg.homing, loop, lat),
+        baseline=scheduled_baseline(cfg.baseline, loop, lat),
+    )
 
 
 def paper_literal_config() -> FlightConfig:
@@ -146,6 +166,9 @@ _MINE = {
     "homing": HomingConfig,
     "baseline": BaselineConfig,
     "supervisor": SupervisorConfig,
+    "entry": EntryConfig,
+    "inner_loop": InnerLoopConfig,
+    "guards": GuardConfig,
     "intercept": InterceptConfig,
     "turn": TurnConfig,
 }
@@ -171,7 +194,7 @@ def load_flight_config(mission: Mission | None) -> FlightConfig:
     }
     for name, cls in _MINE.items():
         table = f"companion.{name}"
-        bound = bind(mission, table, cls)
+        bound: Any = bind(mission, table, cls)
         raw = mission.table(table) if mission is not None else {}
         given = {k: getattr(bound, k) for k in raw}
         try:
@@ -301,6 +324,8 @@ class FlightState:
     last_thrust_n: float
     touchdown_thrust_n: float
     rejected_inputs: int
+    t_entry_s: float  # the OFFBOARD entry: the envelope (E1) opens from here
+    guard: GuardState  # the divergence guards (companion/guards.py)
     pole_ned: Vec3 = UP  # the low-passed view pole (guidance.view_pole), NED
     view_error_m: float = 0.0  # low-passed |p_e| of the orbit and descent (guidance.view_geometry)
     turn: TurnState = TURN_START  # the platform's turn rate (companion/turnrate.py)
@@ -338,6 +363,8 @@ def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState
         last_thrust_n=cfg.airframe.mass_kg * cfg.airframe.gravity_m_s2,
         touchdown_thrust_n=0.0,
         rejected_inputs=0,
+        t_entry_s=t,
+        guard=GuardState(),
     )
 
 
@@ -384,7 +411,7 @@ def flight_step(
             obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
             t_plat = t
         elif gps is not None and not vision_recent:
-            obs = observer_correct(cfg.observer, obs, gps, dt)
+            obs = observer_correct_gps(cfg.observer, obs, gps, dt)
             t_plat = t
         if vplat is not None:
             obs = observer_fuse_platform_velocity(cfg.observer, obs, vplat, dt)
@@ -403,6 +430,7 @@ def flight_step(
         height,
     )
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
+    guard, sup, transitions = _guard_stage(cfg.guards, state, inputs, t, height, sup, transitions)
     phase = sup.phase
 
     # ---- the platform's acceleration (coordinated turn at speed) and heading psi_t
@@ -415,26 +443,11 @@ def flight_step(
         psi_t, dpsi_t = platform_heading(v_src, a_plat, psi_t, cfg.guidance.heading_min_speed_m_s)
 
     # ---- the view pole and the orbit's geometry (issue 10.1, guidance module docstring)
-    gcfg = cfg.guidance
-    pole = state.pole_ned
-    if obs is not None and gcfg.align_with_thrust and dt > 0.0:
-        drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
-        raw = view_pole(gcfg, a_plat, drag_r, air.gravity_m_s2)
-        k = lowpass_gain(dt, gcfg.pole_tau_s)
-        px, py, pz = (pole[0] + (raw[0] - pole[0]) * k, pole[1] + (raw[1] - pole[1]) * k, pole[2] + (raw[2] - pole[2]) * k)
-        pn = math.sqrt(px * px + py * py + pz * pz)
-        pole = (px / pn, py / pn, pz / pn)
+    pole = _view_pole_stage(cfg, state.pole_ned, obs, a_plat, dt)
     pole_h = to_heading_frame(pole, psi_t)
     view_err = state.view_error_m
-    e_view = max(view_err, gcfg.view_error_per_accel_s2 * math.hypot(a_plat[0], a_plat[1]))
+    gcfg = _view_geometry_stage(cfg.guidance, view_err, a_plat, phase)
     max_incl = math.radians(gcfg.max_homing_inclination_deg)
-    mode_now = _SPHERE_MODE.get(phase)
-    if mode_now is SphereMode.ORBIT or mode_now is SphereMode.DESCEND:
-        ell_view, rho_orbit = view_geometry(gcfg, e_view)
-    else:  # the near side of SEARCH / HOMING and the climb: room for max_incl plus the error
-        ell_view, rho_orbit = view_range_m(gcfg, e_view, max_incl), math.radians(gcfg.orbit_inclination_deg)
-    if ell_view != gcfg.sphere_radius_m or rho_orbit != math.radians(gcfg.orbit_inclination_deg):
-        gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
     # ---- guidance: p_rt and its derivatives for this phase
     guid = state.guid
     icept_v = None if phase is not Phase.SEARCH else state.intercept_v_h_m_s
@@ -501,6 +514,11 @@ def flight_step(
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
+    if cfg.controller is ControllerKind.BASELINE:
+        tilt_max = cfg.baseline.tilt_max_deg
+    else:
+        tilt_max = cfg.homing.search_tilt_max_deg if phase is Phase.SEARCH else cfg.homing.tilt_max_deg
+    env = envelope(cfg.entry, tilt_max, t - state.t_entry_s)
     ref = _make_ref(  # TrackingReference
         p_e,
         v_ff,
@@ -509,6 +527,7 @@ def flight_step(
         phase is Phase.ORBIT or phase is Phase.DESCENT,  # adapt
         phase is Phase.LANDED,  # level
         phase is Phase.SEARCH,  # search
+        env,  # envelope (E1)
     )
     r_b_i = rotation_zyx(*inputs.euler_rad)
     veh = _make_veh(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
@@ -557,6 +576,8 @@ def flight_step(
         thrust,
         touchdown_thrust,
         rejected,
+        state.t_entry_s,
+        guard,
         pole,
         view_err,
         turn,
@@ -612,6 +633,62 @@ def flight_step(
 _make_view = frozen_maker(SupervisorView)
 _make_ref = frozen_maker(TrackingReference)
 _make_veh = frozen_maker(VehicleSample)
+
+def _guard_stage(
+    gcfg: GuardConfig,
+    state: FlightState,
+    inputs: FlightInputs,
+    t: float,
+    height: float,
+    sup: SupervisorState,
+    transitions: tuple[Transition, ...],
+) -> tuple[GuardState, SupervisorState, tuple[Transition, ...]]:
+    """Divergence guards (companion/guards.py): out of the envelope -> ABORT (climb; the daemon
+    hands over to Hold). Returns the guard state and the supervisor's, with the ABORT added."""
+    guard = state.guard
+    if not gcfg.enabled or sup.phase in _GUARD_FREE:
+        return guard, sup, transitions
+    view = GuardView(
+        t, inputs.euler_rad, inputs.v_ned_m_s[2], height, state.last_p_e_norm_m, sup.phase in _VISION_PHASES
+    )
+    guard = guards_step(gcfg, guard, view)
+    if guard.tripped:
+        tr = Transition(t, sup.phase, Phase.ABORT, f"guard: {guard.tripped}")
+        sup = replace(sup, phase=Phase.ABORT, t_phase_s=t)
+        transitions = (*transitions, tr)
+    return guard, sup, transitions
+
+
+def _view_pole_stage(
+    cfg: FlightConfig, pole: Vec3, obs: ObserverState | None, a_plat: Vec3, dt: float
+) -> Vec3:
+    """The low-passed view pole (guidance.view_pole): along the thrust the platform's motion needs."""
+    gcfg = cfg.guidance
+    if obs is None or not gcfg.align_with_thrust or not dt > 0.0:
+        return pole
+    air = cfg.airframe
+    drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
+    raw = view_pole(gcfg, a_plat, drag_r, air.gravity_m_s2)
+    k = lowpass_gain(dt, gcfg.pole_tau_s)
+    px, py, pz = (pole[0] + (raw[0] - pole[0]) * k, pole[1] + (raw[1] - pole[1]) * k, pole[2] + (raw[2] - pole[2]) * k)
+    pn = math.sqrt(px * px + py * py + pz * pz)
+    return (px / pn, py / pn, pz / pn)
+
+
+def _view_geometry_stage(gcfg: GuidanceConfig, view_err: float, a_plat: Vec3, phase: Phase) -> GuidanceConfig:
+    """The guidance config with the sphere radius and orbit inclination chosen from the camera's
+    view (guidance.view_geometry / view_range_m) for this phase and the expected error."""
+    e_view = max(view_err, gcfg.view_error_per_accel_s2 * math.hypot(a_plat[0], a_plat[1]))
+    max_incl = math.radians(gcfg.max_homing_inclination_deg)
+    mode_now = _SPHERE_MODE.get(phase)
+    if mode_now is SphereMode.ORBIT or mode_now is SphereMode.DESCEND:
+        ell_view, rho_orbit = view_geometry(gcfg, e_view)
+    else:  # the near side of SEARCH / HOMING and the climb: room for max_incl plus the error
+        ell_view, rho_orbit = view_range_m(gcfg, e_view, max_incl), math.radians(gcfg.orbit_inclination_deg)
+    if ell_view != gcfg.sphere_radius_m or rho_orbit != math.radians(gcfg.orbit_inclination_deg):
+        gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
+    return gcfg
+
 _make_state = frozen_maker(FlightState)
 _make_diag = frozen_maker(FlightDiag)
 _make_output = frozen_maker(FlightOutput)
@@ -619,6 +696,7 @@ _make_output = frozen_maker(FlightOutput)
 
 _FOLLOWING = (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD)  # on the sphere, converged
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
+_GUARD_FREE = (Phase.TOUCHDOWN, Phase.LANDED, Phase.ABORT)  # on the deck, or aborted already
 _SPHERE_MODE = {
     Phase.ORBIT: SphereMode.ORBIT,
     Phase.DESCENT: SphereMode.DESCEND,

@@ -1,8 +1,10 @@
 """What the companion knows of the world, folded from the MAVLink messages it receives.
 
 Pure: :func:`fold` takes the current :class:`InputState` and one decoded pymavlink
-message and returns the next state; :func:`flight_inputs` turns it into the flight
-core's :class:`~companion.flight.FlightInputs` at the time of an attitude sample.
+message and returns the next state; the accessors (:func:`vehicle_position`,
+:func:`relative_gps_ned_m`, :func:`platform_velocity_ned_m_s`, :func:`chi`, :func:`range_m`) read
+it at the time of an attitude sample, and ``CompanionCore._flight_inputs`` (companion/core.py)
+builds the flight core's :class:`~companion.flight.FlightInputs` from them.
 
 Time is the autopilot's: ``t_s`` is the latest ``time_boot_ms`` (or ``time_usec``)
 seen from the autopilot (1/1). Messages from other systems (the platform, sysid 2)
@@ -19,7 +21,11 @@ import pymap3d
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion.descentparams import NAMES as MANAGED_PARAMS
+from companion.descentparams import decode_value
+
 AUTOPILOT = (1, 1)
+CAMERA = (1, 100)
 PLATFORM_SYSID = 2
 
 LANDED_ON_GROUND = mavlink.MAV_LANDED_STATE_ON_GROUND
@@ -73,6 +79,8 @@ class InputState:
     range_m: float | None = None
     range_t_s: float | None = None
     hover_thrust: float | None = None
+    camera_heartbeat_t_s: float | None = None  # the camera (1/100) has been heard
+    params: tuple[tuple[str, float], ...] = ()  # PARAM_VALUEs of the parameters the companion manages
 
 
 def _time_of(msg) -> float | None:
@@ -97,6 +105,8 @@ def fold(s: InputState, msg) -> InputState:
         return _fold_autopilot(s, kind, msg)
     if src[0] == PLATFORM_SYSID:
         return _fold_platform(s, kind, msg)
+    if src == CAMERA and kind == "HEARTBEAT":
+        return replace(s, camera_heartbeat_t_s=s.t_s)
     return s
 
 
@@ -144,6 +154,11 @@ def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:
         return replace(s, range_m=d_m * math.cos(roll) * math.cos(pitch), range_t_s=s.t_s)
     if kind == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER" and 0.0 < msg.param_value < 1.0:
         return replace(s, hover_thrust=float(msg.param_value))
+    if kind == "PARAM_VALUE" and msg.param_id in MANAGED_PARAMS:
+        value = decode_value(msg)
+        if math.isfinite(value):
+            kept = tuple(p for p in s.params if p[0] != msg.param_id)
+            return replace(s, params=(*kept, (msg.param_id, value)))
     return s
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -223,6 +224,10 @@ def cmd_faults(args: argparse.Namespace) -> int:
     return 0
 
 
+def _interrupt(_signum: int, _frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m missions")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -278,6 +283,8 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--out", default=None)
     e.set_defaults(func=cmd_envelope)
     args = ap.parse_args(argv)
+    if args.cmd in ("campaign", "compare", "faults"):
+        signal.signal(signal.SIGTERM, _interrupt)  # `kill PID` stops a campaign as cleanly as Ctrl-C
     try:
         return args.func(args)
     except MissionFileError as exc:
