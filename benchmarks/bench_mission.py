@@ -1,56 +1,159 @@
-"""Benchmark: wall time of the paper mission in lockstep (SITL + companion processes, camera on),
-as a real-time factor, median of several runs; baseline in the same run: the same mission with the
-camera off (the vision path's share of the cost; without images the companion never leaves its GPS
-search, so that run times out: only its speed is used).
+"""Benchmark: the paper mission in lockstep (SITL + companion processes), with the camera
+(640x480 @ 30 Hz) and without it, as CPU seconds per simulated second of each process and as a
+wall-clock real-time factor; median, p99 and max over several runs.
 
     python benchmarks/bench_mission.py [--runs 3] [--mission missions/paper.toml]
+                                       [--baseline-repo DIR]
+
+The headline figure is **CPU-s per simulated second** (user + system time of each child process,
+from the ``os.wait4`` rusage the runner reaps it with, start-up included, divided by the
+simulated seconds flown): it is what a campaign of many flights, or a companion board with less
+CPU, pays, and it barely moves when other work shares the machine.  The wall real-time factor
+(simulated s / wall s, start-up included) is printed too but is only meaningful on an idle
+machine: say under what load it was taken.
+
+Without images the companion never leaves its GPS search, so the camera-off flight runs to the
+mission's duration: only its cost per simulated second is compared, and the ratio camera-on /
+camera-off is the vision path's share.
+
+``--baseline-repo DIR``: a second checkout (e.g. ``git archive main | tar -x -C /tmp/base``) whose
+``sitl``, ``companion`` and ``mavsign`` packages fly the same mission in the same invocation,
+interleaved run by run with this checkout's, so that both see the same load; the ratio
+this / baseline is printed per figure.  The children are started with the checkout as their
+working directory, so ``python -m sitl`` imports that checkout's packages first.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import statistics
 import sys
 import tempfile
+from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
-from missions.runner import RunOptions, run
-from missions.score import score_run
-
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from missions.runner import RunOptions, run  # noqa: E402
+from missions.score import score_run  # noqa: E402
+
+PROCESSES = ("sitl", "companion")
 
 
-def fly(mission: Path, runs: int, folder: Path, tag: str, camera: bool) -> list[tuple[float, float, str]]:
-    results = []
-    for i in range(runs):
-        out = folder / f"{tag}-{i}"
+@dataclass(frozen=True, slots=True)
+class Flight:
+    sim_s: float
+    wall_s: float
+    cpu_s: dict[str, float]  # by process name
+    outcome: str
+
+    def cpu_per_sim_s(self, name: str) -> float:
+        return self.cpu_s.get(name, float("nan")) / self.sim_s
+
+    @property
+    def total_cpu_per_sim_s(self) -> float:
+        return sum(self.cpu_per_sim_s(p) for p in PROCESSES)
+
+    @property
+    def rtf(self) -> float:
+        return self.sim_s / self.wall_s
+
+
+def percentile(xs: list[float], q: float) -> float:
+    """Nearest-rank percentile (q in [0, 1]); with few runs p99 is the maximum."""
+    s = sorted(xs)
+    return s[min(len(s) - 1, max(0, int(round(q * len(s) + 0.5)) - 1))]
+
+
+@contextlib.contextmanager
+def working_directory(path: Path) -> Iterator[None]:
+    old = Path.cwd()
+    os.chdir(path)
+    try:
+        yield
+    finally:
+        os.chdir(old)
+
+
+def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
+    with working_directory(repo):
         r = run(RunOptions(mission=mission, out=out, progress=False, camera=camera))
-        s = score_run(out, wall_s=r.wall_s)
-        results.append((r.sim_s, r.wall_s, s["outcome"]))
-        print(f"  {tag} #{i}: {r.sim_s:.1f} s sim in {r.wall_s:.2f} s wall "
-              f"({r.sim_s / r.wall_s:.1f}x), {s['outcome']}", file=sys.stderr)  # fmt: skip
-    return results
+    s = score_run(out, wall_s=r.wall_s)
+    by = dict(r.cpu_s_by_process)
+    missing = [p for p in PROCESSES if p not in by]
+    if missing or r.sim_s <= 0:
+        raise SystemExit(f"bench_mission: {out}: no CPU time for {missing} or no simulated time ({r})")
+    return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]))
+
+
+def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
+    def stats(f) -> tuple[float, float, float]:
+        xs = [f(x) for x in flights]
+        return statistics.median(xs), percentile(xs, 0.99), max(xs)
+
+    cols = []
+    for name, f in (
+        ("SITL", lambda x: x.cpu_per_sim_s("sitl")),
+        ("companion", lambda x: x.cpu_per_sim_s("companion")),
+        ("both", lambda x: x.total_cpu_per_sim_s),
+    ):
+        med, p99, mx = stats(f)
+        ratio = ""
+        if base:
+            ratio = f" ({med / statistics.median(f(x) for x in base):.2f}x base)"
+        cols.append(f"{name} {med:.3f} (p99 {p99:.3f}, max {mx:.3f}){ratio}")
+    rtfs = [x.rtf for x in flights]
+    rtf_ratio = f" ({statistics.median(rtfs) / statistics.median(x.rtf for x in base):.2f}x base)" if base else ""
+    return (
+        f"{label}: CPU-s per sim-s: " + "; ".join(cols) + "\n"
+        f"{' ' * len(label)}  wall real-time factor median {statistics.median(rtfs):.2f}x "
+        f"(p99-slowest {min(rtfs):.2f}x){rtf_ratio}; wall median {statistics.median(x.wall_s for x in flights):.1f} s "
+        f"for {statistics.median(x.sim_s for x in flights):.1f} sim-s; outcomes {[x.outcome for x in flights]}"
+    )
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser()
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--mission", type=Path, default=ROOT / "missions" / "paper.toml")
+    ap.add_argument("--baseline-repo", type=Path, default=None, help="a checkout to compare against, same run")
     args = ap.parse_args()
+    mission = args.mission.resolve()
+    variants = [("this", ROOT)]
+    if args.baseline_repo is not None:
+        variants.append(("base", args.baseline_repo.resolve()))
+    results: dict[tuple[str, bool], list[Flight]] = {(v, c): [] for v, _ in variants for c in (True, False)}
+    load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
-        folder = Path(d)
-        cam = fly(args.mission, args.runs, folder, "camera", camera=True)
-        base = fly(args.mission, args.runs, folder, "no-camera", camera=False)
-    rtf = [s / w for s, w, _ in cam]
-    rtf0 = [s / w for s, w, _ in base]
-    walls = sorted(w for _, w, _ in cam)
+        for i in range(args.runs):
+            for camera in (True, False):
+                for tag, repo in variants:
+                    fl = fly_once(mission, Path(d) / f"{tag}-{camera}-{i}", repo, camera)
+                    results[(tag, camera)].append(fl)
+                    print(
+                        f"  #{i} {tag:4s} camera {'on ' if camera else 'off'}: {fl.sim_s:.1f} sim-s, wall {fl.wall_s:.1f} s "
+                        f"({fl.rtf:.2f}x), CPU sitl {fl.cpu_s['sitl']:.2f} s companion {fl.cpu_s['companion']:.2f} s, "
+                        f"{fl.outcome}",
+                        file=sys.stderr,
+                    )
+    load1 = os.getloadavg()[0]
     print(
-        f"paper mission, lockstep, camera 640x480 @ 30 Hz: median {statistics.median(rtf):.1f}x real time "
-        f"(min {min(rtf):.1f}x, max {max(rtf):.1f}x; wall median {statistics.median(walls):.2f} s, "
-        f"p99 {walls[-1]:.2f} s over {len(walls)} runs); outcomes {[o for *_, o in cam]}"
+        f"{mission.name}, lockstep, {args.runs} runs each; 1-min load average {load0:.1f} -> {load1:.1f} "
+        f"on {os.cpu_count()} CPUs (wall figures are only as good as the machine was idle)"
     )
-    print(f"baseline, camera off: median {statistics.median(rtf0):.1f}x real time; "
-          f"ratio camera-on / camera-off speed = {statistics.median(rtf) / statistics.median(rtf0):.2f}")  # fmt: skip
+    for camera in (True, False):
+        label = "camera 640x480@30Hz" if camera else "camera off         "
+        for tag, _ in variants:
+            base = results[("base", camera)] if tag == "this" and len(variants) > 1 else None
+            print(row(f"{tag} {label}", results[(tag, camera)], base))
+    for tag, _ in variants:
+        on = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, True)])
+        off = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, False)])
+        print(f"{tag}: ratio camera-on / camera-off CPU per sim-s (both processes) = {on / off:.2f}")
     return 0
 
 

@@ -104,6 +104,7 @@ class RunResult:
     sim_s: float
     ended_by: EndReason = EndReason.DURATION
     cpu_s: float | None = None  # user + system CPU of the SITL and the companion(s)
+    cpu_s_by_process: tuple[tuple[str, float], ...] = ()  # (child name, its user + system CPU s), reaped ones
     hook_events: tuple[dict, ...] = ()  # what the fault hooks did, with wall and sim times
 
 
@@ -440,6 +441,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         sim_s = float(row.get("t_s", sim_s))
     cpus = [c.cpu_s for c in children if not c.name.startswith("cpu_hog")]
     cpu_s = sum(c for c in cpus if c is not None) if any(c is not None for c in cpus) else None
+    by_process = tuple((c.name, c.cpu_s) for c in children if c.cpu_s is not None and not c.name.startswith("cpu_hog"))
     return RunResult(
         out,
         sitl.proc.returncode if sitl else None,
@@ -448,6 +450,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         sim_s,
         ended_by,
         cpu_s,
+        by_process,
         tuple(hook_events),
     )
 

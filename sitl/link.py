@@ -15,8 +15,10 @@ truncated frame cannot swallow the next datagram.
 from __future__ import annotations
 
 import enum
+import hashlib
 import math
 import socket
+import struct
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -185,8 +187,70 @@ class FrameParser:
         self._mav.have_prefix_error = False
 
 
+_HEADER_V2 = struct.Struct("<BBBBBBBHB")
+_SIGN_TAIL = struct.Struct("<BQ")
+
+
+def _crc16(data: bytes) -> int:
+    """CRC-16/MCRF4XX of ``data`` from 0xFFFF: pymavlink's ``x25crc`` (its fastcrc path if present)."""
+    return _MCRF4XX(data, 0xFFFF) if _MCRF4XX is not None else mavlink.x25crc(data).crc
+
+
+_MCRF4XX = getattr(mavlink, "mcrf4xx", None)
+
+
+def frame_v2(
+    payload: bytes,
+    msgid: int,
+    crc_extra: int,
+    seq: int,
+    sysid: int,
+    compid: int,
+    signing: tuple[bytes, int, int] | None = None,
+) -> bytes:
+    """One MAVLink 2 frame around an already laid-out ``payload``, byte for byte what pymavlink's
+    ``MAVLink_message._pack`` builds (tests/sitl/test_frame_encoder.py checks it against
+    pymavlink for every message the SITL sends): trailing zero bytes of the payload dropped
+    (keeping one), the 10-byte header, CRC-16/MCRF4XX over header-after-magic + payload +
+    CRC_EXTRA, then, if ``signing = (key, link_id, timestamp)``, the 13-byte signature block
+    (link id, 48-bit timestamp, first 6 bytes of SHA-256(key + frame so far)).
+
+    Why not pymavlink's own: it builds a header object, strips the zeros byte by byte in
+    Python and goes through two CRC and three hash calls per frame; the SITL sends ~1,400
+    frames per simulated second with the camera on, so this is a third of its send path.
+    """
+    body = payload.rstrip(b"\0") or payload[:1]
+    flags = _IFLAG_SIGNED if signing is not None else 0
+    frame = _HEADER_V2.pack(0xFD, len(body), flags, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16) + body
+    frame += (_crc16(frame[1:] + bytes((crc_extra,)))).to_bytes(2, "little")
+    if signing is None:
+        return frame
+    key, link_id, timestamp = signing
+    frame += _SIGN_TAIL.pack(link_id, timestamp)[:7]
+    return frame + hashlib.sha256(key + frame).digest()[:6]
+
+
+def _capture_payload(_mav: object, _crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
+    return payload
+
+
+def laid_out_payload(msg: mavlink.MAVLink_message) -> bytes:
+    """The payload bytes pymavlink's generated ``pack`` of ``msg`` lays out (field order, arrays,
+    strings: all pymavlink's), caught where it hands them to ``_pack`` for framing."""
+    msg._pack = _capture_payload  # an instance attribute shadows the class's framing for one call
+    try:
+        return msg.pack(None)
+    finally:
+        del msg._pack
+
+
 class FrameEncoder:
-    """Packs messages from one source (sysid, compid) with its own sequence numbers."""
+    """Packs messages from one source (sysid, compid) with its own sequence numbers.
+
+    The payload is pymavlink's (:func:`laid_out_payload`), the frame around it is
+    :func:`frame_v2`, equal byte for byte to pymavlink's ``msg.pack(mav)`` with the same
+    sequence number and signing state (the tests compare them).
+    """
 
     def __init__(
         self,
@@ -196,26 +260,30 @@ class FrameEncoder:
         signing_timestamp: int = 0,
         link_id: int = 0,
     ) -> None:
-        self._mav = mavlink.MAVLink(None, srcSystem=sysid, srcComponent=compid)
-        if signing_key is not None:
-            self._mav.signing.secret_key = signing_key
-            self._mav.signing.sign_outgoing = True
-            self._mav.signing.timestamp = signing_timestamp
-            self._mav.signing.link_id = link_id
+        self.sysid = sysid
+        self.compid = compid
+        self.seq = 0
+        self._key = signing_key
+        self._link_id = link_id
+        #: the signing timestamp of the next frame (pymavlink adds one per signed frame)
+        self.timestamp = signing_timestamp
 
     def advance_timestamp(self, ts: int) -> None:
         """Sign from ``ts`` on unless already past it: signing timestamps follow the clock
         (pymavlink only adds one per frame, which falls behind the clock, and a receiver refuses a
         new stream more than a minute behind its own time)."""
-        if ts > self._mav.signing.timestamp:
-            self._mav.signing.timestamp = ts
+        if ts > self.timestamp:
+            self.timestamp = ts
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes:
-        """The MAVLink 2 frame of ``msg`` with this source's next sequence number (pymavlink's
-        own framing: header, CRC, signing)."""
-        buf = msg.pack(self._mav)
-        self._mav.seq = (self._mav.seq + 1) % 256
-        return bytes(buf)
+        """The MAVLink 2 frame of ``msg`` with this source's next sequence number."""
+        signing = None
+        if self._key is not None:
+            signing = (self._key, self._link_id, self.timestamp)
+            self.timestamp += 1
+        frame = frame_v2(laid_out_payload(msg), msg.get_msgId(), msg.crc_extra, self.seq, self.sysid, self.compid, signing)
+        self.seq = (self.seq + 1) % 256
+        return frame
 
 
 def signing_timestamp_now(unix_s: float) -> int:
