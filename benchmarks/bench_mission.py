@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
+import math
 import os
 import statistics
 import sys
@@ -50,6 +52,7 @@ class Flight:
     wall_s: float
     cpu_s: dict[str, float]  # by process name
     outcome: str
+    truth_sha256: str  # of truth.csv: a speed-up must not change a byte of it
 
     def cpu_per_sim_s(self, name: str) -> float:
         return self.cpu_s.get(name, float("nan")) / self.sim_s
@@ -66,7 +69,7 @@ class Flight:
 def percentile(xs: list[float], q: float) -> float:
     """Nearest-rank percentile (q in [0, 1]); with few runs p99 is the maximum."""
     s = sorted(xs)
-    return s[min(len(s) - 1, max(0, int(round(q * len(s) + 0.5)) - 1))]
+    return s[min(len(s) - 1, max(0, math.ceil(q * len(s)) - 1))]
 
 
 @contextlib.contextmanager
@@ -87,7 +90,8 @@ def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
     missing = [p for p in PROCESSES if p not in by]
     if missing or r.sim_s <= 0:
         raise SystemExit(f"bench_mission: {out}: no CPU time for {missing} or no simulated time ({r})")
-    return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]))
+    truth = hashlib.sha256((out / "truth.csv").read_bytes()).hexdigest()
+    return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]), truth)
 
 
 def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
@@ -150,6 +154,13 @@ def main() -> int:
         for tag, _ in variants:
             base = results[("base", camera)] if tag == "this" and len(variants) > 1 else None
             print(row(f"{tag} {label}", results[(tag, camera)], base))
+    if len(variants) > 1:
+        same = all(
+            a.truth_sha256 == b.truth_sha256
+            for c in (True, False)
+            for a, b in zip(results[("this", c)], results[("base", c)])
+        )
+        print(f"truth.csv byte-identical to the baseline's, run by run (same mission and seed): {same}")
     for tag, _ in variants:
         on = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, True)])
         off = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, False)])
