@@ -52,7 +52,7 @@ class Flight:
     wall_s: float
     cpu_s: dict[str, float]  # by process name
     outcome: str
-    truth_sha256: str  # of truth.csv: a speed-up must not change a byte of it
+    truth_sha256: str  # of truth.csv and controller.csv (the setpoints): a speed-up must not change a byte
 
     def cpu_per_sim_s(self, name: str) -> float:
         return self.cpu_s.get(name, float("nan")) / self.sim_s
@@ -90,7 +90,7 @@ def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
     missing = [p for p in PROCESSES if p not in by]
     if missing or r.sim_s <= 0:
         raise SystemExit(f"bench_mission: {out}: no CPU time for {missing} or no simulated time ({r})")
-    truth = hashlib.sha256((out / "truth.csv").read_bytes()).hexdigest()
+    truth = hashlib.sha256((out / "truth.csv").read_bytes() + (out / "controller.csv").read_bytes()).hexdigest()
     return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]), truth)
 
 
@@ -160,7 +160,7 @@ def main() -> int:
             for c in (True, False)
             for a, b in zip(results[("this", c)], results[("base", c)])
         )
-        print(f"truth.csv byte-identical to the baseline's, run by run (same mission and seed): {same}")
+        print(f"truth.csv and controller.csv byte-identical to the baseline's, run by run (same mission and seed): {same}")
     for tag, _ in variants:
         on = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, True)])
         off = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, False)])
