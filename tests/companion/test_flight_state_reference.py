@@ -84,7 +84,13 @@ def test_every_field_of_the_new_state_matches_an_independent_source(samples, con
         assert state.hold_p_ned_m is None  # not blind
         assert state.last_p_e_norm_m == pytest.approx(_norm(d.p_e_ned_m), rel=1e-12, abs=1e-12)
         rel_v = [a - b for a, b in zip(inp.v_ned_m_s, d.v_hat_r_ned_m_s, strict=True)]
-        assert state.last_rel_speed_m_s == pytest.approx(_norm(rel_v), rel=1e-12, abs=1e-12)
+        # the relative speed is low-passed (tau = supervisor.rel_speed_tau_s, exact discretisation)
+        # for the convergence test; the first step starts the filter at the raw value
+        raw = _norm(rel_v)
+        if math.isfinite(prev.last_rel_speed_m_s):
+            k = 1.0 - math.exp(-(inp.t_s - prev.t_s) / cfg.supervisor.rel_speed_tau_s)
+            raw = prev.last_rel_speed_m_s + (raw - prev.last_rel_speed_m_s) * k
+        assert state.last_rel_speed_m_s == pytest.approx(raw, rel=1e-9, abs=1e-12)
         assert state.last_thrust_n == out.thrust_n == d.thrust_n
         assert state.touchdown_thrust_n == prev.touchdown_thrust_n
         assert state.rejected_inputs == d.rejected_inputs == prev.rejected_inputs
