@@ -453,7 +453,7 @@ def test_it_lands_on_the_other_missions_platforms(mission, chi_s, pad_m):
         FlightConfig(),
         t0_s=7.0,
         p0_ned_m=(-4.0, -2.0, -2.5),
-        duration_s=chi_s + 8.0 - 7.0,
+        duration_s=chi_s + 15.0 - 7.0,  # the OFFBOARD entry envelope (docs/GAINS.md) opens over 7 s: a slower chase
         chi_from_s=chi_s,
         phys=phys,
     )
