@@ -29,15 +29,20 @@ from companion.baseline import BaselineConfig, BaselineState, baseline_start, ba
 from companion.entry import EntryConfig, envelope
 from companion.guards import GuardConfig, GuardState, GuardView, guards_step
 from companion.guidance import (
+    UP,
     GuidanceConfig,
     GuidanceState,
     SphereMode,
     YawMode,
-    near_side_target,
+    near_side_target_about,
     platform_heading,
     sphere_advance,
-    sphere_start,
-    sphere_target,
+    sphere_start_about,
+    sphere_target_about,
+    to_heading_frame,
+    view_geometry,
+    view_pole,
+    view_range_m,
     zero_motion,
 )
 from companion.homing import (
@@ -52,6 +57,7 @@ from companion.homing import (
     paper_literal_homing,
 )
 from companion.innerloop import InnerLoopConfig, scheduled_baseline, scheduled_homing
+from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity, lead_limited, slewed
 from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
 from companion.observer import (
@@ -73,6 +79,7 @@ from companion.supervisor import (
     supervisor_start,
     supervisor_step,
 )
+from companion.turnrate import TURN_START, TurnConfig, TurnState, blend_acceleration, turn_update
 from missionfile import Mission, MissionFileError, bind
 
 __all__ = [
@@ -119,6 +126,8 @@ class FlightConfig:
     entry: EntryConfig = field(default_factory=EntryConfig)
     inner_loop: InnerLoopConfig = field(default_factory=InnerLoopConfig)
     guards: GuardConfig = field(default_factory=GuardConfig)
+    intercept: InterceptConfig = field(default_factory=InterceptConfig)
+    turn: TurnConfig = field(default_factory=TurnConfig)
 
 
 def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> FlightConfig:
@@ -166,6 +175,8 @@ _MINE = {
     "entry": EntryConfig,
     "inner_loop": InnerLoopConfig,
     "guards": GuardConfig,
+    "intercept": InterceptConfig,
+    "turn": TurnConfig,
 }
 
 
@@ -264,6 +275,7 @@ class FlightDiag:
     thrust_n: float
     saturated: float
     rejected_inputs: float
+    vision_fix: float = 0.0  # 1 when a vision fix was used this step (summary: time to the first fix)
 
     @staticmethod
     def fields() -> tuple[str, ...]:
@@ -320,6 +332,10 @@ class FlightState:
     rejected_inputs: int
     t_entry_s: float  # the OFFBOARD entry: the envelope (E1) opens from here
     guard: GuardState  # the divergence guards (companion/guards.py)
+    pole_ned: Vec3 = UP  # the low-passed view pole (guidance.view_pole), NED
+    view_error_m: float = 0.0  # low-passed |p_e| of the orbit and descent (guidance.view_geometry)
+    turn: TurnState = TURN_START  # the platform's turn rate (companion/turnrate.py)
+    intercept_v_h_m_s: tuple[float, float] | None = None  # the last intercept command (slew-limited)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -420,39 +436,36 @@ def flight_step(
         height,
     )
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
-    # ---- divergence guards: out of the envelope -> ABORT (climb, and the daemon hands over to Hold)
-    guard = state.guard
-    if cfg.guards.enabled and sup.phase not in _GUARD_FREE:
-        guard = guards_step(
-            cfg.guards,
-            guard,
-            GuardView(
-                t, inputs.euler_rad, inputs.v_ned_m_s[2], height, state.last_p_e_norm_m, sup.phase in _VISION_PHASES
-            ),
-        )
-        if guard.tripped:
-            tr = Transition(t, sup.phase, Phase.ABORT, f"guard: {guard.tripped}")
-            sup = replace(sup, phase=Phase.ABORT, t_phase_s=t)
-            transitions = (*transitions, tr)
+    guard, sup, transitions = _guard_stage(cfg.guards, state, inputs, t, height, sup, transitions)
     phase = sup.phase
 
-    # ---- platform heading psi_t
+    # ---- the platform's acceleration (coordinated turn at speed) and heading psi_t
+    turn = turn_update(cfg.turn, state.turn, t, vplat)
+    a_plat: Vec3 = (0.0, 0.0, 0.0)
     psi_t, dpsi_t = state.psi_t_rad, 0.0
     if obs is not None:
+        a_plat = blend_acceleration(cfg.turn, turn, obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2)
         v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
-        psi_t, dpsi_t = platform_heading(v_src, obs.a_hat_ned_m_s2, psi_t, cfg.guidance.heading_min_speed_m_s)
+        psi_t, dpsi_t = platform_heading(v_src, a_plat, psi_t, cfg.guidance.heading_min_speed_m_s)
 
-    # ---- guidance: p_rt and its derivatives for this phase
-    gcfg = cfg.guidance
-    guid = state.guid
+    # ---- the view pole and the orbit's geometry (issue 10.1, guidance module docstring)
+    pole = _view_pole_stage(cfg, state.pole_ned, obs, a_plat, dt)
+    pole_h = to_heading_frame(pole, psi_t)
+    view_err = state.view_error_m
+    gcfg = _view_geometry_stage(cfg.guidance, view_err, a_plat, phase)
     max_incl = math.radians(gcfg.max_homing_inclination_deg)
+    # ---- guidance: p_rt and its derivatives for this phase
+    guid = state.guid
+    icept_v = None if phase is not Phase.SEARCH else state.intercept_v_h_m_s
     blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in _VISION_PHASES)
     hold_p = state.hold_p_ned_m
     touchdown_thrust = state.touchdown_thrust_n
     for tr in transitions:
         if tr.to_phase in (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT):
             if guid is None and obs is not None:
-                guid = sphere_start(near_side_target(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl), psi_t)
+                guid = sphere_start_about(
+                    near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole), psi_t, pole_h
+                )
         elif tr.to_phase in (Phase.SEARCH, Phase.HOMING):
             guid = None
         if tr.to_phase is Phase.TOUCHDOWN:
@@ -470,12 +483,12 @@ def flight_step(
         assert obs is not None
         mode = _SPHERE_MODE.get(phase)
         if mode is None or guid is None:
-            motion = zero_motion(near_side_target(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl))
+            motion = zero_motion(near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole))
         else:
-            motion, rates = sphere_target(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t)
+            motion, rates = sphere_target_about(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t, pole_h)
         ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
         p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
-        vh, ah = obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2
+        vh, ah = obs.v_hat_ned_m_s, a_plat
         v_ff = (
             vh[0] + motion.v_rt_ned_m_s[0],
             vh[1] + motion.v_rt_ned_m_s[1],
@@ -486,6 +499,24 @@ def flight_step(
             ah[1] + motion.a_rt_ned_m_s2[1],
             ah[2] + motion.a_rt_ned_m_s2[2],
         )
+        icfg = cfg.intercept
+        d_h = math.hypot(p_e[0], p_e[1])
+        if phase is Phase.SEARCH and icfg.enabled and d_h > icfg.min_range_m:
+            # issue 10.3: a collision course to the predicted meeting point; from 2 min_range in to
+            # min_range it hands over linearly to the ordinary homing (position feedback)
+            ic = intercept_velocity(icfg, air.mass_kg, (-p_e[0], -p_e[1]), (vh[0], vh[1]), (ah[0], ah[1]))
+            mu_h = (inputs.v_ned_m_s[0], inputs.v_ned_m_s[1])
+            v_cmd = lead_limited(icfg, ic.v_cmd_h_m_s, mu_h)
+            v_cmd = slewed(icfg, v_cmd, icept_v if icept_v is not None else mu_h, dt)
+            icept_v = v_cmd
+            w = min(1.0, (d_h - icfg.min_range_m) / icfg.min_range_m)
+            v_ff = (v_ff[0] + (v_cmd[0] - v_ff[0]) * w, v_ff[1] + (v_cmd[1] - v_ff[1]) * w, v_ff[2])
+            a_ff = (a_ff[0] * (1.0 - w), a_ff[1] * (1.0 - w), a_ff[2])
+            p_e = (p_e[0] * (1.0 - w), p_e[1] * (1.0 - w), p_e[2])
+        else:
+            icept_v = None
+        drag_t = drag_acceleration(icfg, air.mass_kg, v_ff)
+        a_ff = (a_ff[0] + drag_t[0], a_ff[1] + drag_t[1], a_ff[2] + drag_t[2])
 
     # ---- controller
     yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
@@ -532,6 +563,8 @@ def flight_step(
 
     mu = inputs.v_ned_m_s
     p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
+    if phase in _FOLLOWING:
+        view_err += (min(p_e_norm, 1.0) - view_err) * lowpass_gain(dt, gcfg.view_error_tau_s)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
     # low-passed for the supervisor's convergence test: a noisy GPS velocity (plain GPS: 0.3 m/s)
     # would otherwise keep |mu - v_ff| above homing_rel_speed_m_s however well it tracks
@@ -554,6 +587,10 @@ def flight_step(
         rejected,
         state.t_entry_s,
         guard,
+        pole,
+        view_err,
+        turn,
+        icept_v,
     )
     pq = inputs.p_ned_m
     prt = motion.p_rt_ned_m
@@ -595,6 +632,7 @@ def flight_step(
         thrust,
         1.0 if cmd.saturated else 0.0,
         float(rejected),
+        1.0 if vision is not None else 0.0,
     )
     out = _make_output(thrust, rate_sp, phase, transitions, phase is Phase.LANDED, diag)
     return new_state, out
@@ -604,11 +642,68 @@ def flight_step(
 _make_view = frozen_maker(SupervisorView)
 _make_ref = frozen_maker(TrackingReference)
 _make_veh = frozen_maker(VehicleSample)
+
+def _guard_stage(
+    gcfg: GuardConfig,
+    state: FlightState,
+    inputs: FlightInputs,
+    t: float,
+    height: float,
+    sup: SupervisorState,
+    transitions: tuple[Transition, ...],
+) -> tuple[GuardState, SupervisorState, tuple[Transition, ...]]:
+    """Divergence guards (companion/guards.py): out of the envelope -> ABORT (climb; the daemon
+    hands over to Hold). Returns the guard state and the supervisor's, with the ABORT added."""
+    guard = state.guard
+    if not gcfg.enabled or sup.phase in _GUARD_FREE:
+        return guard, sup, transitions
+    view = GuardView(
+        t, inputs.euler_rad, inputs.v_ned_m_s[2], height, state.last_p_e_norm_m, sup.phase in _VISION_PHASES
+    )
+    guard = guards_step(gcfg, guard, view)
+    if guard.tripped:
+        tr = Transition(t, sup.phase, Phase.ABORT, f"guard: {guard.tripped}")
+        sup = replace(sup, phase=Phase.ABORT, t_phase_s=t)
+        transitions = (*transitions, tr)
+    return guard, sup, transitions
+
+
+def _view_pole_stage(
+    cfg: FlightConfig, pole: Vec3, obs: ObserverState | None, a_plat: Vec3, dt: float
+) -> Vec3:
+    """The low-passed view pole (guidance.view_pole): along the thrust the platform's motion needs."""
+    gcfg = cfg.guidance
+    if obs is None or not gcfg.align_with_thrust or not dt > 0.0:
+        return pole
+    air = cfg.airframe
+    drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
+    raw = view_pole(gcfg, a_plat, drag_r, air.gravity_m_s2)
+    k = lowpass_gain(dt, gcfg.pole_tau_s)
+    px, py, pz = (pole[0] + (raw[0] - pole[0]) * k, pole[1] + (raw[1] - pole[1]) * k, pole[2] + (raw[2] - pole[2]) * k)
+    pn = math.sqrt(px * px + py * py + pz * pz)
+    return (px / pn, py / pn, pz / pn)
+
+
+def _view_geometry_stage(gcfg: GuidanceConfig, view_err: float, a_plat: Vec3, phase: Phase) -> GuidanceConfig:
+    """The guidance config with the sphere radius and orbit inclination chosen from the camera's
+    view (guidance.view_geometry / view_range_m) for this phase and the expected error."""
+    e_view = max(view_err, gcfg.view_error_per_accel_s2 * math.hypot(a_plat[0], a_plat[1]))
+    max_incl = math.radians(gcfg.max_homing_inclination_deg)
+    mode_now = _SPHERE_MODE.get(phase)
+    if mode_now is SphereMode.ORBIT or mode_now is SphereMode.DESCEND:
+        ell_view, rho_orbit = view_geometry(gcfg, e_view)
+    else:  # the near side of SEARCH / HOMING and the climb: room for max_incl plus the error
+        ell_view, rho_orbit = view_range_m(gcfg, e_view, max_incl), math.radians(gcfg.orbit_inclination_deg)
+    if ell_view != gcfg.sphere_radius_m or rho_orbit != math.radians(gcfg.orbit_inclination_deg):
+        gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
+    return gcfg
+
 _make_state = frozen_maker(FlightState)
 _make_diag = frozen_maker(FlightDiag)
 _make_output = frozen_maker(FlightOutput)
 
 
+_FOLLOWING = (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD)  # on the sphere, converged
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
 _GUARD_FREE = (Phase.TOUCHDOWN, Phase.LANDED, Phase.ABORT)  # on the deck, or aborted already
 _SPHERE_MODE = {
