@@ -145,7 +145,13 @@ def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> Fligh
 
 def paper_literal_config() -> FlightConfig:
     """The 'paper-literal' preset: the printed gains in the corrected equations (homing_literal)."""
-    return FlightConfig(controller=ControllerKind.PAPER_LITERAL, homing=paper_literal_homing())
+    return FlightConfig(
+        controller=ControllerKind.PAPER_LITERAL,
+        homing=paper_literal_homing(),
+        entry=EntryConfig(ramp_s=0.0),  # as printed: no entry envelope, no guards, no gain rule
+        guards=GuardConfig(enabled=False),
+        inner_loop=InnerLoopConfig(schedule=False),
+    )
 
 
 @dataclass(frozen=True, slots=True)
@@ -560,6 +566,9 @@ def flight_step(
     if phase in _FOLLOWING:
         view_err += (min(p_e_norm, 1.0) - view_err) * lowpass_gain(dt, gcfg.view_error_tau_s)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
+    # low-passed for the supervisor's convergence test: a noisy GPS velocity (plain GPS: 0.3 m/s)
+    # would otherwise keep |mu - v_ff| above homing_rel_speed_m_s however well it tracks
+    rel_speed = _lowpassed(state.last_rel_speed_m_s, rel_speed, dt, sup_cfg.rel_speed_tau_s)
     new_state = _make_state(  # FlightState, in field order
         t,
         phase,
@@ -706,6 +715,13 @@ _SPHERE_MODE = {
     Phase.TOUCHDOWN: SphereMode.DESCEND,  # keep pressing toward the deck while the thrust ramps down
     Phase.LANDED: SphereMode.FREEZE,
 }
+
+
+def _lowpassed(prev: float, new: float, dt_s: float, tau_s: float) -> float:
+    """First-order low-pass step (exact discretisation); a non-finite prev starts at new."""
+    if not math.isfinite(prev) or not dt_s > 0.0:
+        return new if not math.isfinite(prev) else prev
+    return prev + (new - prev) * lowpass_gain(dt_s, tau_s)
 
 
 def _finite3(v: Vec3 | None) -> bool:
