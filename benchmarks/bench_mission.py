@@ -30,7 +30,9 @@ import contextlib
 import hashlib
 import math
 import os
+import resource
 import statistics
+import subprocess
 import sys
 import tempfile
 from collections.abc import Iterator
@@ -44,6 +46,8 @@ from missions.runner import RunOptions, run  # noqa: E402
 from missions.score import score_run  # noqa: E402
 
 PROCESSES = ("sitl", "companion")
+#: what each process imports before its first tick (its fixed start-up cost)
+_IMPORTS = {"sitl": "import sitl.__main__, sitl.app, sitl.imagestream", "companion": "import companion.daemon"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -92,6 +96,17 @@ def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
         raise SystemExit(f"bench_mission: {out}: no CPU time for {missing} or no simulated time ({r})")
     truth = hashlib.sha256((out / "truth.csv").read_bytes() + (out / "controller.csv").read_bytes()).hexdigest()
     return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]), truth)
+
+
+def import_cpu_s(repo: Path, name: str, runs: int = 3) -> float:
+    """Median CPU-s (user + system) of a fresh interpreter importing what process ``name`` imports."""
+    cpus = []
+    for _ in range(runs):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        subprocess.run([sys.executable, "-c", _IMPORTS[name]], cwd=repo, check=True)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
+    return statistics.median(cpus)
 
 
 def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
@@ -161,6 +176,12 @@ def main() -> int:
             for a, b in zip(results[("this", c)], results[("base", c)])
         )
         print(f"truth.csv and controller.csv byte-identical to the baseline's, run by run (same mission and seed): {same}")
+    for tag, repo in variants:
+        imp = {n: import_cpu_s(repo, n) for n in PROCESSES}
+        print(
+            f"{tag}: start-up imports (in the figures above, fixed per flight): "
+            + ", ".join(f"{n} {c:.2f} CPU-s" for n, c in imp.items())
+        )
     for tag, _ in variants:
         on = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, True)])
         off = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, False)])
