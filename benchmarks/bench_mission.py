@@ -47,7 +47,10 @@ from missions.score import score_run  # noqa: E402
 
 PROCESSES = ("sitl", "companion")
 #: what each process imports before its first tick (its fixed start-up cost)
-_IMPORTS = {"sitl": "import sitl.__main__, sitl.app, sitl.imagestream", "companion": "import companion.daemon"}
+_IMPORTS = {
+    "sitl": "import sitl.__main__, sitl.app, sitl.imagestream",
+    "companion": "import companion.daemon",
+}
 
 
 @dataclass(frozen=True, slots=True)
@@ -94,7 +97,9 @@ def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
     missing = [p for p in PROCESSES if p not in by]
     if missing or r.sim_s <= 0:
         raise SystemExit(f"bench_mission: {out}: no CPU time for {missing} or no simulated time ({r})")
-    truth = hashlib.sha256((out / "truth.csv").read_bytes() + (out / "controller.csv").read_bytes()).hexdigest()
+    truth = hashlib.sha256(
+        (out / "truth.csv").read_bytes() + (out / "controller.csv").read_bytes()
+    ).hexdigest()
     return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]), truth)
 
 
@@ -126,7 +131,9 @@ def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
             ratio = f" ({med / statistics.median(f(x) for x in base):.2f}x base)"
         cols.append(f"{name} {med:.3f} (p99 {p99:.3f}, max {mx:.3f}){ratio}")
     rtfs = [x.rtf for x in flights]
-    rtf_ratio = f" ({statistics.median(rtfs) / statistics.median(x.rtf for x in base):.2f}x base)" if base else ""
+    rtf_ratio = (
+        f" ({statistics.median(rtfs) / statistics.median(x.rtf for x in base):.2f}x base)" if base else ""
+    )
     return (
         f"{label}: CPU-s per sim-s: " + "; ".join(cols) + "\n"
         f"{' ' * len(label)}  wall real-time factor median {statistics.median(rtfs):.2f}x "
@@ -139,7 +146,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--mission", type=Path, default=ROOT / "missions" / "paper.toml")
-    ap.add_argument("--baseline-repo", type=Path, default=None, help="a checkout to compare against, same run")
+    ap.add_argument(
+        "--baseline-repo", type=Path, default=None, help="a checkout to compare against, same run"
+    )
     args = ap.parse_args()
     mission = args.mission.resolve()
     variants = [("this", ROOT)]
@@ -175,7 +184,9 @@ def main() -> int:
             for c in (True, False)
             for a, b in zip(results[("this", c)], results[("base", c)])
         )
-        print(f"truth.csv and controller.csv byte-identical to the baseline's, run by run (same mission and seed): {same}")
+        print(
+            f"truth.csv and controller.csv byte-identical to the baseline's, run by run (same mission and seed): {same}"
+        )
     for tag, repo in variants:
         imp = {n: import_cpu_s(repo, n) for n in PROCESSES}
         print(

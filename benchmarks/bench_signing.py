@@ -78,7 +78,9 @@ def main() -> None:
     for name, c in rows.items():
         p99 = sorted(c)[min(len(c) - 1, round(0.99 * (len(c) - 1)))]
         print(f"{name:26s} median {statistics.median(c):6.2f} us/frame  p99 {p99:6.2f} us/frame")
-    ratio = statistics.median(rows["signed, mavsign guard"]) / statistics.median(rows["signed, pymavlink check"])
+    ratio = statistics.median(rows["signed, mavsign guard"]) / statistics.median(
+        rows["signed, pymavlink check"]
+    )
     print(f"guard / pymavlink check: {ratio:.2f}x")
 
 

@@ -79,7 +79,10 @@ def _daemon(argv: list[str]) -> int:
         if args.signing_state_file:
             link = replace(link, signing_state_file=args.signing_state_file)
         cfg = replace(cfg, link=link)
-        daemon = Daemon(cfg, DaemonOptions(connect=args.connect, platform=args.platform, tlog=args.log, diag_csv=args.diag))
+        daemon = Daemon(
+            cfg,
+            DaemonOptions(connect=args.connect, platform=args.platform, tlog=args.log, diag_csv=args.diag),
+        )
     except SigningStateError as exc:
         print(f"companion: {exc}", file=sys.stderr)
         return 2

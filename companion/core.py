@@ -353,7 +353,8 @@ class CompanionCore:
         if self.inputs.camera_heartbeat_t_s is None:
             return []
         uncalibrated = self.vision.intrinsics is None and (
-            self._vision_requested_t_s is None or t - self._vision_requested_t_s >= self.cfg.table.request_retry_s - 1e-9
+            self._vision_requested_t_s is None
+            or t - self._vision_requested_t_s >= self.cfg.table.request_retry_s - 1e-9
         )
         if uncalibrated or last is None or t - last >= self.cfg.table.vision_restart_s:
             self._vision_requested_t_s = t

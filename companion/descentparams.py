@@ -38,7 +38,9 @@ def check(descent_offboard_loss_s: float, descent_loss_action: int) -> None:
     if not (math.isfinite(descent_offboard_loss_s) and 0.0 <= descent_offboard_loss_s <= 60.0):
         raise ValueError(f"descent_offboard_loss_s must be in [0, 60] s (got {descent_offboard_loss_s})")
     if descent_loss_action not in (0, 1, 2, 3, 4, 5):
-        raise ValueError(f"descent_loss_action must be a PX4 COM_OBL_RC_ACT value 0..5 (got {descent_loss_action})")
+        raise ValueError(
+            f"descent_loss_action must be a PX4 COM_OBL_RC_ACT value 0..5 (got {descent_loss_action})"
+        )
 
 
 def wanted(loss_s: float, action: int, descending: bool, original: dict[str, float]) -> dict[str, float]:
@@ -58,7 +60,11 @@ def same(name: str, a: float, b: float) -> bool:
 def param_set(name: str, value: float) -> mavlink.MAVLink_param_set_message:
     """PARAM_SET to 1/1; INT32 values bytewise in the float field, as PX4 expects."""
     ptype = TYPES[name]
-    wire = struct.unpack("<f", struct.pack("<i", int(value)))[0] if ptype == mavlink.MAV_PARAM_TYPE_INT32 else value
+    wire = (
+        struct.unpack("<f", struct.pack("<i", int(value)))[0]
+        if ptype == mavlink.MAV_PARAM_TYPE_INT32
+        else value
+    )
     return mavlink.MAVLink_param_set_message(1, 1, name.encode(), wire, ptype)
 
 

@@ -464,7 +464,9 @@ def flight_step(
         if tr.to_phase in (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT):
             if guid is None and obs is not None:
                 guid = sphere_start_about(
-                    near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole), psi_t, pole_h
+                    near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
+                    psi_t,
+                    pole_h,
                 )
         elif tr.to_phase in (Phase.SEARCH, Phase.HOMING):
             guid = None
@@ -483,9 +485,13 @@ def flight_step(
         assert obs is not None
         mode = _SPHERE_MODE.get(phase)
         if mode is None or guid is None:
-            motion = zero_motion(near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole))
+            motion = zero_motion(
+                near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole)
+            )
         else:
-            motion, rates = sphere_target_about(gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t, pole_h)
+            motion, rates = sphere_target_about(
+                gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t, pole_h
+            )
         ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
         p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
         vh, ah = obs.v_hat_ned_m_s, a_plat
@@ -643,6 +649,7 @@ _make_view = frozen_maker(SupervisorView)
 _make_ref = frozen_maker(TrackingReference)
 _make_veh = frozen_maker(VehicleSample)
 
+
 def _guard_stage(
     gcfg: GuardConfig,
     state: FlightState,
@@ -679,7 +686,11 @@ def _view_pole_stage(
     drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
     raw = view_pole(gcfg, a_plat, drag_r, air.gravity_m_s2)
     k = lowpass_gain(dt, gcfg.pole_tau_s)
-    px, py, pz = (pole[0] + (raw[0] - pole[0]) * k, pole[1] + (raw[1] - pole[1]) * k, pole[2] + (raw[2] - pole[2]) * k)
+    px, py, pz = (
+        pole[0] + (raw[0] - pole[0]) * k,
+        pole[1] + (raw[1] - pole[1]) * k,
+        pole[2] + (raw[2] - pole[2]) * k,
+    )
     pn = math.sqrt(px * px + py * py + pz * pz)
     return (px / pn, py / pn, pz / pn)
 
@@ -697,6 +708,7 @@ def _view_geometry_stage(gcfg: GuidanceConfig, view_err: float, a_plat: Vec3, ph
     if ell_view != gcfg.sphere_radius_m or rho_orbit != math.radians(gcfg.orbit_inclination_deg):
         gcfg = replace(gcfg, sphere_radius_m=ell_view, orbit_inclination_deg=math.degrees(rho_orbit))
     return gcfg
+
 
 _make_state = frozen_maker(FlightState)
 _make_diag = frozen_maker(FlightDiag)

@@ -380,7 +380,9 @@ def _pole_unrotate(pole: Vec3, v: Vec3) -> Vec3:
     return _pole_rotate((-pole[0], -pole[1], pole[2]), v)
 
 
-def near_side_target_about(p_rel_ned_m: Vec3, ell_m: float, max_inclination_rad: float, pole_ned: Vec3) -> Vec3:
+def near_side_target_about(
+    p_rel_ned_m: Vec3, ell_m: float, max_inclination_rad: float, pole_ned: Vec3
+) -> Vec3:
     """(2)/(3) as :func:`near_side_target`, the inclination measured from the view pole."""
     local = _pole_unrotate(pole_ned, p_rel_ned_m)
     return _pole_rotate(pole_ned, near_side_target(local, ell_m, max_inclination_rad))

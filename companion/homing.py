@@ -152,7 +152,9 @@ class HomingConfig:
             if not 0.0 < getattr(self, name) < 90.0:
                 raise ValueError(f"{name} must be in (0, 90) (got {getattr(self, name)})")
         if not self.sigma_adapt_speed_error_m_s > 0.0:
-            raise ValueError(f"sigma_adapt_speed_error_m_s must be > 0 (got {self.sigma_adapt_speed_error_m_s})")
+            raise ValueError(
+                f"sigma_adapt_speed_error_m_s must be > 0 (got {self.sigma_adapt_speed_error_m_s})"
+            )
         if not 0.0 < self.zeta3_min_g < self.zeta3_max_g:
             raise ValueError(
                 f"need 0 < zeta3_min_g < zeta3_max_g (got {self.zeta3_min_g}, {self.zeta3_max_g})"
@@ -305,7 +307,11 @@ def homing_step(
     en = math.sqrt(ex * ex + ey * ey + ez * ez)
     # while searching, the cap lets k1 |e| reach the search speed cap (a low k1, from the gain rule,
     # would otherwise cap the closing speed at k1 position_error_cap_m)
-    cap = max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s) if ref.search else cfg.position_error_cap_m
+    cap = (
+        max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
+        if ref.search
+        else cfg.position_error_cap_m
+    )
     if en > cap:
         s = cap / en
         ex, ey, ez = ex * s, ey * s, ez * s
@@ -488,7 +494,13 @@ def homing_step(
     # path adaptation. Searching far away: a steady chase (the speed cap holding, mu* not slewing)
     # with a lasting velocity error is drag, so there it adapts within the actuator limits too
     mue2 = mex * mex + mey * mey + mez * mez
-    chase = not ref.level and not act_sat and not slewed and mue2 < cfg.sigma_adapt_speed_error_m_s**2 and dt_s > 0.0
+    chase = (
+        not ref.level
+        and not act_sat
+        and not slewed
+        and mue2 < cfg.sigma_adapt_speed_error_m_s**2
+        and dt_s > 0.0
+    )
     gate_sigma = (ref.search and chase) or (not ref.search and gate)
     if gate_sigma and cfg.lambda_sigma > 0.0:
         # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2); in every phase

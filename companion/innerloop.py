@@ -65,7 +65,9 @@ class InnerLoopConfig:
             if not (math.isfinite(v) and 0.0 <= v <= 2.0):
                 raise ValueError(f"{name} must be in [0, 2] s (got {v})")
         if not (math.isfinite(self.link_latency_s) and self.link_latency_s <= 2.0):
-            raise ValueError(f"link_latency_s must be <= 2 s, or < 0 to measure it (got {self.link_latency_s})")
+            raise ValueError(
+                f"link_latency_s must be <= 2 s, or < 0 to measure it (got {self.link_latency_s})"
+            )
         if not self.control_rate_hz > 0.0:
             raise ValueError(f"control_rate_hz must be > 0 (got {self.control_rate_hz})")
 

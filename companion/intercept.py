@@ -61,11 +61,18 @@ class InterceptConfig:
             if not getattr(self, name) >= 0.0:
                 raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
         if not self.drag_linear_n_per_m_s + self.drag_quadratic_n_per_m2_s2 > 0.0:
-            raise ValueError("drag_linear_n_per_m_s + drag_quadratic_n_per_m2_s2 must be > 0 (no drag: no top speed)")
+            raise ValueError(
+                "drag_linear_n_per_m_s + drag_quadratic_n_per_m2_s2 must be > 0 (no drag: no top speed)"
+            )
         if not 0.0 < self.cruise_fraction <= 1.0:
             raise ValueError(f"cruise_fraction must be in (0, 1] (got {self.cruise_fraction})")
-        for name in ("brake_accel_m_s2", "min_range_m", "max_lead_time_s", "max_velocity_lead_m_s",
-                     "slew_accel_m_s2"):
+        for name in (
+            "brake_accel_m_s2",
+            "min_range_m",
+            "max_lead_time_s",
+            "max_velocity_lead_m_s",
+            "slew_accel_m_s2",
+        ):
             if not getattr(self, name) > 0.0:
                 raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not self.accel_horizon_s >= 0.0:
@@ -91,11 +98,15 @@ def drag_acceleration(cfg: InterceptConfig, mass_kg: float, v_ned_m_s: Vec3) -> 
     if not cfg.drag_feedforward:
         return (0.0, 0.0, 0.0)
     vx, vy, vz = v_ned_m_s
-    k = (cfg.drag_linear_n_per_m_s + cfg.drag_quadratic_n_per_m2_s2 * math.sqrt(vx * vx + vy * vy + vz * vz)) / mass_kg
+    k = (
+        cfg.drag_linear_n_per_m_s + cfg.drag_quadratic_n_per_m2_s2 * math.sqrt(vx * vx + vy * vy + vz * vz)
+    ) / mass_kg
     return (k * vx, k * vy, k * vz)
 
 
-def _platform_offset(v: tuple[float, float], a: tuple[float, float], tau: float, horizon: float) -> tuple[float, float]:
+def _platform_offset(
+    v: tuple[float, float], a: tuple[float, float], tau: float, horizon: float
+) -> tuple[float, float]:
     """Where the platform will be after tau relative to now: acceleration for at most ``horizon``."""
     ta = min(tau, horizon)
     return (
@@ -105,11 +116,15 @@ def _platform_offset(v: tuple[float, float], a: tuple[float, float], tau: float,
 
 
 def meeting_time_s(
-    cfg: InterceptConfig, p_rel_h_m: tuple[float, float], v_r_h: tuple[float, float], a_r_h: tuple[float, float],
+    cfg: InterceptConfig,
+    p_rel_h_m: tuple[float, float],
+    v_r_h: tuple[float, float],
+    a_r_h: tuple[float, float],
     speed_m_s: float,
 ) -> float | None:
     """The earliest tau in (0, max_lead_time_s] at which a vehicle flying at ``speed_m_s`` meets the
     platform (horizontal plane); None if it cannot within the horizon."""
+
     def gap(tau: float) -> float:
         dx, dy = _platform_offset(v_r_h, a_r_h, tau, cfg.accel_horizon_s)
         return math.hypot(p_rel_h_m[0] + dx, p_rel_h_m[1] + dy) - speed_m_s * tau
@@ -179,7 +194,9 @@ def intercept_velocity(
     return Intercept((wx + s * ux, wy + s * uy), tau, d, v_c)
 
 
-def lead_limited(cfg: InterceptConfig, v_cmd_h_m_s: tuple[float, float], mu_h_m_s: tuple[float, float]) -> tuple[float, float]:
+def lead_limited(
+    cfg: InterceptConfig, v_cmd_h_m_s: tuple[float, float], mu_h_m_s: tuple[float, float]
+) -> tuple[float, float]:
     """The command moved toward the vehicle's velocity mu until |v_cmd - mu| <= max_velocity_lead_m_s."""
     dx, dy = v_cmd_h_m_s[0] - mu_h_m_s[0], v_cmd_h_m_s[1] - mu_h_m_s[1]
     n = math.hypot(dx, dy)

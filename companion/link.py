@@ -95,7 +95,10 @@ class PeerLink:
         if self.peer_address is None:
             if self._udp_server:
                 self.conn.clients.add(addr)  # as mavutil's own recv: replies go where it would send them
-            if any(m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == self.peer for m in msgs):
+            if any(
+                m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == self.peer
+                for m in msgs
+            ):
                 self.lock_peer(addr)
         return msgs
 

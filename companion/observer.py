@@ -59,7 +59,9 @@ class ObserverConfig:
     # innovation beyond max(gps_gate_min_m, gps_gate_sigmas sigma) is refused (O3), unless refused
     # innovations persist for gps_reset_s (the platform is elsewhere: p_hat jumps to it)
     gps_noise_tau_s: float = 1.0
-    gps_sigma_prior_m: float = 0.5  # per receiver, until learnt: plain GPS (pessimistic; RTK is learnt in ~4 s)
+    gps_sigma_prior_m: float = (
+        0.5  # per receiver, until learnt: plain GPS (pessimistic; RTK is learnt in ~4 s)
+    )
     gps_full_gain_sigma_m: float = 0.1
     gps_gate_sigmas: float = 4.0
     gps_gate_min_m: float = 2.0
@@ -236,7 +238,9 @@ def observer_correct_delayed(
     return replace(out, t_last_fix_s=t_meas_s)
 
 
-def observer_correct_gps(cfg: ObserverConfig, st: ObserverState, p_meas_ned_m: Vec3, dt_s: float) -> ObserverState:
+def observer_correct_gps(
+    cfg: ObserverConfig, st: ObserverState, p_meas_ned_m: Vec3, dt_s: float
+) -> ObserverState:
     """Apply the GPS difference p = p_R - p_Q (given every step, held between GPS samples).
 
     (O1) sigma^2 = running mean of |e|^2 / 3 over gps_noise_tau_s (innovations inside the gate);
@@ -268,8 +272,14 @@ def observer_correct_gps(cfg: ObserverConfig, st: ObserverState, p_meas_ned_m: V
     noise = st.gps_noise_m2 + (e2 - st.gps_noise_m2) * lowpass_gain(dt_s, cfg.gps_noise_tau_s)
     sigma = math.sqrt(sigma2) if sigma2 > 0.0 else 0.0
     f = 1.0 if sigma <= cfg.gps_full_gain_sigma_m else cfg.gps_full_gain_sigma_m / sigma
-    scaled = replace(cfg, k_p_1_s=cfg.k_p_1_s * f, k_v_1_s2=cfg.k_v_1_s2 * f * f, k_a_1_s3=cfg.k_a_1_s3 * f**3) if f < 1.0 else cfg
-    out = _apply_innovation(scaled, replace(st, gps_noise_m2=noise, gps_outlier_since_s=None), e, dt_s, p_meas_ned_m)
+    scaled = (
+        replace(cfg, k_p_1_s=cfg.k_p_1_s * f, k_v_1_s2=cfg.k_v_1_s2 * f * f, k_a_1_s3=cfg.k_a_1_s3 * f**3)
+        if f < 1.0
+        else cfg
+    )
+    out = _apply_innovation(
+        scaled, replace(st, gps_noise_m2=noise, gps_outlier_since_s=None), e, dt_s, p_meas_ned_m
+    )
     return out
 
 
@@ -280,7 +290,11 @@ def observer_fuse_platform_velocity(
     if cfg.platform_velocity_tau_s <= 0.0 or not dt_s > 0.0:
         return st
     v0 = st.v_hat_ned_m_s
-    dvx, dvy, dvz = v_platform_ned_m_s[0] - v0[0], v_platform_ned_m_s[1] - v0[1], v_platform_ned_m_s[2] - v0[2]
+    dvx, dvy, dvz = (
+        v_platform_ned_m_s[0] - v0[0],
+        v_platform_ned_m_s[1] - v0[1],
+        v_platform_ned_m_s[2] - v0[2],
+    )
     if dvx * dvx + dvy * dvy + dvz * dvz > cfg.platform_velocity_gate_m_s**2:
         return st  # an implausible broadcast velocity: refused (the innovation gate on velocity)
     g = lowpass_gain(dt_s, cfg.platform_velocity_tau_s)

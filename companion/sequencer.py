@@ -79,6 +79,7 @@ class SequencerConfig:
         from companion.descentparams import check
 
         check(self.descent_offboard_loss_s, self.descent_loss_action)
+
     message_rates_hz: tuple[tuple[int, float], ...] = (
         (mavlink.MAVLINK_MSG_ID_ATTITUDE, 100.0),
         (mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50.0),
@@ -242,7 +243,9 @@ AIRBORNE = (
 )
 
 
-def missing_for_arming(cfg: SequencerConfig, inputs: InputState, platform_alt_amsl_m: float | None) -> list[str]:
+def missing_for_arming(
+    cfg: SequencerConfig, inputs: InputState, platform_alt_amsl_m: float | None
+) -> list[str]:
     """What is still missing before arming, each named (empty: ready)."""
     missing = []
     if not inputs.prearm_ok:
@@ -333,7 +336,12 @@ def advance(
             seq = _fail(seq, t, "take-off did not reach the search altitude")
     elif st is Stage.OFFBOARD and idle(seq):
         seq = _to(seq, Stage.FLIGHT, t, "OFFBOARD shown by the heartbeat")
-    elif st is Stage.FLIGHT and cfg.bringup and inputs.mode == "OFFBOARD" and t - seq.stage_t_s >= cfg.bringup_hold_s:
+    elif (
+        st is Stage.FLIGHT
+        and cfg.bringup
+        and inputs.mode == "OFFBOARD"
+        and t - seq.stage_t_s >= cfg.bringup_hold_s
+    ):
         seq = replace(
             _to(seq, Stage.LAND_BACK, t, f"held {cfg.bringup_hold_s:g} s in OFFBOARD: landing back"),
             queue=(set_mode("LAND", True),),

@@ -223,7 +223,10 @@ def _exhausted(
         left = budget_left_s(cfg, st, t)
         if left > 0.0:
             return _go(
-                st, t, Phase.HOLD, f"{why}: safe hold, new attempt once in steady view ({left:.0f} s budget left)"
+                st,
+                t,
+                Phase.HOLD,
+                f"{why}: safe hold, new attempt once in steady view ({left:.0f} s budget left)",
             )
         return _go(
             replace(st, budget_spent_told=True),

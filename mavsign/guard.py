@@ -147,7 +147,9 @@ class SigningGuard:
         """Check a whole signed frame; True if accepted (only then is its timestamp recorded)."""
         self.local_ts_now()
         stream = stream_of(frame, src_system, src_component)
-        v, stream, ts = verdict(self.key, frame, src_system, src_component, self.streams.get(stream), self.local_ts)
+        v, stream, ts = verdict(
+            self.key, frame, src_system, src_component, self.streams.get(stream), self.local_ts
+        )
         self.counts[v] += 1
         if v is not Verdict.ACCEPTED:
             return False

@@ -132,7 +132,10 @@ def cmd_envelope(args: argparse.Namespace) -> int:
         speeds = [float(x) for x in args.speeds.split(",") if x.strip()]
         rates = [float(x) for x in args.turn_rates.split(",") if x.strip()]
     except ValueError as exc:
-        print(f"missions envelope: --speeds / --turn-rates must be comma-separated numbers ({exc})", file=sys.stderr)
+        print(
+            f"missions envelope: --speeds / --turn-rates must be comma-separated numbers ({exc})",
+            file=sys.stderr,
+        )
         return 2
     out = Path(args.out) if args.out else Path("runs") / f"envelope-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
@@ -262,8 +265,12 @@ def main(argv: list[str] | None = None) -> int:
     k.add_argument("--out", help="campaign folder (default: runs/campaign-<missions>-<time>)")
     k.add_argument("--resume", action="store_true", help="skip the flights already finished in --out")
     k.add_argument("--realtime", action="store_true", help="fly in real time instead of lockstep")
-    k.add_argument("--timeout", type=float, help="wall-clock limit per flight, s (default: 20 x duration + 120; "
-                   "a flight whose sim time stands still for 60 s is ended as hung anyway)")
+    k.add_argument(
+        "--timeout",
+        type=float,
+        help="wall-clock limit per flight, s (default: 20 x duration + 120; "
+        "a flight whose sim time stands still for 60 s is ended as hung anyway)",
+    )
     k.add_argument("--no-progress", action="store_true", help="no progress bar")
     k.set_defaults(func=cmd_campaign)
     f = sub.add_parser("faults", help="the fault matrix (issue 9): one mission overlay per row")

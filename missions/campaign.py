@@ -63,7 +63,13 @@ DETERMINISTIC_KEYS = (
     "max_thrust_to_weight", "orbit_error_rms_m", "setpoint_rate_hz", "gains",
 )  # fmt: skip
 #: scores compared between the paper controller and the cascade
-COMPARED_SCORES = ("pad_distance_m", "touchdown_v_z_m_s", "touchdown_v_h_m_s", "orbit_error_rms_m", "max_tilt_deg")
+COMPARED_SCORES = (
+    "pad_distance_m",
+    "touchdown_v_z_m_s",
+    "touchdown_v_h_m_s",
+    "orbit_error_rms_m",
+    "max_tilt_deg",
+)
 #: outcomes of flights that did not finish: retried by --resume
 UNFINISHED = ("ERROR", "STOPPED")
 
@@ -115,7 +121,9 @@ def mission_ref(path: Path) -> MissionRef:
     mission = loads(text, source=str(path))
     validate_mission(Path(path))
     campaign_spec(mission)
-    return MissionRef(Path(path).stem, str(path), text, load_companion_config(mission).flight.controller.value)
+    return MissionRef(
+        Path(path).stem, str(path), text, load_companion_config(mission).flight.controller.value
+    )
 
 
 def flight_specs(
@@ -318,7 +326,10 @@ def _iter_local(specs: Sequence[FlightSpec], workers: int, workdir: Path):
     workdir.mkdir(parents=True, exist_ok=True)
     ctx = multiprocessing.get_context("spawn")  # no fork of a parent with threads (the progress bar)
     pool = ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_local_worker_init, initargs=(str(workdir), os.getpid())
+        max_workers=workers,
+        mp_context=ctx,
+        initializer=_local_worker_init,
+        initargs=(str(workdir), os.getpid()),
     )
     try:
         pending = {pool.submit(fly_one, s, str(workdir)): s for s in specs}
@@ -671,7 +682,9 @@ def table(results: dict[str, list[dict]]) -> str:
     rows = []
     for controller, summaries in results.items():
         for s in summaries:
-            rows.append([controller, str(s.get("seed")), *(_cell(fmt, s.get(key)) for key, _, fmt in COLUMNS)])
+            rows.append(
+                [controller, str(s.get("seed")), *(_cell(fmt, s.get(key)) for key, _, fmt in COLUMNS)]
+            )
         med = [controller, "median"]
         for key, _, fmt in COLUMNS:
             vals = [
@@ -700,4 +713,3 @@ def compare(mission: Path, seeds: int, out: Path, workers: int | None = None, pr
     text = table(by_controller) + "\n\n" + format_aggregates(result.aggregates)
     (out / "compare.txt").write_text(text + "\n")
     return text
-

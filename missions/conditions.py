@@ -201,7 +201,9 @@ def campaign_spec(mission: Mission) -> CampaignSpec:
     for name in sorted(raw):
         if name not in CONDITIONS:
             known = ", ".join(sorted(CONDITIONS))
-            raise MissionFileError(mission.source, f"[campaign] {name}", f"unknown condition (known: {known})")
+            raise MissionFileError(
+                mission.source, f"[campaign] {name}", f"unknown condition (known: {known})"
+            )
         dists.append((name, _distribution(mission.source, name, raw[name])))
     trajectory = mission.table("platform").get("trajectory", "paper")
     for name, uses in (("platform_speed_m_s", _USES_SPEED), ("platform_yaw_rate_rad_s", _USES_YAW_RATE)):

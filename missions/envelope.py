@@ -46,7 +46,9 @@ class Cell:
         return f"v{self.speed_m_s:g}-r{self.turn_rate_rad_s:g}"
 
 
-def required_force_ratio(cfg: InterceptConfig, mass_kg: float, cell: Cell, gravity_m_s2: float = 9.8) -> float:
+def required_force_ratio(
+    cfg: InterceptConfig, mass_kg: float, cell: Cell, gravity_m_s2: float = 9.8
+) -> float:
     """The horizontal specific force the cell needs over the most the airframe can give (> 1: cannot)."""
     v, r = cell.speed_m_s, cell.turn_rate_rad_s
     drag = (cfg.drag_linear_n_per_m_s * v + cfg.drag_quadratic_n_per_m2_s2 * v * v) / mass_kg
@@ -72,7 +74,13 @@ def accepted(s: dict[str, Any]) -> bool:
 
 
 def cell_patch(cell: Cell) -> dict[str, Any]:
-    return {"platform": {"trajectory": "turn", "speed_m_s": cell.speed_m_s, "yaw_rate_rad_s": cell.turn_rate_rad_s}}
+    return {
+        "platform": {
+            "trajectory": "turn",
+            "speed_m_s": cell.speed_m_s,
+            "yaw_rate_rad_s": cell.turn_rate_rad_s,
+        }
+    }
 
 
 def envelope_specs(
@@ -82,7 +90,9 @@ def envelope_specs(
 
     for m in mounts:
         if m not in MOUNTS:
-            raise ValueError(f"--mount {m!r}: only {', '.join(MOUNTS)} exists (the gimbal of issue 10.2 is not built)")
+            raise ValueError(
+                f"--mount {m!r}: only {', '.join(MOUNTS)} exists (the gimbal of issue 10.2 is not built)"
+            )
     text = BASE_MISSION.read_text(encoding="utf-8")
     specs = []
     for cell in cells:
@@ -91,14 +101,21 @@ def envelope_specs(
                 for s in seeds:
                     specs.append(
                         FlightSpec(
-                            mission=BASE_MISSION.stem, mission_source=str(BASE_MISSION), mission_text=text,
-                            controller=c, seed=s, patch=cell_patch(cell), scenario=f"{cell.name}-{m}",
+                            mission=BASE_MISSION.stem,
+                            mission_source=str(BASE_MISSION),
+                            mission_text=text,
+                            controller=c,
+                            seed=s,
+                            patch=cell_patch(cell),
+                            scenario=f"{cell.name}-{m}",
                         )
                     )
     return specs
 
 
-def tabulate(summaries: Sequence[dict[str, Any]], cells: Sequence[Cell], mass_kg: float) -> list[dict[str, Any]]:
+def tabulate(
+    summaries: Sequence[dict[str, Any]], cells: Sequence[Cell], mass_kg: float
+) -> list[dict[str, Any]]:
     """One row per (cell, controller, mount): landed share, median pad error, feasibility."""
     cfg = InterceptConfig()
     rows = []
@@ -109,7 +126,11 @@ def tabulate(summaries: Sequence[dict[str, Any]], cells: Sequence[Cell], mass_kg
         groups.setdefault((cell_name, s.get("controller", "?"), mount), []).append(s)
     for (cell_name, controller, mount), group in sorted(groups.items()):
         cell = next(c for c in cells if c.name == cell_name)
-        pads = [g["pad_distance_m"] for g in group if g.get("outcome") == "LANDED" and g.get("pad_distance_m") is not None]
+        pads = [
+            g["pad_distance_m"]
+            for g in group
+            if g.get("outcome") == "LANDED" and g.get("pad_distance_m") is not None
+        ]
         rows.append({
             "speed_m_s": cell.speed_m_s, "turn_rate_rad_s": cell.turn_rate_rad_s, "controller": controller,
             "mount": mount, "flights": len(group), "landed_share": sum(accepted(g) for g in group) / len(group),
@@ -167,7 +188,9 @@ def draw(path: Path, rows: Sequence[dict[str, Any]], speeds: Sequence[float], ra
             ax.set_yticks(range(len(rates)), [f"{r:g}" for r in rates])
             ax.set_xlabel("platform speed (m/s)")
             ax.set_ylabel("turn rate (rad/s)")
-            ax.set_title(f"{ctl}, {mount} camera: {title}\nX: beyond the airframe (thrust, tilt, drag)", fontsize=9)
+            ax.set_title(
+                f"{ctl}, {mount} camera: {title}\nX: beyond the airframe (thrust, tilt, drag)", fontsize=9
+            )
             fig.colorbar(im, ax=ax)
     fig.tight_layout()
     fig.savefig(path, dpi=110)

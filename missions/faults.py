@@ -43,7 +43,10 @@ def _link(**keys: float) -> dict[str, Any]:
     return {"link": dict(keys)}
 
 
-SIGNED = {"link": {"signing_key_hex": SIGNING_KEY_HEX}, "companion": {"link": {"signing_key_hex": SIGNING_KEY_HEX}}}
+SIGNED = {
+    "link": {"signing_key_hex": SIGNING_KEY_HEX},
+    "companion": {"link": {"signing_key_hex": SIGNING_KEY_HEX}},
+}
 
 ROWS: tuple[FaultRow, ...] = (
     FaultRow("cpu-hog", hooks=FaultHooks(cpu_hogs=2), realtime=True, note="2 busy loops beside a real-time flight"),
@@ -76,7 +79,9 @@ ROWS: tuple[FaultRow, ...] = (
 )  # fmt: skip
 
 
-def fault_specs(mission: Path, rows: tuple[FaultRow, ...] = ROWS, seed: int | None = None) -> list[FlightSpec]:
+def fault_specs(
+    mission: Path, rows: tuple[FaultRow, ...] = ROWS, seed: int | None = None
+) -> list[FlightSpec]:
     ref = mission_ref(mission)
     from missionfile import loads
     from missions.scenario import scenario_of
@@ -84,8 +89,15 @@ def fault_specs(mission: Path, rows: tuple[FaultRow, ...] = ROWS, seed: int | No
     seed = scenario_of(loads(ref.text, ref.source)).seed if seed is None else seed
     return [
         FlightSpec(
-            mission=ref.name, mission_source=ref.source, mission_text=ref.text, controller=ref.default_controller,
-            seed=seed, patch=r.patch, scenario=r.name, realtime=r.realtime, hooks=r.hooks,
+            mission=ref.name,
+            mission_source=ref.source,
+            mission_text=ref.text,
+            controller=ref.default_controller,
+            seed=seed,
+            patch=r.patch,
+            scenario=r.name,
+            realtime=r.realtime,
+            hooks=r.hooks,
             signed=r.signed,
         )
         for r in rows
@@ -111,13 +123,18 @@ def classify(summary: dict[str, Any], events: list[dict[str, Any]]) -> tuple[str
     if outcome == "LANDED":
         return "LANDED", ""
     if outcome == "HUNG":
-        return "HUNG", f"stopped advancing at {summary.get('sim_time_s') or 0:.1f} s ({summary.get('ended_by')})"
+        return (
+            "HUNG",
+            f"stopped advancing at {summary.get('sim_time_s') or 0:.1f} s ({summary.get('ended_by')})",
+        )
     failsafe = [e for e in events if e.get("kind") == "FAILSAFE"]
     if failsafe:
         e = failsafe[0]
         return "FAILSAFE", f"{e.get('reason')} -> {e.get('action')} at {e.get('t_s')} s"
     disarmed = [e for e in events if e.get("kind") == "DISARMED"]
-    why = f"companion {summary.get('companion_outcome')}" if summary.get("companion_outcome") else "no landing"
+    why = (
+        f"companion {summary.get('companion_outcome')}" if summary.get("companion_outcome") else "no landing"
+    )
     if disarmed:
         why += f", disarmed at {disarmed[0].get('t_s')} s ({disarmed[0].get('reason')})"
     return "SAFE-HOLD", why

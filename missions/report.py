@@ -191,4 +191,6 @@ def _fig9(run_dir: Path, ctrl, marks) -> Path:
     axs[2].plot(t, ctrl["thrust_n"])
     axs[2].set_ylabel("T (N)")
     axs[2].set_xlabel("t (s)")
-    return _finish(fig, axs, marks, "Fig. 9: position and angle errors, thrust", run_dir / "fig9_errors_thrust.png")
+    return _finish(
+        fig, axs, marks, "Fig. 9: position and angle errors, thrust", run_dir / "fig9_errors_thrust.png"
+    )

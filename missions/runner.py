@@ -64,7 +64,11 @@ class FaultHooks:
 
     @property
     def active(self) -> bool:
-        return bool(self.cpu_hogs) or self.kill_companion_below_m is not None or self.rogue_disarm_at_s is not None
+        return (
+            bool(self.cpu_hogs)
+            or self.kill_companion_below_m is not None
+            or self.rogue_disarm_at_s is not None
+        )
 
 
 class EndReason(enum.Enum):
@@ -86,7 +90,9 @@ class RunOptions:
     out: Path
     seed: int | None = None
     realtime: bool = False
-    wall_timeout_s: float | None = None  # default: 20 x the mission's duration + 120 s (a loaded machine is slow)
+    wall_timeout_s: float | None = (
+        None  # default: 20 x the mission's duration + 120 s (a loaded machine is slow)
+    )
     stall_timeout_s: float = 60.0  # wall time without the sim clock advancing before a flight counts as hung
     progress: bool = True
     controller: str | None = None  # override [companion] controller
@@ -362,7 +368,9 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                 if sitl.exited():
                     row = _last_truth_row(out / "truth.csv") or row
                     done = row is not None and float(row.get("t_s", 0.0)) >= duration_s - 0.05
-                    ended_by = EndReason.DURATION if done and sitl.proc.returncode == 0 else EndReason.SITL_EXIT
+                    ended_by = (
+                        EndReason.DURATION if done and sitl.proc.returncode == 0 else EndReason.SITL_EXIT
+                    )
                     break
                 if killed_at_sim is None and comp.exited():
                     if not (opts.realtime and hooks.active and hooks.observe_s > 0):
@@ -427,7 +435,11 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                 ):
                     ended_by = EndReason.OBSERVED
                     break
-                if hooks.rogue_disarm_at_s is not None and not rogue_sent and sim_s >= hooks.rogue_disarm_at_s:
+                if (
+                    hooks.rogue_disarm_at_s is not None
+                    and not rogue_sent
+                    and sim_s >= hooks.rogue_disarm_at_s
+                ):
                     rogue_sent = True
                     n = send_rogue_disarm(ports.sitl_offboard_port, hooks.rogue_count)
                     hook_events.append({"hook": "rogue_disarm_sent", "t_s": sim_s, "count": n,
@@ -451,7 +463,9 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         sim_s = float(row.get("t_s", sim_s))
     cpus = [c.cpu_s for c in children if not c.name.startswith("cpu_hog")]
     cpu_s = sum(c for c in cpus if c is not None) if any(c is not None for c in cpus) else None
-    by_process = tuple((c.name, c.cpu_s) for c in children if c.cpu_s is not None and not c.name.startswith("cpu_hog"))
+    by_process = tuple(
+        (c.name, c.cpu_s) for c in children if c.cpu_s is not None and not c.name.startswith("cpu_hog")
+    )
     return RunResult(
         out,
         sitl.proc.returncode if sitl else None,

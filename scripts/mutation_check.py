@@ -59,7 +59,9 @@ def _dynamics_block(src: str, start: str, end: str) -> tuple[int, int]:
 def stage3_drag_from_stage2_velocity(src: str) -> str:
     i, j = _dynamics_block(src, "# stage 3", "# stage 4")
     block, n = re.subn(
-        r"ux, uy, uz = vx3 - wnx, vy3 - wny, vz3 - wnz", "ux, uy, uz = vx2 - wnx, vy2 - wny, vz2 - wnz", src[i:j]
+        r"ux, uy, uz = vx3 - wnx, vy3 - wny, vz3 - wnz",
+        "ux, uy, uz = vx2 - wnx, vy2 - wny, vz2 - wnz",
+        src[i:j],
     )
     if n != 1:
         raise PlantError("sitl/dynamics.py: stage 3's air-relative velocity line not found")
@@ -87,10 +89,14 @@ def swap_flight_state_arguments(src: str, a: str = "last_p_e_norm_m", b: str = "
     calls = [
         n
         for n in ast.walk(step_fn)
-        if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id in ("_make_state", "FlightState")
+        if isinstance(n, ast.Call)
+        and isinstance(n.func, ast.Name)
+        and n.func.id in ("_make_state", "FlightState")
     ]
     if len(calls) != 1:
-        raise PlantError(f"companion/flight.py: expected one FlightState construction in flight_step, found {len(calls)}")
+        raise PlantError(
+            f"companion/flight.py: expected one FlightState construction in flight_step, found {len(calls)}"
+        )
     (call,) = calls
     kw = {k.arg: k.value for k in call.keywords}
     if a in kw and b in kw:
@@ -98,7 +104,9 @@ def swap_flight_state_arguments(src: str, a: str = "last_p_e_norm_m", b: str = "
     elif len(call.args) == len(fields):
         na, nb = call.args[fields.index(a)], call.args[fields.index(b)]
     else:
-        raise PlantError("companion/flight.py: FlightState built neither fully positionally nor with both keywords")
+        raise PlantError(
+            "companion/flight.py: FlightState built neither fully positionally nor with both keywords"
+        )
     lines = src.splitlines(keepends=True)
     offsets = [0]
     for line in lines:
@@ -130,11 +138,30 @@ FLIGHT_TESTS = (
     "tests/companion/test_core.py",
 )
 FAULTS = (
-    Fault("a: stage-3 drag from the stage-2 velocity", "sitl/dynamics.py", stage3_drag_from_stage2_velocity, DYNAMICS_TESTS),
-    Fault("b: stage-4 motor lag at the mid-step value", "sitl/dynamics.py", stage4_motor_lag_from_mid_step, DYNAMICS_TESTS),
-    Fault("c: FlightState arguments swapped in flight_step", "companion/flight.py", swap_flight_state_arguments, FLIGHT_TESTS),
-    Fault("d: (37) with a wrong entry of R_hat's inverse", "companion/homing.py", homing_r_hat_inverse_transposed,
-          ("tests/companion/test_homing_reference.py", "tests/companion/test_homing.py")),
+    Fault(
+        "a: stage-3 drag from the stage-2 velocity",
+        "sitl/dynamics.py",
+        stage3_drag_from_stage2_velocity,
+        DYNAMICS_TESTS,
+    ),
+    Fault(
+        "b: stage-4 motor lag at the mid-step value",
+        "sitl/dynamics.py",
+        stage4_motor_lag_from_mid_step,
+        DYNAMICS_TESTS,
+    ),
+    Fault(
+        "c: FlightState arguments swapped in flight_step",
+        "companion/flight.py",
+        swap_flight_state_arguments,
+        FLIGHT_TESTS,
+    ),
+    Fault(
+        "d: (37) with a wrong entry of R_hat's inverse",
+        "companion/homing.py",
+        homing_r_hat_inverse_transposed,
+        ("tests/companion/test_homing_reference.py", "tests/companion/test_homing.py"),
+    ),
 )
 
 
@@ -166,7 +193,9 @@ def _env(copy: Path) -> dict[str, str]:
 
 def _check_imports_from(copy: Path) -> None:
     code = "import sitl.dynamics, companion.flight; print(sitl.dynamics.__file__); print(companion.flight.__file__)"
-    out = subprocess.run([sys.executable, "-c", code], cwd=copy, env=_env(copy), capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=copy, env=_env(copy), capture_output=True, text=True, check=True
+    )
     for line in out.stdout.split():
         if not Path(line).resolve().is_relative_to(copy.resolve()):
             raise SystemExit(f"the copy's packages are not the ones imported ({line}): refusing to judge")

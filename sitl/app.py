@@ -257,7 +257,9 @@ class FlightControl:
         rates = gyro
         px4_state = self.rate_state.px4
         if px4_state is not None and px4_state.started:
-            rates = px4_state.rate_filt_rad_s  # ATTITUDE: vehicle_angular_velocity (the filtered gyro), as PX4
+            rates = (
+                px4_state.rate_filt_rad_s
+            )  # ATTITUDE: vehicle_angular_velocity (the filtered gyro), as PX4
         if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
             wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
             a_ned = (
@@ -1041,7 +1043,9 @@ class SitlApp:
         if not authority.may_set_param(src, frozenset(self._gcs_sysids)):
             # answered as a refusal is: the unchanged value, and a word to the ground station
             self._bad(t_s, "PARAM_SET refused: not from a GCS or the companion", name=name, source=list(src))
-            self._statustext(mavlink.MAV_SEVERITY_WARNING, f"Param {name} not set: {src[0]}/{src[1]} not a GCS"[:50])
+            self._statustext(
+                mavlink.MAV_SEVERITY_WARNING, f"Param {name} not set: {src[0]}/{src[1]} not a GCS"[:50]
+            )
             idx = self.params.index_of(name)
             assert idx is not None
             self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)

@@ -110,7 +110,9 @@ class AutopilotConfig:
                 f"must be in [0.05, 0.95] (got {self.MPC_THR_HOVER})",
             )
         _finite("arm_delay_s", self.arm_delay_s)
-        _check(0.0 <= self.arm_delay_s <= 10.0, "arm_delay_s", f"must be in [0, 10] s (got {self.arm_delay_s})")
+        _check(
+            0.0 <= self.arm_delay_s <= 10.0, "arm_delay_s", f"must be in [0, 10] s (got {self.arm_delay_s})"
+        )
 
     @property
     def loss_action(self) -> OffboardLossAction:

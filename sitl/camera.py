@@ -454,7 +454,9 @@ def render(
             roi = img[y0:y1, x0:x1]  # a view: OpenCV writes into it in place
             # outside the texture the warp gives the deck's edge paint (a constant border costs
             # two thirds of a transparent one); the deck's outline then masks what is deck
-            warp: dict[str, Any] = dict(flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=DECK_EDGE_GREY)
+            warp: dict[str, Any] = dict(
+                flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=DECK_EDGE_GREY
+            )
             if deck_covers_all:
                 out = cv2.warpPerspective(
                     scene.deck_levels[level], shift @ h_tex, (x1 - x0, y1 - y0), dst=roi, **warp

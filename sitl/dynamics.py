@@ -75,7 +75,8 @@ class VehicleState:
 
 # the slots' member descriptors (getattr: on the class they are descriptors, not the annotated types)
 _SET_P, _SET_V, _SET_Q, _SET_W, _SET_T = (
-    getattr(VehicleState, name).__set__ for name in ("p_ned_m", "v_ned_m_s", "q", "rate_frd_rad_s", "rotor_thrust_n")
+    getattr(VehicleState, name).__set__
+    for name in ("p_ned_m", "v_ned_m_s", "q", "rate_frd_rad_s", "rotor_thrust_n")
 )
 
 

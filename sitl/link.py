@@ -281,7 +281,9 @@ class FrameEncoder:
         if self._key is not None:
             signing = (self._key, self._link_id, self.timestamp)
             self.timestamp += 1
-        frame = frame_v2(laid_out_payload(msg), msg.get_msgId(), msg.crc_extra, self.seq, self.sysid, self.compid, signing)
+        frame = frame_v2(
+            laid_out_payload(msg), msg.get_msgId(), msg.crc_extra, self.seq, self.sysid, self.compid, signing
+        )
         self.seq = (self.seq + 1) % 256
         return frame
 

@@ -189,8 +189,7 @@ _RATE_GAIN_BOUNDS = {"P": (0.1, 200.0), "I": (0.0, 2000.0), "D": (0.0, 0.1)}
 def rate_gain_values(store: ParamStore) -> dict[str, Any]:
     """PidRateConfig field -> (roll, pitch, yaw) from the MC_*RATE_* parameters of ``store``."""
     return {
-        field: tuple(store[f"{axis}_{suffix}"] for axis in RATE_AXES)
-        for suffix, field in RATE_GAIN_FIELDS
+        field: tuple(store[f"{axis}_{suffix}"] for axis in RATE_AXES) for suffix, field in RATE_GAIN_FIELDS
     }
 
 
@@ -300,16 +299,40 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None, rate_px4=None) -
         ParamSpec("SIH_IYY", r32, v.inertia_kg_m2[1], writable=False, description="inertia y, kg m^2"),
         ParamSpec("SIH_IZZ", r32, v.inertia_kg_m2[2], writable=False, description="inertia z, kg m^2"),
         ParamSpec("SIH_T_MAX", r32, rotor_max_n, writable=False, description="max thrust per rotor, N"),
-        ParamSpec("SIH_Q_MAX", r32, v.yaw_moment_per_thrust_m * rotor_max_n, writable=False,
-                  description="max yaw torque per rotor, N m"),
-        ParamSpec("SIH_L_ROLL", r32, v.arm_length_m * math.sqrt(0.5), writable=False,
-                  description="roll moment arm per rotor, m"),
-        ParamSpec("SIH_L_PITCH", r32, v.arm_length_m * math.sqrt(0.5), writable=False,
-                  description="pitch moment arm per rotor, m"),
-        ParamSpec("SIH_KDV", r32, v.drag_linear_n_per_m_s, writable=False, description="linear drag, N/(m/s)"),
-        ParamSpec("SIH_KDW", r32, v.rotational_drag_n_m_s, writable=False,
-                  description="rotational drag, N m/(rad/s)"),
-        ParamSpec("SIH_T_TAU", r32, v.motor_time_constant_s, writable=False, description="motor time constant, s"),
+        ParamSpec(
+            "SIH_Q_MAX",
+            r32,
+            v.yaw_moment_per_thrust_m * rotor_max_n,
+            writable=False,
+            description="max yaw torque per rotor, N m",
+        ),
+        ParamSpec(
+            "SIH_L_ROLL",
+            r32,
+            v.arm_length_m * math.sqrt(0.5),
+            writable=False,
+            description="roll moment arm per rotor, m",
+        ),
+        ParamSpec(
+            "SIH_L_PITCH",
+            r32,
+            v.arm_length_m * math.sqrt(0.5),
+            writable=False,
+            description="pitch moment arm per rotor, m",
+        ),
+        ParamSpec(
+            "SIH_KDV", r32, v.drag_linear_n_per_m_s, writable=False, description="linear drag, N/(m/s)"
+        ),
+        ParamSpec(
+            "SIH_KDW",
+            r32,
+            v.rotational_drag_n_m_s,
+            writable=False,
+            description="rotational drag, N m/(rad/s)",
+        ),
+        ParamSpec(
+            "SIH_T_TAU", r32, v.motor_time_constant_s, writable=False, description="motor time constant, s"
+        ),
         ParamSpec("MAV_SYS_ID", i32, 1, writable=False, description="system id"),
         ParamSpec("MAV_TYPE", i32, 2, writable=False, description="MAV_TYPE_QUADROTOR"),
         ParamSpec("SYS_AUTOSTART", i32, 10040, writable=False, description="airframe: SIH quadrotor X"),

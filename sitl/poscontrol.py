@@ -318,7 +318,9 @@ def update(
     q_sp = attitude_from_body_z(body_z, sp.yaw_rad)
     rates = attitude_rates(cfg, est.q, q_sp)
     new = PosControlState(
-        vel_integral_m_s2=(integ[0], integ[1], integ[2]), prev_v_ned_m_s=v, thrust_saturation=sat,
+        vel_integral_m_s2=(integ[0], integ[1], integ[2]),
+        prev_v_ned_m_s=v,
+        thrust_saturation=sat,
         takeoff_ramp_progress=progress,
     )
     return new, rates, f / t_max

@@ -367,7 +367,9 @@ def advance_rate_controlled(
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     if ctl.law is RateLaw.PX4:
         thrust_norm = thrust_n / world.params.thrust_max_n
-        return advance_px4(world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt)
+        return advance_px4(
+            world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt
+        )
     for k in range(n):
         t0 = t_s + k * dt
         t1 = t0 + dt

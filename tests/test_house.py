@@ -10,7 +10,17 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-SOURCES = ("companion", "sitl", "missions", "missionfile", "mavsign", "tests", "benchmarks", "scripts", "docs")
+SOURCES = (
+    "companion",
+    "sitl",
+    "missions",
+    "missionfile",
+    "mavsign",
+    "tests",
+    "benchmarks",
+    "scripts",
+    "docs",
+)
 
 
 def _text_files() -> list[Path]:

@@ -44,7 +44,9 @@ def landed_state(state: int):
 
 
 def hover_param(value: float):
-    return wire(mavlink.MAVLink_param_value_message(b"MPC_THR_HOVER", value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0))
+    return wire(
+        mavlink.MAVLink_param_value_message(b"MPC_THR_HOVER", value, mavlink.MAV_PARAM_TYPE_REAL32, 1, 0)
+    )
 
 
 def setpoint(out):

@@ -184,7 +184,9 @@ class FakeAutopilot:
 
     def heartbeat(self) -> None:
         m = self.mavlink
-        self.send_raw(self.frame(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 0, 0, 3, 3)))
+        self.send_raw(
+            self.frame(m.MAVLink_heartbeat_message(m.MAV_TYPE_QUADROTOR, m.MAV_AUTOPILOT_PX4, 0, 0, 3, 3))
+        )
 
     def attitude(self, time_boot_ms: int) -> bytes:
         return self.frame(self.mavlink.MAVLink_attitude_message(time_boot_ms, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
@@ -207,7 +209,9 @@ class FakeAutopilot:
         end = time.monotonic() + timeout_s
         while (left := end - time.monotonic()) > 0:
             for frames in self.datagrams(min(left, 0.2)):
-                if any(f.get_type() == "SET_ATTITUDE_TARGET" and f.time_boot_ms == time_boot_ms for f in frames):
+                if any(
+                    f.get_type() == "SET_ATTITUDE_TARGET" and f.time_boot_ms == time_boot_ms for f in frames
+                ):
                     return frames
         return None
 
@@ -260,7 +264,9 @@ def test_a_stranger_gets_nothing_back_and_its_frames_are_ignored(companion_alone
         ap.send_raw(ap.attitude(200))
         assert ap.answer_to(200) is not None
         got = ap.datagrams(1.0)
-        assert not any(f.get_type() == "SET_ATTITUDE_TARGET" and f.time_boot_ms == 5000 for d in got for f in d)
+        assert not any(
+            f.get_type() == "SET_ATTITUDE_TARGET" and f.time_boot_ms == 5000 for d in got for f in d
+        )
         ap.send_raw(ap.attitude(210))
         assert ap.answer_to(210) is not None, "the autopilot's own ticks are still answered"
         assert stranger.datagrams(1.0) == [], "nothing is ever sent to the stranger"

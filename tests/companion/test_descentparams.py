@@ -26,7 +26,9 @@ def test_int32_parameters_travel_bytewise_as_px4_and_the_sitl_read_them():
     assert msg.param_type == mavlink.MAV_PARAM_TYPE_INT32
     spec = ParamSpec("COM_OBL_RC_ACT", ParamType.INT32, 0, 0, 7)
     assert decode_wire(spec, msg.param_value, msg.param_type) == 3.0
-    echo = mavlink.MAVLink_param_value_message(b"COM_OBL_RC_ACT", encode_wire(spec, 3.0), msg.param_type, 10, 1)
+    echo = mavlink.MAVLink_param_value_message(
+        b"COM_OBL_RC_ACT", encode_wire(spec, 3.0), msg.param_type, 10, 1
+    )
     assert dp.decode_value(echo) == 3.0
     real = dp.param_set("COM_OF_LOSS_T", 0.3)
     assert real.param_type == mavlink.MAV_PARAM_TYPE_REAL32 and real.param_value == pytest.approx(0.3)
@@ -34,7 +36,9 @@ def test_int32_parameters_travel_bytewise_as_px4_and_the_sitl_read_them():
 
 def test_the_autopilots_param_values_are_folded_into_the_inputs():
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)
-    raw = mavlink.MAVLink_param_value_message(b"COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32, 10, 1).pack(mav)
+    raw = mavlink.MAVLink_param_value_message(
+        b"COM_OF_LOSS_T", 1.0, mavlink.MAV_PARAM_TYPE_REAL32, 10, 1
+    ).pack(mav)
     s = inp.fold(inp.InputState(), mavlink.MAVLink(None).decode(bytearray(raw)))
     assert dict(s.params) == {"COM_OF_LOSS_T": 1.0}
 

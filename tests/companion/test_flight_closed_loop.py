@@ -453,7 +453,9 @@ def test_it_lands_on_the_other_missions_platforms(mission, chi_s, pad_m):
         FlightConfig(),
         t0_s=7.0,
         p0_ned_m=(-4.0, -2.0, -2.5),
-        duration_s=chi_s + 15.0 - 7.0,  # the OFFBOARD entry envelope (docs/GAINS.md) opens over 7 s: a slower chase
+        duration_s=chi_s
+        + 15.0
+        - 7.0,  # the OFFBOARD entry envelope (docs/GAINS.md) opens over 7 s: a slower chase
         chi_from_s=chi_s,
         phys=phys,
     )
@@ -519,10 +521,12 @@ def test_a_vehicle_tilted_beyond_the_guard_for_long_enough_aborts_the_landing():
     st = initial_flight_state(cfg, _hover_inputs(1.0))
     phases = []
     for k in range(1, 60):
-        st, out = flight_step(cfg, st, _hover_inputs(1.0 + 0.01 * k, euler_rad=(math.radians(70.0), 0.0, 0.0)))
+        st, out = flight_step(
+            cfg, st, _hover_inputs(1.0 + 0.01 * k, euler_rad=(math.radians(70.0), 0.0, 0.0))
+        )
         phases.append(out.phase)
     assert phases[0] is Phase.SEARCH and phases[-1] is Phase.ABORT
     assert phases.index(Phase.ABORT) >= int(cfg.guards.tilt_hold_s / 0.01) - 1
-    assert any(tr.to_phase is Phase.ABORT and tr.reason.startswith("guard: tilt") for tr in out.transitions) or (
-        st.guard.tripped.startswith("tilt")
-    )
+    assert any(
+        tr.to_phase is Phase.ABORT and tr.reason.startswith("guard: tilt") for tr in out.transitions
+    ) or (st.guard.tripped.startswith("tilt"))

@@ -31,13 +31,17 @@ def test_sinking_fast_trips_high_above_the_deck_but_not_in_the_last_centimetres(
     ticks = int(CFG.descent_hold_s / 0.01) + 2
     assert "sinking" in run([view(0.01 * k, v_down=3.0, height=1.0) for k in range(ticks)]).tripped
     assert run([view(0.01 * k, v_down=3.0, height=0.2) for k in range(ticks)]).tripped == ""
-    assert run([view(0.01 * k, v_down=-3.0, height=1.0) for k in range(ticks)]).tripped == "", "climbing is fine"
+    assert run([view(0.01 * k, v_down=-3.0, height=1.0) for k in range(ticks)]).tripped == "", (
+        "climbing is fine"
+    )
 
 
 def test_the_tracking_error_guard_applies_only_while_tracking_the_deck():
     ticks = int(CFG.tracking_hold_s / 0.01) + 2
     assert "tracking error" in run([view(0.01 * k, err=4.0) for k in range(ticks)]).tripped
-    assert run([view(0.01 * k, err=4.0, tracking=False) for k in range(ticks)]).tripped == "", "searching on GPS"
+    assert run([view(0.01 * k, err=4.0, tracking=False) for k in range(ticks)]).tripped == "", (
+        "searching on GPS"
+    )
 
 
 def test_once_tripped_it_stays_tripped_and_disabled_guards_never_trip():

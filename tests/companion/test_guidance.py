@@ -209,7 +209,11 @@ def test_with_the_pole_up_the_pole_form_is_the_papers_sphere():
     for mode in (SphereMode.ORBIT, SphereMode.DESCEND, SphereMode.CLIMB):
         a, _ = sphere_target(cfg, st, mode, 0.1, 0.7, 0.2)
         b, _ = sphere_target_about(cfg, st, mode, 0.1, 0.7, 0.2, UP)
-        for x, y in ((a.p_rt_ned_m, b.p_rt_ned_m), (a.v_rt_ned_m_s, b.v_rt_ned_m_s), (a.a_rt_ned_m_s2, b.a_rt_ned_m_s2)):
+        for x, y in (
+            (a.p_rt_ned_m, b.p_rt_ned_m),
+            (a.v_rt_ned_m_s, b.v_rt_ned_m_s),
+            (a.a_rt_ned_m_s2, b.a_rt_ned_m_s2),
+        ):
             assert x == pytest.approx(y, abs=1e-12)
 
 
@@ -223,7 +227,9 @@ def test_the_pole_form_derivatives_match_finite_differences_in_a_steady_turn():
 
     def p_at(dt):
         # the states on their steady orbit (rho and ell at their goals): lambda advances at w_orb
-        s = GuidanceState(st.ell_m, st.lam_rad + cfg.w_orb_rad_s * dt, st.lam_d_rad + cfg.w_orb_rad_s * dt, st.rho_rad)
+        s = GuidanceState(
+            st.ell_m, st.lam_rad + cfg.w_orb_rad_s * dt, st.lam_d_rad + cfg.w_orb_rad_s * dt, st.rho_rad
+        )
         return sphere_target_about(cfg, s, SphereMode.ORBIT, 0.0, 0.5 + dpsi * dt, dpsi, pole)[0]
 
     m = p_at(0.0)
@@ -241,7 +247,9 @@ def test_the_pole_leans_with_the_thrust_a_turn_and_the_drag_need():
     tilt = math.degrees(math.acos(-pole[2]))
     assert tilt == pytest.approx(math.degrees(math.atan2(math.hypot(3.0, 3.2), 9.8)))
     assert pole[0] / pole[1] == pytest.approx(3.2 / 3.0)  # leaning forward-right, like the thrust
-    assert view_pole(cfg, (0.0, 30.0, 0.0), (0.0, 0.0, 0.0), 9.8)[2] == pytest.approx(-math.cos(math.radians(35.0)))
+    assert view_pole(cfg, (0.0, 30.0, 0.0), (0.0, 0.0, 0.0), 9.8)[2] == pytest.approx(
+        -math.cos(math.radians(35.0))
+    )
 
 
 def test_the_view_geometry_keeps_the_papers_orbit_and_gives_way_to_a_large_tracking_error():

@@ -80,7 +80,9 @@ def test_eq37_rates_move_the_thrust_axis_as_eq38_demands(roll, pitch, yaw, p_e):
     The attitude is propagated by scipy (dR/dt = R S(omega)), independently of the controller."""
     cfg = replace(LAW, rate_max_rad_s=1e6, use_xi_dot_feedforward=False)
     euler = (roll, pitch, yaw)
-    _, cmd = homing_step(cfg, AIR, homing_start(0.0, yaw), 0.0, 0.0, _ref(p_e=p_e, yaw=yaw), _veh(euler=euler))
+    _, cmd = homing_step(
+        cfg, AIR, homing_start(0.0, yaw), 0.0, 0.0, _ref(p_e=p_e, yaw=yaw), _veh(euler=euler)
+    )
     p, q, _ = cmd.alpha_cmd_rad_s
     r = Rotation.from_euler("ZYX", [yaw, pitch, roll])
     h = 1e-7

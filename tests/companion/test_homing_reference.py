@@ -48,7 +48,9 @@ def cap_norm(v: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
     return (v * (limit / n), True) if n > limit else (v, False)
 
 
-def reference_homing(cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, dt, ref: TrackingReference, veh):
+def reference_homing(
+    cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, dt, ref: TrackingReference, veh
+):
     m, g = air.mass_kg, air.gravity_m_s2
     phi, theta, psi = veh.euler_rad
     R = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()  # R_B^I
@@ -116,7 +118,9 @@ def reference_homing(cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, 
     alpha_R = np.linalg.inv(R_hat) @ (-cfg.k3_1_s * rb3e + dxi_hat + cross) * (det / det_used)
     # (40)-(43)
     psi_d = ref.yaw_ref_rad
-    psi_c = psi_d if fresh else wrap(s.psi_hat_c_rad + wrap(psi_d - s.psi_hat_c_rad) * lowpass(dt, cfg.kappa3_s))
+    psi_c = (
+        psi_d if fresh else wrap(s.psi_hat_c_rad + wrap(psi_d - s.psi_hat_c_rad) * lowpass(dt, cfg.kappa3_s))
+    )
     dpsi_c = wrap(psi_d - psi_c) / cfg.kappa3_s
     psi_e = wrap(psi - psi_c)
     cf = math.cos(phi)
@@ -134,7 +138,9 @@ def reference_homing(cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, 
         drho = cfg.k1_1_s * cfg.k2 * (th @ th) / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
         rho = min(max(rho + drho * dt, 0.0), cfg.rho_max_m_s)
         if cfg.use_basis and cfg.gamma > 0.0:
-            theta_hat = theta_hat * (1.0 - cfg.theta_leak_1_s * dt) - cfg.k1_1_s * cfg.gamma * dt * (Pi_T.T @ th)
+            theta_hat = theta_hat * (1.0 - cfg.theta_leak_1_s * dt) - cfg.k1_1_s * cfg.gamma * dt * (
+                Pi_T.T @ th
+            )
             theta_hat = np.clip(theta_hat, -cfg.theta_max_m_s, cfg.theta_max_m_s)
     if gate and cfg.lambda_sigma > 0.0:
         sigma, _ = cap_norm(sigma + cfg.lambda_sigma * dt * (R.T @ mu_e), cfg.sigma_max_m_s2)
@@ -162,10 +168,18 @@ def _vec(n: int, lo: float, hi: float):
 CONFIGS = (
     HomingConfig(),
     paper_literal_homing(),
-    HomingConfig(cross_term_gain=1.0, use_xi_dot_feedforward=False, theta_leak_1_s=0.1, kappa2_s=0.03, kappa4_s=0.05),
+    HomingConfig(
+        cross_term_gain=1.0, use_xi_dot_feedforward=False, theta_leak_1_s=0.1, kappa2_s=0.03, kappa4_s=0.05
+    ),
     HomingConfig(use_basis=False, use_observer_feedforward=False, mu_star_accel_max_m_s2=0.0),
-    HomingConfig(adapt_error_m=100.0, position_error_cap_m=100.0, max_feedback_speed_m_s=50.0,
-                 tilt_max_deg=80.0, zeta3_max_g=5.0, thrust_max_g=5.0),
+    HomingConfig(
+        adapt_error_m=100.0,
+        position_error_cap_m=100.0,
+        max_feedback_speed_m_s=50.0,
+        tilt_max_deg=80.0,
+        zeta3_max_g=5.0,
+        thrust_max_g=5.0,
+    ),
 )
 
 
@@ -221,7 +235,9 @@ def test_homing_step_matches_the_numpy_reference(case):
         if name == "saturated":
             assert cmd.saturated is bool(value)
         else:
-            assert _close(getattr(cmd, name), value), f"command.{name}: {getattr(cmd, name)} vs reference {value}"
+            assert _close(getattr(cmd, name), value), (
+                f"command.{name}: {getattr(cmd, name)} vs reference {value}"
+            )
 
 
 def test_the_reference_sees_the_whole_state():

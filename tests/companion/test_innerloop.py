@@ -42,7 +42,9 @@ def test_link_latency_counts_twice_and_lowers_every_gain():
 
 
 def test_a_fast_inner_loop_keeps_the_configured_gains_and_the_rule_never_raises_them():
-    fast = InnerLoopConfig(rate_delay_s=0.0, rate_lag_s=0.01, yaw_delay_s=0.0, yaw_lag_s=0.02, thrust_lag_s=0.01)
+    fast = InnerLoopConfig(
+        rate_delay_s=0.0, rate_lag_s=0.01, yaw_delay_s=0.0, yaw_lag_s=0.02, thrust_lag_s=0.01
+    )
     cfg = HomingConfig()
     h = scheduled_homing(cfg, fast, 0.0)
     assert (h.k3_1_s, h.k_mu_1_s, h.k1_1_s, h.k4_1_s) == (cfg.k3_1_s, cfg.k_mu_1_s, cfg.k1_1_s, cfg.k4_1_s)
@@ -52,7 +54,9 @@ def test_a_fast_inner_loop_keeps_the_configured_gains_and_the_rule_never_raises_
 def test_the_baseline_cascade_follows_the_same_rule():
     b = scheduled_baseline(BaselineConfig(), PX4, 0.05)
     lag = PX4.rate_delay_s + PX4.rate_lag_s + 0.1 + 0.005
-    assert b.att_p_rp_1_s == pytest.approx(C_ATT / lag) and b.vel_p_xy_1_s == pytest.approx(b.att_p_rp_1_s / 2)
+    assert b.att_p_rp_1_s == pytest.approx(C_ATT / lag) and b.vel_p_xy_1_s == pytest.approx(
+        b.att_p_rp_1_s / 2
+    )
 
 
 def test_latency_is_half_the_median_round_trip_less_half_a_tick():

@@ -30,9 +30,14 @@ def test_a_new_tick_is_not_cached_a_repeat_is_and_an_overtaken_one_gets_the_late
 
 
 def test_each_datagram_is_parsed_alone_and_the_peer_is_locked_on_its_first_heartbeat() -> None:
-    conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", dialect="common", source_system=1, source_component=191)
+    conn = mavutil.mavlink_connection(
+        "udpin:127.0.0.1:0", dialect="common", source_system=1, source_component=191
+    )
     port = conn.port.getsockname()[1]
-    ap_sock, stranger = socket.socket(socket.AF_INET, socket.SOCK_DGRAM), socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    ap_sock, stranger = (
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM),
+        socket.socket(socket.AF_INET, socket.SOCK_DGRAM),
+    )
     for s in (ap_sock, stranger):
         s.bind(("127.0.0.1", 0))
     mav = mavlink.MAVLink(None, srcSystem=1, srcComponent=1)

@@ -111,7 +111,9 @@ def test_prediction_is_the_exact_solution_of_the_model(case, dt, mu):
     assert np.allclose(x[6:9], s.a_hat_ned_m_s2, atol=0.0)
     # the vehicle's recorded path gains its displacement mu dt
     assert new.t_s == s.t_s + dt and new.history[-1][0] == new.t_s
-    assert np.allclose(new.history[-1][1:], np.asarray(s.history[-1][1:]) + np.asarray(mu) * dt, rtol=TOL, atol=TOL)
+    assert np.allclose(
+        new.history[-1][1:], np.asarray(s.history[-1][1:]) + np.asarray(mu) * dt, rtol=TOL, atol=TOL
+    )
 
 
 @settings(max_examples=120, deadline=None, derandomize=True)

@@ -155,7 +155,9 @@ def test_hand_over_waits_until_the_climb_has_settled():
 def test_command_round_trips_are_recorded_in_autopilot_time():
     seq, cmds = step(sq.SequencerState(), ready_inputs(1.0))
     seq = sq.on_ack(CFG, seq, 1.11, cmds[0][0].command, ACC)
-    seq = sq.on_ack(CFG, seq, 1.30, cmds[0][0].command, ACC)  # a second ACK (PX4 sends two) is not a round trip
+    seq = sq.on_ack(
+        CFG, seq, 1.30, cmds[0][0].command, ACC
+    )  # a second ACK (PX4 sends two) is not a round trip
     assert seq.round_trips_s == (pytest.approx(0.11),)
 
 
@@ -257,8 +259,13 @@ def test_bringup_arms_without_a_platform_takes_off_above_the_take_off_point_hold
     seq, cmds = sq.advance(BRINGUP, seq, replace(flying, t_s=15.0), None, False, False)
     assert seq.stage is sq.Stage.LAND_BACK
     ((land, _),) = cmds
-    assert land.command == mavlink.MAV_CMD_DO_SET_MODE and land.params[2] == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
-    on_ground = replace(flying, t_s=30.0, armed=False, mode="LAND", landed_state=mavlink.MAV_LANDED_STATE_ON_GROUND)
+    assert (
+        land.command == mavlink.MAV_CMD_DO_SET_MODE
+        and land.params[2] == mavutil.PX4_CUSTOM_SUB_MODE_AUTO_LAND
+    )
+    on_ground = replace(
+        flying, t_s=30.0, armed=False, mode="LAND", landed_state=mavlink.MAV_LANDED_STATE_ON_GROUND
+    )
     seq, _ = sq.advance(BRINGUP, seq, on_ground, None, False, False)
     assert seq.outcome is sq.Outcome.LANDED
 
@@ -266,8 +273,13 @@ def test_bringup_arms_without_a_platform_takes_off_above_the_take_off_point_hold
 def test_a_restarted_companion_takes_over_a_vehicle_flying_in_any_mode():
     for mode in ("POSCTL", "LOITER", "LAND", "RTL"):
         seq, inputs = drain_configure(sq.SequencerState(), 0.0)
-        flying = replace(inputs, armed=True, mode=mode, landed_state=mavlink.MAV_LANDED_STATE_IN_AIR, prearm_ok=False)
+        flying = replace(
+            inputs, armed=True, mode=mode, landed_state=mavlink.MAV_LANDED_STATE_IN_AIR, prearm_ok=False
+        )
         seq, cmds = step(seq, flying, platform_alt=None)
         assert seq.stage is sq.Stage.OFFBOARD and seq.flight_started, mode
         ((cmd, _),) = cmds
-        assert cmd.command == mavlink.MAV_CMD_DO_SET_MODE and cmd.params[1] == mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+        assert (
+            cmd.command == mavlink.MAV_CMD_DO_SET_MODE
+            and cmd.params[1] == mavutil.PX4_CUSTOM_MAIN_MODE_OFFBOARD
+        )

@@ -49,7 +49,9 @@ def test_the_envelope_missions_land_on_the_pad(mission, seed, tmp_path):
     assert_landed_on_the_pad(fly(mission, seed, tmp_path / "run"))
 
 
-@pytest.mark.xfail(reason="10 m/s at 0.3 rad/s: the yaw is not held at 25 deg of tilt (issue 10, open)", strict=False)
+@pytest.mark.xfail(
+    reason="10 m/s at 0.3 rad/s: the yaw is not held at 25 deg of tilt (issue 10, open)", strict=False
+)
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("mission", NOT_YET)
 def test_the_fast_turn_lands_on_the_pad(mission, seed, tmp_path):

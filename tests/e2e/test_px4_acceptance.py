@@ -132,7 +132,9 @@ CASES = [(p.stem, seed) for p in MISSIONS for seed in SEEDS]
 #: chase takes most of the 50 s mission and needs the 40 deg search tilt (docs/GAINS.md, "Drag")
 FAST_DECKS = {"line-5ms", "turn-5ms"}
 CASES_50 = [
-    pytest.param(m, seed, marks=pytest.mark.xfail(reason="px4-sih drag vs a 5 m/s deck: see FAST_DECKS", strict=False))
+    pytest.param(
+        m, seed, marks=pytest.mark.xfail(reason="px4-sih drag vs a 5 m/s deck: see FAST_DECKS", strict=False)
+    )
     if m in FAST_DECKS
     else (m, seed)
     for m, seed in CASES
@@ -140,7 +142,9 @@ CASES_50 = [
 
 
 @pytest.mark.parametrize(("mission", "seed"), CASES_50)
-def test_with_50_ms_latency_every_mission_ends_as_it_must_gently_and_without_oscillation(flights, mission, seed):
+def test_with_50_ms_latency_every_mission_ends_as_it_must_gently_and_without_oscillation(
+    flights, mission, seed
+):
     s, run = flights[(mission, seed, 0.05)]
     if _expect(ROOT / "missions" / f"{mission}.toml") == "LANDED":
         assert s["outcome"] == "LANDED", s.get("crash_reason") or s["outcome"]

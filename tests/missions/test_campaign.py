@@ -70,7 +70,9 @@ def test_a_dask_cluster_and_the_local_pool_fly_identical_flights(short_mission, 
     assert local.summaries[0]["conditions"] != local.summaries[1]["conditions"]
     with open(tmp_path / "dask" / "campaign.csv") as f:
         rows = list(csv.DictReader(f))
-    assert [float(r["wind_speed_m_s"]) for r in rows] == [s["conditions"]["wind_speed_m_s"] for s in dask.summaries]
+    assert [float(r["wind_speed_m_s"]) for r in rows] == [
+        s["conditions"]["wind_speed_m_s"] for s in dask.summaries
+    ]
     # the flown mission has the drawn wind in it: the run folder came back whole from the worker
     flown = (tmp_path / "dask" / "flights" / "short-paper-s1" / "mission.toml").read_text()
     assert "wind_ned_m_s" in flown and "[campaign]" not in flown
@@ -174,7 +176,9 @@ def test_a_stopped_campaign_leaves_no_process_behind(sig, tmp_path):
         return
     with open(out / "campaign.csv") as f:
         rows = list(csv.reader(f))
-    assert rows[0][:4] == ["mission", "scenario", "controller", "seed"], "the header, even with no flight done"
+    assert rows[0][:4] == ["mission", "scenario", "controller", "seed"], (
+        "the header, even with no flight done"
+    )
     assert all(len(r) == len(rows[0]) for r in rows)
 
 
@@ -186,8 +190,7 @@ def test_port_blocks_never_overlap_and_are_held_across_processes():
         assert max(a.ports) < 32768, "below the kernel's ephemeral range"
         # another process asked for a block starting at a's is given a different one
         code = (
-            "from missions.ports import port_block\n"
-            f"with port_block(start={a.index}) as c: print(c.index)\n"
+            f"from missions.ports import port_block\nwith port_block(start={a.index}) as c: print(c.index)\n"
         )
         other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
         assert other.returncode == 0, other.stderr

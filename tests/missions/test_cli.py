@@ -43,7 +43,7 @@ def test_a_bad_mission_key_is_named(tmp_path):
 
 def test_a_bad_key_of_another_package_is_named_before_anything_starts(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text('[vehicle]\nmass_kg = -1.0\n')
+    bad.write_text("[vehicle]\nmass_kg = -1.0\n")
     p = missions("run", str(bad), "--out", str(tmp_path / "out"))
     assert p.returncode == 2
     assert "bad.toml: [vehicle]: mass_kg must be > 0" in p.stderr

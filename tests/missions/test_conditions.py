@@ -38,7 +38,12 @@ SEEDS = range(1, 2001)
 
 
 def test_the_table_binds_to_one_distribution_per_condition_sorted_by_name():
-    assert SPEC.names == ("camera_drop_probability", "disturbance_force_n", "sensor_noise_scale", "wind_speed_m_s")
+    assert SPEC.names == (
+        "camera_drop_probability",
+        "disturbance_force_n",
+        "sensor_noise_scale",
+        "wind_speed_m_s",
+    )
     d = dict(SPEC.distributions)
     assert d["wind_speed_m_s"] == Uniform(0.0, 4.0)
     assert d["disturbance_force_n"] == Normal(0.1, 0.05, 0.0, 0.3)
@@ -94,7 +99,9 @@ def test_conditions_land_in_the_tables_the_sitl_binds():
     from sitl.camera_config import load_camera_config
     from sitl.config import SensorConfig, load_physics
 
-    base = loads('[sensors]\ngps_sigma_m = 0.1\n[platform]\ntrajectory = "line"\n[campaign]\nx = 1\n', "m.toml")
+    base = loads(
+        '[sensors]\ngps_sigma_m = 0.1\n[platform]\ntrajectory = "line"\n[campaign]\nx = 1\n', "m.toml"
+    )
     doc = apply_conditions(
         base.doc,
         {
@@ -135,15 +142,24 @@ def test_overlay_merges_tables_deeply_and_leaves_the_original_alone():
     [
         ("wind_sped_m_s = 1.0", r"m.toml: \[campaign\] wind_sped_m_s: unknown condition \(known: "),
         ("wind_speed_m_s = { gamma = [1, 2] }", r"\[campaign\] wind_speed_m_s: must be a number or one of"),
-        ("wind_speed_m_s = { uniform = [3.0, 1.0] }", r"\[campaign\] wind_speed_m_s.uniform: low must be <= high"),
+        (
+            "wind_speed_m_s = { uniform = [3.0, 1.0] }",
+            r"\[campaign\] wind_speed_m_s.uniform: low must be <= high",
+        ),
         ("wind_speed_m_s = { uniform = [1.0] }", r"wind_speed_m_s.uniform: must be \[low, high\]"),
-        ("wind_speed_m_s = { uniform = [-1.0, 1.0] }", r"wind_speed_m_s: values must be numbers in \[0, 50\]"),
+        (
+            "wind_speed_m_s = { uniform = [-1.0, 1.0] }",
+            r"wind_speed_m_s: values must be numbers in \[0, 50\]",
+        ),
         ("disturbance_force_n = { normal = [0.1, -1.0] }", r"disturbance_force_n.normal: sigma must be >= 0"),
         ("camera_drop_probability = { choice = [] }", r"camera_drop_probability.choice: must not be empty"),
         ("camera_drop_probability = { choice = [0.5, 2.0] }", r"values must be numbers in \[0, 1\]"),
         ('camera_drop_probability = "often"', r"camera_drop_probability: must be a finite number"),
         ("wind_speed_m_s = { uniform = [0, 1], min = 0 }", r"min/max clip only a normal distribution"),
-        ("platform_speed_m_s = { uniform = [1, 2] }", r'platform_speed_m_s: has no effect on \[platform\] trajectory = "paper"'),
+        (
+            "platform_speed_m_s = { uniform = [1, 2] }",
+            r'platform_speed_m_s: has no effect on \[platform\] trajectory = "paper"',
+        ),
     ],
 )
 def test_bad_campaign_tables_are_refused_with_the_file_and_the_key(body, message):

@@ -24,7 +24,9 @@ def test_the_straight_line_limit_is_the_top_speed():
 def test_a_turn_adds_its_centripetal_force_to_the_drag():
     # 14 m/s: drag 6.58 N / 1.1 kg = 5.98 m/s^2; at 0.3 rad/s, 4.2 m/s^2 more, at right angles
     ratio = required_force_ratio(CFG, 1.1, Cell(14.0, 0.3))
-    assert ratio == pytest.approx(((14 * 0.3) ** 2 + ((0.05 * 14 + 0.03 * 196) / 1.1) ** 2) ** 0.5 / (9.8 * 0.70021), rel=1e-4)
+    assert ratio == pytest.approx(
+        ((14 * 0.3) ** 2 + ((0.05 * 14 + 0.03 * 196) / 1.1) ** 2) ** 0.5 / (9.8 * 0.70021), rel=1e-4
+    )
     assert not feasible(CFG, 1.1, Cell(14.0, 0.3)) and feasible(CFG, 1.1, Cell(10.0, 0.3))
 
 

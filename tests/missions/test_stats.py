@@ -8,7 +8,9 @@ from scipy import optimize, stats
 from missions.stats import mann_whitney, quantiles, wilson_interval
 
 
-@pytest.mark.parametrize(("k", "n"), [(0, 1), (1, 1), (0, 10), (3, 10), (10, 10), (99, 100), (100, 100), (57, 173)])
+@pytest.mark.parametrize(
+    ("k", "n"), [(0, 1), (1, 1), (0, 10), (3, 10), (10, 10), (99, 100), (100, 100), (57, 173)]
+)
 def test_wilson_interval_matches_scipy(k, n):
     ref = stats.binomtest(k, n).proportion_ci(confidence_level=0.95, method="wilson")
     lo, hi = wilson_interval(k, n)

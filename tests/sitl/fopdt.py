@@ -61,7 +61,12 @@ def fit_rate_step(
 
 
 def fit_thrust_steps(
-    t: np.ndarray, a_up: np.ndarray, vz: np.ndarray, edges: list[tuple[float, float]], t_start: float, t_end: float
+    t: np.ndarray,
+    a_up: np.ndarray,
+    vz: np.ndarray,
+    edges: list[tuple[float, float]],
+    t_start: float,
+    t_end: float,
 ) -> Fit:
     """FOPDT from thrust command to vertical specific force with a drag term (K, c free)."""
     keep = (t >= t_start) & (t <= t_end)

@@ -82,7 +82,13 @@ def _hover_state(physics: PhysicsConfig) -> VehicleState:
 
 
 def replay(
-    physics: PhysicsConfig, t0_s: float, t1_s: float, t_align_s: float, setpoint, seed: int = 0, px4_overrides=None
+    physics: PhysicsConfig,
+    t0_s: float,
+    t1_s: float,
+    t_align_s: float,
+    setpoint,
+    seed: int = 0,
+    px4_overrides=None,
 ):
     """Fly ``setpoint(t_rec) -> (rates, thrust)`` from recorded time t0 to t1 after 1 s of hover.
 

@@ -18,7 +18,11 @@ AIRFRAMES = ("px4-sih", "paper")
 
 
 def main() -> None:
-    print("| doublet | recorded delay / tau (ms) | " + " | ".join(f"{a} delay / tau (ms)" for a in AIRFRAMES) + " |")
+    print(
+        "| doublet | recorded delay / tau (ms) | "
+        + " | ".join(f"{a} delay / tau (ms)" for a in AIRFRAMES)
+        + " |"
+    )
     print("|---|---|" + "---|" * len(AIRFRAMES))
     for d in recorded_doublets():
         cells = []
@@ -27,7 +31,9 @@ def main() -> None:
             y0 = float(y[(t >= d.t_edge_s - 0.05) & (t < d.t_edge_s)].mean())
             f = fit_rate_step(t, y, d.edges, y0, d.t_edge_s - 0.05, d.t_zero_s + 0.5)
             cells.append(f"{f.delay_s * 1e3:.0f} / {f.tau_s * 1e3:.0f}")
-        print(f"| {d.axis} {d.amp:.1f} rad/s | {d.delay_ms:.0f} / {d.tau_ms:.0f} | " + " | ".join(cells) + " |")
+        print(
+            f"| {d.axis} {d.amp:.1f} rad/s | {d.delay_ms:.0f} / {d.tau_ms:.0f} | " + " | ".join(cells) + " |"
+        )
     edges, m = recorded_thrust_steps()
     rec = m["imu_fit_drag"]
     cells = []

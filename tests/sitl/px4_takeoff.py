@@ -62,7 +62,9 @@ def fly_takeoff(physics: PhysicsConfig, seconds: float = 20.0, seed: int = 3) ->
         nav = ap.Nav(est.p_local_ned_m, est.euler_rad[2], landed is not None)
         st, _ = ap.tick(settings, st, t_s, nav)
         if k == round(t_arm / 0.01):
-            st, _ = ap.handle_command(settings, st, t_s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, *NAN7[1:]), nav)
+            st, _ = ap.handle_command(
+                settings, st, t_s, mavlink.MAV_CMD_COMPONENT_ARM_DISARM, (1.0, *NAN7[1:]), nav
+            )
         if k == round(t_takeoff / 0.01):
             st, _ = ap.handle_command(settings, st, t_s, mavlink.MAV_CMD_NAV_TAKEOFF, NAN7, nav)
         demand = ap.control_demand(st, nav)

@@ -160,7 +160,9 @@ def fly_until_failsafe(settings, s, t0, nav, tick_s=0.01, limit_s=0.5):
 def recorded_failsafe_delay_s() -> tuple[float, float]:
     """(last setpoint -> STATUSTEXT 'Failsafe activated', the last setpoint's boot time) from the
     PX4 1.16 SIH recording (tests/fixtures/px4-sih/offboard-loss-events.tsv)."""
-    rows = [line.split("\t") for line in FIXTURES.joinpath("offboard-loss-events.tsv").read_text().splitlines()]
+    rows = [
+        line.split("\t") for line in FIXTURES.joinpath("offboard-loss-events.tsv").read_text().splitlines()
+    ]
     rows = [r for r in rows if len(r) == 4 and not r[0].startswith("#") and r[0] != "boot_s"]
     last = next(float(r[0]) for r in rows if r[3].startswith("last SET_ATTITUDE_TARGET sent"))
     text = next(
@@ -192,7 +194,9 @@ def test_offboard_loss_is_noticed_within_a_health_check_period_as_recorded() -> 
                 break
         assert s.mode is FlightMode.POSCTL and t_fs is not None
         delays.append(t_fs - last_ms / 1000)
-    assert all(S.COM_OF_LOSS_T - 1e-6 <= d <= S.COM_OF_LOSS_T + ap.HEALTH_CHECK_PERIOD_S + 1e-6 for d in delays)
+    assert all(
+        S.COM_OF_LOSS_T - 1e-6 <= d <= S.COM_OF_LOSS_T + ap.HEALTH_CHECK_PERIOD_S + 1e-6 for d in delays
+    )
     assert max(delays) - min(delays) > 0.09, "the phase of the last setpoint on the check grid matters"
     assert delays[-1] == pytest.approx(recorded_s, abs=0.025), (delays[-1], recorded_s)
 

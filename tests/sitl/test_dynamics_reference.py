@@ -45,11 +45,15 @@ def reference_rotor_wrench(rotor_thrust_n, params: DynamicsParams) -> tuple[floa
     torque = np.zeros(3)
     for (x, y), spin, t in zip(ROTOR_POSITION_FRD_UNIT, ROTOR_SPIN, rotor_thrust_n, strict=True):
         r = params.arm_length_m * np.array([x, y, 0.0])
-        torque += np.cross(r, [0.0, 0.0, -t]) + np.array([0.0, 0.0, spin * params.yaw_moment_per_thrust_m * t])
+        torque += np.cross(r, [0.0, 0.0, -t]) + np.array(
+            [0.0, 0.0, spin * params.yaw_moment_per_thrust_m * t]
+        )
     return float(sum(rotor_thrust_n)), torque
 
 
-def reference_step(state: VehicleState, cmd, wrench: Wrench, params: DynamicsParams, dt: float) -> VehicleState:
+def reference_step(
+    state: VehicleState, cmd, wrench: Wrench, params: DynamicsParams, dt: float
+) -> VehicleState:
     """Classic RK4 on y = (p, v, q, omega) over ``_derivative``; rotor lag solved exactly."""
     hi = params.rotor_max_n
     c = np.clip(np.asarray(cmd, float), 0.0, hi)
@@ -156,7 +160,9 @@ def test_unrolled_rk4_step_matches_the_generic_rk4_over_derivative(case):
 def test_unrolled_rk4_step_matches_on_seeded_flight_states():
     """The same check on fixed states of a typical flight (drag on, motors off their command)."""
     rng = np.random.default_rng(7)
-    prm = DynamicsParams(1.1, (0.013, 0.024, 0.037), 9.8, 0.17, 0.05, 0.05, 0.03, (1.0, -2.0, 0.0), 0.015, 5.39)
+    prm = DynamicsParams(
+        1.1, (0.013, 0.024, 0.037), 9.8, 0.17, 0.05, 0.05, 0.03, (1.0, -2.0, 0.0), 0.015, 5.39
+    )
     for _ in range(200):
         q = rng.normal(size=4)
         state = VehicleState(
@@ -168,7 +174,9 @@ def test_unrolled_rk4_step_matches_on_seeded_flight_states():
         )
         cmd = tuple(rng.uniform(0, prm.rotor_max_n, 4))
         wrench = Wrench((0.1, 0.1, 0.1), (0.2, 0.2, 0.2))
-        assert_states_close(step(state, cmd, wrench, prm, 0.001), reference_step(state, cmd, wrench, prm, 0.001))
+        assert_states_close(
+            step(state, cmd, wrench, prm, 0.001), reference_step(state, cmd, wrench, prm, 0.001)
+        )
 
 
 @PROPERTY

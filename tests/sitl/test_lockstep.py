@@ -371,7 +371,9 @@ def test_with_latency_the_sitl_runs_ahead_and_a_command_takes_the_round_trip(tmp
     its answer there), and what the client sends on it acts 100 ms after k."""
     ahead: list[int] = []
     truth_l, _ = scripted_flight(
-        tmp_path / "late", netem=NetemConfig(latency_s=0.05), on_attitude=lambda app, k: ahead.append(app.t_us - k * 1000)
+        tmp_path / "late",
+        netem=NetemConfig(latency_s=0.05),
+        on_attitude=lambda app, k: ahead.append(app.t_us - k * 1000),
     )
     truth_0, _ = scripted_flight(tmp_path / "now")
     assert ahead and set(ahead) == {50_000}

@@ -167,9 +167,13 @@ async def example_flight(port: int) -> dict[str, Any]:
         await bounded("arm", 5.0, action.arm())
         await bounded("takeoff", 5.0, action.takeoff())
         await bounded("in air", 20.0, first(tel.subscribe_in_air(), bool))
-        await bounded("Hold after the take-off", 25.0, first(tel.subscribe_flight_mode(), lambda m: m.name == "HOLD"))
+        await bounded(
+            "Hold after the take-off", 25.0, first(tel.subscribe_flight_mode(), lambda m: m.name == "HOLD")
+        )
         # PX4 hands over to Hold within NAV_MC_ALT_RAD of the target, still climbing: let Hold finish
-        await bounded("climb settled", 15.0, first(tel.subscribe_velocity_ned(), lambda v: abs(v.down_m_s) < 0.1))
+        await bounded(
+            "climb settled", 15.0, first(tel.subscribe_velocity_ned(), lambda v: abs(v.down_m_s) < 0.1)
+        )
         seen["alt_hold_m"] = (await tel.position()).relative_altitude_m
         yaw0_deg = (await tel.attitude_euler()).yaw_deg
 
@@ -177,7 +181,9 @@ async def example_flight(port: int) -> dict[str, Any]:
         await offboard.set_attitude_rate(AttitudeRate(0.0, 0.0, 0.0, 0.5))
         await bounded("offboard start", 5.0, offboard.start())
         mode = await bounded(
-            "OFFBOARD in the heartbeat", 3.0, first(tel.subscribe_flight_mode(), lambda m: m.name == "OFFBOARD")
+            "OFFBOARD in the heartbeat",
+            3.0,
+            first(tel.subscribe_flight_mode(), lambda m: m.name == "OFFBOARD"),
         )
         seen["offboard_mode"] = mode.name
 
@@ -192,7 +198,9 @@ async def example_flight(port: int) -> dict[str, Any]:
 
         # "-- Stopping offboard": MAVSDK asks for Hold
         await bounded("offboard stop", 5.0, offboard.stop())
-        await bounded("Hold after offboard", 3.0, first(tel.subscribe_flight_mode(), lambda m: m.name == "HOLD"))
+        await bounded(
+            "Hold after offboard", 3.0, first(tel.subscribe_flight_mode(), lambda m: m.name == "HOLD")
+        )
         await bounded("land", 5.0, action.land())
         await bounded("disarmed after landing", 30.0, first(tel.subscribe_armed(), lambda a: not a))
         seen["landed_state"] = (await tel.landed_state()).name

@@ -101,4 +101,6 @@ def test_inside_the_envelope_the_demand_is_met_exactly(prm, thrust_fraction, tor
     res = mix(thrust, torque, prm)
     assert not res.saturated
     assert np.allclose([res.thrust_n, *res.torque_frd_n_m], [thrust, *torque], rtol=1e-12, atol=1e-12)
-    assert np.allclose(res.rotor_thrust_n, np.linalg.solve(allocation_matrix(prm), [thrust, *torque]), atol=1e-12)
+    assert np.allclose(
+        res.rotor_thrust_n, np.linalg.solve(allocation_matrix(prm), [thrust, *torque]), atol=1e-12
+    )

@@ -28,10 +28,18 @@ CONFIGS = {
         trajectory=Trajectory.SEGMENTS, segments=((10.0, 1.0, 0.0), (math.pi, 2.0, 0.5), (5.0, 3.0, -0.2))
     ),
     "accelerate": PlatformConfig(
-        trajectory=Trajectory.ACCELERATE, heading_deg=40.0, speed_m_s=12.0, accel_max_m_s2=1.5, accel_start_s=3.0
+        trajectory=Trajectory.ACCELERATE,
+        heading_deg=40.0,
+        speed_m_s=12.0,
+        accel_max_m_s2=1.5,
+        accel_start_s=3.0,
     ),
     "figure8": PlatformConfig(
-        trajectory=Trajectory.FIGURE8, heading_deg=-30.0, speed_m_s=6.0, figure8_length_m=40.0, start_ned_m=(5.0, 1.0, 0.0)
+        trajectory=Trajectory.FIGURE8,
+        heading_deg=-30.0,
+        speed_m_s=6.0,
+        figure8_length_m=40.0,
+        start_ned_m=(5.0, 1.0, 0.0),
     ),
 }
 TIMES = [0.37 + 1.713 * k for k in range(24)]  # 0.4 .. 39.8 s, off the phase boundaries
@@ -150,7 +158,9 @@ def test_figure8_is_closed_with_its_top_speed_at_the_crossing_and_its_tips_at_ha
     speeds = [math.hypot(*platform_state(cfg, period * k / 400).v_ned_m_s[:2]) for k in range(400)]
     assert max(speeds) == pytest.approx(6.0) and speeds[0] == pytest.approx(6.0)
     assert speeds[100] == pytest.approx(6.0 / math.sqrt(2.0))  # at the tip
-    assert min(speeds) == pytest.approx(math.sqrt(7.0 / 32.0) * 6.0, rel=1e-4)  # sampled; min of (cos^2 x + cos^2 2x) / 2 at cos^2 x = 3/8
+    assert min(speeds) == pytest.approx(
+        math.sqrt(7.0 / 32.0) * 6.0, rel=1e-4
+    )  # sampled; min of (cos^2 x + cos^2 2x) / 2 at cos^2 x = 3/8
     tip = platform_state(cfg, period / 4).p_ned_m
     assert math.dist(tip, cfg.start_ned_m) == pytest.approx(big_a)
     psi = math.radians(-30.0)

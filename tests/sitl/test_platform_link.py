@@ -54,7 +54,11 @@ def test_platform_frames_go_to_their_own_port_and_never_on_the_offboard_link() -
 
 def test_without_platform_port_the_platform_shares_the_offboard_link() -> None:
     off = Client()
-    app = SitlApp(None, lockstep=True, shell=ShellConfig(link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0)))
+    app = SitlApp(
+        None,
+        lockstep=True,
+        shell=ShellConfig(link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0)),
+    )
     try:
         assert LinkName.PLATFORM not in app.links
     finally:

@@ -424,7 +424,11 @@ def acks_for(client: Client, command: int, target: tuple[int, int], timeout: flo
     end = time.monotonic() + timeout
     while not out and (left := end - time.monotonic()) > 0:
         for m in client.recv(left):
-            if m.get_type() == "COMMAND_ACK" and m.command == command and (m.target_system, m.target_component) == target:
+            if (
+                m.get_type() == "COMMAND_ACK"
+                and m.command == command
+                and (m.target_system, m.target_component) == target
+            ):
                 out.append(m.result)
     return out
 
@@ -449,9 +453,13 @@ def test_a_stranger_cannot_stop_the_heartbeat_or_the_control_stream() -> None:
                 stranger.command(
                     mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), interval_us
                 )
-                assert acks_for(off, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (7, 1)) == [mavlink.MAV_RESULT_DENIED]
+                assert acks_for(off, mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, (7, 1)) == [
+                    mavlink.MAV_RESULT_DENIED
+                ]
             # the companion's own stream is the companion's to set
-            off.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 20_000.0)
+            off.command(
+                mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, float(mavlink.MAVLINK_MSG_ID_ATTITUDE), 20_000.0
+            )
             assert off.acks(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL) == [mavlink.MAV_RESULT_ACCEPTED]
             for c in (off, gcs):
                 c.drain()
@@ -480,10 +488,14 @@ def test_parameters_are_set_only_by_a_ground_station_or_the_companion() -> None:
         try:
             stranger.peer = off.peer
             stranger.send(
-                mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 40.0, mavlink.MAV_PARAM_TYPE_REAL32)
+                mavlink.MAVLink_param_set_message(
+                    1, 1, b"MIS_TAKEOFF_ALT", 40.0, mavlink.MAV_PARAM_TYPE_REAL32
+                )
             )
             pv = off.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT", 2.0)
-            assert pv is not None and pv.param_value == pytest.approx(2.5), "answered with the unchanged value"
+            assert pv is not None and pv.param_value == pytest.approx(2.5), (
+                "answered with the unchanged value"
+            )
         finally:
             stranger.close()
         assert app.settings.MIS_TAKEOFF_ALT == 2.5
@@ -491,7 +503,9 @@ def test_parameters_are_set_only_by_a_ground_station_or_the_companion() -> None:
         assert text is not None and text.severity == mavlink.MAV_SEVERITY_WARNING
         assert app.bad_input["PARAM_SET refused: not from a GCS or the companion"] == 1
         # the companion (1/191) may
-        off.send(mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32))
+        off.send(
+            mavlink.MAVLink_param_set_message(1, 1, b"MIS_TAKEOFF_ALT", 4.0, mavlink.MAV_PARAM_TYPE_REAL32)
+        )
         pv = off.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "MIS_TAKEOFF_ALT", 2.0)
         assert pv is not None and pv.param_value == pytest.approx(4.0) and app.settings.MIS_TAKEOFF_ALT == 4.0
 

@@ -107,7 +107,7 @@ def test_takeoff_hands_over_as_px4_does(airframe: str) -> None:
     assert h == pytest.approx(rec_h, abs=0.15)
     assert climb == pytest.approx(rec_climb, abs=0.2)
     late = tr.t_s > 15.0
-    assert set(tr.mode[int(np.argmax(late)):]) == {"AUTO_LOITER"}
+    assert set(tr.mode[int(np.argmax(late)) :]) == {"AUTO_LOITER"}
     assert np.abs(tr.height_m[late] - 2.5).max() < 0.1
     assert np.abs(tr.climb_m_s[late]).max() < 0.1
 

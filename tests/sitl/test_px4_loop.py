@@ -104,8 +104,13 @@ class ReferenceRateLoop:
         return torque
 
 
-@pytest.mark.parametrize("cfg", [Px4RateConfig(), Px4RateConfig(MC_ROLLRATE_FF=0.1, MC_YAWRATE_D=0.001,
-                                                                 MC_PITCHRATE_K=1.5, IMU_GYRO_CUTOFF=0.0)])
+@pytest.mark.parametrize(
+    "cfg",
+    [
+        Px4RateConfig(),
+        Px4RateConfig(MC_ROLLRATE_FF=0.1, MC_YAWRATE_D=0.001, MC_PITCHRATE_K=1.5, IMU_GYRO_CUTOFF=0.0),
+    ],
+)
 def test_px4_rate_step_equals_the_readable_reference(cfg) -> None:
     rng = np.random.default_rng(7)
     k = px4_coeffs(cfg)

@@ -29,7 +29,9 @@ def reference_pid(cfg: PidRateConfig, inertia, st_: RateControlState, sp, meas, 
     if st_.sp_filt_rad_s is None:
         ref = sp
     else:
-        ref = np.asarray(st_.sp_filt_rad_s) + (1.0 - math.exp(-dt / cfg.ff_tau_s)) * (sp - np.asarray(st_.sp_filt_rad_s))
+        ref = np.asarray(st_.sp_filt_rad_s) + (1.0 - math.exp(-dt / cfg.ff_tau_s)) * (
+            sp - np.asarray(st_.sp_filt_rad_s)
+        )
     err = ref - meas
     alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.d_cutoff_hz * dt)
     deriv = np.asarray(st_.d_filt_rad_s2) + alpha * ((meas - prev) / dt - np.asarray(st_.d_filt_rad_s2))
