@@ -5,7 +5,7 @@
 unnoticed by the closed-loop tests as long as the vehicle still lands. Here every field of the new
 state is checked against an independent source of the same quantity: the step's own outputs and
 diagnostics, the inputs, or the previous state, over random inputs in the SEARCH phase (GPS only,
-where the target motion is zero, so the relative speed is |mu - v_hat_R|).
+where the target motion is zero, so the relative speed is |mu - v_hat_R|, low-passed).
 """
 
 from __future__ import annotations
@@ -83,8 +83,13 @@ def test_every_field_of_the_new_state_matches_an_independent_source(samples, con
         assert state.t_last_platform_s == inp.t_s  # the GPS difference measured the platform now
         assert state.hold_p_ned_m is None  # not blind
         assert state.last_p_e_norm_m == pytest.approx(_norm(d.p_e_ned_m), rel=1e-12, abs=1e-12)
-        rel_v = [a - b for a, b in zip(inp.v_ned_m_s, d.v_hat_r_ned_m_s, strict=True)]
-        assert state.last_rel_speed_m_s == pytest.approx(_norm(rel_v), rel=1e-12, abs=1e-12)
+        rel_v = _norm([a - b for a, b in zip(inp.v_ned_m_s, d.v_hat_r_ned_m_s, strict=True)])
+        # the relative speed is low-passed (tau = rel_speed_tau_s) for the supervisor; it starts at
+        # the first value (the initial state holds inf)
+        tau, dt = cfg.supervisor.rel_speed_tau_s, inp.t_s - prev.t_s
+        old = prev.last_rel_speed_m_s
+        want = rel_v if not math.isfinite(old) else old + (rel_v - old) * (1.0 - math.exp(-dt / tau))
+        assert state.last_rel_speed_m_s == pytest.approx(want, rel=1e-12, abs=1e-12)
         assert state.last_thrust_n == out.thrust_n == d.thrust_n
         assert state.touchdown_thrust_n == prev.touchdown_thrust_n
         assert state.rejected_inputs == d.rejected_inputs == prev.rejected_inputs
