@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 
 from companion.flight import ControllerKind, FlightConfig, FlightInputs, flight_step, initial_flight_state
 from companion.homing import HomingState
+from companion.intercept import InterceptConfig
 from companion.supervisor import Phase
 
 pytestmark = pytest.mark.timeout(120)
@@ -64,7 +65,8 @@ def _norm(v) -> float:
 @settings(max_examples=60, deadline=None, derandomize=True)
 @given(search_samples(), st.sampled_from([ControllerKind.PAPER, ControllerKind.BASELINE]))
 def test_every_field_of_the_new_state_matches_an_independent_source(samples, controller):
-    cfg = FlightConfig(controller=controller)
+    # the intercept (issue 10.3) off: in SEARCH the feed-forward velocity is then the platform's own
+    cfg = FlightConfig(controller=controller, intercept=InterceptConfig(enabled=False))
     state = initial_flight_state(cfg, samples[0])
     for inp in samples[1:]:
         prev = state
