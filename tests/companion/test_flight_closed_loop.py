@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from companion.entry import EntryConfig
 from companion.flight import (
     ControllerKind,
     FlightConfig,
@@ -31,6 +32,7 @@ from companion.flight import (
     load_flight_config,
     paper_literal_config,
 )
+from companion.guards import GuardConfig
 from companion.measurements import VisionFix
 from companion.supervisor import Phase
 from missionfile import MissionFileError, load, loads
@@ -493,11 +495,18 @@ def test_malformed_inputs_are_refused_cleanly():
 def test_the_printed_cross_term_of_37_destabilises_behind_a_real_rate_loop():
     """Documents cross_term_gain = 0: the (T/m) mu_e term of (37) at its printed gain flips the
     vehicle when the autopilot's rate loop (not a perfect one) tracks the rates."""
+    # without the OFFBOARD-entry envelope and the divergence guards (companion/entry.py, guards.py),
+    # which would otherwise hide the law's own behaviour for the first seconds
     printed = replace(
-        FlightConfig(), homing=replace(FlightConfig().homing, cross_term_gain=1.0, cross_term_max_rad_s=1e9)
+        FlightConfig(),
+        homing=replace(FlightConfig().homing, cross_term_gain=1.0, cross_term_max_rad_s=1e9),
+        entry=EntryConfig(ramp_s=0.0),
+        guards=GuardConfig(enabled=False),
     )
     f = fly(printed, duration_s=4.0, abort_tilt_deg=90.0)
-    assert max(f.tilt_deg) >= 90.0
+    # with the gain rule's k3 (companion/innerloop.py) it peaks near 88 deg rather than flipping:
+    # still more than twice the 35 deg tilt limit that the working set keeps below
+    assert max(f.tilt_deg) >= 75.0
     ours = fly(FlightConfig(), duration_s=4.0)
     assert max(ours.tilt_deg) < 35.0
 

@@ -57,6 +57,7 @@ def reference_homing(
     mu = np.asarray(veh.mu_ned_m_s)
     q_rate = veh.rate_frd_rad_s[1]
     fresh, sat = s.fresh, False
+    slewed = act_sat = False  # the slew limit of mu*; the actuator-side limits (zeta_3, tilt, thrust)
 
     # (17) with |p_Q - p_t| capped
     e_raw = np.asarray(ref.p_e_ned_m)
@@ -81,6 +82,7 @@ def reference_homing(
         step = fb - start
         if np.linalg.norm(step) > a_max * dt:
             fb = start + step * (a_max * dt / np.linalg.norm(step))
+            slewed = True
     mu_star = v_ff + fb
     fb_f = fb if fresh else np.asarray(s.fb_f) + (fb - np.asarray(s.fb_f)) * lowpass(dt, cfg.mu_star_tau_s)
     dmu_star = a_ff + (fb - fb_f) / cfg.mu_star_tau_s
@@ -95,13 +97,17 @@ def reference_homing(
         zeta = np.asarray(cfg.k_mu_1_s) * mu_e + R @ sigma - dmu_star + backstep + g * E3
     z3 = float(np.clip(zeta[2], cfg.zeta3_min_g * g, cfg.zeta3_max_g * g))
     sat |= z3 != zeta[2]
-    zh, capped = cap_norm(zeta[:2], z3 * math.tan(math.radians(cfg.tilt_max_deg)))
+    act_sat |= z3 != zeta[2]
+    tilt_max_deg = cfg.search_tilt_max_deg if ref.search else cfg.tilt_max_deg
+    zh, capped = cap_norm(zeta[:2], z3 * math.tan(math.radians(tilt_max_deg)))
     sat |= capped
+    act_sat |= capped
     # (29), (30)
     c = max(R[2, 2], 0.2)
     thrust_raw = m * z3 / c
     thrust = float(np.clip(thrust_raw, cfg.thrust_min_g * m * g, cfg.thrust_max_g * m * g))
     sat |= thrust != thrust_raw
+    act_sat |= thrust != thrust_raw
     xi = c * zh / z3
     # (26) on xi, (33), (37)
     xi_hat = xi if fresh else np.asarray(s.xi_hat) + (xi - np.asarray(s.xi_hat)) * lowpass(dt, cfg.kappa1_s)
@@ -142,7 +148,16 @@ def reference_homing(
                 Pi_T.T @ th
             )
             theta_hat = np.clip(theta_hat, -cfg.theta_max_m_s, cfg.theta_max_m_s)
-    if gate and cfg.lambda_sigma > 0.0:
+    # sigma_hat (28): near the target the path adaptation's gate; searching, a steady chase (no
+    # actuator limit, mu* not slewing, a bounded velocity error): that lasting error is drag
+    chase = (
+        not ref.level
+        and not act_sat
+        and not slewed
+        and mu_e @ mu_e < cfg.sigma_adapt_speed_error_m_s**2
+        and dt > 0.0
+    )
+    if ((ref.search and chase) or (not ref.search and gate)) and cfg.lambda_sigma > 0.0:
         sigma, _ = cap_norm(sigma + cfg.lambda_sigma * dt * (R.T @ mu_e), cfg.sigma_max_m_s2)
 
     state = dict(

@@ -36,7 +36,11 @@ from sitl.config import SIH_AIRFRAME
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(3600)]
 
 ROOT = Path(__file__).resolve().parents[2]
-MISSIONS = tuple(sorted(p for p in (ROOT / "missions").glob("*.toml")))
+#: the seven missions issue 8 names. The envelope missions (turn-10ms, accel-12ms, figure8-6ms,
+#: chase-10ms) are out of this airframe's reach: SIH's drag (1 N/(m/s) on 1 kg) caps its speed at
+#: 6.9 m/s at a 35 deg tilt, below their 6-12 m/s decks plus the manoeuvre (docs/GAINS.md, "Drag")
+BUNDLED = ("paper", "paper-tv", "line-5ms", "turn-5ms", "stop-and-go", "no-auth", "auth-withdrawn")
+MISSIONS = tuple(ROOT / "missions" / f"{name}.toml" for name in BUNDLED)
 SEEDS = (1, 2, 3)
 LATENCIES_S = (0.05, 0.10)
 ENTRY_WINDOW_S = 3.0
