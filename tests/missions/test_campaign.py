@@ -102,7 +102,10 @@ def test_resume_skips_finished_flights_and_an_existing_campaign_is_not_overwritt
 @pytest.mark.slow
 def test_a_flight_that_overruns_its_wall_clock_is_recorded_as_hung_with_its_logs(tmp_path):
     slow = tmp_path / "long.toml"
-    slow.write_text('[mission]\nname = "long"\nduration_s = 120.0\n')  # >= 36 s of wall time in lockstep
+    # never authorised, so it cannot end by landing: 120 s of flight is >= 24 s of wall time in lockstep
+    slow.write_text(
+        '[mission]\nname = "long"\nduration_s = 120.0\n\n[platform]\nauth_schedule = [[0.0, 0]]\n'
+    )
     specs = flight_specs([mission_ref(slow)], ["paper"], [1], wall_timeout_s=15.0)
     r = run_campaign(specs, tmp_path / "c", workers=1, progress=False, figures=False)
     s = r.summaries[0]
