@@ -456,36 +456,24 @@ class SitlApp:
             else None
         )
         self.links: dict[LinkName, UdpLink] = {}
-        try:
-            if link_cfg.platform_port:  # sent first in a tick: a client reads it before ATTITUDE
-                self.links[LinkName.PLATFORM] = UdpLink(
-                    LinkName.PLATFORM,
-                    (link_cfg.bind_host, link_cfg.platform_bind_port),
-                    (link_cfg.host, link_cfg.platform_port),
-                    signing=self.signing,
-                    link_id=2,
-                    unix_time=unix_time,
-                    on_bad=self._on_bad_frame,
-                )
-            self.links[LinkName.OFFBOARD] = UdpLink(
-                LinkName.OFFBOARD,
-                (link_cfg.bind_host, link_cfg.offboard_bind_port),
-                (link_cfg.host, link_cfg.offboard_port),
+
+        def open_link(name: LinkName, bind_port: int, port: int, link_id: int) -> None:
+            self.links[name] = UdpLink(
+                name,
+                (link_cfg.bind_host, bind_port),
+                (link_cfg.host, port),
                 signing=self.signing,
-                link_id=0,
+                link_id=link_id,
                 unix_time=unix_time,
                 on_bad=self._on_bad_frame,
             )
+
+        try:
+            if link_cfg.platform_port:  # sent first in a tick: a client reads it before ATTITUDE
+                open_link(LinkName.PLATFORM, link_cfg.platform_bind_port, link_cfg.platform_port, 2)
+            open_link(LinkName.OFFBOARD, link_cfg.offboard_bind_port, link_cfg.offboard_port, 0)
             if link_cfg.gcs_enabled:
-                self.links[LinkName.GCS] = UdpLink(
-                    LinkName.GCS,
-                    (link_cfg.bind_host, link_cfg.gcs_bind_port),
-                    (link_cfg.host, link_cfg.gcs_port),
-                    signing=self.signing,
-                    link_id=1,
-                    unix_time=unix_time,
-                    on_bad=self._on_bad_frame,
-                )
+                open_link(LinkName.GCS, link_cfg.gcs_bind_port, link_cfg.gcs_port, 1)
         except OSError:
             for link in self.links.values():
                 link.close()
