@@ -24,6 +24,7 @@ from companion import descentparams as dp
 from companion import inputs as inp
 from companion import sequencer as sq
 from companion.flight import (
+    FLIGHT_KEYS,
     FlightConfig,
     FlightInputError,
     FlightInputs,
@@ -106,12 +107,9 @@ class CompanionConfig:
     vision: VisionConfig = field(default_factory=VisionConfig)
 
 
-# keys of [companion] that other binders own: the flight core's (controller, mass_kg) and the sub-tables
-OTHERS = frozenset(
-    {"controller", "mass_kg", "observer", "guidance", "homing", "baseline", "supervisor", "vision", "link",
-     "entry", "inner_loop",
-     "sequencer", "freshness"}
-)  # fmt: skip
+# keys of [companion] that other binders own: the flight core's (controller, mass_kg and its
+# sub-tables, from the flight binder itself) and the daemon's and the vision's sub-tables
+OTHERS = FLIGHT_KEYS | {"vision", "link", "sequencer", "freshness"}
 
 
 def load_companion_config(mission: Mission | None) -> CompanionConfig:

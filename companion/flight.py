@@ -166,7 +166,7 @@ class _CompanionTable:
             raise ValueError(f"mass_kg must be > 0 (got {self.mass_kg})")
 
 
-_MINE = {
+_MINE = {  # the [companion.<block>] tables this binder owns (companion/core.py allows them too)
     "observer": ObserverConfig,
     "guidance": GuidanceConfig,
     "homing": HomingConfig,
@@ -178,6 +178,10 @@ _MINE = {
     "intercept": InterceptConfig,
     "turn": TurnConfig,
 }
+
+
+#: the keys of [companion] that :func:`load_flight_config` binds
+FLIGHT_KEYS: frozenset[str] = frozenset({"controller", "mass_kg", *_MINE})
 
 
 def load_flight_config(mission: Mission | None) -> FlightConfig:
@@ -518,7 +522,10 @@ def flight_step(
             w = min(1.0, (d_h - icfg.min_range_m) / icfg.min_range_m)
             v_ff = (v_ff[0] + (v_cmd[0] - v_ff[0]) * w, v_ff[1] + (v_cmd[1] - v_ff[1]) * w, v_ff[2])
             a_ff = (a_ff[0] * (1.0 - w), a_ff[1] * (1.0 - w), a_ff[2])
-            p_e = (p_e[0] * (1.0 - w), p_e[1] * (1.0 - w), p_e[2])
+            # the height: at least cruise_height_m above the deck while far (the near side of a
+            # small sphere seen from tens of metres is its rim, ~1 m up), handed over with the same blend
+            p_e_z_far = -ph_[2] - min(prt[2], -icfg.cruise_height_m)
+            p_e = (p_e[0] * (1.0 - w), p_e[1] * (1.0 - w), p_e[2] + (p_e_z_far - p_e[2]) * w)
         else:
             icept_v = None
         drag_t = drag_acceleration(icfg, air.mass_kg, v_ff)
@@ -536,7 +543,7 @@ def flight_step(
         v_ff,
         a_ff,
         yaw_ref,
-        phase is Phase.ORBIT or phase is Phase.DESCENT,  # adapt
+        phase in _ADAPTING,  # adapt
         phase is Phase.LANDED,  # level
         phase is Phase.SEARCH,  # search
         env,  # envelope (E1)
@@ -555,9 +562,13 @@ def flight_step(
     rate_sp = cmd.rate_frd_rad_s
     if phase is Phase.TOUCHDOWN:
         # ramp down, unless the vehicle is sinking fast (contact was declared early, it is still
-        # in the air): then the controller's own thrust arrests the sink until the deck stops it
+        # in the air): then the controller's own thrust arrests the sink until the deck stops it;
+        # nor while the deck speeds up or brakes before the autopilot reports the vehicle on it:
+        # the thrust's horizontal part is what keeps the vehicle with the deck until the feet touch
+        # (a 1 m/s^2 deck left a ramped-down vehicle 0.3 m/s behind at contact)
         sink = inputs.v_ned_m_s[2] - (obs.v_hat_ned_m_s[2] if obs is not None else 0.0)
-        if sink < sup_cfg.touchdown_max_sink_m_s:
+        deck_steady = math.hypot(a_plat[0], a_plat[1]) < sup_cfg.touchdown_max_deck_accel_m_s2
+        if sink < sup_cfg.touchdown_max_sink_m_s and (deck_steady or inputs.landed):
             frac = 1.0 - (t - sup.t_phase_s) / sup_cfg.touchdown_ramp_s
             thrust = min(thrust, touchdown_thrust * (frac if frac > 0.0 else 0.0))
     elif phase is Phase.LANDED:
@@ -715,6 +726,11 @@ _make_diag = frozen_maker(FlightDiag)
 _make_output = frozen_maker(FlightOutput)
 
 
+#: the phases in which the adaptive laws (18), (19), (28) run: on vision, near the target. HOMING
+#: too: without sigma_hat's integral action a steady model error (the deck's turn, a disturbance
+#: force, a hover-thrust estimate that is off) leaves a steady tracking error of 0.3-0.6 m there,
+#: above the supervisor's homing_error_m, and the hand-over to the orbit waits for luck
+_ADAPTING = (Phase.HOMING, Phase.ORBIT, Phase.DESCENT)
 _FOLLOWING = (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD)  # on the sphere, converged
 _VISION_PHASES = tuple(VISION_PHASES)  # tuple membership compares identities (Enum hashing is slow)
 _GUARD_FREE = (Phase.TOUCHDOWN, Phase.LANDED, Phase.ABORT)  # on the deck, or aborted already

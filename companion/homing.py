@@ -57,6 +57,18 @@ class AirframeConfig:
             raise ValueError(f"gravity_m_s2 must be in (5, 15) (got {self.gravity_m_s2})")
 
 
+def _cap_apart(x: float, y: float, z: float, h_max: float, v_max: float) -> tuple[float, float, float, bool]:
+    """(x, y) scaled to a norm of at most h_max and z clipped to [-v_max, v_max]; True when either acted."""
+    capped = False
+    n = math.sqrt(x * x + y * y)
+    if n > h_max:
+        s = h_max / n
+        x, y, capped = x * s, y * s, True
+    if abs(z) > v_max:
+        z, capped = math.copysign(v_max, z), True
+    return x, y, z, capped
+
+
 @dataclass(frozen=True, slots=True)
 class HomingConfig:
     """Gains and limits; defaults are the working set (docs/PAPER-MAP.md, section 4) ([companion.homing])."""
@@ -304,18 +316,18 @@ def homing_step(
 
     # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
     ex, ey, ez = ref.p_e_ned_m
-    en = math.sqrt(ex * ex + ey * ey + ez * ez)
+    en = math.sqrt(ex * ex + ey * ey + ez * ez)  # the raw error gates the adaptation below
     # while searching, the cap lets k1 |e| reach the search speed cap (a low k1, from the gain rule,
-    # would otherwise cap the closing speed at k1 position_error_cap_m)
+    # would otherwise cap the closing speed at k1 position_error_cap_m). Horizontal and vertical are
+    # capped apart, as PX4's position controller limits them: a chase tens of metres away must not
+    # scale the height error down with the horizontal one (it flew the vehicle down to 0.65 m).
     cap = (
         max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
         if ref.search
         else cfg.position_error_cap_m
     )
-    if en > cap:
-        s = cap / en
-        ex, ey, ez = ex * s, ey * s, ez * s
-        saturated = True
+    ex, ey, ez, capped = _cap_apart(ex, ey, ez, cap, cfg.position_error_cap_m)
+    saturated = saturated or capped
     k1 = cfg.k1_1_s
     thx, thy, thz = k1 * ex, k1 * ey, k1 * ez
     th2 = thx * thx + thy * thy + thz * thz
@@ -324,13 +336,10 @@ def homing_step(
     rob = st.rho_hat_m_s / den if den > 0.0 else 0.0
     # feedback part of mu*: -th_p - rho_hat th_p / sqrt(h_p + |th_p|^2) + Pi^T Theta_hat
     fx, fy, fz = -(1.0 + rob) * thx, -(1.0 + rob) * thy, -(1.0 + rob) * thz
-    fn = math.sqrt(fx * fx + fy * fy + fz * fz)
     env = ref.envelope
     vcap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
-    if fn > vcap:
-        s = vcap / fn
-        fx, fy, fz = fx * s, fy * s, fz * s
-        saturated = True
+    fx, fy, fz, capped = _cap_apart(fx, fy, fz, vcap, cfg.max_feedback_speed_m_s * env)
+    saturated = saturated or capped
     wt = cfg.basis_w_rad_s * t_s
     w1, w2 = math.sin(wt), math.cos(wt)
     th9 = st.theta_hat

@@ -45,6 +45,9 @@ class InterceptConfig:
     cruise_fraction: float = 0.9  # of the top speed, kept for manoeuvre
     brake_accel_m_s2: float = 1.5  # the closing speed is at most sqrt(2 a d)
     min_range_m: float = 8.0  # closer than this (horizontally) the ordinary homing takes over (blend from 2x)
+    cruise_height_m: float = (
+        2.5  # the least height above the deck while intercepting (PX4's MIS_TAKEOFF_ALT default)
+    )
     accel_horizon_s: float = 3.0  # the platform's acceleration is extrapolated at most this long
     max_lead_time_s: float = 60.0  # a meeting point later than this is not sought
     # the command leads the vehicle's own velocity by at most this much (the velocity loop then asks
@@ -69,6 +72,7 @@ class InterceptConfig:
         for name in (
             "brake_accel_m_s2",
             "min_range_m",
+            "cruise_height_m",
             "max_lead_time_s",
             "max_velocity_lead_m_s",
             "slew_accel_m_s2",

@@ -94,6 +94,7 @@ class SupervisorConfig:
     contact_hold_s: float = 0.1
     touchdown_ramp_s: float = 1.0
     touchdown_max_sink_m_s: float = 0.3  # sinking faster (not on the deck yet): the controller's thrust
+    touchdown_max_deck_accel_m_s2: float = 0.3  # the deck accelerating more (and not landed yet): the same
     max_reacquire_retries: int = 3
     reacquire_timeout_s: float = 10.0
     on_retries_exhausted: SafeAction = SafeAction.HOLD
@@ -117,6 +118,7 @@ class SupervisorConfig:
             "rehome_error_m",
             "touchdown_ramp_s",
             "touchdown_max_sink_m_s",
+            "touchdown_max_deck_accel_m_s2",
             "reacquire_timeout_s",
             "landing_budget_s",
             "rel_speed_tau_s",

@@ -14,6 +14,16 @@ the low-passed heading difference of successive new broadcast velocities. At low
 velocity's heading is noise (0.02 m/s at 0.6 m/s is 2 deg a sample), so :func:`blend_acceleration`
 hands over from the observer's a_hat (below ``min_speed_m_s``) to the model (above
 ``full_speed_m_s``) linearly in between.
+
+The observer's a_hat lags a deck that speeds up or brakes as well: its triple pole at 2.5 rad/s
+takes about a second, and a stop-and-go deck (1 m/s^2 for 3 s) was at 0.9 m/s^2 while a_hat read
+0.27, so the vehicle fell behind and then overshot at touchdown (|v_h| 0.3 m/s). The broadcast
+velocity itself says it sooner: ``a_dv``, the low-passed difference of successive new broadcast
+velocities (the same tau as omega), stands in for a_hat horizontally below the blend speed, and
+the low-passed difference of successive broadcast speeds is the along-track part above it (the
+along-track share of a lagging a_dv would be the centripetal part's lag, not a speed change).
+Without a broadcast (or after a gap longer than ``max_gap_s``, until two new velocities have
+come) a_hat is used.
 """
 
 from __future__ import annotations
@@ -47,6 +57,9 @@ class TurnState:
     t_s: float  # time of the last new velocity
     v_h_m_s: tuple[float, float] | None  # the last new broadcast horizontal velocity
     omega_rad_s: float
+    # the low-passed difference of successive broadcast velocities (NED, horizontal); None until two
+    a_dv_h_m_s2: tuple[float, float] | None = None
+    along_m_s2: float = 0.0  # the low-passed difference of successive broadcast speeds
 
 
 TURN_START = TurnState(-math.inf, None, 0.0)
@@ -61,25 +74,37 @@ def turn_update(cfg: TurnConfig, st: TurnState, t_s: float, v_ned_m_s: Vec3 | No
         return st
     dt = t_s - st.t_s
     if st.v_h_m_s is None or not 0.0 < dt <= cfg.max_gap_s:
-        return TurnState(t_s, v, st.omega_rad_s)
+        return TurnState(t_s, v, st.omega_rad_s, None, 0.0)
     pv = st.v_h_m_s
+    k = lowpass_gain(dt, cfg.tau_s)
+    dvx, dvy = (v[0] - pv[0]) / dt, (v[1] - pv[1]) / dt
+    dspeed = (math.hypot(*v) - math.hypot(*pv)) / dt
+    if st.a_dv_h_m_s2 is None:
+        a_dv, along = (dvx, dvy), dspeed
+    else:
+        ox, oy = st.a_dv_h_m_s2
+        a_dv, along = (ox + (dvx - ox) * k, oy + (dvy - oy) * k), st.along_m_s2 + (dspeed - st.along_m_s2) * k
     if math.hypot(*v) < 0.5 * cfg.min_speed_m_s or math.hypot(*pv) < 0.5 * cfg.min_speed_m_s:
-        return TurnState(t_s, v, st.omega_rad_s)
+        return TurnState(t_s, v, st.omega_rad_s, a_dv, along)
     raw = wrap_pi(math.atan2(v[1], v[0]) - math.atan2(pv[1], pv[0])) / dt
-    omega = st.omega_rad_s + (raw - st.omega_rad_s) * lowpass_gain(dt, cfg.tau_s)
-    return TurnState(t_s, v, omega)
+    omega = st.omega_rad_s + (raw - st.omega_rad_s) * k
+    return TurnState(t_s, v, omega, a_dv, along)
 
 
 def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_ned_m_s2: Vec3) -> Vec3:
-    """omega e3 x v + the along-track part of a_hat, blended with a_hat by speed (module docstring)."""
+    """omega e3 x v + the along-track acceleration, blended by speed with the low-speed estimate
+    (module docstring): a_dv where the broadcast flows, else the observer's a_hat."""
+    ax, ay, az = a_hat_ned_m_s2
     vx, vy = v_ned_m_s[0], v_ned_m_s[1]
     speed = math.hypot(vx, vy)
+    flowing = st.a_dv_h_m_s2 is not None
+    if st.a_dv_h_m_s2 is not None:
+        ax, ay = st.a_dv_h_m_s2
     if speed <= cfg.min_speed_m_s:
-        return a_hat_ned_m_s2
+        return (ax, ay, az)
     w = min(1.0, (speed - cfg.min_speed_m_s) / (cfg.full_speed_m_s - cfg.min_speed_m_s))
     ux, uy = vx / speed, vy / speed
-    along = a_hat_ned_m_s2[0] * ux + a_hat_ned_m_s2[1] * uy
+    along = st.along_m_s2 if flowing else a_hat_ned_m_s2[0] * ux + a_hat_ned_m_s2[1] * uy
     om = st.omega_rad_s
     mx, my = -om * vy + along * ux, om * vx + along * uy
-    ax, ay, az = a_hat_ned_m_s2
     return (ax + (mx - ax) * w, ay + (my - ay) * w, az)

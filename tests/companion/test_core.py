@@ -144,3 +144,19 @@ def test_a_long_decision_goes_out_whole_as_statustext_chunks():
     assert [len(c.text) for c in exact] == [50, 50, 0]  # an empty chunk ends a text of whole chunks
     short = statustext_chunks("LANDED: disarm", 9)
     assert len(short) == 1 and short[0].id == 0
+
+
+def test_every_companion_sub_table_the_flight_core_binds_is_accepted_by_the_daemons_binder():
+    """[companion.intercept], [companion.guards], [companion.turn], ...: each sub-table the flight
+    core binds is read by the whole companion, with its values (none is refused as unknown)."""
+    from companion.core import load_companion_config
+    from companion.flight import FLIGHT_KEYS
+    from missionfile import loads
+
+    tables = sorted(FLIGHT_KEYS - {"controller", "mass_kg"})
+    assert {"intercept", "guards", "turn", "entry"} <= set(tables)
+    body = {name: "" for name in tables} | {"intercept": "cruise_height_m = 3.0\n"}
+    text = "[companion]\nmass_kg = 1.0\n" + "".join(f"[companion.{n}]\n{b}" for n, b in body.items())
+    cfg = load_companion_config(loads(text, "m.toml"))
+    assert cfg.flight.airframe.mass_kg == 1.0
+    assert cfg.flight.intercept.cruise_height_m == 3.0

@@ -48,6 +48,13 @@ def cap_norm(v: np.ndarray, limit: float) -> tuple[np.ndarray, bool]:
     return (v * (limit / n), True) if n > limit else (v, False)
 
 
+def cap_apart(v: np.ndarray, h_limit: float, v_limit: float) -> tuple[np.ndarray, bool]:
+    """Horizontal norm and vertical component capped apart (PX4's position controller's split)."""
+    h, h_capped = cap_norm(v[:2], h_limit)
+    z = float(np.clip(v[2], -v_limit, v_limit))
+    return np.array([h[0], h[1], z]), h_capped or z != v[2]
+
+
 def reference_homing(
     cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, dt, ref: TrackingReference, veh
 ):
@@ -61,13 +68,18 @@ def reference_homing(
 
     # (17) with |p_Q - p_t| capped
     e_raw = np.asarray(ref.p_e_ned_m)
-    e, capped = cap_norm(e_raw, cfg.position_error_cap_m)
+    h_cap = cfg.position_error_cap_m
+    if ref.search:  # the search cap lets k1 |e| reach the search speed cap
+        h_cap = max(h_cap, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
+    e, capped = cap_apart(e_raw, h_cap, cfg.position_error_cap_m)
     sat |= capped
     th = cfg.k1_1_s * e
     h_p = math.exp(-cfg.h_alpha_1_s * max(t - s.t0_s, 0.0)) + cfg.h_min_m2_s2
     den = math.sqrt(h_p + th @ th)
     fb = -th - (s.rho_hat_m_s / den if den > 0.0 else 0.0) * th
-    fb, capped = cap_norm(fb, cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s)
+    env = ref.envelope
+    v_cap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
+    fb, capped = cap_apart(fb, v_cap, cfg.max_feedback_speed_m_s * env)
     sat |= capped
     w = np.array([math.sin(cfg.basis_w_rad_s * t), math.cos(cfg.basis_w_rad_s * t), 1.0])
     Pi_T = np.kron(w, np.eye(3))  # Pi^T: 3 x 9, Pi^T Theta = sum_j w_j Theta_j
