@@ -242,6 +242,12 @@ class Daemon:
             f"and {self.answers.stale} overtaken ticks answered from the cache; vision: {vision['frames_ok']} frames, "
             f"{vision['frames_dropped']} dropped, {vision.get('fixes', 0)} fixes; "
             f"{self.core.rejected_samples} samples refused by the flight core"
+            + (
+                f"; platform connection: {self.platform.counters.foreign_datagrams} datagrams from strangers "
+                f"ignored, {self.platform.counters.truncated_datagrams} truncated"
+                if self.platform
+                else ""
+            )
         )
         if self.signing is not None:
             self.signing.close()

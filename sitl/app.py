@@ -466,6 +466,9 @@ class SitlApp:
                 link_id=link_id,
                 unix_time=unix_time,
                 on_bad=self._on_bad_frame,
+                # the platform's radio sends to its configured receiver only: the companion never
+                # talks on that link, so a stranger's first frame would otherwise take it over
+                **({"peer_timeout_s": math.inf} if name is LinkName.PLATFORM else {}),
             )
 
         try:

@@ -64,3 +64,49 @@ def test_without_platform_port_the_platform_shares_the_offboard_link() -> None:
     finally:
         app.close()
         off.close()
+
+
+def test_a_strangers_frame_on_the_platform_port_does_not_divert_the_platforms_stream() -> None:
+    """The companion only listens on its platform connection, so the SITL's platform link has no
+    peer to keep: it sends to its configured receiver whoever writes to it (found by the fuzz
+    test, tests/e2e/test_fuzz_landing.py: unsigned, the platform's GPS went to the fuzzer)."""
+    from pymavlink.dialects.v20 import common as mavlink
+
+    off, plat, stranger = Client(), Client(), Client(sysid=42, compid=1)
+    shell = ShellConfig(
+        link=LinkConfig(
+            offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0, platform_port=plat.port
+        )
+    )
+    app = SitlApp(None, lockstep=True, shell=shell)
+    stranger.peer = app.links[LinkName.PLATFORM].local_address
+    th = threading.Thread(target=app.run, daemon=True)
+    th.start()
+    try:
+        off.connect()
+        on_platform, to_stranger = [], []
+        while True:
+            att, _ = next_attitude(off)
+            assert att is not None
+            if att.time_boot_ms == 200:  # a valid frame from a stranger, then another one later
+                stranger.send(mavlink.MAVLink_heartbeat_message(mavlink.MAV_TYPE_GCS, 8, 0, 0, 4, 3))
+            if att.time_boot_ms == 600:
+                stranger.send(mavlink.MAVLink_param_request_list_message(1, 1))
+            off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
+            while frames := plat.recv(0.001):
+                on_platform += frames
+            while frames := stranger.recv(0.001):
+                to_stranger += frames
+            if att.time_boot_ms >= 1200:
+                break
+        while frames := plat.recv(0.2):
+            on_platform += frames
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+        plat.close()
+        stranger.close()
+    assert not to_stranger
+    assert [m.get_type() for m in on_platform].count("GLOBAL_POSITION_INT") == 13  # none lost to it
