@@ -148,7 +148,8 @@ class Estimate:
     at ``[sensors] gps_rate_hz`` with its error held between fixes, so position and velocity
     are the truth plus a piecewise-constant GPS error (what a GPS-aided EKF delivers); the
     rangefinder at 20 Hz.  Between samples the last one is held.  ``p_local_ned_m`` is
-    relative to home (the boot position).
+    relative to home (the boot position).  ``gps_fix`` is False inside a ``[sensors]
+    gps_outages_s`` window: no new fix, the last GPS error held (dead reckoning without drift).
     """
 
     t_us: int
@@ -163,6 +164,7 @@ class Estimate:
     gyro_frd_rad_s: tuple[float, float, float]
     baro_alt_m: float
     range_m: float | None
+    gps_fix: bool = True
 
 
 @dataclass(frozen=True, slots=True)
@@ -191,7 +193,9 @@ class FlightControl:
     RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
     IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
 
-    def __init__(self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore) -> None:
+    def __init__(
+        self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore, seed: int = 1
+    ) -> None:
         self.physics = physics
         self.autopilot_cfg = autopilot_cfg
         self.world = make_world(physics)
@@ -202,6 +206,10 @@ class FlightControl:
         self._gps_dv: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._next_range_us = 0
         self._range_m: float | None = None
+        # sensor faults ([sensors] fault keys): the glitches' own stream, and what happened
+        self._glitch_rng = np.random.default_rng([seed, 3])
+        self.gps_fixes_lost = 0
+        self.range_glitches: dict[str, int] = {}
         self._next_imu_us = 0
         self._accel: tuple[float, float, float] = (0.0, 0.0, -physics.world.gravity_m_s2)
         self._baro = physics.world.origin_alt_m
@@ -239,17 +247,25 @@ class FlightControl:
         cfg = self.physics
         sc = cfg.sensors
         p, v, q = vehicle.p_ned_m, vehicle.v_ned_m_s, vehicle.q
+        gps_fix = not sensors.in_outage(sc.gps_outages_s, t_us / 1e6)
         if t_us >= self._next_gps_us:
-            fix = sensors.gps(p, v, rng, sc)
-            self._gps_dp = (fix.p_ned_m[0] - p[0], fix.p_ned_m[1] - p[1], fix.p_ned_m[2] - p[2])
-            self._gps_dv = (fix.v_ned_m_s[0] - v[0], fix.v_ned_m_s[1] - v[1], fix.v_ned_m_s[2] - v[2])
+            fix = sensors.gps(p, v, rng, sc)  # drawn in an outage too: the other noise stays the same
+            if gps_fix:
+                self._gps_dp = (fix.p_ned_m[0] - p[0], fix.p_ned_m[1] - p[1], fix.p_ned_m[2] - p[2])
+                self._gps_dv = (fix.v_ned_m_s[0] - v[0], fix.v_ned_m_s[1] - v[1], fix.v_ned_m_s[2] - v[2])
+            else:
+                self.gps_fixes_lost += 1
             self._next_gps_us += self._gps_period_us
             if self._next_gps_us <= t_us:
                 self._next_gps_us = t_us + self._gps_period_us
         if plat is None:
             plat = platform_state(cfg.platform, t_us / 1e6)
         if t_us >= self._next_range_us:
-            rs = sensors.rangefinder(self.world, p, q, plat, rng, sc)
+            rs = sensors.glitch_range(
+                sensors.rangefinder(self.world, p, q, plat, rng, sc), self._glitch_rng, sc
+            )
+            if rs.glitch is not None:
+                self.range_glitches[rs.glitch.value] = self.range_glitches.get(rs.glitch.value, 0) + 1
             self._range_m = rs.distance_m if rs.valid else None
             self._next_range_us = t_us + self.RANGE_PERIOD_US
         att = sensors.attitude(q, rng, sc)
@@ -288,6 +304,7 @@ class FlightControl:
             gyro_frd_rad_s=gyro,
             baro_alt_m=baro,
             range_m=self._range_m,
+            gps_fix=gps_fix,
         )
         self.last_estimate = est
         return est
@@ -414,7 +431,7 @@ class SitlApp:
         self.params: ParamStore = make_store(sitl_param_specs(self.shell.autopilot, cfg))
         self.settings = ap.settings_from(self.shell.autopilot, self.params)
         self.state = ap.AutopilotState(home_alt_amsl_m=self.home_geo[2])
-        self.control = FlightControl(cfg, self.shell.autopilot, self.params)
+        self.control = FlightControl(cfg, self.shell.autopilot, self.params, seed)
         self.rng = np.random.default_rng([seed, 1])
 
         self.tick_us = self.shell.sitl.tick_us
@@ -552,6 +569,13 @@ class SitlApp:
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
                 duplicate_answers=self.duplicate_answers,
+                sensor_faults={
+                    "gps_fixes_lost": self.control.gps_fixes_lost,
+                    "platform_gps_fixes_lost": sum(
+                        getattr(p, "gps_fixes_lost", 0) for p in self.participants
+                    ),
+                    "range_glitches": dict(self.control.range_glitches),
+                },
                 **({"netem": netem} if netem else {}),
                 **({"signing": self.signing.counts_dict()} if self.signing is not None else {}),
             )
@@ -602,6 +626,8 @@ class SitlApp:
             else:
                 sched, ids = tm.due(self.schedules[name], t_us)
                 self.schedules[name] = sched
+            if not est.gps_fix and tm.ID_GLOBAL_POSITION_INT in ids:  # no fix, no global position
+                ids = tuple(i for i in ids if i != tm.ID_GLOBAL_POSITION_INT)
             if frame is None and ids:
                 frame = self._frame(t_us, est, nav)
             ends_tick = bool(ids) and ids[-1] == tm.ID_ATTITUDE
@@ -965,7 +991,8 @@ class SitlApp:
                         )
         elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
             mid = int(params[0]) if math.isfinite(params[0]) else -1
-            if mid in tm.REQUESTABLE_IDS:
+            no_fix = self.control.last_estimate is not None and not self.control.last_estimate.gps_fix
+            if mid in tm.REQUESTABLE_IDS and not (no_fix and mid == tm.ID_GLOBAL_POSITION_INT):
                 result = mavlink.MAV_RESULT_ACCEPTED
                 after.append(tm.build(mid, self._frame(self.t_us, self.control.last_estimate, nav)))
             else:
@@ -1204,7 +1231,9 @@ class SitlApp:
             home_lat_deg=self.home_geo[0],
             home_lon_deg=self.home_geo[1],
             home_alt_amsl_m=self.home_geo[2],
-            gps=tm.GpsFix(glat, glon, galt, est.gps_v_ned_m_s),
+            gps=tm.GpsFix(glat, glon, galt, est.gps_v_ned_m_s)
+            if getattr(est, "gps_fix", True)
+            else tm.NO_FIX,
             accel_frd_m_s2=est.accel_frd_m_s2,
             gyro_frd_rad_s=est.gyro_frd_rad_s,
             baro_alt_m=est.baro_alt_m,

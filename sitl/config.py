@@ -311,12 +311,47 @@ class DisturbanceConfig:
 
 
 # --------------------------------------------------------------------------- [sensors]
+class RangeGlitch(enum.Enum):
+    """What a glitched rangefinder reading reports (``[sensors] range_glitch_kinds``)."""
+
+    SPIKE = "spike"  # a false echo: uniform in [range_min_m, range_max_m], whatever the truth
+    ZERO = "zero"  # 0 m (below range_min_m, reported as a reading all the same)
+    MAX = "max"  # range_max_m: no echo although a surface is in reach
+
+
+def _windows(name: str, windows: tuple[tuple[float, float], ...]) -> None:
+    last_end = -math.inf
+    for i, (start_s, end_s) in enumerate(windows):
+        _non_negative(f"{name}[{i}] start_s", start_s)
+        _finite(f"{name}[{i}] end_s", end_s)
+        if end_s <= start_s:
+            raise ValueError(
+                f"{name}[{i}] must be [start_s, end_s] with end_s > start_s (got {[start_s, end_s]})"
+            )
+        if start_s < last_end:
+            raise ValueError(f"{name} must be sorted and not overlap (entry {i} starts at {start_s} s)")
+        last_end = end_s
+
+
 @dataclass(frozen=True, slots=True)
 class SensorConfig:
-    """``[sensors]``: noise (1 sigma) of the paper's Section IV plus ranges and rates.
+    """``[sensors]``: noise (1 sigma) of the paper's Section IV plus ranges and rates, and faults.
 
     The paper gives the GPS, AHRS and altitude sigmas; gyro noise is docs/PAPER-MAP.md D28's;
     accelerometer and baro noise are our choice (the paper has none).
+
+    Faults (issue 9; none by default):
+
+    - ``gps_outages_s`` = [[start_s, end_s], ...] (sim time, sorted, end exclusive): the
+      vehicle's GPS has no fix.  GPS_RAW_INT reports fix type NO_FIX without a position and
+      GLOBAL_POSITION_INT is not sent; the autopilot's own estimate (LOCAL_POSITION_NED, its
+      position control) holds the last GPS error, a dead reckoning without drift.
+    - ``platform_gps_outages_s``: the same for the platform's GPS (no GLOBAL_POSITION_INT
+      from system 2).
+    - ``range_glitch_probability``: each rangefinder reading (20 Hz) is replaced, with this
+      probability, by a glitch drawn uniformly from ``range_glitch_kinds`` (:class:`RangeGlitch`),
+      which the sensor reports as a valid reading.  The draws come from a stream of their own,
+      so the other sensors' noise is the same as without glitches.
     """
 
     gps_sigma_m: float = 0.02
@@ -330,6 +365,10 @@ class SensorConfig:
     accel_sigma_m_s2: float = 0.05
     baro_sigma_m: float = 0.1
     gps_rate_hz: float = 10.0
+    gps_outages_s: tuple[tuple[float, float], ...] = ()
+    platform_gps_outages_s: tuple[tuple[float, float], ...] = ()
+    range_glitch_probability: float = 0.0
+    range_glitch_kinds: tuple[RangeGlitch, ...] = (RangeGlitch.SPIKE, RangeGlitch.ZERO, RangeGlitch.MAX)
 
     def __post_init__(self) -> None:
         for name in (
@@ -348,6 +387,15 @@ class SensorConfig:
         if self.range_max_m <= self.range_min_m:
             raise ValueError(f"range_max_m ({self.range_max_m}) must be > range_min_m ({self.range_min_m})")
         _positive("gps_rate_hz", self.gps_rate_hz)
+        _windows("gps_outages_s", self.gps_outages_s)
+        _windows("platform_gps_outages_s", self.platform_gps_outages_s)
+        _finite("range_glitch_probability", self.range_glitch_probability)
+        if not 0.0 <= self.range_glitch_probability <= 1.0:
+            raise ValueError(
+                f"range_glitch_probability must be in [0, 1] (got {self.range_glitch_probability})"
+            )
+        if not self.range_glitch_kinds:
+            raise ValueError(f"range_glitch_kinds must name at least one of {[g.value for g in RangeGlitch]}")
 
 
 # ------------------------------------------------------------------------------ bundle

@@ -4,7 +4,8 @@ Per docs/CONTRACTS.md "Platform system", sent on the offboard link (to the compa
 
 - HEARTBEAT at 1 Hz (MAV_TYPE_GROUND_ROVER, MAV_AUTOPILOT_GENERIC);
 - GLOBAL_POSITION_INT at 10 Hz from its GPS: the deck top centre with the ``[sensors]`` GPS
-  noise (seeded), velocity in cm/s NED, heading in cdeg;
+  noise (seeded), velocity in cm/s NED, heading in cdeg; none inside a ``[sensors]
+  platform_gps_outages_s`` window;
 - NAMED_VALUE_INT ``LAND_AUTH`` = chi (1 granted, 0 refused) at 5 Hz, from the mission's
   authorisation schedule (``sitl.platform.auth_at``).
 
@@ -22,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.config import PlatformConfig, SensorConfig
 from sitl.platform import PlatformState, auth_at
+from sitl.sensors import in_outage
 from sitl.telemetry import LocalGeodetic
 
 SYSID = 2
@@ -108,15 +110,18 @@ def platform_messages(
     platform_cfg: PlatformConfig,
     noise: GpsNoise | None,
     geo: LocalGeodetic,
+    gps_fix: bool = True,
 ) -> tuple[PlatformSchedule, list[mavlink.MAVLink_message]]:
-    """The platform's messages due at ``t_us`` (``noise`` is used if the GPS is due)."""
+    """The platform's messages due at ``t_us`` (``noise`` is used if the GPS is due; without
+    ``gps_fix``, in a ``[sensors] platform_gps_outages_s`` window, its GLOBAL_POSITION_INT is not sent)."""
     out: list[mavlink.MAVLink_message] = []
     hb, gps, auth = sched.heartbeat_us, sched.gps_us, sched.auth_us
     if t_us >= hb:
         out.append(platform_heartbeat())
         hb = hb + HEARTBEAT_US if hb + HEARTBEAT_US > t_us else t_us + HEARTBEAT_US
     if t_us >= gps:
-        out.append(platform_gps(t_us, plat, noise or GpsNoise(), geo))
+        if gps_fix:
+            out.append(platform_gps(t_us, plat, noise or GpsNoise(), geo))
         gps = gps + GPS_US if gps + GPS_US > t_us else t_us + GPS_US
     if t_us >= auth:
         out.append(land_auth(t_us, auth_at(platform_cfg, t_us / 1e6)))
@@ -147,13 +152,19 @@ class PlatformSystem:
         self._geo = geo
         self._rng = np.random.default_rng([seed, 2])  # its own stream: independent of the vehicle's
         self._sched = PlatformSchedule()
+        self.gps_fixes_lost = 0  # GLOBAL_POSITION_INTs not sent in an outage
 
     def on_tick(self, t_s: float, world) -> list[mavlink.MAVLink_message]:
         t_us = round(t_s * 1e6)
         if not any_due(self._sched, t_us):  # most ticks (100 Hz against 10 / 5 / 1 Hz)
             return []
-        noise = draw_gps_noise(self._rng, self._sensors) if gps_due(self._sched, t_us) else None
-        self._sched, msgs = platform_messages(self._sched, t_us, world.platform, self._cfg, noise, self._geo)
+        due = gps_due(self._sched, t_us)
+        noise = draw_gps_noise(self._rng, self._sensors) if due else None  # drawn in an outage too
+        fix = not in_outage(self._sensors.platform_gps_outages_s, t_s)
+        self.gps_fixes_lost += due and not fix
+        self._sched, msgs = platform_messages(
+            self._sched, t_us, world.platform, self._cfg, noise, self._geo, gps_fix=fix
+        )
         return msgs
 
     def handle(self, msg: mavlink.MAVLink_message) -> list[mavlink.MAVLink_message] | None:

@@ -15,6 +15,12 @@ Gaussian with the configured 1-sigma.  Rates are the caller's business (the conf
   *slant* range; the paper's h in (5)/(6) is the vertical relative altitude, roughly
   range * cos(phi) cos(theta) over flat ground (docs/PAPER-MAP.md D16): the consumer converts.
 - :func:`baro`: altitude AMSL = origin_alt - z + noise.
+
+Faults (``[sensors]`` fault keys, :class:`~sitl.config.SensorConfig`):
+
+- :func:`in_outage`: whether sim time ``t_s`` is inside one of the outage windows (GPS dropouts).
+- :func:`glitch_range`: a rangefinder reading replaced, at ``range_glitch_probability``, by a
+  spike, a zero or a max-range reading (:class:`~sitl.config.RangeGlitch`).
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sitl.config import SensorConfig
+from sitl.config import RangeGlitch, SensorConfig
 from sitl.dynamics import Quat, Vec3, euler_from_quat, quat_from_euler, rotation_ned_from_frd
 from sitl.platform import PlatformState
 from sitl.world import Surface, World, deck_top_z_m
@@ -52,6 +58,7 @@ class RangeSample:
     valid: bool
     surface: Surface | None  # what the ray hit (None: nothing within reach)
     true_distance_m: float  # inf when nothing is hit
+    glitch: RangeGlitch | None = None  # the reading is this glitch, not a measurement
 
 
 def _noise3(rng: np.random.Generator, sigma: float) -> tuple[float, float, float]:
@@ -154,3 +161,33 @@ def rangefinder(
     valid = cfg.range_min_m <= true_m <= cfg.range_max_m
     measured = min(max(true_m + noise, cfg.range_min_m), cfg.range_max_m) if valid else cfg.range_max_m
     return RangeSample(distance_m=measured, valid=valid, surface=surface, true_distance_m=true_m)
+
+
+def in_outage(windows: tuple[tuple[float, float], ...], t_s: float) -> bool:
+    """True when ``start_s <= t_s < end_s`` for one of ``windows``."""
+    return any(start_s <= t_s < end_s for start_s, end_s in windows)
+
+
+def glitch_range(sample: RangeSample, rng: np.random.Generator, cfg: SensorConfig) -> RangeSample:
+    """``sample``, or with probability ``range_glitch_probability`` a glitch in its place.
+
+    The kind is drawn uniformly from ``range_glitch_kinds``; the glitch is reported as a valid
+    reading (the sensor does not know): SPIKE uniform in [range_min_m, range_max_m], ZERO 0 m,
+    MAX range_max_m.  Draws from ``rng`` only when the probability is > 0 (three draws per
+    reading then, glitch or not, so the stream's use does not depend on the outcomes).
+    """
+    p = cfg.range_glitch_probability
+    if p <= 0.0:
+        return sample
+    u, v, w = rng.random(3)
+    if u >= p:
+        return sample
+    kinds = cfg.range_glitch_kinds
+    kind = kinds[min(int(v * len(kinds)), len(kinds) - 1)]
+    if kind is RangeGlitch.SPIKE:
+        distance_m = cfg.range_min_m + w * (cfg.range_max_m - cfg.range_min_m)
+    elif kind is RangeGlitch.ZERO:
+        distance_m = 0.0
+    else:
+        distance_m = cfg.range_max_m
+    return RangeSample(distance_m, True, sample.surface, sample.true_distance_m, kind)

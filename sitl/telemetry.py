@@ -270,6 +270,10 @@ class GpsFix:
     vel_acc_m_s: float = 0.02
 
 
+#: What GPS_RAW_INT reports without a fix (``[sensors] gps_outages_s``): no position, no satellites.
+NO_FIX = GpsFix(0.0, 0.0, 0.0, (0.0, 0.0, 0.0), mavlink.GPS_FIX_TYPE_NO_FIX, 0, 655.34, 655.34, 655.34)
+
+
 @dataclass(frozen=True, slots=True)
 class TelemetryFrame:
     """What the autopilot reports at one instant (its estimate, not the truth).
