@@ -64,7 +64,7 @@ from sitl.clock import (
 from sitl.config import PhysicsConfig, load_physics
 from sitl.disturbances import disturbance_at
 from sitl.dynamics import VehicleState, acceleration_ned, euler_from_quat, initial_state
-from sitl.link import BadInput, LinkName, Received, UdpLink
+from sitl.link import PEER_TIMEOUT_S, BadInput, LinkName, Received, UdpLink
 from sitl.netem import Direction, NetemPath
 from sitl.params import (
     ParamStore,
@@ -485,7 +485,7 @@ class SitlApp:
                 on_bad=self._on_bad_frame,
                 # the platform's radio sends to its configured receiver only: the companion never
                 # talks on that link, so a stranger's first frame would otherwise take it over
-                **({"peer_timeout_s": math.inf} if name is LinkName.PLATFORM else {}),
+                peer_timeout_s=math.inf if name is LinkName.PLATFORM else PEER_TIMEOUT_S,
             )
 
         try:
