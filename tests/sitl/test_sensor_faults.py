@@ -207,3 +207,50 @@ def test_the_platform_gps_after_its_outage_is_as_without_it():
     assert [t for t, *_ in out] == [t for t, *_ in base if not 1.0 <= t < 2.0]
     assert ps.gps_fixes_lost == 10
     assert [x for x in out if x[0] >= 2.0] == [x for x in base if x[0] >= 2.0]
+
+
+# --------------------------------------------------------------------------- on the wire
+def test_in_an_outage_the_wire_carries_no_global_position_and_a_no_fix_gps():
+    """A lockstep SITL over real UDP, GPS out from 0.5 to 1.0 s: GLOBAL_POSITION_INT stops (also
+    on request), GPS_RAW_INT says NO_FIX, and both come back after it."""
+    import threading
+
+    from sitl.app import SitlApp
+    from sitl.autopilot_config import LinkConfig, ShellConfig
+    from tests.sitl.test_lockstep import next_attitude
+    from tests.sitl.test_protocol_udp import Client
+
+    off = Client()
+    shell = ShellConfig(link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0))
+    physics = PhysicsConfig(sensors=SensorConfig(gps_outages_s=((0.5, 1.0),)))
+    app = SitlApp(None, lockstep=True, shell=shell, physics=physics)
+    th = threading.Thread(target=app.run, daemon=True)
+    th.start()
+    seen: list = []
+    try:
+        off.connect()
+        while True:
+            att, before = next_attitude(off)
+            assert att is not None
+            seen += before
+            if att.time_boot_ms == 700:
+                off.command(mavlink.MAV_CMD_REQUEST_MESSAGE, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT)
+            off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
+            if att.time_boot_ms >= 1500:
+                break
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+    gpi = [m.time_boot_ms for m in seen if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == 1]
+    assert gpi and not [t for t in gpi if 500 <= t < 1000] and max(gpi) >= 1000 and min(gpi) < 500
+    raw = [(m.time_usec // 1000, m.fix_type) for m in seen if m.get_type() == "GPS_RAW_INT"]
+    assert {f for t, f in raw if 500 <= t < 1000} == {mavlink.GPS_FIX_TYPE_NO_FIX}
+    assert {f for t, f in raw if not 500 <= t < 1000} == {mavlink.GPS_FIX_TYPE_3D_FIX}
+    acks = [
+        m.result
+        for m in seen
+        if m.get_type() == "COMMAND_ACK" and m.command == mavlink.MAV_CMD_REQUEST_MESSAGE
+    ]
+    assert acks == [mavlink.MAV_RESULT_DENIED]
