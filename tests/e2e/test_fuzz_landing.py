@@ -7,7 +7,8 @@ platform link's own port (pinned to +6 of the block by the mission's ``[link] pl
 the platform on a link of its own), and the companion's offboard (+0) and platform (+5) ports.
 The fuzzer sends from the block's spare port (+4) on 127.0.0.1, paced by the flight's sim time
 (the last row of truth.csv) so that its datagrams are spread from just after the lockstep start
-to the descent, however fast the machine runs.
+to 2 s after the platform first authorises the landing (into the descent: no landing can end
+before it), however fast the machine runs.
 
 Each datagram is one of (seeded, precomputed by :func:`fuzz_plan`):
 
@@ -46,16 +47,19 @@ import tomli_w
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
+from missionfile import loads
 from missions.conditions import overlay
 from missions.ports import PortBlock, port_block
 from missions.runner import RunOptions, _last_truth_row, run
 from missions.score import read_events, score_run
+from sitl.config import load_physics
 
 ROOT = Path(__file__).resolve().parents[2]
 PAPER = ROOT / "missions" / "paper.toml"
 STRANGER = (42, 1)  # not a GCS (255), not the companion (1/191), no GCS heartbeat
 PER_ENDPOINT = 10_000
-FUZZ_FROM_S, FUZZ_UNTIL_S = 0.2, 17.0  # sim time: take-off to 2 s into the descent (chi = 1 at 15 s)
+FUZZ_FROM_S = 0.2  # sim time: the links are locked on their peers by then
+INTO_DESCENT_S = 2.0  # the fuzz ends this long after the landing is first authorised (chi = 1)
 PARAM_VALUE = 7.25  # what a stranger's PARAM_SETs would write (never a real value)
 
 
@@ -206,9 +210,11 @@ def endpoints(block: PortBlock) -> tuple[Endpoint, ...]:
 class Fuzzer(threading.Thread):
     """Sends each endpoint's plan from ``src_port``, paced by the flight's sim time (truth.csv)."""
 
-    def __init__(self, plans: dict[Endpoint, list[tuple[Kind, bytes]]], truth: Path, src_port: int) -> None:
+    def __init__(
+        self, plans: dict[Endpoint, list[tuple[Kind, bytes]]], truth: Path, src_port: int, until_s: float
+    ) -> None:
         super().__init__(name="fuzzer", daemon=True)
-        self.plans, self.truth, self.src_port = plans, truth, src_port
+        self.plans, self.truth, self.src_port, self.until_s = plans, truth, src_port, until_s
         self.sent: dict[str, Counter[Kind]] = {e.name: Counter() for e in plans}
         self.forged: Counter[str] = Counter()  # hostile frames signed with a wrong key, per endpoint
         self.send_errors = 0
@@ -227,7 +233,7 @@ class Fuzzer(threading.Thread):
             while not self._halt.is_set():
                 row = _last_truth_row(self.truth)
                 sim_s = float(row["t_s"]) if row else 0.0
-                share = min(1.0, max(0.0, (sim_s - FUZZ_FROM_S) / (FUZZ_UNTIL_S - FUZZ_FROM_S)))
+                share = min(1.0, max(0.0, (sim_s - FUZZ_FROM_S) / (self.until_s - FUZZ_FROM_S)))
                 for ep, plan in self.plans.items():
                     target = round(share * len(plan))
                     while done[ep] < target:
@@ -271,7 +277,8 @@ def fly_fuzzed(tmp_path: Path, *, signed: bool, seed: int) -> FuzzedFlight:
             ep: fuzz_plan(seed * 100 + i, PER_ENDPOINT, signed_flight=signed)
             for i, ep in enumerate(endpoints(block))
         }
-        fuzzer = Fuzzer(plans, out / "truth.csv", block.spare_port)
+        grant_s = next(t for t, chi in load_physics(loads(mission.read_text())).platform.auth_schedule if chi)
+        fuzzer = Fuzzer(plans, out / "truth.csv", block.spare_port, until_s=grant_s + INTO_DESCENT_S)
         fuzzer.start()
         try:
             result = run(
