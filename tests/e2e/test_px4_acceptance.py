@@ -14,6 +14,16 @@ campaign's own process pool (missions/campaign.py ``run_campaign``: one worker p
 its own UDP port block), rather than pytest-xdist: one pool for the whole matrix keeps every core
 busy without a plugin, and the tests below only read the finished run folders.
 
+The companion is told the airframe it flies, as a user configures it for a vehicle: ``[companion]
+mass_kg`` and the drag of ``[companion.intercept]`` from SIH's SIH_MASS and SIH_KDV (the intercept's
+top speed and the drag feed-forward come from them; with the paper airframe's drag assumed, the
+intercept aims at 13.5 m/s on an airframe whose drag caps it at 6.9 m/s).
+
+The two fast decks (``FAST_DECKS``) fly 100 s instead of their 50 s: SIH's drag leaves the chase
+about 1.2 m/s of closing speed at the intercept's cruise (0.9 of the 6.9 m/s top speed at 35 deg,
+against the deck's 5 m/s), and PX4's take-off hands over with the deck some 55 m ahead: about 45 s
+of chase, then homing and descent. The bounds they are judged by are unchanged.
+
 The paper's constant disturbance torque (0.2 N m per axis) exceeds the SIH airframe's yaw authority
 (SIH_Q_MAX 0.1 N m per rotor: at most 2 x 0.1 x 0.98 = 0.196 N m with the collective held at
 hover): on px4-sih it spins the vehicle at ~2.4 rad/s whatever the controllers do. The yaw torque
@@ -41,6 +51,9 @@ ROOT = Path(__file__).resolve().parents[2]
 #: 6.9 m/s at a 35 deg tilt, below their 6-12 m/s decks plus the manoeuvre (docs/GAINS.md, "Drag")
 BUNDLED = ("paper", "paper-tv", "line-5ms", "turn-5ms", "stop-and-go", "no-auth", "auth-withdrawn")
 MISSIONS = tuple(ROOT / "missions" / f"{name}.toml" for name in BUNDLED)
+#: the decks at 5 m/s: SIH's drag (1 N/(m/s) on 1 kg) needs 27 deg of steady tilt to follow them and
+#: caps the speed at 6.9 m/s at 35 deg (docs/GAINS.md, "Drag")
+FAST_DECKS = frozenset({"line-5ms", "turn-5ms"})
 SEEDS = (1, 2, 3)
 LATENCIES_S = (0.05, 0.10)
 ENTRY_WINDOW_S = 3.0
@@ -50,13 +63,26 @@ HOVER_RMS_MAX_DEG = 3.0
 SIH_YAW_TORQUE_N_M = 0.07
 
 
-def px4_sih_patch(latency_s: float, doc_disturbance: dict) -> dict:
+#: the drag-limited chase of a 5 m/s deck on SIH needs this long (module docstring)
+FAST_DECK_DURATION_S = 100.0
+
+
+def px4_sih_patch(latency_s: float, doc_disturbance: dict, mission: str = "") -> dict:
     vehicle = {k: (list(v) if isinstance(v, tuple) else v) for k, v in SIH_AIRFRAME.items()}
     patch = {
         "vehicle": {"airframe": "px4-sih", **vehicle},
         "autopilot": {"rate_controller": "px4"},
         "link": {"latency_s": latency_s},
+        "companion": {  # the airframe the companion assumes (module docstring)
+            "mass_kg": SIH_AIRFRAME["mass_kg"],
+            "intercept": {
+                "drag_linear_n_per_m_s": SIH_AIRFRAME["drag_linear_n_per_m_s"],
+                "drag_quadratic_n_per_m2_s2": SIH_AIRFRAME["drag_quadratic_n_per_m2_s2"],
+            },
+        },
     }
+    if mission in FAST_DECKS:
+        patch["mission"] = {"duration_s": FAST_DECK_DURATION_S}
     torque = doc_disturbance.get("torque_frd_n_m", [0.2, 0.2, 0.2])
     patch["disturbances"] = {"torque_frd_n_m": [torque[0], torque[1], min(torque[2], SIH_YAW_TORQUE_N_M)]}
     return patch
@@ -112,7 +138,8 @@ def flights(tmp_path_factory) -> dict[tuple[str, int, float], tuple[dict, Path]]
                 tag = f"px4-sih-{round(latency * 1000)}ms"
                 spec = FlightSpec(
                     mission=ref.name, mission_source=ref.source, mission_text=ref.text,
-                    controller=ref.default_controller, seed=seed, patch=px4_sih_patch(latency, dist), scenario=tag,
+                    controller=ref.default_controller, seed=seed, patch=px4_sih_patch(latency, dist, ref.name),
+                    scenario=tag,
                 )  # fmt: skip
                 specs.append(spec)
                 index[spec.key] = (ref.name, seed, latency)
@@ -131,16 +158,11 @@ def _expect(mission: Path) -> str:
 
 
 CASES = [(p.stem, seed) for p in MISSIONS for seed in SEEDS]
-#: SIH's drag (1 N/(m/s) on 1 kg) needs 27 deg of steady tilt to follow a 5 m/s deck and caps the speed
-#: at 6.9 m/s at 35 deg; after PX4's slower take-off the deck is ~60 m ahead at the hand-over, so the
-#: chase takes most of the 50 s mission and needs the 40 deg search tilt (docs/GAINS.md, "Drag")
-FAST_DECKS = {"line-5ms", "turn-5ms"}
-#: measured misses at 50 ms (2026-12-17, seeds 1-3), open in issue 8: flown and reported every run
+#: measured misses at 50 ms (docs/GAINS.md, "px4-sih at 50 ms"), open in issue 8: flown and reported every run
 KNOWN_MISSES_50 = {
-    **{m: "px4-sih drag vs a 5 m/s deck: see FAST_DECKS" for m in FAST_DECKS},
-    "paper-tv": "at the bounds: touchdown |v_h| 0.30-0.31 m/s, hover RMS 3.0 deg (issue 8, open)",
-    "stop-and-go": "TIMEOUT: no touchdown within the mission on px4-sih at 50 ms (issue 8, open)",
-    "auth-withdrawn": "pad error 0.18-0.20 m after the re-grant (issue 8, open)",
+    "line-5ms": "lands in the 100 s, but the chase at the 35 deg tilt limit peaks at 37.7-38.1 deg (issue 8, open)",
+    "turn-5ms": "the GPS search lags 1 m outside the turn: the pad stays ~50 deg off the camera axis, no fix",
+    "paper-tv": "the 0.5 Hz disturbance torque through PX4's slower rate loop: tilt RMS 3.6 deg, |v_h| 0.37 m/s",
 }
 CASES_50 = [
     pytest.param(m, seed, marks=pytest.mark.xfail(reason=KNOWN_MISSES_50[m], strict=False))
