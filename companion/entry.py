@@ -21,7 +21,7 @@ from dataclasses import dataclass
 class EntryConfig:
     """``[companion.entry]``"""
 
-    ramp_s: float = 7.0  # fully open this long after the entry (at 3 s: 25 deg of a 40 deg limit)
+    ramp_s: float = 7.0  # fully open this long after the entry (at 3 s: 22 deg of a 35 deg limit)
     tilt_start_deg: float = 10.0  # tilt limit at the entry (the full one is the controller's)
 
     def __post_init__(self) -> None:
