@@ -47,7 +47,6 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
-from scipy.spatial.transform import Rotation
 
 from companion.imagelink import ImageReassembler, JpegFrame
 from companion.mathutil import Vec3, rotation_zyx, wrap_pi
@@ -143,9 +142,13 @@ def intrinsics_from_camera_information(msg) -> CameraIntrinsics | None:
 
 
 def body_to_camera_rotation(mounting_rpy_deg: Vec3) -> np.ndarray:
-    """R_B^C: the nominal down-looking mount turned by the configured roll, pitch, yaw (ZYX)."""
-    roll, pitch, yaw = mounting_rpy_deg
-    return Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True).as_matrix() @ R_BODY_CAM_NOMINAL
+    """R_B^C: the nominal down-looking mount turned by the configured roll, pitch, yaw (ZYX).
+
+    Rz(yaw) Ry(pitch) Rx(roll) by :func:`companion.mathutil.rotation_zyx`, not scipy's
+    ``Rotation``: importing scipy.spatial costs each companion start ~0.4 s of CPU for this one
+    matrix (tests/companion/test_vision.py checks it against scipy's Rotation to 1e-12)."""
+    roll, pitch, yaw = (math.radians(a) for a in mounting_rpy_deg)
+    return np.array(rotation_zyx(roll, pitch, yaw)).reshape(3, 3) @ R_BODY_CAM_NOMINAL
 
 
 def camera_matrix(k: CameraIntrinsics) -> np.ndarray:

@@ -28,9 +28,9 @@ from typing import Any
 
 import cv2
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from sitl.camera_config import CameraConfig, PadConfig
+from sitl.dynamics import quat_from_euler
 
 #: R_B^C of the nominal mounting: columns are the camera axes written in FRD body axes.
 R_BODY_CAM_NOMINAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
@@ -119,10 +119,13 @@ def intrinsics_of(cfg: CameraConfig) -> Intrinsics:
 
 
 def body_to_camera_rotation(cfg: CameraConfig) -> np.ndarray:
-    """R_B^C: the nominal down-looking mount turned by ``mounting_rpy_deg`` (ZYX, body axes)."""
-    roll, pitch, yaw = cfg.mounting_rpy_deg
-    extra = Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True).as_matrix()
-    return extra @ R_BODY_CAM_NOMINAL
+    """R_B^C: the nominal down-looking mount turned by ``mounting_rpy_deg`` (ZYX, body axes).
+
+    Plain math, not ``scipy.spatial.transform.Rotation``: importing scipy.spatial costs each
+    SITL start ~0.4 s of CPU for this one matrix (tests/sitl/test_camera.py checks it against
+    scipy's Rotation to 1e-12)."""
+    roll, pitch, yaw = (math.radians(a) for a in cfg.mounting_rpy_deg)
+    return quat_to_matrix(quat_from_euler(roll, pitch, yaw)) @ R_BODY_CAM_NOMINAL
 
 
 def aruco_dictionary(name: str):

@@ -23,6 +23,7 @@ from companion.vision import (
     R_BODY_CAM_NOMINAL,
     HeightSource,
     VisionFrontEnd,
+    body_to_camera_rotation,
     deck_height,
     diagonal_centre,
     interpolate_euler,
@@ -161,6 +162,15 @@ def test_eq6_through_the_mounting_inverts_the_projection():
         pc = r_ned_cam.T @ p
         uv = paper_uv(pc[:2] / pc[2], R_BODY_CAM_NOMINAL)
         np.testing.assert_allclose(relative_from_image(*uv, p[2], euler), p, atol=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(*[st.floats(-180.0, 180.0, allow_nan=False)] * 3)
+def test_mounting_rotation_is_scipys_intrinsic_zyx(roll, pitch, yaw):
+    """R_B^C = Rz(yaw) Ry(pitch) Rx(roll) R_B^C_nominal, against scipy's Rotation to 1e-12."""
+    ref = Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True).as_matrix() @ R_BODY_CAM_NOMINAL
+    got = body_to_camera_rotation((roll, pitch, yaw))
+    assert np.allclose(got, ref, rtol=0.0, atol=1e-12)
 
 
 def test_attitude_interpolation_unwraps_yaw():

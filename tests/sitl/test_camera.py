@@ -11,12 +11,15 @@ import math
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from missionfile import MissionFileError, loads
 from sitl.camera import (
     SKY_GREY,
     SceneGeometry,
+    body_to_camera_rotation,
     camera_pose,
     deck_homography,
     make_scene,
@@ -184,3 +187,15 @@ def test_deck_partly_behind_the_camera_is_still_exact():
     found = corners_px[list(ids.ravel()).index(3)].reshape(4, 2)
     truth = reference_pixels(pad_corners_ned(SCENE, (0, 0, 0), 0.0, 0.14), p_body, q)
     assert np.max(np.linalg.norm(found - truth, axis=1)) < 0.6
+
+
+ANGLE_DEG = st.floats(-180.0, 180.0, allow_nan=False)
+
+
+@settings(max_examples=200, deadline=None)
+@given(ANGLE_DEG, ANGLE_DEG, ANGLE_DEG)
+def test_mounting_rotation_is_scipys_intrinsic_zyx(roll, pitch, yaw):
+    """R_B^C = Rz(yaw) Ry(pitch) Rx(roll) R_B^C_nominal, against scipy's Rotation to 1e-12."""
+    cfg = dataclasses.replace(CFG, mounting_rpy_deg=(roll, pitch, yaw))
+    ref = Rotation.from_euler("ZYX", [yaw, pitch, roll], degrees=True).as_matrix() @ R_B_C
+    assert np.allclose(body_to_camera_rotation(cfg), ref, rtol=0.0, atol=1e-12)
