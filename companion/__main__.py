@@ -60,6 +60,11 @@ def _daemon(argv: list[str]) -> int:
     ap.add_argument("--signing-key-file", help="sign the link with the key in this file (64 hex digits)")
     ap.add_argument("--signing-state-file", help="keep the signing stream table here between runs")
     args = ap.parse_args(argv)
+    import cv2
+
+    # OpenCV serial: decoding and detection run between ticks, beside the SITL's step, and
+    # OpenCV's worker pool cost more CPU than it saved on 640x480 frames (docs/RESULTS.md, "Speed").
+    cv2.setNumThreads(1)
     from dataclasses import replace
 
     from companion.core import load_companion_config

@@ -82,6 +82,12 @@ def main(argv: list[str] | None = None) -> int:
     sign.add_argument("--signing-state-file", help="keep the signing stream table here between runs")
     parser.add_argument("--duration", type=float, help="stop after this much sim time (s)")
     args = parser.parse_args(argv)
+    import cv2
+
+    # OpenCV serial: the camera renders on its own thread beside the physics already, and
+    # OpenCV's worker pool on top of it spun ~0.3-0.75 CPU-s per paper flight for nothing
+    # (docs/RESULTS.md, "Speed"). Same pixels either way (checked byte for byte by bench_mission).
+    cv2.setNumThreads(1)
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="sitl: %(message)s")
 
     path = Path(args.mission) if args.mission else default_mission()
