@@ -3,7 +3,8 @@
 wall-clock real-time factor; median, p99 and max over several runs.
 
     python benchmarks/bench_mission.py [--runs 3] [--mission missions/paper.toml]
-                                       [--baseline-repo DIR]
+                                       [--baseline-repo DIR] [--baseline-mission FILE]
+                                       [--camera-only]
 
 The headline figure is **CPU-s per simulated second** (user + system time of each child process,
 from the ``os.wait4`` rusage the runner reaps it with, start-up included, divided by the
@@ -21,6 +22,12 @@ camera-off is the vision path's share.
 interleaved run by run with this checkout's, so that both see the same load; the ratio
 this / baseline is printed per figure.  The children are started with the checkout as their
 working directory, so ``python -m sitl`` imports that checkout's packages first.
+
+``--baseline-mission FILE``: the baseline flies this mission instead (with this checkout unless
+``--baseline-repo``): e.g. the same mission with another ``[camera] jpeg_quality``, to weigh a
+configuration change against what the vision makes of it (frames and fixes are printed per
+flight, and the touchdown distance from the pad centre). ``--camera-only`` skips the camera-off
+flights.
 """
 
 from __future__ import annotations
@@ -30,6 +37,7 @@ import contextlib
 import hashlib
 import math
 import os
+import re
 import resource
 import statistics
 import subprocess
@@ -60,6 +68,9 @@ class Flight:
     cpu_s: dict[str, float]  # by process name
     outcome: str
     truth_sha256: str  # of truth.csv and controller.csv (the setpoints): a speed-up must not change a byte
+    frames: int  # camera frames the companion reassembled
+    fixes: int  # vision fixes it made of them (eq. (6))
+    pad_distance_m: float  # touchdown distance from the pad centre (nan: no touchdown)
 
     def cpu_per_sim_s(self, name: str) -> float:
         return self.cpu_s.get(name, float("nan")) / self.sim_s
@@ -100,7 +111,20 @@ def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
     truth = hashlib.sha256(
         (out / "truth.csv").read_bytes() + (out / "controller.csv").read_bytes()
     ).hexdigest()
-    return Flight(r.sim_s, r.wall_s, by, str(s["outcome"]), truth)
+    frames, fixes = vision_counts(out / "companion.log")
+    pad = s.get("pad_distance_m")
+    return Flight(
+        r.sim_s, r.wall_s, by, str(s["outcome"]), truth, frames, fixes, float("nan") if pad is None else pad
+    )
+
+
+_VISION = re.compile(r"vision: (\d+) frames, \d+ dropped, (\d+) fixes")
+
+
+def vision_counts(log: Path) -> tuple[int, int]:
+    """(frames, fixes) from the companion's closing log line (0, 0 if it has none)."""
+    m = _VISION.search(log.read_text(errors="replace")) if log.exists() else None
+    return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
 
 
 def import_cpu_s(repo: Path, name: str, runs: int = 3) -> float:
@@ -138,7 +162,10 @@ def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
         f"{label}: CPU-s per sim-s: " + "; ".join(cols) + "\n"
         f"{' ' * len(label)}  wall real-time factor median {statistics.median(rtfs):.2f}x "
         f"(p99-slowest {min(rtfs):.2f}x){rtf_ratio}; wall median {statistics.median(x.wall_s for x in flights):.1f} s "
-        f"for {statistics.median(x.sim_s for x in flights):.1f} sim-s; outcomes {[x.outcome for x in flights]}"
+        f"for {statistics.median(x.sim_s for x in flights):.1f} sim-s; outcomes {[x.outcome for x in flights]}\n"
+        f"{' ' * len(label)}  vision: frames {[x.frames for x in flights]}, fixes {[x.fixes for x in flights]} "
+        f"(median {statistics.median(x.fixes / x.sim_s for x in flights):.1f} per sim-s); touchdown distance "
+        f"from the pad centre {[round(x.pad_distance_m, 4) for x in flights]} m"
     )
 
 
@@ -149,18 +176,28 @@ def main() -> int:
     ap.add_argument(
         "--baseline-repo", type=Path, default=None, help="a checkout to compare against, same run"
     )
+    ap.add_argument(
+        "--baseline-mission",
+        type=Path,
+        default=None,
+        help="the mission the baseline flies (default: --mission)",
+    )
+    ap.add_argument("--camera-only", action="store_true", help="skip the camera-off flights")
     args = ap.parse_args()
     mission = args.mission.resolve()
+    missions = {"this": mission}
     variants = [("this", ROOT)]
-    if args.baseline_repo is not None:
-        variants.append(("base", args.baseline_repo.resolve()))
-    results: dict[tuple[str, bool], list[Flight]] = {(v, c): [] for v, _ in variants for c in (True, False)}
+    if args.baseline_repo is not None or args.baseline_mission is not None:
+        variants.append(("base", (args.baseline_repo or ROOT).resolve()))
+        missions["base"] = (args.baseline_mission or mission).resolve()
+    cameras = (True,) if args.camera_only else (True, False)
+    results: dict[tuple[str, bool], list[Flight]] = {(v, c): [] for v, _ in variants for c in cameras}
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
         for i in range(args.runs):
-            for camera in (True, False):
+            for camera in cameras:
                 for tag, repo in variants:
-                    fl = fly_once(mission, Path(d) / f"{tag}-{camera}-{i}", repo, camera)
+                    fl = fly_once(missions[tag], Path(d) / f"{tag}-{camera}-{i}", repo, camera)
                     results[(tag, camera)].append(fl)
                     print(
                         f"  #{i} {tag:4s} camera {'on ' if camera else 'off'}: {fl.sim_s:.1f} sim-s, wall {fl.wall_s:.1f} s "
@@ -170,10 +207,10 @@ def main() -> int:
                     )
     load1 = os.getloadavg()[0]
     print(
-        f"{mission.name}, lockstep, {args.runs} runs each; 1-min load average {load0:.1f} -> {load1:.1f} "
+        f"{' vs '.join(sorted({m.name for m in missions.values()}))}, lockstep, {args.runs} runs each; 1-min load average {load0:.1f} -> {load1:.1f} "
         f"on {os.cpu_count()} CPUs (wall figures are only as good as the machine was idle)"
     )
-    for camera in (True, False):
+    for camera in cameras:
         label = "camera 640x480@30Hz" if camera else "camera off         "
         for tag, _ in variants:
             base = results[("base", camera)] if tag == "this" and len(variants) > 1 else None
@@ -181,7 +218,7 @@ def main() -> int:
     if len(variants) > 1:
         same = all(
             a.truth_sha256 == b.truth_sha256
-            for c in (True, False)
+            for c in cameras
             for a, b in zip(results[("this", c)], results[("base", c)])
         )
         print(
@@ -193,7 +230,7 @@ def main() -> int:
             f"{tag}: start-up imports (in the figures above, fixed per flight): "
             + ", ".join(f"{n} {c:.2f} CPU-s" for n, c in imp.items())
         )
-    for tag, _ in variants:
+    for tag, _ in variants if not args.camera_only else ():
         on = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, True)])
         off = statistics.median(x.total_cpu_per_sim_s for x in results[(tag, False)])
         print(f"{tag}: ratio camera-on / camera-off CPU per sim-s (both processes) = {on / off:.2f}")

@@ -4,9 +4,10 @@
                                          [--out DIR]
 
 Flies the mission once through the runner (the same processes, ports and lockstep as
-``missions run``), with every child started under ``cProfile`` on a **process-time** clock (so
-the time a process spends blocked on its socket, waiting for the other one, is not counted),
-start-up imports included. Writes ``DIR/<pid>.prof`` per child (``DIR`` a temporary directory
+``missions run``), with every child started under ``cProfile`` on its main thread's CPU clock
+(``time.thread_time``: the time a process spends blocked on its socket, waiting for the other
+one, is not counted, nor the CPU of its other threads: the SITL's camera render thread is
+measured by bench_vision.py), start-up imports included. Writes ``DIR/<pid>.prof`` per child (``DIR`` a temporary directory
 unless ``--out``) and prints, per process, its total CPU and the top functions by own time and
 by cumulative time. cProfile roughly doubles the cost of many small Python calls, so the
 shares are what to read; the absolute CPU figures are bench_mission.py's.
@@ -35,7 +36,7 @@ SITECUSTOMIZE = textwrap.dedent(
     import os
     if os.environ.get("DECKLAND_PROFILE_DIR"):
         import atexit, cProfile, sys, time
-        _prof = cProfile.Profile(time.process_time)
+        _prof = cProfile.Profile(time.thread_time)
 
         def _dump():
             _prof.disable()
