@@ -5,7 +5,10 @@
 - **Each datagram is parsed on its own** on UDP (UDP keeps message boundaries): a datagram that
   ends inside a frame leaves nothing behind in pymavlink's parser, so it cannot swallow the
   next datagram's frames (a stream connection, TCP or serial, keeps pymavlink's buffering:
-  there a frame may legitimately span reads).
+  there a frame may legitimately span reads). A datagram of whole MAVLink 2 frames is cut
+  into its frames here and each is decoded by pymavlink's ``decode``
+  (:func:`parse_v2_datagram`: the same messages as ``parse_buffer``, for less CPU); any
+  other goes through ``parse_buffer``.
 - **One peer.** On UDP (``udpin:``, ``udpout:``) the peer's address is learnt from its first
   HEARTBEAT (the autopilot's 1/1; the platform's 2/1 on its own connection); from then on
   datagrams from any other address are dropped unread and counted, and on ``udpin`` everything
@@ -111,6 +114,9 @@ class PeerLink:
 
     def _parse_datagram(self, data: bytes) -> list:
         mav = self.conn.mav
+        msgs = parse_v2_datagram(mav, data)
+        if msgs is not None:
+            return self._good(msgs)
         msgs = mav.parse_buffer(data) or []
         if mav.buf_len() > 0:  # the datagram ended inside a frame: drop the partial frame
             self.counters.truncated_datagrams += 1
@@ -135,6 +141,66 @@ class PeerLink:
 
     def close(self) -> None:
         self.conn.close()
+
+
+_V2 = mavlink.PROTOCOL_MARKER_V2
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIGNATURE_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_HEADER_AND_CRC = mavlink.HEADER_LEN_V2 + 2
+
+
+def split_v2_frames(data: bytes) -> list[bytearray] | None:
+    """The MAVLink 2 frames a datagram holds back to back, cut where their length fields say
+    (header, payload length, CRC, and the signature block if the signed flag is set: the
+    lengths pymavlink's parser cuts at); None unless the datagram is exactly such a run of
+    whole frames (a byte other than the v2 marker where a frame starts, a v1 frame, a frame
+    that does not end inside the datagram)."""
+    frames = []
+    i, n = 0, len(data)
+    while i < n:
+        if data[i] != _V2 or n - i < 3:
+            return None
+        end = i + _HEADER_AND_CRC + data[i + 1] + (_SIGNATURE_LEN if data[i + 2] & _SIGNED else 0)
+        if end > n:
+            return None
+        frames.append(bytearray(data[i:end]))
+        i = end
+    return frames
+
+
+def parse_v2_datagram(mav: mavlink.MAVLink, data: bytes) -> list | None:
+    """What ``mav.parse_buffer(data)`` gives for a datagram of whole MAVLink 2 frames, for
+    ~3/4 of its CPU; None (nothing done) for any other datagram, which pymavlink's parser then
+    takes as it is.
+
+    Each frame is decoded by pymavlink's own ``decode`` (header, CRC with CRC_EXTRA, the
+    signature check, the payload), and what fails becomes BAD_DATA with pymavlink's reason,
+    as its robust parser does; only the cutting of the datagram into frames is done here, once
+    per datagram, instead of pymavlink's byte-buffer bookkeeping per frame (``parse_char``
+    copies the buffer's tail, re-reads the header and re-checks its state for every frame:
+    ~7 of its ~16 us per unsigned frame, docs/RESULTS.md "Speed"). tests/companion/test_link.py
+    checks messages, BAD_DATA reasons, counters and the signing state against
+    ``parse_buffer`` on random and damaged datagrams. Only for a robust parser with an empty
+    buffer and no callback (the companion's UDP connections): otherwise None.
+    """
+    if mav.buf_len() or mav.callback is not None or not mav.robust_parsing:
+        return None
+    frames = split_v2_frames(data)
+    if frames is None:
+        return None
+    mav.total_bytes_received += len(data)
+    out = []
+    for frame in frames:
+        try:
+            if frame[2] & ~_SIGNED:  # pymavlink's check and message, before it decodes
+                raise mavlink.MAVError(f"invalid incompat_flags 0x{frame[2]:x} 0x{_V2:x} {_HEADER_AND_CRC}")
+            m = mav.decode(frame)
+        except mavlink.MAVError as reason:
+            m = mavlink.MAVLink_bad_data(frame, reason.message)
+            mav.total_receive_errors += 1
+        mav.total_packets_received += 1
+        out.append(m)
+    return out
 
 
 def _reset_parser(mav: mavlink.MAVLink) -> None:
