@@ -4,7 +4,7 @@ wall-clock real-time factor; median, p99 and max over several runs.
 
     python benchmarks/bench_mission.py [--runs 3] [--mission missions/paper.toml]
                                        [--baseline-repo DIR] [--baseline-mission FILE]
-                                       [--camera-only]
+                                       [--camera-only] [--seed N]
 
 The headline figure is **CPU-s per simulated second** (user + system time of each child process,
 from the ``os.wait4`` rusage the runner reaps it with, start-up included, divided by the
@@ -100,9 +100,9 @@ def working_directory(path: Path) -> Iterator[None]:
         os.chdir(old)
 
 
-def fly_once(mission: Path, out: Path, repo: Path, camera: bool) -> Flight:
+def fly_once(mission: Path, out: Path, repo: Path, camera: bool, seed: int | None = None) -> Flight:
     with working_directory(repo):
-        r = run(RunOptions(mission=mission, out=out, progress=False, camera=camera))
+        r = run(RunOptions(mission=mission, out=out, progress=False, camera=camera, seed=seed))
     s = score_run(out, wall_s=r.wall_s)
     by = dict(r.cpu_s_by_process)
     missing = [p for p in PROCESSES if p not in by]
@@ -183,6 +183,7 @@ def main() -> int:
         help="the mission the baseline flies (default: --mission)",
     )
     ap.add_argument("--camera-only", action="store_true", help="skip the camera-off flights")
+    ap.add_argument("--seed", type=int, default=None, help="fly this seed (default: the mission's)")
     args = ap.parse_args()
     mission = args.mission.resolve()
     missions = {"this": mission}
@@ -197,7 +198,7 @@ def main() -> int:
         for i in range(args.runs):
             for camera in cameras:
                 for tag, repo in variants:
-                    fl = fly_once(missions[tag], Path(d) / f"{tag}-{camera}-{i}", repo, camera)
+                    fl = fly_once(missions[tag], Path(d) / f"{tag}-{camera}-{i}", repo, camera, args.seed)
                     results[(tag, camera)].append(fl)
                     print(
                         f"  #{i} {tag:4s} camera {'on ' if camera else 'off'}: {fl.sim_s:.1f} sim-s, wall {fl.wall_s:.1f} s "
