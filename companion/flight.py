@@ -475,7 +475,11 @@ def flight_step(
         elif tr.to_phase in (Phase.SEARCH, Phase.HOMING):
             guid = None
         if tr.to_phase is Phase.TOUCHDOWN:
-            touchdown_thrust = state.last_thrust_n
+            # at most touchdown_start_thrust_g of the weight: leaning against a fast deck's drag the
+            # vehicle holds more than its weight in thrust, which lifts it off again once the contact
+            # has levelled it (SIH at 5 m/s: 11 N on 9.8, a bounce, then a crash sliding off)
+            weight_n = air.mass_kg * air.gravity_m_s2
+            touchdown_thrust = min(state.last_thrust_n, sup_cfg.touchdown_start_thrust_g * weight_n)
     rates = (0.0, 0.0, 0.0, 0.0)
     if blind:
         if hold_p is None:
@@ -561,16 +565,7 @@ def flight_step(
     thrust = cmd.thrust_n
     rate_sp = cmd.rate_frd_rad_s
     if phase is Phase.TOUCHDOWN:
-        # ramp down, unless the vehicle is sinking fast (contact was declared early, it is still
-        # in the air): then the controller's own thrust arrests the sink until the deck stops it;
-        # nor while the deck speeds up or brakes before the autopilot reports the vehicle on it:
-        # the thrust's horizontal part is what keeps the vehicle with the deck until the feet touch
-        # (a 1 m/s^2 deck left a ramped-down vehicle 0.3 m/s behind at contact)
-        sink = inputs.v_ned_m_s[2] - (obs.v_hat_ned_m_s[2] if obs is not None else 0.0)
-        deck_steady = math.hypot(a_plat[0], a_plat[1]) < sup_cfg.touchdown_max_deck_accel_m_s2
-        if sink < sup_cfg.touchdown_max_sink_m_s and (deck_steady or inputs.landed):
-            frac = 1.0 - (t - sup.t_phase_s) / sup_cfg.touchdown_ramp_s
-            thrust = min(thrust, touchdown_thrust * (frac if frac > 0.0 else 0.0))
+        thrust = _touchdown_thrust(sup_cfg, inputs, obs, a_plat, t - sup.t_phase_s, thrust, touchdown_thrust)
     elif phase is Phase.LANDED:
         thrust, rate_sp = 0.0, (0.0, 0.0, 0.0)
 
@@ -684,6 +679,32 @@ def _guard_stage(
         sup = replace(sup, phase=Phase.ABORT, t_phase_s=t)
         transitions = (*transitions, tr)
     return guard, sup, transitions
+
+
+def _touchdown_thrust(
+    sup_cfg: SupervisorConfig,
+    inputs: FlightInputs,
+    obs: ObserverState | None,
+    a_plat: Vec3,
+    t_in_phase_s: float,
+    thrust_n: float,
+    start_thrust_n: float,
+) -> float:
+    """The thrust in TOUCHDOWN: the controller's, ramped down from ``start_thrust_n`` to zero.
+
+    Not ramped while the vehicle sinks fast (contact was declared early, it is still in the air):
+    then the controller's own thrust arrests the sink until the deck stops it; nor while the deck
+    speeds up or brakes before the autopilot reports the vehicle on it (then held at the start
+    value): the thrust's horizontal part is what keeps the vehicle with the deck until the feet
+    touch (a 1 m/s^2 deck left a ramped-down vehicle 0.3 m/s behind at contact)."""
+    sink = inputs.v_ned_m_s[2] - (obs.v_hat_ned_m_s[2] if obs is not None else 0.0)
+    if sink >= sup_cfg.touchdown_max_sink_m_s:
+        return thrust_n
+    deck_steady = math.hypot(a_plat[0], a_plat[1]) < sup_cfg.touchdown_max_deck_accel_m_s2
+    if not (deck_steady or inputs.landed):
+        return min(thrust_n, start_thrust_n)
+    frac = 1.0 - t_in_phase_s / sup_cfg.touchdown_ramp_s
+    return min(thrust_n, start_thrust_n * (frac if frac > 0.0 else 0.0))
 
 
 def _view_pole_stage(

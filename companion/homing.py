@@ -103,7 +103,7 @@ class HomingConfig:
     max_feedback_speed_m_s: float = 3.0  # |mu* - feed-forward| cap
     search_feedback_speed_m_s: float = 5.0  # the same cap while searching on GPS (ref.search)
     tilt_max_deg: float = 35.0
-    search_tilt_max_deg: float = 35.0  # while searching on GPS (the 35 deg tilt bound of the acceptance; px4-sih 5 m/s decks need more: docs/GAINS.md)
+    search_tilt_max_deg: float = 33.0  # while searching on GPS: 2 deg below the acceptance bound of 35, for the inner loop's overshoot (docs/GAINS.md, "Drag")
     zeta3_min_g: float = 0.2
     zeta3_max_g: float = 2.0
     thrust_min_g: float = 0.05  # T in [thrust_min_g, thrust_max_g] m g

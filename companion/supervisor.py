@@ -95,6 +95,7 @@ class SupervisorConfig:
     touchdown_ramp_s: float = 1.0
     touchdown_max_sink_m_s: float = 0.3  # sinking faster (not on the deck yet): the controller's thrust
     touchdown_max_deck_accel_m_s2: float = 0.3  # the deck accelerating more (and not landed yet): the same
+    touchdown_start_thrust_g: float = 0.9  # the ramp starts from at most this share of the weight
     max_reacquire_retries: int = 3
     reacquire_timeout_s: float = 10.0
     on_retries_exhausted: SafeAction = SafeAction.HOLD
@@ -119,6 +120,7 @@ class SupervisorConfig:
             "touchdown_ramp_s",
             "touchdown_max_sink_m_s",
             "touchdown_max_deck_accel_m_s2",
+            "touchdown_start_thrust_g",
             "reacquire_timeout_s",
             "landing_budget_s",
             "rel_speed_tau_s",

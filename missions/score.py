@@ -124,7 +124,7 @@ def score_run(run_dir: Path, wall_s: float | None = None) -> dict[str, Any]:
         (e for e in events if e.get("kind") == "TOUCHDOWN" and e.get("surface", "deck") == "deck"), None
     )
     comp_outcome = _companion_outcome(run_dir)
-    if crash is not None and (touch is None or crash["t_s"] <= touch["t_s"]):
+    if crash is not None:  # before a touchdown, or after one (lifted off again, or slid off the deck)
         outcome = Outcome.CRASHED
     elif touch is not None:
         outcome = Outcome.LANDED

@@ -19,11 +19,11 @@ MISSIONS = ROOT / "missions"
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
-LANDING = ["accel-12ms", "chase-10ms"]
-# not yet within the bounds (see the closing note of issue 10): flown and reported, expected to fail.
-# turn-10ms: the yaw is not held at 25 deg of tilt; figure8-6ms: pad error about 0.2 m since the
-# companion's entry envelope and gain rule were merged with the view geometry
-NOT_YET = ["turn-10ms", "figure8-6ms"]
+LANDING = ["accel-12ms", "chase-10ms", "figure8-6ms"]
+# not yet within the bounds (docs/GAINS.md, "The deck's motion"): flown and reported, expected to
+# fail. turn-10ms: in sight from 28 s, but HOMING never hands over to the orbit (|p_e| 0.15-0.2 m,
+# the supervisor's convergence test still fails) and the mission times out
+NOT_YET = ["turn-10ms"]
 
 
 def fly(name: str, seed: int, out: Path) -> dict:
@@ -52,7 +52,7 @@ def test_the_envelope_missions_land_on_the_pad(mission, seed, tmp_path):
 
 
 @pytest.mark.xfail(
-    reason="turn-10ms: yaw not held at 25 deg of tilt; figure8-6ms: pad error ~0.2 m (issue 10, open)",
+    reason="turn-10ms: HOMING does not hand over to the orbit in the 10 m/s turn (issue 10, open)",
     strict=False,
 )
 @pytest.mark.parametrize("seed", [1, 2, 3])

@@ -57,6 +57,17 @@ def test_a_crash_before_any_touchdown_is_a_crash(tmp_path):
     assert s["pad_distance_m"] is None
 
 
+def test_a_crash_after_a_touchdown_is_a_crash_not_a_landing(tmp_path):
+    """A touchdown that lifts off again and comes down badly (found on a 5 m/s deck with SIH's drag)."""
+    d = run_folder(tmp_path, [(19.0, "TOUCHDOWN", {"surface": "deck", "p_surface_m": [0.02, 0.0],
+                                                   "v_rel_ned_m_s": [0.1, 0.0, 0.2], "tilt_deg": 26.0}),
+                              (19.001, "LIFTOFF", {"surface": "deck"}),
+                              (19.5, "CRASH", {"reason": "deck contact: horizontal speed 1.27 m/s > 1.0 m/s"})])  # fmt: skip
+    s = score_run(d)
+    assert s["outcome"] == "CRASHED" and not s["passed"]
+    assert s["crash_reason"] == "deck contact: horizontal speed 1.27 m/s > 1.0 m/s"
+
+
 def test_no_touchdown_is_a_timeout_which_passes_only_where_it_is_expected(tmp_path):
     a = tmp_path / "a"
     a.mkdir()
