@@ -57,6 +57,15 @@ class AirframeConfig:
             raise ValueError(f"gravity_m_s2 must be in (5, 15) (got {self.gravity_m_s2})")
 
 
+def _cap_norm(x: float, y: float, z: float, n_max: float) -> tuple[float, float, float, bool]:
+    """(x, y, z) scaled to a norm of at most n_max; True when it acted."""
+    n = math.sqrt(x * x + y * y + z * z)
+    if n > n_max:
+        s = n_max / n
+        return x * s, y * s, z * s, True
+    return x, y, z, False
+
+
 def _cap_apart(x: float, y: float, z: float, h_max: float, v_max: float) -> tuple[float, float, float, bool]:
     """(x, y) scaled to a norm of at most h_max and z clipped to [-v_max, v_max]; True when either acted."""
     capped = False
@@ -318,15 +327,16 @@ def homing_step(
     ex, ey, ez = ref.p_e_ned_m
     en = math.sqrt(ex * ex + ey * ey + ez * ez)  # the raw error gates the adaptation below
     # while searching, the cap lets k1 |e| reach the search speed cap (a low k1, from the gain rule,
-    # would otherwise cap the closing speed at k1 position_error_cap_m). Horizontal and vertical are
-    # capped apart, as PX4's position controller limits them: a chase tens of metres away must not
-    # scale the height error down with the horizontal one (it flew the vehicle down to 0.65 m).
-    cap = (
-        max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
-        if ref.search
-        else cfg.position_error_cap_m
-    )
-    ex, ey, ez, capped = _cap_apart(ex, ey, ez, cap, cfg.position_error_cap_m)
+    # would otherwise cap the closing speed at k1 position_error_cap_m). While searching, horizontal
+    # and vertical are capped apart, as PX4's position controller limits them: a chase tens of metres
+    # away must not scale the height error down with the horizontal one (it flew the vehicle down to
+    # 0.65 m). Near the target (HOMING on) the norm is capped: the approach stays on the straight
+    # line to the target, along which the camera sees the pad (a faster climb lost it).
+    if ref.search:
+        cap = max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
+        ex, ey, ez, capped = _cap_apart(ex, ey, ez, cap, cfg.position_error_cap_m)
+    else:
+        ex, ey, ez, capped = _cap_norm(ex, ey, ez, cfg.position_error_cap_m)
     saturated = saturated or capped
     k1 = cfg.k1_1_s
     thx, thy, thz = k1 * ex, k1 * ey, k1 * ez
@@ -338,7 +348,10 @@ def homing_step(
     fx, fy, fz = -(1.0 + rob) * thx, -(1.0 + rob) * thy, -(1.0 + rob) * thz
     env = ref.envelope
     vcap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
-    fx, fy, fz, capped = _cap_apart(fx, fy, fz, vcap, cfg.max_feedback_speed_m_s * env)
+    if ref.search:
+        fx, fy, fz, capped = _cap_apart(fx, fy, fz, vcap, cfg.max_feedback_speed_m_s * env)
+    else:
+        fx, fy, fz, capped = _cap_norm(fx, fy, fz, vcap)
     saturated = saturated or capped
     wt = cfg.basis_w_rad_s * t_s
     w1, w2 = math.sin(wt), math.cos(wt)

@@ -504,9 +504,10 @@ def test_the_printed_cross_term_of_37_destabilises_behind_a_real_rate_loop():
         guards=GuardConfig(enabled=False),
     )
     f = fly(printed, duration_s=4.0, abort_tilt_deg=90.0)
-    # with the gain rule's k3 (companion/innerloop.py) it peaks near 88 deg rather than flipping:
-    # still more than twice the 35 deg tilt limit that the working set keeps below
-    assert max(f.tilt_deg) >= 75.0
+    # with the gain rule's k3 (companion/innerloop.py) it peaks at 60-90 deg rather than flipping
+    # (64 deg since the search tilt limit is 33 deg and sigma_hat adapts in HOMING): far beyond the
+    # 35 deg tilt bound that the working set keeps well below (11 deg here)
+    assert max(f.tilt_deg) >= 60.0
     ours = fly(FlightConfig(), duration_s=4.0)
     assert max(ours.tilt_deg) < 35.0
 

@@ -68,10 +68,11 @@ def reference_homing(
 
     # (17) with |p_Q - p_t| capped
     e_raw = np.asarray(ref.p_e_ned_m)
-    h_cap = cfg.position_error_cap_m
-    if ref.search:  # the search cap lets k1 |e| reach the search speed cap
-        h_cap = max(h_cap, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
-    e, capped = cap_apart(e_raw, h_cap, cfg.position_error_cap_m)
+    if ref.search:  # apart; the search cap lets k1 |e| reach the search speed cap
+        h_cap = max(cfg.position_error_cap_m, cfg.search_feedback_speed_m_s / cfg.k1_1_s)
+        e, capped = cap_apart(e_raw, h_cap, cfg.position_error_cap_m)
+    else:
+        e, capped = cap_norm(e_raw, cfg.position_error_cap_m)
     sat |= capped
     th = cfg.k1_1_s * e
     h_p = math.exp(-cfg.h_alpha_1_s * max(t - s.t0_s, 0.0)) + cfg.h_min_m2_s2
@@ -79,7 +80,10 @@ def reference_homing(
     fb = -th - (s.rho_hat_m_s / den if den > 0.0 else 0.0) * th
     env = ref.envelope
     v_cap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
-    fb, capped = cap_apart(fb, v_cap, cfg.max_feedback_speed_m_s * env)
+    if ref.search:
+        fb, capped = cap_apart(fb, v_cap, cfg.max_feedback_speed_m_s * env)
+    else:
+        fb, capped = cap_norm(fb, v_cap)
     sat |= capped
     w = np.array([math.sin(cfg.basis_w_rad_s * t), math.cos(cfg.basis_w_rad_s * t), 1.0])
     Pi_T = np.kron(w, np.eye(3))  # Pi^T: 3 x 9, Pi^T Theta = sum_j w_j Theta_j
