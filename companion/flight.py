@@ -40,6 +40,7 @@ from companion.guidance import (
     sphere_start_about,
     sphere_target_about,
     to_heading_frame,
+    turning_motion,
     view_geometry,
     view_pole,
     view_range_m,
@@ -493,8 +494,8 @@ def flight_step(
         assert obs is not None
         mode = _SPHERE_MODE.get(phase)
         if mode is None or guid is None:
-            motion = zero_motion(
-                near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole)
+            motion = turning_motion(
+                near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole), dpsi_t
             )
         else:
             motion, rates = sphere_target_about(

@@ -323,6 +323,19 @@ def zero_motion(p_rt_ned_m: Vec3) -> TargetMotion:
     return TargetMotion(p_rt_ned_m, _ZERO, _ZERO)
 
 
+def turning_motion(p_rt_ned_m: Vec3, dpsi_t_rad_s: float) -> TargetMotion:
+    """The near-side target (2)/(3) turning with the platform's heading rate: p_rt fixed in the
+    heading frame, so v_rt = dpsi e3 x p_rt and a_rt = -dpsi^2 (p_rt,x, p_rt,y, 0) (NED, e3 down).
+
+    In a steady turn the near side (its azimuth from the vehicle's bearing, its inclination from
+    the view pole, which leans with the thrust the turn needs) turns with the deck; fed forward as
+    fixed (:func:`zero_motion`), a target 1.7 m off the deck's centre in a 0.3 rad/s turn moves
+    0.5 m/s faster than the deck, which the homing convergence test reads as the vehicle's."""
+    x, y, _ = p_rt_ned_m
+    w = dpsi_t_rad_s
+    return TargetMotion(p_rt_ned_m, (-w * y, w * x, 0.0), (-w * w * x, -w * w * y, 0.0))
+
+
 # ------------------------------------------------------------------ the view pole (issue 10.1)
 UP: Vec3 = (0.0, 0.0, -1.0)
 

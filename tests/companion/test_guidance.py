@@ -263,3 +263,23 @@ def test_the_view_geometry_keeps_the_papers_orbit_and_gives_way_to_a_large_track
     assert rho + math.atan2(0.1 + 0.3, 1.0) == pytest.approx(room)
     ell, rho = view_geometry(cfg, 0.8)  # then the range grows
     assert rho == 0.0 and (0.1 + 0.8) / ell == pytest.approx(math.tan(room))
+
+
+def test_the_near_side_target_turns_with_the_platforms_heading():
+    """turning_motion: p_rt fixed in the heading frame; its velocity and acceleration are those of
+    the point rotated about e3 (NED, down) at dpsi, checked by central differences."""
+    from companion.guidance import turning_motion
+
+    p0, w, h = (1.2, -0.7, -1.5), 0.3, 1e-4
+
+    def rotated(t):
+        c, s = math.cos(w * t), math.sin(w * t)
+        return (c * p0[0] - s * p0[1], s * p0[0] + c * p0[1], p0[2])
+
+    m = turning_motion(p0, w)
+    v_fd = [(a - b) / (2 * h) for a, b in zip(rotated(h), rotated(-h), strict=True)]
+    a_fd = [(a - 2 * c + b) / (h * h) for a, c, b in zip(rotated(h), p0, rotated(-h), strict=True)]
+    assert m.p_rt_ned_m == p0
+    assert m.v_rt_ned_m_s == pytest.approx(v_fd, abs=1e-7)
+    assert m.a_rt_ned_m_s2 == pytest.approx(a_fd, abs=1e-4)
+    assert turning_motion(p0, 0.0).v_rt_ned_m_s == (0.0, 0.0, 0.0)
