@@ -80,7 +80,7 @@ from companion.supervisor import (
     supervisor_start,
     supervisor_step,
 )
-from companion.turnrate import TURN_START, TurnConfig, TurnState, blend_acceleration, turn_update
+from companion.turnrate import TURN_START, TurnConfig, TurnState, blend_acceleration, turn_rate, turn_update
 from missionfile import Mission, MissionFileError, bind
 
 __all__ = [
@@ -495,7 +495,8 @@ def flight_step(
         mode = _SPHERE_MODE.get(phase)
         if mode is None or guid is None:
             motion = turning_motion(
-                near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole), dpsi_t
+                near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
+                turn_rate(cfg.turn, turn, obs.v_hat_ned_m_s),
             )
         else:
             motion, rates = sphere_target_about(

@@ -324,7 +324,7 @@ def zero_motion(p_rt_ned_m: Vec3) -> TargetMotion:
 
 
 def turning_motion(p_rt_ned_m: Vec3, dpsi_t_rad_s: float) -> TargetMotion:
-    """The near-side target (2)/(3) turning with the platform's heading rate: p_rt fixed in the
+    """The near-side target (2)/(3) turning with the platform's turn rate: p_rt fixed in the
     heading frame, so v_rt = dpsi e3 x p_rt and a_rt = -dpsi^2 (p_rt,x, p_rt,y, 0) (NED, e3 down).
 
     In a steady turn the near side (its azimuth from the vehicle's bearing, its inclination from

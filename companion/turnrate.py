@@ -108,3 +108,13 @@ def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_ne
     om = st.omega_rad_s
     mx, my = -om * vy + along * ux, om * vx + along * uy
     return (ax + (mx - ax) * w, ay + (my - ay) * w, az)
+
+
+def turn_rate(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3) -> float:
+    """omega weighted by the same speed blend as :func:`blend_acceleration`: 0 below
+    ``min_speed_m_s`` (the broadcast heading is noise there), omega above ``full_speed_m_s``."""
+    speed = math.hypot(v_ned_m_s[0], v_ned_m_s[1])
+    if speed <= cfg.min_speed_m_s:
+        return 0.0
+    w = min(1.0, (speed - cfg.min_speed_m_s) / (cfg.full_speed_m_s - cfg.min_speed_m_s))
+    return st.omega_rad_s * w

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from companion.turnrate import TURN_START, TurnConfig, blend_acceleration, turn_update
+from companion.turnrate import TURN_START, TurnConfig, blend_acceleration, turn_rate, turn_update
 
 CFG = TurnConfig()
 
@@ -84,3 +84,13 @@ def test_after_a_broadcast_gap_the_observers_estimate_is_used_until_two_new_velo
         st = turn_update(CFG, st, 0.1 * k, speeding_up(0.1 * k))
     st = turn_update(CFG, st, 0.9 + 2.0 * CFG.max_gap_s, speeding_up(2.0))
     assert blend_acceleration(CFG, st, speeding_up(2.0), (0.3, 0.1, 0.0)) == (0.3, 0.1, 0.0)
+
+
+def test_the_turn_rate_is_trusted_only_at_speed():
+    st = TURN_START
+    for k in range(60):
+        st = turn_update(CFG, st, 0.1 * k, circle(0.1 * k))
+    assert turn_rate(CFG, st, circle(5.9)) == pytest.approx(0.3, abs=1e-4)  # 10 m/s: all of omega
+    mid = 0.5 * (CFG.min_speed_m_s + CFG.full_speed_m_s)
+    assert turn_rate(CFG, st, (mid, 0.0, 0.0)) == pytest.approx(0.5 * st.omega_rad_s)
+    assert turn_rate(CFG, st, (CFG.min_speed_m_s, 0.0, 0.0)) == 0.0  # slow: the heading is noise

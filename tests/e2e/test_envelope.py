@@ -19,11 +19,7 @@ MISSIONS = ROOT / "missions"
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 
-LANDING = ["accel-12ms", "chase-10ms", "figure8-6ms"]
-# not yet within the bounds (docs/GAINS.md, "The deck's motion"): flown and reported, expected to
-# fail. turn-10ms: in sight from 28 s, but HOMING never hands over to the orbit (|p_e| 0.15-0.2 m,
-# the supervisor's convergence test still fails) and the mission times out
-NOT_YET = ["turn-10ms"]
+LANDING = ["accel-12ms", "chase-10ms", "figure8-6ms", "turn-10ms"]
 
 
 def fly(name: str, seed: int, out: Path) -> dict:
@@ -48,14 +44,4 @@ def assert_landed_on_the_pad(s: dict) -> None:
 @pytest.mark.parametrize("seed", [1, 2, 3])
 @pytest.mark.parametrize("mission", LANDING)
 def test_the_envelope_missions_land_on_the_pad(mission, seed, tmp_path):
-    assert_landed_on_the_pad(fly(mission, seed, tmp_path / "run"))
-
-
-@pytest.mark.xfail(
-    reason="turn-10ms: HOMING does not hand over to the orbit in the 10 m/s turn (issue 10, open)",
-    strict=False,
-)
-@pytest.mark.parametrize("seed", [1, 2, 3])
-@pytest.mark.parametrize("mission", NOT_YET)
-def test_the_fast_turn_lands_on_the_pad(mission, seed, tmp_path):
     assert_landed_on_the_pad(fly(mission, seed, tmp_path / "run"))
