@@ -160,7 +160,6 @@ def _expect(mission: Path) -> str:
 CASES = [(p.stem, seed) for p in MISSIONS for seed in SEEDS]
 #: measured misses at 50 ms (docs/GAINS.md, "px4-sih at 50 ms"), open in issue 8: flown and reported every run
 KNOWN_MISSES_50 = {
-    "turn-5ms": "the GPS search lags 1 m outside the turn: the pad stays ~50 deg off the camera axis, no fix",
     "paper-tv": "the 0.5 Hz disturbance torque through PX4's slower rate loop: tilt RMS 3.6 deg, |v_h| 0.37 m/s",
 }
 CASES_50 = [
