@@ -21,6 +21,7 @@ from companion.flight import ControllerKind, FlightConfig, FlightInputs, flight_
 from companion.homing import HomingState
 from companion.intercept import InterceptConfig
 from companion.supervisor import Phase
+from companion.turnrate import turn_rate
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -85,7 +86,16 @@ def test_every_field_of_the_new_state_matches_an_independent_source(samples, con
         assert state.t_last_platform_s == inp.t_s  # the GPS difference measured the platform now
         assert state.hold_p_ned_m is None  # not blind
         assert state.last_p_e_norm_m == pytest.approx(_norm(d.p_e_ned_m), rel=1e-12, abs=1e-12)
-        rel_v = [a - b for a, b in zip(inp.v_ned_m_s, d.v_hat_r_ned_m_s, strict=True)]
+        # the target's velocity: the platform's, plus the near-side point turning with it at the
+        # turn model's rate (guidance.turning_motion): omega e3 x p_rt, p_rt = p_t - p_Q - p_hat
+        w = turn_rate(cfg.turn, state.turn, d.v_hat_r_ned_m_s)
+        p_rt = [a - b - c for a, b, c in zip(d.p_t_ned_m, inp.p_ned_m, d.p_hat_ned_m, strict=True)]
+        v_target = (
+            d.v_hat_r_ned_m_s[0] - w * p_rt[1],
+            d.v_hat_r_ned_m_s[1] + w * p_rt[0],
+            d.v_hat_r_ned_m_s[2],
+        )
+        rel_v = [a - b for a, b in zip(inp.v_ned_m_s, v_target, strict=True)]
         # the relative speed is low-passed (tau = supervisor.rel_speed_tau_s, exact discretisation)
         # for the convergence test; the first step starts the filter at the raw value
         raw = _norm(rel_v)
