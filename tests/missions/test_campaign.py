@@ -125,6 +125,10 @@ def _pids_of_running_flights(work: Path) -> dict[str, int]:
     return pids
 
 
+def _default_sigint() -> None:
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -146,7 +150,10 @@ def test_a_stopped_campaign_leaves_no_process_behind(sig, tmp_path):
     out = tmp_path / "c"
     cmd = [sys.executable, "-m", "missions", "campaign", str(long), "--seeds", "3", "--workers", "2",
            "--out", str(out), "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the campaign gets SIGINT's default disposition whatever ours is: a test run started as a
+    # background job inherits SIGINT ignored (POSIX), and Python then installs no Ctrl-C handler
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=_default_sigint)  # fmt: skip
     try:
         deadline = time.monotonic() + 120
         seen: dict[str, int] = {}
