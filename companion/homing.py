@@ -399,11 +399,7 @@ def homing_step(
         zx, zy, zz = 0.0, 0.0, g
     else:
         # the backstepping term k1 th_p, capped (far from the target it would add k1^2 |e| m/s^2)
-        bsx, bsy, bsz = k1 * thx, k1 * thy, k1 * thz
-        bsn = math.sqrt(bsx * bsx + bsy * bsy + bsz * bsz)
-        if bsn > cfg.backstep_accel_max_m_s2:
-            s = cfg.backstep_accel_max_m_s2 / bsn
-            bsx, bsy, bsz = bsx * s, bsy * s, bsz * s
+        bsx, bsy, bsz, _ = _cap_norm(k1 * thx, k1 * thy, k1 * thz, cfg.backstep_accel_max_m_s2)
         zx = kmx * mex + (r11 * sbx + r12 * sby + r13 * sbz) - dmsx + bsx
         zy = kmy * mey + (r21 * sbx + r22 * sby + r23 * sbz) - dmsy + bsy
         zz = kmz * mez + (_r31 * sbx + _r32 * sby + r33 * sbz) - dmsz + bsz + g

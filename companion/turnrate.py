@@ -100,9 +100,9 @@ def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_ne
     flowing = st.a_dv_h_m_s2 is not None
     if st.a_dv_h_m_s2 is not None:
         ax, ay = st.a_dv_h_m_s2
-    if speed <= cfg.min_speed_m_s:
+    w = _speed_weight(cfg, speed)
+    if w == 0.0:
         return (ax, ay, az)
-    w = min(1.0, (speed - cfg.min_speed_m_s) / (cfg.full_speed_m_s - cfg.min_speed_m_s))
     ux, uy = vx / speed, vy / speed
     along = st.along_m_s2 if flowing else a_hat_ned_m_s2[0] * ux + a_hat_ned_m_s2[1] * uy
     om = st.omega_rad_s
@@ -113,8 +113,11 @@ def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_ne
 def turn_rate(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3) -> float:
     """omega weighted by the same speed blend as :func:`blend_acceleration`: 0 below
     ``min_speed_m_s`` (the broadcast heading is noise there), omega above ``full_speed_m_s``."""
-    speed = math.hypot(v_ned_m_s[0], v_ned_m_s[1])
-    if speed <= cfg.min_speed_m_s:
+    return st.omega_rad_s * _speed_weight(cfg, math.hypot(v_ned_m_s[0], v_ned_m_s[1]))
+
+
+def _speed_weight(cfg: TurnConfig, speed_m_s: float) -> float:
+    """The turn model's share by speed: 0 up to min_speed_m_s, 1 from full_speed_m_s, linear between."""
+    if speed_m_s <= cfg.min_speed_m_s:
         return 0.0
-    w = min(1.0, (speed - cfg.min_speed_m_s) / (cfg.full_speed_m_s - cfg.min_speed_m_s))
-    return st.omega_rad_s * w
+    return min(1.0, (speed_m_s - cfg.min_speed_m_s) / (cfg.full_speed_m_s - cfg.min_speed_m_s))

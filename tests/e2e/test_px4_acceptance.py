@@ -162,12 +162,19 @@ CASES = [(p.stem, seed) for p in MISSIONS for seed in SEEDS]
 KNOWN_MISSES_50 = {
     "paper-tv": "the 0.5 Hz disturbance torque through PX4's slower rate loop: tilt RMS 3.6 deg, |v_h| 0.37 m/s",
 }
-CASES_50 = [
-    pytest.param(m, seed, marks=pytest.mark.xfail(reason=KNOWN_MISSES_50[m], strict=False))
-    if m in KNOWN_MISSES_50
-    else (m, seed)
-    for m, seed in CASES
-]
+
+
+def with_known_misses(misses: dict[str, str]) -> list:
+    """CASES, those of the missions in ``misses`` marked as expected (not strict) failures."""
+    return [
+        pytest.param(m, seed, marks=pytest.mark.xfail(reason=misses[m], strict=False))
+        if m in misses
+        else (m, seed)
+        for m, seed in CASES
+    ]
+
+
+CASES_50 = with_known_misses(KNOWN_MISSES_50)
 
 
 @pytest.mark.parametrize(("mission", "seed"), CASES_50)
@@ -194,12 +201,7 @@ KNOWN_MISSES_100 = {
     "the thrust cut reaches the motors 100 ms + SIH_T_TAU late, the contact levels the vehicle, it "
     "lifts off and comes down sliding (seed 2: 1.41 m/s, a crash; issue 8, open)",
 }
-CASES_100 = [
-    pytest.param(m, seed, marks=pytest.mark.xfail(reason=KNOWN_MISSES_100[m], strict=False))
-    if m in KNOWN_MISSES_100
-    else (m, seed)
-    for m, seed in CASES
-]
+CASES_100 = with_known_misses(KNOWN_MISSES_100)
 
 
 @pytest.mark.parametrize(("mission", "seed"), CASES_100)
