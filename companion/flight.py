@@ -137,10 +137,13 @@ def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> Fligh
     one, else 0."""
     loop = cfg.inner_loop
     lat = loop.link_latency_s if loop.link_latency_s >= 0.0 else (measured_latency_s or 0.0)
+    if not loop.schedule:
+        return cfg
     return replace(
         cfg,
         homing=scheduled_homing(cfg.homing, loop, lat),
         baseline=scheduled_baseline(cfg.baseline, loop, lat),
+        supervisor=replace(cfg.supervisor, contact_lead_s=2.0 * lat),
     )
 
 
@@ -439,6 +442,7 @@ def flight_step(
         state.last_p_e_norm_m,
         state.last_rel_speed_m_s,
         height,
+        (inputs.v_ned_m_s[2] - obs.v_hat_ned_m_s[2]) if obs is not None else 0.0,
     )
     sup, transitions = supervisor_step(sup_cfg, state.sup, view)
     guard, sup, transitions = _guard_stage(cfg.guards, state, inputs, t, height, sup, transitions)

@@ -92,6 +92,10 @@ class SupervisorConfig:
     commit_height_m: float = 0.35  # CoG height above the deck below which a descent is not abandoned
     contact_margin_m: float = 0.04  # contact when the CoG is within feet_below_cog + this above the deck
     contact_hold_s: float = 0.1
+    #: the contact test predicts the height this far ahead by the sink rate relative to the deck:
+    #: the height it sees is one link latency old and its thrust cut takes another to arrive, so
+    #: ``schedule_gains`` sets it to twice the link latency (0 on a direct link: the test as before)
+    contact_lead_s: float = 0.0
     touchdown_ramp_s: float = 1.0
     touchdown_max_sink_m_s: float = 0.3  # sinking faster (not on the deck yet): the controller's thrust
     touchdown_max_deck_accel_m_s2: float = 0.3  # the deck accelerating more (and not landed yet): the same
@@ -135,6 +139,7 @@ class SupervisorConfig:
             "commit_height_m",
             "contact_margin_m",
             "contact_hold_s",
+            "contact_lead_s",
             "steady_view_s",
         ):
             if not getattr(self, name) >= 0.0:
@@ -158,6 +163,13 @@ class SupervisorView:
     p_e_norm_m: float
     rel_speed_m_s: float
     height_above_deck_m: float  # CoG above the deck top, from the observer (p_hat_z)
+    sink_rel_m_s: float = 0.0  # the vehicle's descent rate relative to the deck (down positive)
+
+
+def predicted_height_m(cfg: SupervisorConfig, v: SupervisorView) -> float:
+    """The CoG's height above the deck ``contact_lead_s`` ahead, at the sink rate relative to the deck
+    (never above the measured height: a climbing vehicle is not predicted away from the deck)."""
+    return v.height_above_deck_m - max(v.sink_rel_m_s, 0.0) * cfg.contact_lead_s
 
 
 @dataclass(frozen=True, slots=True)
@@ -300,7 +312,7 @@ def supervisor_step(
         contact_h = cfg.feet_below_cog_m + cfg.contact_margin_m
         if v.landed:
             return _go(st, t, Phase.TOUCHDOWN, "contact: the autopilot reports ON_GROUND")
-        if v.height_above_deck_m < contact_h:
+        if predicted_height_m(cfg, v) < contact_h:
             since = st.contact_since_s if st.contact_since_s is not None else t
             if t - since >= cfg.contact_hold_s:
                 return _go(

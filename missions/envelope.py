@@ -14,6 +14,12 @@ specific force sqrt((v r)^2 + (D(v) / m)^2), D(v) = c_1 v + c_2 v^2, which the t
 up to g tan(theta_max) (theta_max the tilt limit, or acos(1 / thrust_to_weight) if smaller); the
 straight-line limit is the top speed of :func:`companion.intercept.top_speed_m_s`.
 
+A deck that leaves at speed v while the vehicle takes off is ahead by about v * ``HANDOVER_S`` when
+the chase begins, and the intercept closes at v_c - v (v_c its cruise, ``cruise_fraction`` of the
+top speed): each cell flies the base mission's duration plus that chase (:func:`chase_s`, at most
+``MAX_DURATION_S``), so a fast deck is not scored a failure for the time it takes to reach it. A
+deck at v_c or faster cannot be caught from behind at the cruise speed; the map marks it O.
+
 Only the fixed camera exists so far: ``--mount gimbal`` is refused with a clear message.
 """
 
@@ -27,12 +33,16 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from companion.intercept import InterceptConfig, usable_tilt_rad
+from companion.intercept import InterceptConfig, top_speed_m_s, usable_tilt_rad
 
 BASE_MISSION = Path(__file__).resolve().parent / "turn-10ms.toml"
 SPEEDS_M_S = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
 TURN_RATES_RAD_S = (0.0, 0.1, 0.2, 0.3, 0.4)
 MOUNTS = ("fixed",)
+#: from the mission's start to the OFFBOARD hand-over (arming, PX4's take-off, its loiter; 7.9 s on
+#: the paper airframe): the deck's lead at the start of the chase is its speed times this
+HANDOVER_S = 10.0
+MAX_DURATION_S = 240.0
 ACCEPT_PAD_M, ACCEPT_VZ_M_S, ACCEPT_VH_M_S, ACCEPT_TILT_DEG = 0.15, 0.5, 0.3, 35.0
 
 
@@ -60,6 +70,19 @@ def feasible(cfg: InterceptConfig, mass_kg: float, cell: Cell) -> bool:
     return required_force_ratio(cfg, mass_kg, cell) <= 1.0
 
 
+def chase_s(cfg: InterceptConfig, mass_kg: float, cell: Cell) -> float | None:
+    """How long closing the deck's hand-over lead takes at the intercept's cruise (straight line: a
+    turning deck is met sooner, across its circle); None when the deck is as fast as the cruise."""
+    v_c = cfg.cruise_fraction * top_speed_m_s(cfg, mass_kg)
+    v = cell.speed_m_s
+    return None if v >= v_c else v * HANDOVER_S / (v_c - v)
+
+
+def cell_duration_s(base_s: float, cfg: InterceptConfig, mass_kg: float, cell: Cell) -> float:
+    chase = chase_s(cfg, mass_kg, cell)
+    return base_s if chase is None else min(MAX_DURATION_S, base_s + chase)
+
+
 def accepted(s: dict[str, Any]) -> bool:
     """LANDED within the acceptance bounds of issue 10 (the touchdown's tilt)."""
     if s.get("outcome") != "LANDED" or s.get("pad_distance_m") is None:
@@ -73,18 +96,23 @@ def accepted(s: dict[str, Any]) -> bool:
     )
 
 
-def cell_patch(cell: Cell) -> dict[str, Any]:
+def cell_patch(cell: Cell, duration_s: float) -> dict[str, Any]:
     return {
+        "mission": {"duration_s": duration_s},
         "platform": {
             "trajectory": "turn",
             "speed_m_s": cell.speed_m_s,
             "yaw_rate_rad_s": cell.turn_rate_rad_s,
-        }
+        },
     }
 
 
 def envelope_specs(
-    cells: Sequence[Cell], controllers: Sequence[str], mounts: Sequence[str], seeds: Sequence[int]
+    cells: Sequence[Cell],
+    controllers: Sequence[str],
+    mounts: Sequence[str],
+    seeds: Sequence[int],
+    mass_kg: float,
 ) -> list:
     from missions.campaign import FlightSpec
 
@@ -93,7 +121,11 @@ def envelope_specs(
             raise ValueError(
                 f"--mount {m!r}: only {', '.join(MOUNTS)} exists (the gimbal of issue 10.2 is not built)"
             )
+    from missionfile import loads
+
     text = BASE_MISSION.read_text(encoding="utf-8")
+    base_s = float(loads(text, str(BASE_MISSION)).doc["mission"]["duration_s"])
+    cfg = InterceptConfig()
     specs = []
     for cell in cells:
         for c in controllers:
@@ -106,7 +138,7 @@ def envelope_specs(
                             mission_text=text,
                             controller=c,
                             seed=s,
-                            patch=cell_patch(cell),
+                            patch=cell_patch(cell, cell_duration_s(base_s, cfg, mass_kg, cell)),
                             scenario=f"{cell.name}-{m}",
                         )
                     )
@@ -138,13 +170,14 @@ def tabulate(
             "outcomes": " ".join(sorted(g.get("outcome", "?") for g in group)),
             "force_ratio": round(required_force_ratio(cfg, mass_kg, cell), 3),
             "feasible": feasible(cfg, mass_kg, cell),
+            "caught": chase_s(cfg, mass_kg, cell) is not None,
         })  # fmt: skip
     return rows
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     cols = ["speed_m_s", "turn_rate_rad_s", "controller", "mount", "flights", "landed_share", "median_pad_m",
-            "outcomes", "force_ratio", "feasible"]  # fmt: skip
+            "outcomes", "force_ratio", "feasible", "caught"]  # fmt: skip
     with open(path, "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=cols)
         w.writeheader()
@@ -165,6 +198,7 @@ def draw(path: Path, rows: Sequence[dict[str, Any]], speeds: Sequence[float], ra
         share = np.full((len(rates), len(speeds)), np.nan)
         pad = np.full((len(rates), len(speeds)), np.nan)
         infeasible = np.zeros((len(rates), len(speeds)), bool)
+        outrun = np.zeros((len(rates), len(speeds)), bool)
         for r in rows:
             if (r["controller"], r["mount"]) != (ctl, mount):
                 continue
@@ -172,6 +206,7 @@ def draw(path: Path, rows: Sequence[dict[str, Any]], speeds: Sequence[float], ra
             share[j, k] = r["landed_share"]
             pad[j, k] = r["median_pad_m"] if r["median_pad_m"] is not None else np.nan
             infeasible[j, k] = not r["feasible"]
+            outrun[j, k] = not r.get("caught", True)
         for ax, data, title, cmap, vmax in (
             (axes[i][0], share, "landed within bounds (share of seeds)", "RdYlGn", 1.0),
             (axes[i][1], pad, "median pad error (m)", "viridis_r", 0.15),
@@ -182,6 +217,8 @@ def draw(path: Path, rows: Sequence[dict[str, Any]], speeds: Sequence[float], ra
                 for k in range(len(speeds)):
                     if infeasible[j, k]:
                         ax.text(k, j, "X", ha="center", va="center", color="black", fontsize=12)
+                    elif outrun[j, k]:
+                        ax.text(k, j, "O", ha="center", va="center", color="black", fontsize=12)
                     elif not np.isnan(data[j, k]):
                         ax.text(k, j, f"{data[j, k]:.2f}", ha="center", va="center", fontsize=7)
             ax.set_xticks(range(len(speeds)), [f"{v:g}" for v in speeds])
@@ -189,7 +226,9 @@ def draw(path: Path, rows: Sequence[dict[str, Any]], speeds: Sequence[float], ra
             ax.set_xlabel("platform speed (m/s)")
             ax.set_ylabel("turn rate (rad/s)")
             ax.set_title(
-                f"{ctl}, {mount} camera: {title}\nX: beyond the airframe (thrust, tilt, drag)", fontsize=9
+                f"{ctl}, {mount} camera: {title}\nX: beyond the airframe (thrust, tilt, drag); "
+                "O: outruns the intercept's cruise",
+                fontsize=9,
             )
             fig.colorbar(im, ax=ax)
     fig.tight_layout()
@@ -212,9 +251,9 @@ def run_envelope(
     from sitl.config import load_physics
 
     cells = [Cell(v, r) for r in rates for v in speeds]
-    specs = envelope_specs(cells, controllers, mounts, seeds)
-    result = run_campaign(specs, out, workers=workers, figures=False)
     mass = load_physics(load(BASE_MISSION)).vehicle.mass_kg
+    specs = envelope_specs(cells, controllers, mounts, seeds, mass)
+    result = run_campaign(specs, out, workers=workers, figures=False)
     rows = tabulate(result.summaries, cells, mass)
     write_csv(out / "envelope.csv", rows)
     draw(out / "envelope.png", rows, list(speeds), list(rates))

@@ -79,3 +79,16 @@ def test_the_entry_envelope_opens_from_the_start_tilt_to_the_full_one():
     assert envelope(cfg, 35.0, 1.5) == pytest.approx(e0 + (1 - e0) / 2)
     assert envelope(cfg, 35.0, 3.0) == 1.0 and envelope(cfg, 35.0, 99.0) == 1.0
     assert envelope(EntryConfig(ramp_s=0.0), 35.0, 0.0) == 1.0
+
+
+def test_schedule_gains_leads_the_contact_test_by_the_round_trip():
+    """schedule_gains sets the supervisor's contact lead to twice the one-way latency (the height is
+    one latency old, the thrust cut one more in flight); configured latency wins over the measured."""
+    from companion.flight import FlightConfig, schedule_gains
+
+    assert schedule_gains(FlightConfig(), 0.05).supervisor.contact_lead_s == pytest.approx(0.10)
+    assert schedule_gains(FlightConfig(), None).supervisor.contact_lead_s == 0.0
+    fixed = FlightConfig(inner_loop=InnerLoopConfig(link_latency_s=0.1))
+    assert schedule_gains(fixed, 0.02).supervisor.contact_lead_s == pytest.approx(0.2)
+    off = FlightConfig(inner_loop=InnerLoopConfig(schedule=False))
+    assert schedule_gains(off, 0.05).supervisor.contact_lead_s == 0.0

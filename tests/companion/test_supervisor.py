@@ -132,6 +132,20 @@ def test_descent_contact_from_the_autopilot_or_the_height():
     assert r.phase is Phase.TOUCHDOWN and "CoG" in r.last().reason
 
 
+def test_contact_is_predicted_ahead_by_the_link_latency():
+    """With a contact lead (twice the link latency, set by schedule_gains) the contact test uses the
+    height the vehicle will have when its thrust cut arrives: h - sink * lead. 5 cm above the contact
+    height, sinking at 0.25 m/s relative to the deck, a 0.2 s lead counts as contact; a climb does not,
+    and without a lead (a direct link) the measured height alone decides, as before."""
+    above = CFG.feet_below_cog_m + CFG.contact_margin_m + 0.04
+    led = replace(CFG, contact_lead_s=0.2)
+    kw = dict(chi=True, p_e_norm_m=0.05, height_above_deck_m=above)
+    r = in_phase(Phase.DESCENT, cfg=led).run(0.2, sink_rel_m_s=0.25, **kw)
+    assert r.phase is Phase.TOUCHDOWN and "CoG" in r.last().reason
+    assert in_phase(Phase.DESCENT, cfg=led).run(0.2, sink_rel_m_s=-0.25, **kw).phase is Phase.DESCENT
+    assert in_phase(Phase.DESCENT).run(0.2, sink_rel_m_s=0.25, **kw).phase is Phase.DESCENT
+
+
 def test_touchdown_ramps_for_its_time_then_landed():
     r = in_phase(Phase.DESCENT).run(0.02, chi=True, landed=True)
     t_td = r.last().t_s

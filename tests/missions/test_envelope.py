@@ -9,7 +9,18 @@ from pathlib import Path
 import pytest
 
 from companion.intercept import InterceptConfig, top_speed_m_s
-from missions.envelope import Cell, draw, envelope_specs, feasible, required_force_ratio, tabulate, write_csv
+from missions.envelope import (
+    HANDOVER_S,
+    Cell,
+    cell_duration_s,
+    chase_s,
+    draw,
+    envelope_specs,
+    feasible,
+    required_force_ratio,
+    tabulate,
+    write_csv,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 CFG = InterceptConfig()
@@ -49,9 +60,28 @@ def test_flights_become_one_row_per_cell_and_a_picture(tmp_path):
 
 
 def test_every_cell_is_a_flight_of_the_campaign_runner_with_its_platform_overlaid():
-    specs = envelope_specs([Cell(4.0, 0.1)], ["paper", "baseline"], ["fixed"], [1, 2])
+    specs = envelope_specs([Cell(4.0, 0.1)], ["paper", "baseline"], ["fixed"], [1, 2], 1.1)
     assert len({s.key for s in specs}) == 4
-    assert specs[0].patch == {"platform": {"trajectory": "turn", "speed_m_s": 4.0, "yaw_rate_rad_s": 0.1}}
+    assert specs[0].patch == {
+        "mission": {"duration_s": cell_duration_s(70.0, CFG, 1.1, Cell(4.0, 0.1))},
+        "platform": {"trajectory": "turn", "speed_m_s": 4.0, "yaw_rate_rad_s": 0.1},
+    }
+
+
+def test_a_fast_deck_gets_the_time_its_chase_takes_and_an_outrunning_one_is_marked():
+    """The deck's lead at the hand-over, v * HANDOVER_S, closed at the cruise v_c - v."""
+    v_c = CFG.cruise_fraction * top_speed_m_s(CFG, 1.1)
+    assert chase_s(CFG, 1.1, Cell(12.0, 0.0)) == pytest.approx(12.0 * HANDOVER_S / (v_c - 12.0))
+    assert cell_duration_s(70.0, CFG, 1.1, Cell(0.0, 0.0)) == 70.0
+    assert cell_duration_s(70.0, CFG, 1.1, Cell(12.0, 0.2)) == pytest.approx(
+        70.0 + 12.0 * HANDOVER_S / (v_c - 12.0)
+    )
+    assert chase_s(CFG, 1.1, Cell(v_c + 0.01, 0.0)) is None
+    assert cell_duration_s(70.0, CFG, 1.1, Cell(v_c + 0.01, 0.0)) == 70.0
+    row = tabulate(
+        [{"outcome": "TIMEOUT", "scenario": "v14-r0-fixed", "controller": "paper"}], [Cell(14.0, 0.0)], 1.1
+    )
+    assert row[0]["feasible"] and not row[0]["caught"]  # within the top speed, beyond the cruise
 
 
 def test_the_gimbal_mount_is_refused_until_it_exists(tmp_path):
