@@ -293,6 +293,9 @@ def signing_timestamp_now(unix_s: float) -> int:
     return timestamp_at(unix_s)
 
 
+#: Set in the signing link id of frames sent past the link impairment (:meth:`UdpLink.encoder`).
+DIRECT_LINK_ID_BIT = 0x80
+
 #: A link's peer that has been silent this long (wall seconds) may be replaced by another sender.
 PEER_TIMEOUT_S = 3.0
 
@@ -361,11 +364,17 @@ class UdpLink:
     def fileno(self) -> int:
         return self._sock.fileno()
 
-    def encoder(self, sysid: int, compid: int) -> FrameEncoder:
-        key = (sysid, compid)
+    def encoder(self, sysid: int, compid: int, *, direct: bool = False) -> FrameEncoder:
+        """The framing state of one source. ``direct`` frames (those sent past :attr:`egress`) are
+        signed as a stream of their own, link id :data:`DIRECT_LINK_ID_BIT` set: a lockstep resend
+        overtakes the datagrams the impairment still holds, and in their stream its newer timestamp
+        would make a signing peer refuse every one of them (a stall that fed itself: each refused
+        tick was resent, newer again)."""
+        key = (sysid, compid, direct)
         enc = self._encoders.get(key)
         if enc is None:
-            enc = FrameEncoder(sysid, compid, self._signing_key, self._signing_ts, self._link_id)
+            link_id = self._link_id | DIRECT_LINK_ID_BIT if direct else self._link_id
+            enc = FrameEncoder(sysid, compid, self._signing_key, self._signing_ts, link_id)
             self._encoders[key] = enc
         return enc
 
@@ -388,7 +397,7 @@ class UdpLink:
         frames = 0
         now_ts = self.signing.local_ts_now() if self.signing is not None else 0
         for msgs, sysid, compid in groups:
-            enc = self.encoder(sysid, compid)
+            enc = self.encoder(sysid, compid, direct=direct)
             if now_ts:
                 enc.advance_timestamp(now_ts)
             for msg in msgs:

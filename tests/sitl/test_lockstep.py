@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
+from mavsign.guard import SigningGuard
 from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig, SitlConfig
 from sitl.clock import LockstepTimeout
@@ -115,6 +116,7 @@ def scripted_flight(
     resend_s: float = 5.0,
     on_attitude: Callable[[SitlApp, int], None] | None = None,
     slow_at: Iterable[int] = (),
+    signing_key: bytes | None = None,
 ) -> tuple[str, str]:
     """A lockstep run driven by a scripted client; returns (truth.csv, events.jsonl).
 
@@ -122,10 +124,21 @@ def scripted_flight(
     a lossy link outside the SITL on request: the first copy of an ATTITUDE in ``deaf_at`` is
     dropped unread, the answer to the first copy of one in ``mute_at`` is never sent; the
     answer to one in ``slow_at`` is sent 4 resend periods late (the repeats are answered too).
+    With ``signing_key`` both sides sign, and the client checks every frame as the companion does
+    (mavsign's guard): a refused frame is never seen.
     """
     off = Client()
+    if signing_key is not None:
+        guard = SigningGuard(signing_key)
+        guard.attach(off.parser, sign_outgoing=False)
+        guard.attach(off.mav, sign_outgoing=True)
     shell = ShellConfig(
-        link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
+        link=LinkConfig(
+            offboard_port=off.port,
+            gcs_enabled=False,
+            offboard_bind_port=0,
+            signing_key_hex=signing_key.hex() if signing_key is not None else "",
+        ),
         sitl=SitlConfig(duration_s=4.0, lockstep_resend_s=resend_s),
         netem=netem or NetemConfig(),
     )
@@ -345,6 +358,23 @@ def test_a_late_answer_and_the_answers_to_its_resends_act_once(tmp_path: Path) -
     assert truth1 == truth0 and without_stop(events1) == without_stop(events0)
     stop = stop_event(events1)
     assert stop["lockstep_resends"] >= 4 and stop["duplicate_answers"] == stop["lockstep_resends"]
+
+
+def test_a_resend_past_the_latency_does_not_make_the_signed_stream_behind_it_stale(tmp_path: Path) -> None:
+    """Signed, 50 ms of latency, the client slow once: the resend goes out past the datagrams the
+    latency still holds, signed as a stream of its own, so theirs stay fresh and the run goes back
+    to one pass per tick. (Signed in the held stream, the resend's newer timestamp made the client
+    refuse every held frame: each tick then waited for its own resend, for the rest of the run.)"""
+    key = bytes(range(32))
+    late = NetemConfig(latency_s=0.05)
+    truth0, events0 = scripted_flight(tmp_path / "clean", netem=late, resend_s=0.05, signing_key=key)
+    truth1, events1 = scripted_flight(
+        tmp_path / "slow", netem=late, resend_s=0.05, slow_at=(700,), signing_key=key
+    )
+    assert truth1 == truth0 and len(truth1.splitlines()) == 1 + 400
+    assert without_stop(events1) == without_stop(events0)
+    resends = stop_event(events1)["lockstep_resends"]
+    assert 1 <= resends <= 20, f"{resends} resends: the ticks after the slow one waited for theirs"
 
 
 IMPAIRED = NetemConfig(
