@@ -195,12 +195,10 @@ def test_with_50_ms_latency_every_mission_ends_as_it_must_gently_and_without_osc
     assert rms is not None and rms <= HOVER_RMS_MAX_DEG
 
 
-#: measured misses at 100 ms, open in issue 8: flown and reported every run
-KNOWN_MISSES_100 = {
-    "line-5ms": "touchdown on the 5 m/s deck at 26 deg, leaning against SIH's drag with 11 N on 9.8: "
-    "the thrust cut reaches the motors 100 ms + SIH_T_TAU late, the contact levels the vehicle, it "
-    "lifts off and comes down sliding (seed 2: 1.41 m/s, a crash; issue 8, open)",
-}
+#: measured misses at 100 ms, open in issue 8: flown and reported every run. None since the contact
+#: test leads by the round trip (docs/GAINS.md "px4-sih at 100 ms"): line-5ms used to bounce off the
+#: deck (the thrust cut reached SIH's motors 100 ms + SIH_T_TAU after the contact)
+KNOWN_MISSES_100: dict[str, str] = {}
 CASES_100 = with_known_misses(KNOWN_MISSES_100)
 
 
