@@ -140,12 +140,14 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path("runs") / f"envelope-{time.strftime('%Y%m%d-%H%M%S')}"
     try:
         rows = run_envelope(out, speeds, rates, _controllers(args.controller) or ["paper"],
-                            [m.strip() for m in args.mount.split(",")], range(1, args.seeds + 1), args.workers)  # fmt: skip
+                            [m.strip() for m in args.mount.split(",")], range(1, args.seeds + 1), args.workers,
+                            resume=args.resume)  # fmt: skip
     except ValueError as exc:
         print(f"missions envelope: {exc}", file=sys.stderr)
         return 2
     for r in rows:
         mark = "" if r["feasible"] else "  (beyond the airframe)"
+        mark = mark if r.get("caught", True) else mark + "  (outruns the intercept's cruise)"
         pad = f"{r['median_pad_m']:.3f} m" if r["median_pad_m"] is not None else "-"
         print(f"{r['controller']:8s} {r['mount']:6s} v={r['speed_m_s']:5.1f} r={r['turn_rate_rad_s']:.2f}: "
               f"landed {r['landed_share']:.0%}, pad {pad}, {r['outcomes']}{mark}")  # fmt: skip
@@ -289,6 +291,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--seeds", type=int, default=1)
     e.add_argument("--workers", type=int, default=None)
     e.add_argument("--out", default=None)
+    e.add_argument("--resume", action="store_true", help="skip the flights --out already holds")
     e.set_defaults(func=cmd_envelope)
     args = ap.parse_args(argv)
     if args.cmd in ("campaign", "compare", "faults"):

@@ -245,6 +245,8 @@ def run_envelope(
     mounts: Sequence[str] = MOUNTS,
     seeds: Sequence[int] = (1,),
     workers: int | None = None,
+    *,
+    resume: bool = False,
 ) -> list[dict[str, Any]]:
     from missionfile import load
     from missions.campaign import run_campaign
@@ -253,7 +255,7 @@ def run_envelope(
     cells = [Cell(v, r) for r in rates for v in speeds]
     mass = load_physics(load(BASE_MISSION)).vehicle.mass_kg
     specs = envelope_specs(cells, controllers, mounts, seeds, mass)
-    result = run_campaign(specs, out, workers=workers, figures=False)
+    result = run_campaign(specs, out, workers=workers, resume=resume, figures=False)
     rows = tabulate(result.summaries, cells, mass)
     write_csv(out / "envelope.csv", rows)
     draw(out / "envelope.png", rows, list(speeds), list(rates))
