@@ -472,8 +472,13 @@ def flight_step(
     for tr in transitions:
         if tr.to_phase in (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT):
             if guid is None and obs is not None:
+                # the sphere starts where the phase before aimed, on its own sphere (the near side of
+                # HOMING is farther out than the orbit's sphere when the view error is large): the
+                # orbit's (52) then brings ell in. Started on the orbit's sphere, the target jumped
+                # 2 m at the hand-over, and the supervisor sent it back to HOMING for good.
+                before = _view_geometry_stage(cfg.guidance, view_err, a_plat, state.phase)
                 guid = sphere_start_about(
-                    near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
+                    near_side_target_about(obs.p_hat_ned_m, before.sphere_radius_m, max_incl, pole),
                     psi_t,
                     pole_h,
                 )
