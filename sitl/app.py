@@ -46,7 +46,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavsign import SigningGuard
 from missionfile import Mission
-from sitl import authority, sensors
+from sitl import authority, missionservice, paramservice, sensors, timesync
 from sitl import autopilot as ap
 from sitl import poscontrol as pc
 from sitl import telemetry as tm
@@ -64,18 +64,14 @@ from sitl.clock import (
 from sitl.config import PhysicsConfig, load_physics
 from sitl.disturbances import disturbance_at
 from sitl.dynamics import VehicleState, acceleration_ned, euler_from_quat, initial_state
+from sitl.effects import BAD_INPUT, Announcement, Effect
 from sitl.link import PEER_TIMEOUT_S, BadInput, LinkName, Received, UdpLink
 from sitl.netem import Direction, NetemPath
 from sitl.params import (
     ParamStore,
-    SetOutcome,
-    decode_wire,
     make_store,
-    param_id_text,
-    param_value_message,
     px4_rate_values,
     rate_gain_values,
-    set_param,
     sitl_param_specs,
 )
 from sitl.platform import PlatformState, auth_at, platform_state
@@ -1034,84 +1030,23 @@ class SitlApp:
         else:
             self._bad(t_s, f"SET_ATTITUDE_TARGET refused: {verdict.value}")
 
-    def _on_param_request_list(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        self.links[rx.link].send(
-            [param_value_message(self.params, i) for i in range(len(self.params))], *_AUTOPILOT
-        )
-
-    def _on_param_request_read(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        idx = msg.param_index
-        if idx < 0:
-            found = self.params.index_of(param_id_text(msg.param_id))
-            if found is None:
-                return
-            idx = found
-        if 0 <= idx < len(self.params):
-            self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
-
-    def _on_param_set(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        name = param_id_text(msg.param_id)
-        spec = self.params.spec(name)
-        if spec is None:
-            self._bad(t_s, "PARAM_SET for an unknown parameter", name=name)
-            return
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if not authority.may_set_param(src, frozenset(self._gcs_sysids)):
-            # answered as a refusal is: the unchanged value, and a word to the ground station
-            self._bad(t_s, "PARAM_SET refused: not from a GCS or the companion", name=name, source=list(src))
-            self._statustext(
-                mavlink.MAV_SEVERITY_WARNING, f"Param {name} not set: {src[0]}/{src[1]} not a GCS"[:50]
-            )
-            idx = self.params.index_of(name)
-            assert idx is not None
-            self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
-            return
-        value = decode_wire(spec, msg.param_value, msg.param_type)
-        store, outcome = set_param(self.params, name, value)
-        if outcome is SetOutcome.ACCEPTED:
+    def _on_param(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        store, replies, effects = paramservice.handle(self.params, rx.msg, frozenset(self._gcs_sysids))
+        if store is not self.params:
             self.params = store
             self.settings = ap.settings_from(self.shell.autopilot, self.params)
             self.control.set_params(self.params)
-            self._event(t_s, "PARAM", name=name, value=value)
-        else:
-            self._bad(t_s, f"PARAM_SET refused: {outcome.value}", name=name)
-        idx = self.params.index_of(name)
-        assert idx is not None
-        self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
+        self._carry_out(effects, t_s)
+        if replies:
+            self.links[rx.link].send(replies, *_AUTOPILOT)
 
-    def _on_mission_request_list(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        self.links[rx.link].send(
-            [
-                mavlink.MAVLink_mission_count_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
-                )
-            ],
-            *_AUTOPILOT,
-        )
-
-    def _on_mission_other(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        mtype = msg.get_type()
-        result = (
-            mavlink.MAV_MISSION_ACCEPTED if mtype == "MISSION_CLEAR_ALL" else mavlink.MAV_MISSION_UNSUPPORTED
-        )
-        self.links[rx.link].send(
-            [
-                mavlink.MAVLink_mission_ack_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), result, getattr(msg, "mission_type", 0)
-                )
-            ],
-            *_AUTOPILOT,
-        )
+    def _on_mission(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        self.links[rx.link].send(missionservice.handle(rx.msg), *_AUTOPILOT)
 
     def _on_timesync(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        if msg.tc1 == 0:
-            tc1 = max(1, self.t_us * 1000)  # ns since boot; 0 would read as a request
-            self.links[rx.link].send([mavlink.MAVLink_timesync_message(tc1, msg.ts1)], *_AUTOPILOT)
+        replies = timesync.handle(rx.msg, self.t_us)
+        if replies:
+            self.links[rx.link].send(replies, *_AUTOPILOT)
 
     # ------------------------------------------------------------------ effects and logs
     def _apply(self, new_state: ap.AutopilotState, fx: ap.Effects, t_s: float) -> None:
@@ -1125,6 +1060,16 @@ class SitlApp:
             log.info(
                 "t=%.2f s: %s %s", t_s, new_state.mode.px4_name, "armed" if new_state.armed else "disarmed"
             )
+
+    def _carry_out(self, effects: Iterable[Effect], t_s: float) -> None:
+        """A service's effects, in order: log events (``BAD_INPUT`` counted too), STATUSTEXT."""
+        for fx in effects:
+            if isinstance(fx, Announcement):
+                self._statustext(fx.severity, fx.text)
+            elif fx.kind == BAD_INPUT:
+                self._bad(t_s, **dict(fx.data))
+            else:
+                self._event(t_s, fx.kind, **dict(fx.data))
 
     def _statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT goes only to links that have heard a GCS-type HEARTBEAT, as on PX4 1.16
@@ -1262,13 +1207,9 @@ _HANDLERS: dict[str, Callable[[SitlApp, Received, float, ap.Nav], None]] = {
     "COMMAND_LONG": SitlApp._on_command,
     "COMMAND_INT": SitlApp._on_command,
     "SET_ATTITUDE_TARGET": SitlApp._on_setpoint,
-    "PARAM_REQUEST_LIST": SitlApp._on_param_request_list,
-    "PARAM_REQUEST_READ": SitlApp._on_param_request_read,
-    "PARAM_SET": SitlApp._on_param_set,
-    "MISSION_REQUEST_LIST": SitlApp._on_mission_request_list,
-    "MISSION_COUNT": SitlApp._on_mission_other,
-    "MISSION_CLEAR_ALL": SitlApp._on_mission_other,
-    "TIMESYNC": SitlApp._on_timesync,
+    **{mtype: SitlApp._on_param for mtype in paramservice.MESSAGES},
+    **{mtype: SitlApp._on_mission for mtype in missionservice.MESSAGES},
+    **{mtype: SitlApp._on_timesync for mtype in timesync.MESSAGES},
 }
 
 

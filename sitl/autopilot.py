@@ -29,14 +29,13 @@ from __future__ import annotations
 
 import enum
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
-from types import MappingProxyType
-from typing import Any
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.autopilot_config import AutopilotConfig, OffboardLossAction
+from sitl.effects import Announcement, Event
+from sitl.effects import event as _event
 from sitl.modes import FlightMode, mode_from_main_sub
 from sitl.params import ParamStore
 
@@ -165,22 +164,6 @@ class RateSetpoint:
 
 
 @dataclass(frozen=True, slots=True)
-class Event:
-    """A log event (events.jsonl): ``kind`` plus fields."""
-
-    kind: str
-    data: Mapping[str, Any] = field(default_factory=lambda: MappingProxyType({}))
-
-
-@dataclass(frozen=True, slots=True)
-class Announcement:
-    """A STATUSTEXT to send (MAV_SEVERITY, text <= 50 chars)."""
-
-    severity: int
-    text: str
-
-
-@dataclass(frozen=True, slots=True)
 class Effects:
     acks: tuple[int, ...] = ()  # MAV_RESULT values, in the order to send
     announcements: tuple[Announcement, ...] = ()
@@ -218,10 +201,6 @@ class AutopilotState:
     @property
     def arming(self) -> bool:
         return self.armed or self.arm_at_s is not None
-
-
-def _event(kind: str, **data: Any) -> Event:
-    return Event(kind, MappingProxyType(data))
 
 
 def _info(text: str) -> Announcement:
