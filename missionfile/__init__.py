@@ -2,7 +2,7 @@
 
 A mission file is one TOML document whose top-level tables belong to the
 packages that read them: the SITL reads ``[vehicle]``, ``[platform]``,
-``[disturbances]``, ``[sensors]``, ``[camera]``, ``[link]``, ``[autopilot]``;
+``[disturbances]``, ``[sensors]``, ``[battery]``, ``[camera]``, ``[link]``, ``[autopilot]``;
 the companion reads ``[companion]`` and its sub-tables; the missions runner
 reads ``[mission]``.  Each package binds its own tables into its own frozen
 dataclasses with :func:`bind`, so no package imports another to read a

@@ -3,8 +3,9 @@
 Each dataclass mirrors one table of ``missions/paper.toml`` (its defaults *are* that
 file's values) and checks itself in ``__post_init__``: a bad value raises ``ValueError``
 naming the key and the reason, which :func:`missionfile.bind` turns into a
-``MissionFileError`` naming the file and the table.  :func:`load_physics` binds all five
-into one frozen :class:`PhysicsConfig`.
+``MissionFileError`` naming the file and the table.  :func:`load_physics` binds all five,
+and the battery's ``[battery]`` (sitl/battery.py, absent from the bundled missions: its
+defaults), into one frozen :class:`PhysicsConfig`.
 
 Other SITL modules own their own config dataclasses (camera, autopilot, link); this
 module only holds the physical world: ``[world]``, ``[vehicle]``, ``[platform]``,
@@ -18,6 +19,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from missionfile import Mission, MissionFileError, bind
+from sitl.battery import BatteryConfig
 
 Vec3 = tuple[float, float, float]
 
@@ -401,17 +403,19 @@ class SensorConfig:
 # ------------------------------------------------------------------------------ bundle
 @dataclass(frozen=True, slots=True)
 class PhysicsConfig:
-    """The five physical tables of a mission, bound and validated."""
+    """The six physical tables of a mission, bound and validated."""
 
     world: WorldConfig = field(default_factory=WorldConfig)
     vehicle: VehicleConfig = field(default_factory=VehicleConfig)
     platform: PlatformConfig = field(default_factory=PlatformConfig)
     disturbances: DisturbanceConfig = field(default_factory=DisturbanceConfig)
     sensors: SensorConfig = field(default_factory=SensorConfig)
+    battery: BatteryConfig = field(default_factory=BatteryConfig)
 
 
 def load_physics(mission: Mission | None) -> PhysicsConfig:
-    """Bind ``[world]``, ``[vehicle]``, ``[platform]``, ``[disturbances]``, ``[sensors]``.
+    """Bind ``[world]``, ``[vehicle]``, ``[platform]``, ``[disturbances]``, ``[sensors]``,
+    ``[battery]``.
 
     ``None`` gives the defaults (= missions/paper.toml).  Raises ``MissionFileError`` naming
     the file and key for unknown keys or bad values.
@@ -422,4 +426,5 @@ def load_physics(mission: Mission | None) -> PhysicsConfig:
         platform=bind(mission, "platform", PlatformConfig),
         disturbances=bind(mission, "disturbances", DisturbanceConfig),
         sensors=bind(mission, "sensors", SensorConfig),
+        battery=bind(mission, "battery", BatteryConfig),
     )

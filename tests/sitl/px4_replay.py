@@ -5,7 +5,7 @@ command at that time (zero-order hold: a command sent between ticks acts from th
 in the SITL's real-time mode; the first edge of each experiment is put on a tick, as a lockstep
 client's setpoint, which acts from the tick it answers) and :func:`sitl.world.advance_rate_controlled` integrates the tick
 (gyro -> px4 rate loop at 250 Hz -> allocation -> motors -> RK4), exactly as
-``sitl.app.FlightControl`` does.  The reported rate is what the SITL puts into ATTITUDE: the px4
+``sitl.flightcontrol.FlightControl`` does.  The reported rate is what the SITL puts into ATTITUDE: the px4
 loop's filtered gyro (PX4's vehicle_angular_velocity).
 """
 

@@ -15,10 +15,10 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import autopilot as ap
-from sitl.app import FlightControl
 from sitl.autopilot_config import AutopilotConfig
 from sitl.config import PhysicsConfig
 from sitl.dynamics import initial_state
+from sitl.flightcontrol import FlightControl
 from sitl.params import make_store, sitl_param_specs
 from sitl.world import initial_landed
 

@@ -14,9 +14,9 @@ import math
 import numpy as np
 import pytest
 
-from sitl.app import FlightControl
 from sitl.autopilot_config import AutopilotConfig
 from sitl.config import Airframe, PhysicsConfig, VehicleConfig, vehicle_for_airframe
+from sitl.flightcontrol import FlightControl
 from sitl.mixer import allocate_px4, px4_allocation
 from sitl.params import make_store, set_param, sitl_param_specs
 from sitl.ratecontrol import (

@@ -10,10 +10,10 @@ import pytest
 from pymavlink.dialects.v20 import common as mavlink
 
 from missionfile import MissionFileError, loads
-from sitl.app import FlightControl
 from sitl.autopilot_config import AutopilotConfig
 from sitl.config import PhysicsConfig, PlatformConfig, RangeGlitch, SensorConfig, Trajectory, load_physics
 from sitl.dynamics import initial_state
+from sitl.flightcontrol import FlightControl
 from sitl.params import make_store, sitl_param_specs
 from sitl.platform import platform_state
 from sitl.platform_system import PlatformSchedule, PlatformSystem, platform_messages
