@@ -46,8 +46,8 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from mavsign import SigningGuard
 from missionfile import Mission
-from sitl import authority, missionservice, paramservice, timesync
 from sitl import autopilot as ap
+from sitl import commandservice, missionservice, paramservice, timesync
 from sitl import telemetry as tm
 from sitl.autopilot_config import ShellConfig, load_shell
 from sitl.battery import battery_at
@@ -688,72 +688,27 @@ class SitlApp:
 
     def _on_command(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
-        if msg.get_type() == "COMMAND_INT":
-            x, y = msg.x, msg.y
-            if msg.frame in _GLOBAL_FRAMES:
-                x, y = x / 1e7, y / 1e7
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(x), float(y), msg.z)
-        else:
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        command = msg.command
         link = self.links[rx.link]
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        after: list[mavlink.MAVLink_message] = []
+        command = msg.command
         if command in ap.COMMANDS:
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            params = commandservice.command_params(msg)
             new_state, fx = ap.handle_command(self.settings, self.state, t_s, command, params, nav)
-            results = fx.acks
-            self._send_acks(link, command, results, src)
+            link.send([commandservice.ack(command, r, src) for r in fx.acks], *_AUTOPILOT)
             self._apply(new_state, replace(fx, acks=()), t_s)
             return
-        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            mid = params[0]
-            if not math.isfinite(mid) or not math.isfinite(params[1]):
-                result = mavlink.MAV_RESULT_DENIED
-            else:
-                refusal = authority.interval_refusal(
-                    int(mid), params[1], src, offboard_link=rx.link is LinkName.OFFBOARD
-                )
-                if refusal is None:
-                    sched, result = tm.set_interval(self.schedules[rx.link], int(mid), params[1], self.t_us)
-                    self.schedules[rx.link] = sched
-                else:
-                    result = refusal
-                    if refusal == mavlink.MAV_RESULT_DENIED:
-                        self._bad(
-                            t_s,
-                            "SET_MESSAGE_INTERVAL refused: would stop another peer's stream",
-                            msg_id=int(mid),
-                            source=list(src),
-                        )
-        elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(params[0]) if math.isfinite(params[0]) else -1
-            no_fix = self.control.last_estimate is not None and not self.control.last_estimate.gps_fix
-            if mid in tm.REQUESTABLE_IDS and not (no_fix and mid == tm.ID_GLOBAL_POSITION_INT):
-                result = mavlink.MAV_RESULT_ACCEPTED
-                after.append(tm.build(mid, self._frame(self.t_us, self.control.last_estimate, nav)))
-            else:
-                result = mavlink.MAV_RESULT_DENIED
-        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            result = mavlink.MAV_RESULT_ACCEPTED
-            after.append(
-                tm.build(tm.ID_AUTOPILOT_VERSION, self._frame(self.t_us, self.control.last_estimate, nav))
-            )
-        elif command == mavlink.MAV_CMD_GET_HOME_POSITION:
-            result = mavlink.MAV_RESULT_ACCEPTED
-            after.append(
-                tm.build(tm.ID_HOME_POSITION, self._frame(self.t_us, self.control.last_estimate, nav))
-            )
-        else:
-            result = mavlink.MAV_RESULT_UNSUPPORTED
-        self._send_acks(link, command, (result,), src)
-        if after:
-            link.send(after, *_AUTOPILOT)
-
-    def _send_acks(self, link: UdpLink, command: int, results: Iterable[int], src: tuple[int, int]) -> None:
-        link.send(
-            [mavlink.MAVLink_command_ack_message(command, r, 0, 0, src[0], src[1]) for r in results],
-            *_AUTOPILOT,
+        est = self.control.last_estimate
+        schedule, replies, effects = commandservice.handle(
+            self.schedules[rx.link],
+            msg,
+            self._frame(self.t_us, est, nav),
+            offboard_link=rx.link is LinkName.OFFBOARD,
+            gps_fix=est is None or est.gps_fix,
         )
+        self.schedules[rx.link] = schedule
+        self._carry_out(effects, t_s)
+        for reply in replies:  # the ACK, then what it asked for: a datagram each
+            link.send([reply], *_AUTOPILOT)
 
     def _on_setpoint(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
@@ -931,17 +886,6 @@ class SitlApp:
             time_unix_us=self._boot_unix_us + t_us,
         )
 
-
-_GLOBAL_FRAMES = frozenset(
-    {
-        mavlink.MAV_FRAME_GLOBAL,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-        mavlink.MAV_FRAME_GLOBAL_INT,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-    }
-)
 
 _HANDLERS: dict[str, Callable[[SitlApp, Received, float, ap.Nav], None]] = {
     "COMMAND_LONG": SitlApp._on_command,
