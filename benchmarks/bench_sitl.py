@@ -202,10 +202,10 @@ def physics_baseline(sim_s: float) -> tuple[list[float], float]:
     import numpy as np
 
     from sitl import autopilot as ap
-    from sitl.app import FlightControl
     from sitl.autopilot_config import AutopilotConfig
     from sitl.config import load_physics
     from sitl.dynamics import initial_state
+    from sitl.flightcontrol import FlightControl
     from sitl.params import make_store, sitl_param_specs
 
     phys = load_physics(None)
