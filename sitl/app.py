@@ -1,4 +1,15 @@
-"""The SITL main loop: links, clock, autopilot, controllers, physics, telemetry, truth log.
+"""The SITL main loop: the imperative shell around the SITL's pure pieces (sockets, clock, dispatch).
+
+``SitlApp`` owns the state and the sockets and calls, per tick and per received message:
+
+- sitl/flightcontrol.py: sensors -> estimate, demand -> controllers -> physics;
+- sitl/autopilot.py: the commander (modes, arming, the commands it answers, setpoints);
+- sitl/paramservice.py, sitl/missionservice.py, sitl/commandservice.py, sitl/timesync.py: the
+  protocol services, pure ``(state, msg, ...) -> (state, replies, effects)`` functions
+  (sitl/effects.py: the log events and STATUSTEXT they ask for);
+- sitl/router.py: whose messages a link carries, where a received one goes, and the links'
+  impairment in sim time;
+- sitl/telemetry.py (streams and their schedules), sitl/battery.py, sitl/truthlog.py.
 
 One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
 
@@ -13,7 +24,7 @@ One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
    however late it runs (late ticks counted), then until the tick's wall deadline.  With link
    impairment (``[link] latency_s`` ..., sitl/netem.py) what arrives is acted on when its
    sim-time delay ends, and what is sent leaves when its delay ends.  Commands, setpoints,
-   parameter and mission requests are answered at once;
+   parameter, mission and time-sync requests are answered at once;
 4. control: the mode decides the controller (offboard rate setpoint, or internal position
    control for TAKEOFF / Hold / POSCTL / LAND) -> rate controller -> mixer -> rotor commands,
    integrated at ``physics_rate_hz`` with contact checked at every step (sitl.world).
@@ -47,7 +58,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from mavsign import SigningGuard
 from missionfile import Mission
 from sitl import autopilot as ap
-from sitl import commandservice, missionservice, paramservice, timesync
+from sitl import commandservice, missionservice, paramservice, router, timesync
 from sitl import telemetry as tm
 from sitl.autopilot_config import ShellConfig, load_shell
 from sitl.battery import battery_at
@@ -66,7 +77,6 @@ from sitl.dynamics import euler_from_quat, initial_state
 from sitl.effects import BAD_INPUT, Announcement, Effect
 from sitl.flightcontrol import FlightControl
 from sitl.link import PEER_TIMEOUT_S, BadInput, LinkName, Received, UdpLink
-from sitl.netem import Direction, NetemPath
 from sitl.params import (
     ParamStore,
     make_store,
@@ -74,6 +84,7 @@ from sitl.params import (
 )
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
+from sitl.router import Impairment
 from sitl.truthlog import TruthLog, TruthRow
 from sitl.world import (
     ContactOutcome,
@@ -182,7 +193,6 @@ class SitlApp:
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
         self.duplicate_answers = 0
-        self._released_order: dict[LinkName, int] = {}  # per impaired link: the latest packed one out
         self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
@@ -234,15 +244,16 @@ class SitlApp:
             for link in self.links.values():
                 link.close()
             raise
-        # link impairment in sim time (sitl/netem.py) on the offboard and platform links
-        self._out_paths: dict[LinkName, NetemPath] = {}
-        self._in_paths: dict[LinkName, NetemPath] = {}
-        if self.shell.netem.active:
-            for stream, name in enumerate((LinkName.OFFBOARD, LinkName.PLATFORM)):
-                if name in self.links:
-                    self._out_paths[name] = NetemPath(self.shell.netem, seed, stream, Direction.OUT)
-                    self._in_paths[name] = NetemPath(self.shell.netem, seed, stream, Direction.IN)
-                    self.links[name].egress = self._egress_for(name)
+        # link impairment in sim time (sitl/netem.py) on the offboard and platform links; the
+        # datagram that ends a tick carries its ATTITUDE, awaited once it reaches the socket
+        self.impairment = Impairment(
+            self.shell.netem,
+            seed,
+            self.links,
+            now_us=lambda: self.t_us,
+            tag_of=lambda: self._attitude_out,
+            on_tagged_left=lambda tag: self._attitude_left(*tag),
+        )
         self.truth = TruthLog(out_dir) if out_dir is not None else None
         self._event(0.0, "BOOT", mode=self.state.mode.px4_name, clock=self.clock_mode.value, seed=seed)
 
@@ -290,11 +301,7 @@ class SitlApp:
         if self.signing is not None:
             self.signing.close()  # persists the stream table (docs/SIGNING.md)
         if self.truth is not None:
-            netem = {
-                f"{name.value}_{d}": path.counters.as_dict()
-                for d, paths in (("out", self._out_paths), ("in", self._in_paths))
-                for name, path in paths.items()
-            }
+            netem = self.impairment.counters()
             self._event(
                 self.t_s,
                 "STOP",
@@ -354,14 +361,12 @@ class SitlApp:
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 
-        self._release_outgoing()  # impaired datagrams whose sim-time delay ends now go first
+        self.impairment.release_outgoing()  # impaired datagrams whose sim-time delay ends now go first
         own_platform_link = LinkName.PLATFORM in self.links
         for name, link in self.links.items():
-            if name is LinkName.PLATFORM:
-                ids: tuple[int, ...] = ()
-            else:
-                sched, ids = tm.due(self.schedules[name], t_us)
-                self.schedules[name] = sched
+            ids: tuple[int, ...] = ()
+            if router.carries_telemetry(name):
+                self.schedules[name], ids = tm.due(self.schedules[name], t_us)
             if not est.gps_fix and tm.ID_GLOBAL_POSITION_INT in ids:  # no fix, no global position
                 ids = tuple(i for i in ids if i != tm.ID_GLOBAL_POSITION_INT)
             if frame is None and ids:
@@ -370,14 +375,9 @@ class SitlApp:
             head = [msg_for(i) for i in (ids[:-1] if ends_tick else ids)]
             groups: list[tuple[list[mavlink.MAVLink_message], int, int]] = [(head, *_AUTOPILOT)]
             for p in self.participants:
-                is_platform = p.sysid == PlatformSystem.sysid
-                if name is LinkName.PLATFORM:
-                    carried = is_platform
-                elif name is LinkName.OFFBOARD:
-                    carried = not (own_platform_link and is_platform)
-                else:
-                    carried = getattr(p, "gcs", False)
-                if carried:
+                if router.carries(
+                    name, p.sysid, gcs=getattr(p, "gcs", False), own_platform_link=own_platform_link
+                ):
                     msgs = self._participant_tick(p, t_s, world_snap)
                     if msgs:
                         groups.append((msgs, p.sysid, p.compid))
@@ -548,42 +548,10 @@ class SitlApp:
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
-        path = self._in_paths.get(name)
-        if path is None:
-            self._pending.extend(frames)
-            return
-        path.submit(self.t_us, tuple(frames))
-        for held in path.due(self.t_us):
-            self._pending.extend(held.payload)
+        self._pending.extend(self.impairment.arrived(name, frames))
 
     def _release_incoming(self) -> None:
-        for path in self._in_paths.values():
-            for held in path.due(self.t_us):
-                self._pending.extend(held.payload)
-
-    def _egress_for(self, name: LinkName) -> Callable[[bytes, bool], None]:
-        path = self._out_paths[name]
-
-        def egress(data: bytes, final: bool) -> None:
-            tag = self._attitude_out if final and name is LinkName.OFFBOARD else None
-            path.submit(self.t_us, data, tag)
-            self._flush_out(name)
-
-        return egress
-
-    def _release_outgoing(self) -> None:
-        for name in self._out_paths:
-            self._flush_out(name)
-
-    def _flush_out(self, name: LinkName) -> None:
-        link = self.links[name]
-        for held in self._out_paths[name].due(self.t_us):
-            link.transmit(held.payload)
-            overtaken = held.order < self._released_order.get(name, -1)
-            self._released_order[name] = max(held.order, self._released_order.get(name, -1))
-            if held.tag is not None and not overtaken:
-                # (one packed before a datagram already out would be refused by a signing peer)
-                self._attitude_left(*held.tag)
+        self._pending.extend(self.impairment.release_incoming())
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
         """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
@@ -614,42 +582,20 @@ class SitlApp:
     # ------------------------------------------------------------------ message handling
     def _handle(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
-        mtype = msg.get_type()
-        if rx.link is LinkName.PLATFORM:
-            # the platform's own link carries the platform system only (it takes no commands)
-            for p in self.participants:
-                if p.sysid == PlatformSystem.sysid:
-                    self._to_participant(p, rx)
-            return
-        if mtype == "HEARTBEAT":
+        where = router.route(rx.link, msg, [(p.sysid, p.compid) for p in self.participants])
+        if where.heartbeat:
             if msg.type == _GCS_TYPE:
                 self._gcs_type_seen.add(rx.link)
                 self._gcs_sysids.add(msg.get_srcSystem())
             return
-        target_sys = getattr(msg, "target_system", None)
-        target_comp = getattr(msg, "target_component", None)
-        if target_sys is not None and target_sys not in (0, 1):
-            for p in self.participants:
-                if p.sysid == target_sys and target_comp in (0, p.compid):
-                    self._to_participant(p, rx)
-                    return
-            self._bad(t_s, "message for another system", msg=mtype, target_system=target_sys)
+        if where.refused is not None:
+            self._carry_out((where.refused,), t_s)
             return
-        if target_comp is not None and target_comp not in (0, 1):
-            handled = False
-            for p in self.participants:
-                if p.sysid == 1 and p.compid == target_comp:
-                    self._to_participant(p, rx)
-                    handled = True
-            if not handled and mtype in ("COMMAND_LONG", "COMMAND_INT"):
-                pass  # no such component: PX4 stays silent too
+        for i in where.participants:
+            self._to_participant(self.participants[i], rx)
+        if not where.autopilot:
             return
-        if target_comp == 0 or (target_sys is None and mtype == "DATA_TRANSMISSION_HANDSHAKE"):
-            # broadcasts, and the image-stream request (a message without target fields), go
-            # to this system's components (the camera, 1/100)
-            for p in self.participants:
-                if p.sysid == 1:
-                    self._to_participant(p, rx)
+        mtype = msg.get_type()
         handler = _HANDLERS.get(mtype)
         if handler is not None:
             try:
