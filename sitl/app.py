@@ -53,7 +53,6 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from mavsign import SigningGuard
 from missionfile import Mission
@@ -77,6 +76,7 @@ from sitl.dynamics import euler_from_quat, initial_state
 from sitl.effects import BAD_INPUT, Announcement, Effect
 from sitl.flightcontrol import FlightControl
 from sitl.link import PEER_TIMEOUT_S, BadInput, LinkName, Received, UdpLink
+from sitl.mav import mavlink
 from sitl.params import (
     ParamStore,
     make_store,

@@ -17,7 +17,7 @@ Identities are the MAVLink source (system, component) of the request.
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import common as mavlink
+from sitl.mav import mavlink
 
 #: The companion computer's identity (docs/CONTRACTS.md "Wire identities").
 COMPANION = (1, 191)

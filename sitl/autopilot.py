@@ -31,11 +31,10 @@ import enum
 import math
 from dataclasses import dataclass, replace
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from sitl.autopilot_config import AutopilotConfig, OffboardLossAction
 from sitl.effects import Announcement, Event
 from sitl.effects import event as _event
+from sitl.mav import mavlink
 from sitl.modes import FlightMode, mode_from_main_sub
 from sitl.params import ParamStore
 

@@ -22,11 +22,10 @@ from __future__ import annotations
 
 import math
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from sitl import authority
 from sitl import telemetry as tm
 from sitl.effects import Effect, bad_input
+from sitl.mav import mavlink
 
 Params = tuple[float, float, float, float, float, float, float]
 

@@ -40,11 +40,11 @@ from typing import Any
 
 import cv2
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from missionfile import Mission
 from sitl.camera import Scene, SceneGeometry, deck_texture, make_scene, render
 from sitl.camera_config import CameraConfig, load_camera_config
+from sitl.mav import mavlink, pack_laid_out
 
 PAYLOAD_BYTES = 253
 COM_TAG = b"DLK1"
@@ -99,12 +99,13 @@ _SEQNR = struct.Struct("<H")
 class EncapsulatedChunk(mavlink.MAVLink_encapsulated_data_message):
     """ENCAPSULATED_DATA whose payload bytes are laid out once, when the chunk is built.
 
-    pymavlink's own ``pack`` re-lays the payload on every call from 253 separate list items
-    (struct.pack with 254 arguments, ~10 us) and strips the zero padding byte by byte; this one
-    hands the same payload, already laid out and stripped, to pymavlink's ``_pack``, which does
-    the rest as always (header with the link's sequence number and ids, CRC, signing). The bytes
-    on the wire are exactly pymavlink's (tests). The camera builds its chunks on the render
-    worker thread, so what remains on the SITL's send path is the header and the CRC.
+        pymavlink's own ``pack`` re-lays the payload on every call from 253 separate list items
+        (struct.pack with 254 arguments, ~10 us) and strips the zero padding byte by byte; this one
+        hands the same payload, already laid out and stripped, to pymavlink's ``_pack`` (sitl/mav.py
+    :func:`~sitl.mav.pack_laid_out`), which does
+        the rest as always (header with the link's sequence number and ids, CRC, signing). The bytes
+        on the wire are exactly pymavlink's (tests). The camera builds its chunks on the render
+        worker thread, so what remains on the SITL's send path is the header and the CRC.
     """
 
     def __init__(self, seqnr: int, data: bytes) -> None:
@@ -116,7 +117,7 @@ class EncapsulatedChunk(mavlink.MAVLink_encapsulated_data_message):
     def pack(self, mav: mavlink.MAVLink, force_mavlink1: bool = False) -> bytes:
         if force_mavlink1:  # MAVLink 1 sends the full payload: pymavlink's own path
             return super().pack(mav, force_mavlink1=True)
-        return self._pack(mav, self.crc_extra, self._laid_out)
+        return pack_laid_out(self, mav, self._laid_out)
 
 
 def camera_information(cfg: CameraConfig, t_s: float) -> mavlink.MAVLink_camera_information_message:

@@ -2,9 +2,10 @@
 
 One :class:`UdpLink` per link (offboard/API, GCS): a UDP socket bound to the SITL's own
 port that sends to a default remote from boot and, once a valid frame arrives, answers to the
-address it came from.  Framing is pymavlink's: one parser per link (robust mode), one encoder
-per source (sysid, compid) sharing the socket, so that the autopilot (1/1), the camera (1/100)
-and the platform (2/1) each carry their own sequence numbers.
+address it came from.  Framing is pymavlink's (through sitl/mav.py, the SITL's one door to
+pymavlink): one parser per link (robust mode), one encoder per source (sysid, compid) sharing
+the socket, so that the autopilot (1/1), the camera (1/100) and the platform (2/1) each carry
+their own sequence numbers.
 
 Bad input never raises: garbage, bad CRC, truncated frames (a datagram that ends inside a
 frame), unknown message ids and badly signed frames are dropped and counted in
@@ -23,9 +24,9 @@ import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from mavsign import SigningGuard, timestamp_at
+from sitl.mav import BadInput as BadInput  # re-exported: the counters' keys
+from sitl.mav import classify_bad, crc16_mcrf4xx, decode_frame, laid_out_payload, mavlink, reset_parser
 
 _MAX_DATAGRAM = 65535
 #: Frames sent together share a datagram up to this size (as PX4 does; fits an Ethernet MTU).
@@ -42,17 +43,6 @@ class LinkName(enum.Enum):
     OFFBOARD = "offboard"
     GCS = "gcs"
     PLATFORM = "platform"  # the platform system on its own port ([link] platform_port)
-
-
-class BadInput(enum.Enum):
-    """Why a received datagram (or part of it) was dropped."""
-
-    GARBAGE = "garbage"  # bytes that are not a MAVLink frame
-    BAD_CRC = "bad_crc"
-    TRUNCATED = "truncated"  # the datagram ends inside a frame, or the length field lies
-    UNKNOWN_ID = "unknown_id"  # a well-formed frame of a message the common dialect lacks
-    BAD_SIGNATURE = "bad_signature"  # signing is on and the frame is unsigned or badly signed
-    UNDECODABLE = "undecodable"  # pymavlink could not build the message
 
 
 @dataclass(slots=True)
@@ -86,24 +76,6 @@ class Received:
     msg: mavlink.MAVLink_message
 
 
-def classify_bad(msg: mavlink.MAVLink_message) -> BadInput | None:
-    """The :class:`BadInput` kind of a pymavlink BAD_DATA / UNKNOWN pseudo-message, else None."""
-    if isinstance(msg, mavlink.MAVLink_unknown):
-        return BadInput.UNKNOWN_ID
-    if isinstance(msg, mavlink.MAVLink_bad_data):
-        reason = str(msg.reason)
-        if "CRC" in reason:
-            return BadInput.BAD_CRC
-        if "signature" in reason:
-            return BadInput.BAD_SIGNATURE
-        if "length" in reason or "Unable to unpack" in reason:
-            return BadInput.TRUNCATED
-        if "prefix" in reason:
-            return BadInput.GARBAGE
-        return BadInput.UNDECODABLE
-    return None
-
-
 class FrameParser:
     """pymavlink's parser in robust mode, fed one datagram at a time.
 
@@ -131,7 +103,7 @@ class FrameParser:
         """
         good: list[mavlink.MAVLink_message] = []
         bad: list[BadInput] = []
-        decode = self._mav.decode
+        mav = self._mav
         i, n = 0, len(data)
         while i < n:
             marker = data[i]
@@ -144,9 +116,7 @@ class FrameParser:
             if end > n:
                 break
             try:
-                m = decode(bytearray(data[i:end]))
-            except mavlink.MAVError as exc:  # as the robust parser reports a bad whole frame
-                m = mavlink.MAVLink_bad_data(bytearray(data[i:end]), exc.message)
+                m = decode_frame(mav, data[i:end])  # a bad whole frame as the robust parser reports it
             except Exception:  # unexpected: let the robust parser have this frame and the rest
                 break
             kind = classify_bad(m)
@@ -181,22 +151,11 @@ class FrameParser:
         return good, bad
 
     def _reset(self) -> None:
-        self._mav.buf = bytearray()
-        self._mav.buf_index = 0
-        self._mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-        self._mav.have_prefix_error = False
+        reset_parser(self._mav)
 
 
 _HEADER_V2 = struct.Struct("<BBBBBBBHB")
 _SIGN_TAIL = struct.Struct("<BQ")
-
-
-def _crc16(data: bytes) -> int:
-    """CRC-16/MCRF4XX of ``data`` from 0xFFFF: pymavlink's ``x25crc`` (its fastcrc path if present)."""
-    return _MCRF4XX(data, 0xFFFF) if _MCRF4XX is not None else mavlink.x25crc(data).crc
-
-
-_MCRF4XX = getattr(mavlink, "mcrf4xx", None)
 
 
 def frame_v2(
@@ -222,26 +181,12 @@ def frame_v2(
     body = payload.rstrip(b"\0") or payload[:1]
     flags = _IFLAG_SIGNED if signing is not None else 0
     frame = _HEADER_V2.pack(0xFD, len(body), flags, 0, seq, sysid, compid, msgid & 0xFFFF, msgid >> 16) + body
-    frame += (_crc16(frame[1:] + bytes((crc_extra,)))).to_bytes(2, "little")
+    frame += crc16_mcrf4xx(frame[1:] + bytes((crc_extra,))).to_bytes(2, "little")
     if signing is None:
         return frame
     key, link_id, timestamp = signing
     frame += _SIGN_TAIL.pack(link_id, timestamp)[:7]
     return frame + hashlib.sha256(key + frame).digest()[:6]
-
-
-def _capture_payload(_mav: object, _crc_extra: int, payload: bytes, force_mavlink1: bool = False) -> bytes:
-    return payload
-
-
-def laid_out_payload(msg: mavlink.MAVLink_message) -> bytes:
-    """The payload bytes pymavlink's generated ``pack`` of ``msg`` lays out (field order, arrays,
-    strings: all pymavlink's), caught where it hands them to ``_pack`` for framing."""
-    msg._pack = _capture_payload  # an instance attribute shadows the class's framing for one call
-    try:
-        return msg.pack(None)
-    finally:
-        del msg._pack
 
 
 class FrameEncoder:

@@ -12,7 +12,7 @@ request came on, addressed back to the requester:
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import common as mavlink
+from sitl.mav import mavlink
 
 #: The message types :func:`handle` answers.
 MESSAGES = frozenset({"MISSION_REQUEST_LIST", "MISSION_CLEAR_ALL", "MISSION_COUNT"})

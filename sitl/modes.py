@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import enum
 
-from pymavlink import mavutil
-from pymavlink.dialects.v20 import common as mavlink
+from sitl.mav import mavlink, mavutil
 
 #: base_mode PX4 reports: CUSTOM_MODE_ENABLED | AUTO | GUIDED | STABILIZE = 29 (docs/PX4-BEHAVIOUR.md).
 BASE_MODE_DISARMED = (

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
+from sitl.mav import mavlink
 
 
 class ParamType(enum.IntEnum):

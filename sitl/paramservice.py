@@ -19,10 +19,9 @@ PX4 1.16 answers:
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from sitl import authority
 from sitl.effects import Announcement, Effect, bad_input, event
+from sitl.mav import mavlink
 from sitl.params import (
     ParamStore,
     SetOutcome,

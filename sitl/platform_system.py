@@ -19,9 +19,9 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from sitl.config import PlatformConfig, SensorConfig
+from sitl.mav import mavlink
 from sitl.platform import PlatformState, auth_at
 from sitl.sensors import in_outage
 from sitl.telemetry import LocalGeodetic

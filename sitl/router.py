@@ -27,10 +27,9 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from pymavlink.dialects.v20 import common as mavlink
-
 from sitl.effects import Event, bad_input
 from sitl.link import LinkName, Received, UdpLink
+from sitl.mav import mavlink
 from sitl.netem import Direction, NetemConfig, NetemPath
 from sitl.platform_system import PlatformSystem
 

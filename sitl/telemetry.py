@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from types import MappingProxyType
 
 import pymap3d
-from pymavlink.dialects.v20 import common as mavlink
 
+from sitl.mav import mavlink
 from sitl.modes import FlightMode, base_mode
 
 Vec3 = tuple[float, float, float]

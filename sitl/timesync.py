@@ -8,7 +8,7 @@ SITL keeps no estimate of a peer's clock, so :func:`handle` needs no state.
 
 from __future__ import annotations
 
-from pymavlink.dialects.v20 import common as mavlink
+from sitl.mav import mavlink
 
 #: The message types :func:`handle` answers.
 MESSAGES = frozenset({"TIMESYNC"})
