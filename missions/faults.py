@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from missionfile import fields_from
 from missions.campaign import FlightSpec, mission_ref, run_campaign
 from missions.runner import FaultHooks
 
@@ -90,17 +91,15 @@ def fault_specs(
 
     seed = scenario_of(loads(ref.text, ref.source)).seed if seed is None else seed
     return [
-        FlightSpec(
+        fields_from(  # the row's patch, hooks, realtime and signed
+            FlightSpec,
+            r,
             mission=ref.name,
             mission_source=ref.source,
             mission_text=ref.text,
             controller=ref.default_controller,
             seed=seed,
-            patch=r.patch,
             scenario=r.name,
-            realtime=r.realtime,
-            hooks=r.hooks,
-            signed=r.signed,
         )
         for r in rows
     ]

@@ -403,30 +403,7 @@ def handle_setpoint(
         return state, SetpointVerdict.THRUST_OUT_OF_RANGE
     if abs(rates[0]) > MAX_RATE_RAD_S or abs(rates[1]) > MAX_RATE_RAD_S or abs(rates[2]) > MAX_RATE_RAD_S:
         return state, SetpointVerdict.RATE_OUT_OF_RANGE
-    return _with_setpoint(state, RateSetpoint(t_s, rates, thrust)), SetpointVerdict.ACCEPTED
-
-
-def _with_setpoint(state: AutopilotState, sp: RateSetpoint) -> AutopilotState:
-    """``replace(state, setpoint=sp)`` spelled out: this runs at every tick,
-    and ``dataclasses.replace`` costs 4x more (tests/sitl/test_autopilot.py checks it is the same)."""
-    s = state
-    return AutopilotState(
-        home_alt_amsl_m=s.home_alt_amsl_m,
-        mode=s.mode,
-        user_mode=s.user_mode,
-        armed=s.armed,
-        arm_at_s=s.arm_at_s,
-        armed_since_s=s.armed_since_s,
-        has_taken_off=s.has_taken_off,
-        landed=s.landed,
-        landed_since_s=s.landed_since_s,
-        setpoint=sp,
-        checks_due_s=s.checks_due_s,
-        target_ned_m=s.target_ned_m,
-        target_yaw_rad=s.target_yaw_rad,
-        failsafe=s.failsafe,
-        rtl_leg=s.rtl_leg,
-    )
+    return replace(state, setpoint=RateSetpoint(t_s, rates, thrust)), SetpointVerdict.ACCEPTED
 
 
 def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tuple[AutopilotState, Effects]:

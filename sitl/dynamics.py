@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from missionfile import fields_from
 from sitl.config import VehicleConfig, WorldConfig
 
 Vec3 = tuple[float, float, float]
@@ -145,21 +146,9 @@ class DynamicsParams:
 
 
 def dynamics_params(vehicle: VehicleConfig, world: WorldConfig) -> DynamicsParams:
-    """Constants of the hot path from the ``[vehicle]`` and ``[world]`` tables."""
-    g = world.gravity_m_s2
-    return DynamicsParams(
-        mass_kg=vehicle.mass_kg,
-        inertia_kg_m2=vehicle.inertia_kg_m2,
-        gravity_m_s2=g,
-        arm_length_m=vehicle.arm_length_m,
-        yaw_moment_per_thrust_m=vehicle.yaw_moment_per_thrust_m,
-        drag_linear_n_per_m_s=vehicle.drag_linear_n_per_m_s,
-        drag_quadratic_n_per_m2_s2=vehicle.drag_quadratic_n_per_m2_s2,
-        wind_ned_m_s=world.wind_ned_m_s,
-        motor_time_constant_s=vehicle.motor_time_constant_s,
-        rotor_max_n=vehicle.thrust_to_weight * vehicle.mass_kg * g / 4.0,
-        rotational_drag_n_m_s=vehicle.rotational_drag_n_m_s,
-    )
+    """Constants of the hot path from the ``[vehicle]`` and ``[world]`` tables (same names)."""
+    rotor_max_n = vehicle.thrust_to_weight * vehicle.mass_kg * world.gravity_m_s2 / 4.0
+    return fields_from(DynamicsParams, vehicle, world, rotor_max_n=rotor_max_n)
 
 
 # ------------------------------------------------------------------ attitude helpers

@@ -295,9 +295,12 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None, rate_px4=None) -
         ),
         ParamSpec("MPC_THR_HOVER", r32, hover, 0.05, 0.95, description="normalised hover thrust"),
         ParamSpec("SIH_MASS", r32, v.mass_kg, writable=False, description="vehicle mass, kg"),
-        ParamSpec("SIH_IXX", r32, v.inertia_kg_m2[0], writable=False, description="inertia x, kg m^2"),
-        ParamSpec("SIH_IYY", r32, v.inertia_kg_m2[1], writable=False, description="inertia y, kg m^2"),
-        ParamSpec("SIH_IZZ", r32, v.inertia_kg_m2[2], writable=False, description="inertia z, kg m^2"),
+        *(
+            ParamSpec(
+                f"SIH_I{a}{a}", r32, inertia, writable=False, description=f"inertia {a.lower()}, kg m^2"
+            )
+            for a, inertia in zip("XYZ", v.inertia_kg_m2, strict=True)
+        ),
         ParamSpec("SIH_T_MAX", r32, rotor_max_n, writable=False, description="max thrust per rotor, N"),
         ParamSpec(
             "SIH_Q_MAX",
@@ -306,19 +309,15 @@ def sitl_param_specs(autopilot_cfg, physics_cfg, rate_pid=None, rate_px4=None) -
             writable=False,
             description="max yaw torque per rotor, N m",
         ),
-        ParamSpec(
-            "SIH_L_ROLL",
-            r32,
-            v.arm_length_m * math.sqrt(0.5),
-            writable=False,
-            description="roll moment arm per rotor, m",
-        ),
-        ParamSpec(
-            "SIH_L_PITCH",
-            r32,
-            v.arm_length_m * math.sqrt(0.5),
-            writable=False,
-            description="pitch moment arm per rotor, m",
+        *(  # the X airframe: each rotor sits at 45 degrees to both axes
+            ParamSpec(
+                f"SIH_L_{axis.upper()}",
+                r32,
+                v.arm_length_m * math.sqrt(0.5),
+                writable=False,
+                description=f"{axis} moment arm per rotor, m",
+            )
+            for axis in ("roll", "pitch")
         ),
         ParamSpec(
             "SIH_KDV", r32, v.drag_linear_n_per_m_s, writable=False, description="linear drag, N/(m/s)"

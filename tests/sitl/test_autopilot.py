@@ -336,14 +336,3 @@ def test_offboard_loss_can_return_home() -> None:
     s, fx = fly_until_failsafe(settings, s, s.setpoint.t_s + 1.0, AIR)
     assert "FAILSAFE" in [e.kind for e in fx.events]
     assert s.mode is FlightMode.AUTO_RTL and s.failsafe
-
-
-def test_the_hot_path_setpoint_update_keeps_every_other_field() -> None:
-    """handle_setpoint's spelled-out replace() carries every field of AutopilotState over."""
-    import dataclasses
-
-    marks = {f.name: object() for f in dataclasses.fields(ap.AutopilotState)}
-    state = dataclasses.replace(ap.AutopilotState(), **marks)
-    sp = ap.RateSetpoint(1.0, (0.1, 0.2, 0.3), 0.5)
-    got = ap._with_setpoint(state, sp)
-    assert got == dataclasses.replace(state, setpoint=sp)

@@ -3,7 +3,7 @@ only the autopilot and its components are then on the offboard link."""
 
 from __future__ import annotations
 
-import threading
+from collections.abc import Iterator
 
 import pytest
 
@@ -11,40 +11,43 @@ from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig
 from sitl.link import LinkName
 from tests.sitl.test_lockstep import next_attitude
-from tests.sitl.test_protocol_udp import Client
+from tests.sitl.test_protocol_udp import Client, running
 
 pytestmark = pytest.mark.timeout(60)
 
 
-def test_platform_frames_go_to_their_own_port_and_never_on_the_offboard_link() -> None:
+@pytest.fixture
+def platform_app() -> Iterator[tuple[SitlApp, Client, Client]]:
+    """A lockstep SITL running with the platform on a port of its own: (app, offboard client,
+    platform receiver); stopped and closed, clients too, after the test."""
     off, plat = Client(), Client()
-    shell = ShellConfig(
-        link=LinkConfig(
-            offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0, platform_port=plat.port
-        )
-    )
-    app = SitlApp(None, lockstep=True, shell=shell)
-    th = threading.Thread(target=app.run, daemon=True)
-    th.start()
     try:
-        off.connect()
-        on_offboard = []
-        while True:
-            att, before = next_attitude(off)
-            assert att is not None
-            on_offboard += before
-            off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
-            if att.time_boot_ms >= 1200:
-                break
-        on_platform = []
-        while frames := plat.recv(0.2):
-            on_platform += frames
+        shell = ShellConfig(
+            link=LinkConfig(
+                offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0, platform_port=plat.port
+            )
+        )
+        with running(SitlApp(None, lockstep=True, shell=shell)) as app:
+            yield app, off, plat
     finally:
-        app.stop()
-        th.join(timeout=5)
-        app.close()
         off.close()
         plat.close()
+
+
+def test_platform_frames_go_to_their_own_port_and_never_on_the_offboard_link(platform_app) -> None:
+    _app, off, plat = platform_app
+    off.connect()
+    on_offboard = []
+    while True:
+        att, before = next_attitude(off)
+        assert att is not None
+        on_offboard += before
+        off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
+        if att.time_boot_ms >= 1200:
+            break
+    on_platform = []
+    while frames := plat.recv(0.2):
+        on_platform += frames
     assert on_offboard and {m.get_srcSystem() for m in on_offboard} == {1}
     assert {(m.get_srcSystem(), m.get_srcComponent()) for m in on_platform} == {(2, 1)}
     kinds = [m.get_type() for m in on_platform]
@@ -66,22 +69,15 @@ def test_without_platform_port_the_platform_shares_the_offboard_link() -> None:
         off.close()
 
 
-def test_a_strangers_frame_on_the_platform_port_does_not_divert_the_platforms_stream() -> None:
+def test_a_strangers_frame_on_the_platform_port_does_not_divert_the_platforms_stream(platform_app) -> None:
     """The companion only listens on its platform connection, so the SITL's platform link has no
     peer to keep: it sends to its configured receiver whoever writes to it (found by the fuzz
     test, tests/e2e/test_fuzz_landing.py: unsigned, the platform's GPS went to the fuzzer)."""
     from pymavlink.dialects.v20 import common as mavlink
 
-    off, plat, stranger = Client(), Client(), Client(sysid=42, compid=1)
-    shell = ShellConfig(
-        link=LinkConfig(
-            offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0, platform_port=plat.port
-        )
-    )
-    app = SitlApp(None, lockstep=True, shell=shell)
+    app, off, plat = platform_app
+    stranger = Client(sysid=42, compid=1)
     stranger.peer = app.links[LinkName.PLATFORM].local_address
-    th = threading.Thread(target=app.run, daemon=True)
-    th.start()
     try:
         off.connect()
         on_platform, to_stranger = [], []
@@ -102,11 +98,6 @@ def test_a_strangers_frame_on_the_platform_port_does_not_divert_the_platforms_st
         while frames := plat.recv(0.2):
             on_platform += frames
     finally:
-        app.stop()
-        th.join(timeout=5)
-        app.close()
-        off.close()
-        plat.close()
         stranger.close()
     assert not to_stranger
     assert [m.get_type() for m in on_platform].count("GLOBAL_POSITION_INT") == 13  # none lost to it

@@ -154,6 +154,30 @@ class Client:
 
 
 @contextmanager
+def running(app: SitlApp) -> Iterator[SitlApp]:
+    """``app.run()`` on a thread for the block; then stopped, joined and closed, and whatever
+    ``run`` raised raised here."""
+    errors: list[BaseException] = []
+
+    def target() -> None:
+        try:
+            app.run()
+        except BaseException as exc:  # surfaced below
+            errors.append(exc)
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    try:
+        yield app
+    finally:
+        app.stop()
+        th.join(timeout=10)
+        app.close()
+    assert not th.is_alive()
+    assert not errors, errors
+
+
+@contextmanager
 def running_app(
     lockstep: bool = False,
     autopilot: AutopilotConfig | None = None,
@@ -169,27 +193,12 @@ def running_app(
         link=LinkConfig(offboard_port=off.port, gcs_port=gcs.port, offboard_bind_port=0, gcs_bind_port=0),
         sitl=sitl or SitlConfig(),
     )
-    app = SitlApp(None, lockstep=lockstep, shell=shell, out_dir=out_dir)
-    errors: list[BaseException] = []
-
-    def target() -> None:
-        try:
-            app.run()
-        except BaseException as exc:  # surfaced by the test below
-            errors.append(exc)
-
-    th = threading.Thread(target=target, daemon=True)
-    th.start()
     try:
-        yield app, off, gcs
+        with running(SitlApp(None, lockstep=lockstep, shell=shell, out_dir=out_dir)) as app:
+            yield app, off, gcs
     finally:
-        app.stop()
-        th.join(timeout=10)
-        app.close()
         off.close()
         gcs.close()
-    assert not th.is_alive()
-    assert not errors, errors
 
 
 def sim_rate_hz(msgs: list, window_s: float) -> float:

@@ -5,7 +5,6 @@ runner's per-run keys make every earlier run's frames fail their signature."""
 from __future__ import annotations
 
 import socket
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -17,7 +16,7 @@ from mavsign import SigningGuard, Verdict, timestamp_at
 from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig
 from sitl.link import LinkName, UdpLink
-from tests.sitl.test_protocol_udp import Client
+from tests.sitl.test_protocol_udp import Client, running
 
 KEY = bytes(range(1, 33))
 ARM = mavlink.MAV_CMD_COMPONENT_ARM_DISARM
@@ -34,18 +33,10 @@ def signed_app(off: Client, key: bytes, state_file: Path | None = None) -> Itera
             signing_state_file=str(state_file or ""),
         )
     )
-    app = SitlApp(None, shell=shell)
-    th = threading.Thread(target=app.run, daemon=True)
-    th.start()
-    try:
+    with running(SitlApp(None, shell=shell)) as app:
         off.peer = None
         assert off.connect() is not None
         yield app
-    finally:
-        app.stop()
-        th.join(timeout=10)
-        app.close()
-    assert not th.is_alive()
 
 
 def signing_client(key: bytes) -> Client:
