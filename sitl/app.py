@@ -822,7 +822,7 @@ class SitlApp:
             else tm.NO_FIX,
             accel_frd_m_s2=est.accel_frd_m_s2,
             gyro_frd_rad_s=est.gyro_frd_rad_s,
-            baro_alt_m=est.baro_alt_m,
+            baro_alt_amsl_m=est.baro_alt_amsl_m,
             range_m=est.range_m,
             range_min_m=self.physics.sensors.range_min_m,
             range_max_m=self.physics.sensors.range_max_m,

@@ -287,9 +287,13 @@ def clamp_rotor_command(rotor_cmd_n: Rotor4, params: DynamicsParams) -> Rotor4:
 
 
 def step(
-    state: VehicleState, rotor_cmd_n: Rotor4, wrench: Wrench, params: DynamicsParams, dt: float = PHYSICS_DT_S
+    state: VehicleState,
+    rotor_cmd_n: Rotor4,
+    wrench: Wrench,
+    params: DynamicsParams,
+    dt_s: float = PHYSICS_DT_S,
 ) -> VehicleState:
-    """Advance the rigid body by ``dt`` with the rotor command held (RK4, exact motor lag).
+    """Advance the rigid body by ``dt_s`` with the rotor command held (RK4, exact motor lag).
 
     ``rotor_cmd_n`` are the per-rotor thrust commands (N), clamped to [0, T_max/4];
     ``wrench`` is the disturbance (f_D, tau_w, held over the step).
@@ -312,7 +316,7 @@ def step(
     oL = a * (-t1 + t2 + t3 - t4) - cL
     oM = a * (t1 - t2 + t3 - t4) - cM
     oN = k * (t1 + t2 - t3 - t4) - cN
-    eh = math.exp(-0.5 * dt / tau_m)
+    eh = math.exp(-0.5 * dt_s / tau_m)
     e1 = eh * eh
     fx, fy, fz0 = wrench.force_frd_n
     dlx, dly, dlz = wrench.torque_frd_n_m
@@ -323,8 +327,8 @@ def step(
     qw, qx, qy, qz = state.q
     wx, wy, wz = state.rate_frd_rad_s
 
-    h = dt
-    hh = 0.5 * dt
+    h = dt_s
+    hh = 0.5 * dt_s
     sqrt = math.sqrt
     # stage 1 (t)
     fz = fz0 - cT - oT
@@ -349,7 +353,7 @@ def step(
     d1_7 = ((cL + oL) + dlx - kx * wy * wz - kdw * wx) * ijx
     d1_8 = ((cM + oM) + dly - ky * wz * wx - kdw * wy) * ijy
     d1_9 = ((cN + oN) + dlz - kz * wx * wy - kdw * wz) * ijz
-    # stage 2 (t + dt/2)
+    # stage 2 (t + dt_s/2)
     vx2 = vx + hh * d1_0
     vy2 = vy + hh * d1_1
     vz2 = vz + hh * d1_2
@@ -382,7 +386,7 @@ def step(
     d2_7 = ((cL + oL * eh) + dlx - kx * wy2 * wz2 - kdw * wx2) * ijx
     d2_8 = ((cM + oM * eh) + dly - ky * wz2 * wx2 - kdw * wy2) * ijy
     d2_9 = ((cN + oN * eh) + dlz - kz * wx2 * wy2 - kdw * wz2) * ijz
-    # stage 3 (t + dt/2)
+    # stage 3 (t + dt_s/2)
     vx3 = vx + hh * d2_0
     vy3 = vy + hh * d2_1
     vz3 = vz + hh * d2_2
@@ -415,7 +419,7 @@ def step(
     d3_7 = ((cL + oL * eh) + dlx - kx * wy3 * wz3 - kdw * wx3) * ijx
     d3_8 = ((cM + oM * eh) + dly - ky * wz3 * wx3 - kdw * wy3) * ijy
     d3_9 = ((cN + oN * eh) + dlz - kz * wx3 * wy3 - kdw * wz3) * ijz
-    # stage 4 (t + dt)
+    # stage 4 (t + dt_s)
     vx4 = vx + h * d3_0
     vy4 = vy + h * d3_1
     vz4 = vz + h * d3_2
@@ -449,7 +453,7 @@ def step(
     d4_8 = ((cM + oM * e1) + dly - ky * wz4 * wx4 - kdw * wy4) * ijy
     d4_9 = ((cN + oN * e1) + dlz - kz * wx4 * wy4 - kdw * wz4) * ijz
 
-    s = dt / 6.0
+    s = dt_s / 6.0
     # position: dp/dt = v, so p gains the RK4 average of the stage velocities
     nvx = vx + s * (d1_0 + 2.0 * (d2_0 + d3_0) + d4_0)
     nvy = vy + s * (d1_1 + 2.0 * (d2_1 + d3_1) + d4_1)
@@ -480,11 +484,11 @@ def step_n(
     rotor_cmd_n: Rotor4,
     wrench: Wrench,
     params: DynamicsParams,
-    dt: float = PHYSICS_DT_S,
+    dt_s: float = PHYSICS_DT_S,
     n: int = 10,
 ) -> VehicleState:
-    """``n`` RK4 steps of ``dt`` with a constant command and disturbance (free flight only:
+    """``n`` RK4 steps of ``dt_s`` with a constant command and disturbance (free flight only:
     the SITL loop that needs contact uses ``sitl.world.advance``, which checks it every step)."""
     for _ in range(n):
-        state = step(state, rotor_cmd_n, wrench, params, dt)
+        state = step(state, rotor_cmd_n, wrench, params, dt_s)
     return state

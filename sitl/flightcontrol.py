@@ -62,7 +62,7 @@ class Estimate:
     gps_v_ned_m_s: tuple[float, float, float]
     accel_frd_m_s2: tuple[float, float, float]
     gyro_frd_rad_s: tuple[float, float, float]
-    baro_alt_m: float
+    baro_alt_amsl_m: float
     range_m: float | None
     gps_fix: bool = True
 
@@ -202,7 +202,7 @@ class FlightControl:
             gps_v_ned_m_s=v_est,
             accel_frd_m_s2=accel,
             gyro_frd_rad_s=gyro,
-            baro_alt_m=baro,
+            baro_alt_amsl_m=baro,
             range_m=self._range_m,
             gps_fix=gps_fix,
         )
@@ -277,7 +277,7 @@ class FlightControl:
         return AdvanceResult(r.state, r.landed, thrust_n, r.events)
 
     def _position_control(
-        self, demand: ap.ControlDemand, est: Estimate, landed: Landed | None, dt: float
+        self, demand: ap.ControlDemand, est: Estimate, landed: Landed | None, dt_s: float
     ) -> tuple[tuple[float, float, float], float]:
         """Internal position control (TAKEOFF / Hold / POSCTL / LAND) -> rate setpoint, thrust 0..1."""
         mode = _POS_MODE[demand.kind]
@@ -287,6 +287,6 @@ class FlightControl:
             on_ground = landed is not None and mode is pc.PosMode.TAKEOFF
             self.pos_state = pc.takeoff_from_ground() if on_ground else pc.PosControlState()
         self.pos_state, rates, thrust = pc.update(
-            self.pos_cfg, self.world.params, pos_est, sp, self.pos_state, dt
+            self.pos_cfg, self.world.params, pos_est, sp, self.pos_state, dt_s
         )
         return rates, thrust

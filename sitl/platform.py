@@ -95,12 +95,12 @@ def auth_at(cfg: PlatformConfig, t_s: float) -> bool:
 
 
 # ------------------------------------------------------------------------------ forms
-def _paper(t: float) -> PlatformState:
-    s, c = math.sin(0.2 * t), math.cos(0.2 * t)
+def _paper(t_s: float) -> PlatformState:
+    s, c = math.sin(0.2 * t_s), math.cos(0.2 * t_s)
     vx, vy = 0.5, 0.4 * (c - s)
     ax, ay = 0.0, -0.08 * (s + c)
     return _new(
-        (0.5 * t, 2.0 * (s + c), 0.0),
+        (0.5 * t_s, 2.0 * (s + c), 0.0),
         (vx, vy, 0.0),
         (ax, ay, 0.0),
         math.atan2(vy, vx),
@@ -108,12 +108,12 @@ def _paper(t: float) -> PlatformState:
     )
 
 
-def _arc(p0: Vec3, psi0: float, speed: float, rate: float, t: float) -> PlatformState:
-    """Constant speed and yaw rate from (p0, psi0) for t seconds (a line when rate == 0)."""
-    psi = psi0 + rate * t
+def _arc(p0: Vec3, psi0: float, speed: float, rate: float, elapsed_s: float) -> PlatformState:
+    """Constant speed and yaw rate from (p0, psi0) for elapsed_s seconds (a line when rate == 0)."""
+    psi = psi0 + rate * elapsed_s
     c, s = math.cos(psi), math.sin(psi)
     if rate == 0.0:
-        dx, dy = speed * t * c, speed * t * s
+        dx, dy = speed * elapsed_s * c, speed * elapsed_s * s
     else:
         k = speed / rate
         dx, dy = k * (s - math.sin(psi0)), k * (math.cos(psi0) - c)
@@ -126,15 +126,15 @@ def _arc(p0: Vec3, psi0: float, speed: float, rate: float, t: float) -> Platform
     )
 
 
-def _stop_and_go(cfg: PlatformConfig, psi: float, t: float) -> PlatformState:
+def _stop_and_go(cfg: PlatformConfig, psi: float, t_s: float) -> PlatformState:
     v_max, move, stop = cfg.speed_m_s, cfg.move_s, cfg.stop_s
     p0 = cfg.start_ned_m
-    if v_max == 0.0 or t <= 0.0:
-        dist, speed, acc = 0.0, 0.0, 0.0  # at rest at the start (and before t = 0)
+    if v_max == 0.0 or t_s <= 0.0:
+        dist, speed, acc = 0.0, 0.0, 0.0  # at rest at the start (and before t_s = 0)
     else:
         t_r = math.pi * v_max / (2.0 * cfg.accel_max_m_s2)
         period = 2.0 * t_r + move + stop
-        n_cycles, tau = divmod(t, period)
+        n_cycles, tau = divmod(t_s, period)
         dist = n_cycles * v_max * (t_r + move)
         w = math.pi / t_r
         if tau < t_r:
@@ -180,23 +180,23 @@ def _segment_starts(
     return tuple(times), tuple(poses)
 
 
-def _segments(cfg: PlatformConfig, psi0: float, t: float) -> PlatformState:
+def _segments(cfg: PlatformConfig, psi0: float, t_s: float) -> PlatformState:
     times, poses = _segment_starts(cfg.segments, cfg.start_ned_m, psi0)
-    if t <= 0.0:
+    if t_s <= 0.0:
         p, psi = poses[0]
         return PlatformState(p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), psi, 0.0)
-    i = bisect.bisect_right(times, t) - 1
+    i = bisect.bisect_right(times, t_s) - 1
     if i >= len(cfg.segments):
         p, psi = poses[-1]
         return PlatformState(p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), psi, 0.0)
     _, speed, rate = cfg.segments[i]
     p, psi = poses[i]
-    return _arc(p, psi, speed, rate, t - times[i])
+    return _arc(p, psi, speed, rate, t_s - times[i])
 
 
-def _accelerate(cfg: PlatformConfig, psi: float, t: float) -> PlatformState:
+def _accelerate(cfg: PlatformConfig, psi: float, t_s: float) -> PlatformState:
     v_max, acc_max, p0 = cfg.speed_m_s, cfg.accel_max_m_s2, cfg.start_ned_m
-    tau = t - cfg.accel_start_s
+    tau = t_s - cfg.accel_start_s
     t_ramp = v_max / acc_max
     if tau <= 0.0:
         dist, speed, acc = 0.0, 0.0, 0.0
@@ -214,11 +214,11 @@ def _accelerate(cfg: PlatformConfig, psi: float, t: float) -> PlatformState:
     )
 
 
-def _figure8(cfg: PlatformConfig, psi0: float, t: float) -> PlatformState:
+def _figure8(cfg: PlatformConfig, psi0: float, t_s: float) -> PlatformState:
     big_a = 0.5 * cfg.figure8_length_m
     w = cfg.speed_m_s / (math.sqrt(2.0) * big_a)
-    s1, c1 = math.sin(w * t), math.cos(w * t)
-    s2, c2 = math.sin(2.0 * w * t), math.cos(2.0 * w * t)
+    s1, c1 = math.sin(w * t_s), math.cos(w * t_s)
+    s2, c2 = math.sin(2.0 * w * t_s), math.cos(2.0 * w * t_s)
     x, y = big_a * s1, 0.5 * big_a * s2  # in the heading's frame
     vx, vy = big_a * w * c1, big_a * w * c2
     ax, ay = -big_a * w * w * s1, -2.0 * big_a * w * w * s2

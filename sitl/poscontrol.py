@@ -18,7 +18,7 @@ PX4's multicopter position and attitude controllers do (parameter names in the c
    weighted by MC_YAW_P / MC_ROLL_P) -> body-rate setpoint (MC_ROLL_P, MC_PITCH_P, MC_YAW_P,
    MC_*RATE_MAX) and the normalised collective thrust |F| / T_max.
 
-Everything is pure: ``update(cfg, params, estimate, setpoint, state, dt) -> (state,
+Everything is pure: ``update(cfg, params, estimate, setpoint, state, dt_s) -> (state,
 rate_frd_rad_s, thrust_norm)``; :func:`detect_landed` is the land detector (low thrust and no
 vertical motion for ``land_detect_s``) the autopilot uses for auto-disarm.
 """
@@ -281,19 +281,19 @@ def update(
     est: Estimate,
     sp: PositionSetpoint,
     st: PosControlState,
-    dt: float,
+    dt_s: float,
 ) -> tuple[PosControlState, Vec3, float]:
     """One position-control tick: (new state, body-rate setpoint FRD rad/s, thrust 0..1)."""
-    for x in (*est.p_ned_m, *est.v_ned_m_s, *est.q, *sp.target_ned_m, sp.yaw_rad, dt):
+    for x in (*est.p_ned_m, *est.v_ned_m_s, *est.q, *sp.target_ned_m, sp.yaw_rad, dt_s):
         if not math.isfinite(x):
             raise ValueError(
-                f"position controller input is not finite (estimate {est}, setpoint {sp}, dt {dt})"
+                f"position controller input is not finite (estimate {est}, setpoint {sp}, dt_s {dt_s})"
             )
-    if dt <= 0.0:
-        raise ValueError(f"dt must be > 0 (got {dt})")
+    if dt_s <= 0.0:
+        raise ValueError(f"dt_s must be > 0 (got {dt_s})")
     progress = st.takeoff_ramp_progress
     if sp.mode is PosMode.TAKEOFF and progress < 1.0:
-        progress = min(1.0, progress + dt / cfg.takeoff_ramp_s)
+        progress = min(1.0, progress + dt_s / cfg.takeoff_ramp_s)
     v_sp = velocity_setpoint(cfg, est, sp, progress)
     v = est.v_ned_m_s
     prev = st.prev_v_ned_m_s if st.prev_v_ned_m_s is not None else v
@@ -309,8 +309,8 @@ def update(
             (st.thrust_saturation > 0.0 and e < 0.0) or (st.thrust_saturation < 0.0 and e > 0.0)
         )
         if not frozen:
-            integ[i] = _clamp(integ[i] + ki[i] * e * dt, -cfg.vel_i_limit_m_s2, cfg.vel_i_limit_m_s2)
-        a_sp[i] = kp[i] * e + integ[i] - kd[i] * (v[i] - prev[i]) / dt
+            integ[i] = _clamp(integ[i] + ki[i] * e * dt_s, -cfg.vel_i_limit_m_s2, cfg.vel_i_limit_m_s2)
+        a_sp[i] = kp[i] * e + integ[i] - kd[i] * (v[i] - prev[i]) / dt_s
     (fx, fy, fz), sat = thrust_setpoint_ned(cfg, params, (a_sp[0], a_sp[1], a_sp[2]))
     t_max = params.thrust_max_n
     f = math.sqrt(fx * fx + fy * fy + fz * fz)
@@ -337,7 +337,7 @@ def detect_landed(
     st: LandDetectorState,
     thrust_norm: float,
     v_ned_m_s: Vec3,
-    dt: float,
+    dt_s: float,
 ) -> LandDetectorState:
     """Landed once the thrust stayed below ``land_thrust_frac`` of hover and the vertical speed
     below ``land_vz_max_m_s`` for ``land_detect_s``; any violation resets (and un-lands)."""
@@ -347,5 +347,5 @@ def detect_landed(
     )
     if not quiet:
         return LandDetectorState(0.0, False)
-    held = st.low_since_s + dt
+    held = st.low_since_s + dt_s
     return LandDetectorState(held, st.landed or held >= cfg.land_detect_s)

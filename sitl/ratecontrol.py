@@ -148,7 +148,7 @@ def _new_state(integral: Vec3, d_filt: Vec3, prev: Vec3, sp_filt: Vec3, tau_hat:
 
 @dataclass(frozen=True, slots=True)
 class RateController:
-    """One interface for both laws: ``update(state, sp, meas, dt, deficit) -> (state, torque)``."""
+    """One interface for both laws: ``update(state, sp, meas, dt_s, deficit) -> (state, torque)``."""
 
     law: RateLaw
     inertia_kg_m2: Vec3
@@ -164,7 +164,7 @@ class RateController:
         st: RateControlState,
         rate_sp_frd_rad_s: Vec3,
         rate_frd_rad_s: Vec3,
-        dt: float,
+        dt_s: float,
         torque_deficit_frd_n_m: Vec3 = _ZERO3,
         h_gamma_frd: Vec3 = _ZERO3,
     ) -> tuple[RateControlState, Vec3]:
@@ -176,16 +176,16 @@ class RateController:
             raise ValueError(
                 f"rate controller input is not finite (sp {rate_sp_frd_rad_s}, meas {rate_frd_rad_s})"
             )
-        if not (dt > 0.0 and dt - dt == 0.0):
-            raise ValueError(f"dt must be > 0 (got {dt!r})")
+        if not (dt_s > 0.0 and dt_s - dt_s == 0.0):
+            raise ValueError(f"dt_s must be > 0 (got {dt_s!r})")
         if self.law is RateLaw.PX4:
             raise ValueError(
                 "the px4 law runs at the gyro rate with its own allocation: use sitl.world.advance_px4 "
                 "(or px4_rate_step), not RateController.update"
             )
         if self.law is RateLaw.PID:
-            return _pid(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt, torque_deficit_frd_n_m)
-        return _paper46(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt, h_gamma_frd)
+            return _pid(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt_s, torque_deficit_frd_n_m)
+        return _paper46(self, st, rate_sp_frd_rad_s, rate_frd_rad_s, dt_s, h_gamma_frd)
 
 
 def make_rate_controller(

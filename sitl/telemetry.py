@@ -300,7 +300,7 @@ class TelemetryFrame:
     gps: GpsFix
     accel_frd_m_s2: Vec3
     gyro_frd_rad_s: Vec3
-    baro_alt_m: float
+    baro_alt_amsl_m: float
     range_m: float | None  # downward rangefinder; None = no valid reading
     range_min_m: float = 0.1
     range_max_m: float = 40.0
@@ -467,7 +467,9 @@ def highres_imu(f: TelemetryFrame) -> mavlink.MAVLink_message:
     ax, ay, az = f.accel_frd_m_s2
     gx, gy, gz = f.gyro_frd_rad_s
     # ISA pressure at the baro altitude (hPa), for completeness of the message.
-    pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * f.baro_alt_m) ** 5.25588 if f.baro_alt_m < 40000 else 0.0
+    pressure_hpa = (
+        1013.25 * (1.0 - 2.25577e-5 * f.baro_alt_amsl_m) ** 5.25588 if f.baro_alt_amsl_m < 40000 else 0.0
+    )
     return mavlink.MAVLink_highres_imu_message(
         f.t_us,
         _f(ax),
@@ -481,7 +483,7 @@ def highres_imu(f: TelemetryFrame) -> mavlink.MAVLink_message:
         0.43,  # a plausible magnetic field (gauss) near Zurich
         _f(pressure_hpa),
         0.0,
-        _f(f.baro_alt_m),
+        _f(f.baro_alt_amsl_m),
         20.0,
         0x1FFF,
         0,

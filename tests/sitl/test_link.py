@@ -251,7 +251,7 @@ def _every_message_the_sitl_sends() -> list[mavlink.MAVLink_message]:
         gps=tm.GpsFix(47.397742, 8.545594, 491.0, (0.0, 0.5, 0.0)),
         accel_frd_m_s2=(0.0, 0.0, -9.81),
         gyro_frd_rad_s=(0.0, 0.0, 0.0),
-        baro_alt_m=491.0,
+        baro_alt_amsl_m=491.0,
         range_m=None,
     )
     msgs = [b(f) for b in tm.BUILDERS.values()]

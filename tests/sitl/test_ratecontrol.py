@@ -139,7 +139,7 @@ def test_bad_inputs_are_refused():
     ctl = make_rate_controller("pid", PARAMS.inertia_kg_m2)
     with pytest.raises(ValueError, match="not finite"):
         ctl.update(ctl.initial_state(), (math.nan, 0.0, 0.0), (0.0, 0.0, 0.0), DT)
-    with pytest.raises(ValueError, match="dt must be > 0"):
+    with pytest.raises(ValueError, match="dt_s must be > 0"):
         ctl.update(ctl.initial_state(), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), 0.0)
     with pytest.raises(ValueError, match="kp_s"):
         PidRateConfig(kp_s=(0.0, 1.0, 1.0))

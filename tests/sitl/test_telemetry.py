@@ -102,7 +102,7 @@ def frame(**over) -> tm.TelemetryFrame:
         gps=tm.GpsFix(47.397742, 8.545594, 491.0, (0.5, -0.25, 0.1)),
         accel_frd_m_s2=(0.0, 0.0, -9.8),
         gyro_frd_rad_s=(0.01, 0.02, 0.03),
-        baro_alt_m=491.0,
+        baro_alt_amsl_m=491.0,
         range_m=3.0,
     )
     base.update(over)
@@ -147,7 +147,7 @@ def test_a_tumbling_crashed_vehicle_still_packs() -> None:
         range_m=None,
         gps=tm.GpsFix(math.nan, math.inf, -1e12, (1e9, 0.0, 0.0)),
         battery_voltage_v=math.nan,
-        baro_alt_m=1e9,
+        baro_alt_amsl_m=1e9,
     )
     for mid in tm.BUILDERS:
         roundtrip(tm.build(mid, f))
