@@ -1,8 +1,8 @@
 """What a pure core of the SITL asks its shell to do besides replying (pure data).
 
-The commander (sitl/autopilot.py) and the protocol services (sitl/paramservice.py,
-sitl/missionservice.py) return these instead of acting: an :class:`Event` goes into the
-truth log's events.jsonl, an :class:`Announcement` goes out as STATUSTEXT on the links that
+The commander (sitl/autopilot.py), the protocol services (sitl/paramservice.py,
+sitl/commandservice.py) and the router (sitl/router.py) return these instead of acting: an
+:class:`Event` goes into the truth log's events.jsonl, an :class:`Announcement` goes out as STATUSTEXT on the links that
 have heard a ground station.  A ``BAD_INPUT`` event (:func:`bad_input`) is also counted by
 ``what`` in the STOP event's ``bad_input`` table.
 """
