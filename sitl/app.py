@@ -1,4 +1,15 @@
-"""The SITL main loop: links, clock, autopilot, controllers, physics, telemetry, truth log.
+"""The SITL main loop: the imperative shell around the SITL's pure pieces (sockets, clock, dispatch).
+
+``SitlApp`` owns the state and the sockets and calls, per tick and per received message:
+
+- sitl/flightcontrol.py: sensors -> estimate, demand -> controllers -> physics;
+- sitl/autopilot.py: the commander (modes, arming, the commands it answers, setpoints);
+- sitl/paramservice.py, sitl/missionservice.py, sitl/commandservice.py, sitl/timesync.py: the
+  protocol services, pure ``(state, msg, ...) -> (state, replies, effects)`` functions
+  (sitl/effects.py: the log events and STATUSTEXT they ask for);
+- sitl/router.py: whose messages a link carries, where a received one goes, and the links'
+  impairment in sim time;
+- sitl/telemetry.py (streams and their schedules), sitl/battery.py, sitl/truthlog.py.
 
 One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
 
@@ -13,7 +24,7 @@ One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
    however late it runs (late ticks counted), then until the tick's wall deadline.  With link
    impairment (``[link] latency_s`` ..., sitl/netem.py) what arrives is acted on when its
    sim-time delay ends, and what is sent leaves when its delay ends.  Commands, setpoints,
-   parameter and mission requests are answered at once;
+   parameter, mission and time-sync requests are answered at once;
 4. control: the mode decides the controller (offboard rate setpoint, or internal position
    control for TAKEOFF / Hold / POSCTL / LAND) -> rate controller -> mixer -> rotor commands,
    integrated at ``physics_rate_hz`` with contact checked at every step (sitl.world).
@@ -42,15 +53,14 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from pymavlink.dialects.v20 import common as mavlink
 
 from mavsign import SigningGuard
 from missionfile import Mission
-from sitl import authority, sensors
 from sitl import autopilot as ap
-from sitl import poscontrol as pc
+from sitl import commandservice, missionservice, paramservice, router, timesync
 from sitl import telemetry as tm
-from sitl.autopilot_config import AutopilotConfig, ShellConfig, load_shell, rate_controller_for
+from sitl.autopilot_config import ShellConfig, load_shell
+from sitl.battery import battery_at
 from sitl.clock import (
     ClockMode,
     LockstepGate,
@@ -62,36 +72,26 @@ from sitl.clock import (
     time_boot_ms,
 )
 from sitl.config import PhysicsConfig, load_physics
-from sitl.disturbances import disturbance_at
-from sitl.dynamics import VehicleState, acceleration_ned, euler_from_quat, initial_state
+from sitl.dynamics import euler_from_quat, initial_state
+from sitl.effects import BAD_INPUT, Announcement, Effect
+from sitl.flightcontrol import FlightControl
 from sitl.link import PEER_TIMEOUT_S, BadInput, LinkName, Received, UdpLink
-from sitl.netem import Direction, NetemPath
+from sitl.mav import mavlink
 from sitl.params import (
     ParamStore,
-    SetOutcome,
-    decode_wire,
     make_store,
-    param_id_text,
-    param_value_message,
-    px4_rate_values,
-    rate_gain_values,
-    set_param,
     sitl_param_specs,
 )
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
-from sitl.ratecontrol import RateController, RateLaw, make_rate_controller
+from sitl.router import Impairment
 from sitl.truthlog import TruthLog, TruthRow
 from sitl.world import (
-    ContactEvent,
     ContactOutcome,
     Landed,
-    advance_rate_controlled,
     initial_landed,
     make_world,
-    px4_rate_config_for,
 )
-from sitl.world import advance as world_advance
 
 log = logging.getLogger("sitl")
 
@@ -137,259 +137,6 @@ class ExitReason(enum.Enum):
 
     STOPPED = "stopped"  # stop() / SIGTERM / Ctrl-C
     DURATION = "duration"  # [sitl] duration_s or max_ticks reached
-
-
-# ------------------------------------------------------------------- estimate and control
-@dataclass(frozen=True, slots=True)
-class Estimate:
-    """The autopilot's state estimate at one tick: the truth seen through the sensor models.
-
-    Attitude (AHRS noise) and gyro are sampled every tick, accelerometer and baro at 50 Hz; GPS
-    at ``[sensors] gps_rate_hz`` with its error held between fixes, so position and velocity
-    are the truth plus a piecewise-constant GPS error (what a GPS-aided EKF delivers); the
-    rangefinder at 20 Hz.  Between samples the last one is held.  ``p_local_ned_m`` is
-    relative to home (the boot position).  ``gps_fix`` is False inside a ``[sensors]
-    gps_outages_s`` window: no new fix, the last GPS error held (dead reckoning without drift).
-    """
-
-    t_us: int
-    q_wxyz: tuple[float, float, float, float]
-    euler_rad: tuple[float, float, float]
-    rate_frd_rad_s: tuple[float, float, float]
-    p_local_ned_m: tuple[float, float, float]
-    v_ned_m_s: tuple[float, float, float]
-    gps_p_world_ned_m: tuple[float, float, float]
-    gps_v_ned_m_s: tuple[float, float, float]
-    accel_frd_m_s2: tuple[float, float, float]
-    gyro_frd_rad_s: tuple[float, float, float]
-    baro_alt_m: float
-    range_m: float | None
-    gps_fix: bool = True
-
-
-@dataclass(frozen=True, slots=True)
-class AdvanceResult:
-    state: VehicleState
-    landed: Landed | None
-    thrust_cmd_n: float
-    events: tuple[tuple[float, ContactEvent], ...]
-
-
-_POS_MODE = {
-    ap.DemandKind.TAKEOFF: pc.PosMode.TAKEOFF,
-    ap.DemandKind.HOLD: pc.PosMode.HOLD,
-    ap.DemandKind.LAND: pc.PosMode.LAND,
-}
-
-
-class FlightControl:
-    """Sensors -> estimate, and demand -> (position control) -> rate control -> mixer -> physics.
-
-    Holds the controllers' states and the held sensor samples; everything it calls is pure.
-    """
-
-    rate_ctl: RateController  # set by _init_controllers (and set_params)
-
-    RANGE_PERIOD_US = 50_000  # rangefinder at 20 Hz
-    IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
-
-    def __init__(
-        self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore, seed: int = 1
-    ) -> None:
-        self.physics = physics
-        self.autopilot_cfg = autopilot_cfg
-        self.world = make_world(physics)
-        self.params = params
-        self._gps_period_us = round(1e6 / physics.sensors.gps_rate_hz)
-        self._next_gps_us = 0
-        self._gps_dp: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._gps_dv: tuple[float, float, float] = (0.0, 0.0, 0.0)
-        self._next_range_us = 0
-        self._range_m: float | None = None
-        # sensor faults ([sensors] fault keys): the glitches' own stream, and what happened
-        self._glitch_rng = np.random.default_rng([seed, 3])
-        self.gps_fixes_lost = 0
-        self.range_glitches: dict[str, int] = {}
-        self._next_imu_us = 0
-        self._accel: tuple[float, float, float] = (0.0, 0.0, -physics.world.gravity_m_s2)
-        self._baro = physics.world.origin_alt_m
-        self.home_world_ned_m = physics.vehicle.initial_position_ned_m
-        self.last_estimate: Estimate | None = None
-        self._init_controllers()
-
-    def set_params(self, params: ParamStore) -> None:
-        """New parameter values: the rate-loop gains take effect at the next step."""
-        self.params = params
-        if self.rate_ctl.law is RateLaw.PX4:
-            px4 = replace(self.rate_ctl.px4, **px4_rate_values(params))
-            if px4 != self.rate_ctl.px4:
-                self.rate_ctl = replace(self.rate_ctl, px4=px4)
-            return
-        gains = rate_gain_values(params)
-        pid = replace(self.rate_ctl.pid, **gains)
-        if pid != self.rate_ctl.pid:
-            self.rate_ctl = replace(self.rate_ctl, pid=pid)
-
-    def estimate(
-        self,
-        t_us: int,
-        vehicle: VehicleState,
-        landed: Landed | None,
-        rng: np.random.Generator,
-        plat: PlatformState | None = None,
-    ) -> Estimate:
-        """Sample the sensors at ``t_us`` (each call consumes the RNG: call once per tick).
-
-        ``plat``: the platform's state at ``t_us`` if the caller has it already.
-        """
-        if self.last_estimate is not None and self.last_estimate.t_us == t_us:
-            return self.last_estimate
-        cfg = self.physics
-        sc = cfg.sensors
-        p, v, q = vehicle.p_ned_m, vehicle.v_ned_m_s, vehicle.q
-        gps_fix = not sensors.in_outage(sc.gps_outages_s, t_us / 1e6)
-        if t_us >= self._next_gps_us:
-            fix = sensors.gps(p, v, rng, sc)  # drawn in an outage too: the other noise stays the same
-            if gps_fix:
-                self._gps_dp = (fix.p_ned_m[0] - p[0], fix.p_ned_m[1] - p[1], fix.p_ned_m[2] - p[2])
-                self._gps_dv = (fix.v_ned_m_s[0] - v[0], fix.v_ned_m_s[1] - v[1], fix.v_ned_m_s[2] - v[2])
-            else:
-                self.gps_fixes_lost += 1
-            self._next_gps_us += self._gps_period_us
-            if self._next_gps_us <= t_us:
-                self._next_gps_us = t_us + self._gps_period_us
-        if plat is None:
-            plat = platform_state(cfg.platform, t_us / 1e6)
-        if t_us >= self._next_range_us:
-            rs = sensors.glitch_range(
-                sensors.rangefinder(self.world, p, q, plat, rng, sc), self._glitch_rng, sc
-            )
-            if rs.glitch is not None:
-                self.range_glitches[rs.glitch.value] = self.range_glitches.get(rs.glitch.value, 0) + 1
-            self._range_m = rs.distance_m if rs.valid else None
-            self._next_range_us = t_us + self.RANGE_PERIOD_US
-        att = sensors.attitude(q, rng, sc)
-        gyro = sensors.gyro(vehicle.rate_frd_rad_s, rng, sc)
-        rates = gyro
-        px4_state = self.rate_state.px4
-        if px4_state is not None and px4_state.started:
-            rates = (
-                px4_state.rate_filt_rad_s
-            )  # ATTITUDE: vehicle_angular_velocity (the filtered gyro), as PX4
-        if t_us >= self._next_imu_us:  # accelerometer and baro at 50 Hz (HIGHRES_IMU's rate)
-            wrench = disturbance_at(cfg.disturbances, t_us / 1e6)
-            a_ned = (
-                (0.0, 0.0, 0.0)
-                if landed is not None
-                else acceleration_ned(vehicle, wrench, self.world.params)
-            )
-            self._accel = sensors.accelerometer(a_ned, q, cfg.world.gravity_m_s2, rng, sc)
-            self._baro = sensors.baro(p, cfg.world.origin_alt_m, rng, sc)
-            self._next_imu_us = t_us + self.IMU_PERIOD_US
-        accel, baro = self._accel, self._baro
-        h = self.home_world_ned_m
-        dp, dv = self._gps_dp, self._gps_dv
-        p_est = (p[0] + dp[0] - h[0], p[1] + dp[1] - h[1], p[2] + dp[2] - h[2])
-        v_est = (v[0] + dv[0], v[1] + dv[1], v[2] + dv[2])
-        est = Estimate(
-            t_us=t_us,
-            q_wxyz=att.q,
-            euler_rad=(att.roll_rad, att.pitch_rad, att.yaw_rad),
-            rate_frd_rad_s=rates,
-            p_local_ned_m=p_est,
-            v_ned_m_s=v_est,
-            gps_p_world_ned_m=(p[0] + dp[0], p[1] + dp[1], p[2] + dp[2]),
-            gps_v_ned_m_s=v_est,
-            accel_frd_m_s2=accel,
-            gyro_frd_rad_s=gyro,
-            baro_alt_m=baro,
-            range_m=self._range_m,
-            gps_fix=gps_fix,
-        )
-        self.last_estimate = est
-        return est
-
-    # ---------------------------------------------------------------- control
-    def _init_controllers(self) -> None:
-        cfg = self.physics
-        law = rate_controller_for(self.autopilot_cfg, cfg.vehicle.airframe)
-        self.rate_ctl = make_rate_controller(law, cfg.vehicle.inertia_kg_m2)
-        if self.rate_ctl.law is RateLaw.PX4:  # PX4's parameters: the store is their source
-            self.rate_ctl = replace(
-                self.rate_ctl, px4=replace(px4_rate_config_for(cfg), **px4_rate_values(self.params))
-            )
-        self.rate_state = self.rate_ctl.initial_state()
-        self.pos_cfg = pc.PosControlConfig()
-        self.pos_state: pc.PosControlState | None = None
-        self._deficit: tuple[float, float, float] = (0.0, 0.0, 0.0)
-
-    def _reset_controllers(self) -> None:
-        self.rate_state = self.rate_ctl.initial_state()
-        self.pos_state = None
-        self._deficit = (0.0, 0.0, 0.0)
-
-    def advance(
-        self,
-        t_us: int,
-        tick_us: int,
-        substeps: int,
-        vehicle: VehicleState,
-        landed: Landed | None,
-        demand: ap.ControlDemand,
-        est: Estimate,
-        rng: np.random.Generator,
-    ) -> AdvanceResult:
-        """Integrate one tick: ``substeps`` physics steps, the rate loop at every step.
-
-        ``sitl.world.advance_rate_controlled`` runs gyro (noisy) -> rate controller -> mixer ->
-        RK4 -> contact per step; with the motors off ``sitl.world.advance`` integrates alone.
-        """
-        world = self.world
-        t_s = t_us / 1e6
-        dt = tick_us / 1e6 / substeps
-        kind = demand.kind
-        if kind is ap.DemandKind.MOTORS_OFF or kind is ap.DemandKind.IDLE:
-            self._reset_controllers()
-            adv = world_advance(world, vehicle, landed, (0.0, 0.0, 0.0, 0.0), t_s, n=substeps, dt=dt)
-            return AdvanceResult(adv.state, adv.landed, 0.0, adv.events)
-        if kind is ap.DemandKind.RATES:
-            self.pos_state = None
-            rate_sp, thrust_norm = demand.rate_frd_rad_s, demand.thrust_norm
-        else:
-            rate_sp, thrust_norm = self._position_control(demand, est, landed, tick_us / 1e6)
-        thrust_n = thrust_norm * world.params.thrust_max_n
-        r = advance_rate_controlled(
-            world,
-            vehicle,
-            landed,
-            self.rate_ctl,
-            self.rate_state,
-            rate_sp,
-            thrust_n,
-            t_s,
-            rng,
-            substeps,
-            dt,
-            self._deficit,
-        )
-        self.rate_state = r.ctl_state
-        self._deficit = r.mixer.torque_deficit_frd_n_m
-        return AdvanceResult(r.state, r.landed, thrust_n, r.events)
-
-    def _position_control(
-        self, demand: ap.ControlDemand, est: Estimate, landed: Landed | None, dt: float
-    ) -> tuple[tuple[float, float, float], float]:
-        """Internal position control (TAKEOFF / Hold / POSCTL / LAND) -> rate setpoint, thrust 0..1."""
-        mode = _POS_MODE[demand.kind]
-        pos_est = pc.Estimate(est.p_local_ned_m, est.v_ned_m_s, est.q_wxyz, est.range_m)
-        sp = pc.PositionSetpoint(mode, demand.target_ned_m, demand.yaw_rad)
-        if self.pos_state is None:
-            on_ground = landed is not None and mode is pc.PosMode.TAKEOFF
-            self.pos_state = pc.takeoff_from_ground() if on_ground else pc.PosControlState()
-        self.pos_state, rates, thrust = pc.update(
-            self.pos_cfg, self.world.params, pos_est, sp, self.pos_state, dt
-        )
-        return rates, thrust
 
 
 # ------------------------------------------------------------------------------- the app
@@ -446,7 +193,6 @@ class SitlApp:
         self.realtime_resyncs = 0
         self.lockstep_resends = 0
         self.duplicate_answers = 0
-        self._released_order: dict[LinkName, int] = {}  # per impaired link: the latest packed one out
         self._last_answered_ms = -1
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
@@ -498,15 +244,16 @@ class SitlApp:
             for link in self.links.values():
                 link.close()
             raise
-        # link impairment in sim time (sitl/netem.py) on the offboard and platform links
-        self._out_paths: dict[LinkName, NetemPath] = {}
-        self._in_paths: dict[LinkName, NetemPath] = {}
-        if self.shell.netem.active:
-            for stream, name in enumerate((LinkName.OFFBOARD, LinkName.PLATFORM)):
-                if name in self.links:
-                    self._out_paths[name] = NetemPath(self.shell.netem, seed, stream, Direction.OUT)
-                    self._in_paths[name] = NetemPath(self.shell.netem, seed, stream, Direction.IN)
-                    self.links[name].egress = self._egress_for(name)
+        # link impairment in sim time (sitl/netem.py) on the offboard and platform links; the
+        # datagram that ends a tick carries its ATTITUDE, awaited once it reaches the socket
+        self.impairment = Impairment(
+            self.shell.netem,
+            seed,
+            self.links,
+            now_us=lambda: self.t_us,
+            tag_of=lambda: self._attitude_out,
+            on_tagged_left=lambda tag: self._attitude_left(*tag),
+        )
         self.truth = TruthLog(out_dir) if out_dir is not None else None
         self._event(0.0, "BOOT", mode=self.state.mode.px4_name, clock=self.clock_mode.value, seed=seed)
 
@@ -554,11 +301,7 @@ class SitlApp:
         if self.signing is not None:
             self.signing.close()  # persists the stream table (docs/SIGNING.md)
         if self.truth is not None:
-            netem = {
-                f"{name.value}_{d}": path.counters.as_dict()
-                for d, paths in (("out", self._out_paths), ("in", self._in_paths))
-                for name, path in paths.items()
-            }
+            netem = self.impairment.counters()
             self._event(
                 self.t_s,
                 "STOP",
@@ -618,14 +361,12 @@ class SitlApp:
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 
-        self._release_outgoing()  # impaired datagrams whose sim-time delay ends now go first
+        self.impairment.release_outgoing()  # impaired datagrams whose sim-time delay ends now go first
         own_platform_link = LinkName.PLATFORM in self.links
         for name, link in self.links.items():
-            if name is LinkName.PLATFORM:
-                ids: tuple[int, ...] = ()
-            else:
-                sched, ids = tm.due(self.schedules[name], t_us)
-                self.schedules[name] = sched
+            ids: tuple[int, ...] = ()
+            if router.carries_telemetry(name):
+                self.schedules[name], ids = tm.due(self.schedules[name], t_us)
             if not est.gps_fix and tm.ID_GLOBAL_POSITION_INT in ids:  # no fix, no global position
                 ids = tuple(i for i in ids if i != tm.ID_GLOBAL_POSITION_INT)
             if frame is None and ids:
@@ -634,14 +375,9 @@ class SitlApp:
             head = [msg_for(i) for i in (ids[:-1] if ends_tick else ids)]
             groups: list[tuple[list[mavlink.MAVLink_message], int, int]] = [(head, *_AUTOPILOT)]
             for p in self.participants:
-                is_platform = p.sysid == PlatformSystem.sysid
-                if name is LinkName.PLATFORM:
-                    carried = is_platform
-                elif name is LinkName.OFFBOARD:
-                    carried = not (own_platform_link and is_platform)
-                else:
-                    carried = getattr(p, "gcs", False)
-                if carried:
+                if router.carries(
+                    name, p.sysid, gcs=getattr(p, "gcs", False), own_platform_link=own_platform_link
+                ):
                     msgs = self._participant_tick(p, t_s, world_snap)
                     if msgs:
                         groups.append((msgs, p.sysid, p.compid))
@@ -812,42 +548,10 @@ class SitlApp:
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
-        path = self._in_paths.get(name)
-        if path is None:
-            self._pending.extend(frames)
-            return
-        path.submit(self.t_us, tuple(frames))
-        for held in path.due(self.t_us):
-            self._pending.extend(held.payload)
+        self._pending.extend(self.impairment.arrived(name, frames))
 
     def _release_incoming(self) -> None:
-        for path in self._in_paths.values():
-            for held in path.due(self.t_us):
-                self._pending.extend(held.payload)
-
-    def _egress_for(self, name: LinkName) -> Callable[[bytes, bool], None]:
-        path = self._out_paths[name]
-
-        def egress(data: bytes, final: bool) -> None:
-            tag = self._attitude_out if final and name is LinkName.OFFBOARD else None
-            path.submit(self.t_us, data, tag)
-            self._flush_out(name)
-
-        return egress
-
-    def _release_outgoing(self) -> None:
-        for name in self._out_paths:
-            self._flush_out(name)
-
-    def _flush_out(self, name: LinkName) -> None:
-        link = self.links[name]
-        for held in self._out_paths[name].due(self.t_us):
-            link.transmit(held.payload)
-            overtaken = held.order < self._released_order.get(name, -1)
-            self._released_order[name] = max(held.order, self._released_order.get(name, -1))
-            if held.tag is not None and not overtaken:
-                # (one packed before a datagram already out would be refused by a signing peer)
-                self._attitude_left(*held.tag)
+        self._pending.extend(self.impairment.release_incoming())
 
     def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
         """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
@@ -878,42 +582,20 @@ class SitlApp:
     # ------------------------------------------------------------------ message handling
     def _handle(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
-        mtype = msg.get_type()
-        if rx.link is LinkName.PLATFORM:
-            # the platform's own link carries the platform system only (it takes no commands)
-            for p in self.participants:
-                if p.sysid == PlatformSystem.sysid:
-                    self._to_participant(p, rx)
-            return
-        if mtype == "HEARTBEAT":
+        where = router.route(rx.link, msg, [(p.sysid, p.compid) for p in self.participants])
+        if where.heartbeat:
             if msg.type == _GCS_TYPE:
                 self._gcs_type_seen.add(rx.link)
                 self._gcs_sysids.add(msg.get_srcSystem())
             return
-        target_sys = getattr(msg, "target_system", None)
-        target_comp = getattr(msg, "target_component", None)
-        if target_sys is not None and target_sys not in (0, 1):
-            for p in self.participants:
-                if p.sysid == target_sys and target_comp in (0, p.compid):
-                    self._to_participant(p, rx)
-                    return
-            self._bad(t_s, "message for another system", msg=mtype, target_system=target_sys)
+        if where.refused is not None:
+            self._carry_out((where.refused,), t_s)
             return
-        if target_comp is not None and target_comp not in (0, 1):
-            handled = False
-            for p in self.participants:
-                if p.sysid == 1 and p.compid == target_comp:
-                    self._to_participant(p, rx)
-                    handled = True
-            if not handled and mtype in ("COMMAND_LONG", "COMMAND_INT"):
-                pass  # no such component: PX4 stays silent too
+        for i in where.participants:
+            self._to_participant(self.participants[i], rx)
+        if not where.autopilot:
             return
-        if target_comp == 0 or (target_sys is None and mtype == "DATA_TRANSMISSION_HANDSHAKE"):
-            # broadcasts, and the image-stream request (a message without target fields), go
-            # to this system's components (the camera, 1/100)
-            for p in self.participants:
-                if p.sysid == 1:
-                    self._to_participant(p, rx)
+        mtype = msg.get_type()
         handler = _HANDLERS.get(mtype)
         if handler is not None:
             try:
@@ -952,72 +634,27 @@ class SitlApp:
 
     def _on_command(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
-        if msg.get_type() == "COMMAND_INT":
-            x, y = msg.x, msg.y
-            if msg.frame in _GLOBAL_FRAMES:
-                x, y = x / 1e7, y / 1e7
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(x), float(y), msg.z)
-        else:
-            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
-        command = msg.command
         link = self.links[rx.link]
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        after: list[mavlink.MAVLink_message] = []
+        command = msg.command
         if command in ap.COMMANDS:
+            src = (msg.get_srcSystem(), msg.get_srcComponent())
+            params = commandservice.command_params(msg)
             new_state, fx = ap.handle_command(self.settings, self.state, t_s, command, params, nav)
-            results = fx.acks
-            self._send_acks(link, command, results, src)
+            link.send([commandservice.ack(command, r, src) for r in fx.acks], *_AUTOPILOT)
             self._apply(new_state, replace(fx, acks=()), t_s)
             return
-        if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-            mid = params[0]
-            if not math.isfinite(mid) or not math.isfinite(params[1]):
-                result = mavlink.MAV_RESULT_DENIED
-            else:
-                refusal = authority.interval_refusal(
-                    int(mid), params[1], src, offboard_link=rx.link is LinkName.OFFBOARD
-                )
-                if refusal is None:
-                    sched, result = tm.set_interval(self.schedules[rx.link], int(mid), params[1], self.t_us)
-                    self.schedules[rx.link] = sched
-                else:
-                    result = refusal
-                    if refusal == mavlink.MAV_RESULT_DENIED:
-                        self._bad(
-                            t_s,
-                            "SET_MESSAGE_INTERVAL refused: would stop another peer's stream",
-                            msg_id=int(mid),
-                            source=list(src),
-                        )
-        elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
-            mid = int(params[0]) if math.isfinite(params[0]) else -1
-            no_fix = self.control.last_estimate is not None and not self.control.last_estimate.gps_fix
-            if mid in tm.REQUESTABLE_IDS and not (no_fix and mid == tm.ID_GLOBAL_POSITION_INT):
-                result = mavlink.MAV_RESULT_ACCEPTED
-                after.append(tm.build(mid, self._frame(self.t_us, self.control.last_estimate, nav)))
-            else:
-                result = mavlink.MAV_RESULT_DENIED
-        elif command == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            result = mavlink.MAV_RESULT_ACCEPTED
-            after.append(
-                tm.build(tm.ID_AUTOPILOT_VERSION, self._frame(self.t_us, self.control.last_estimate, nav))
-            )
-        elif command == mavlink.MAV_CMD_GET_HOME_POSITION:
-            result = mavlink.MAV_RESULT_ACCEPTED
-            after.append(
-                tm.build(tm.ID_HOME_POSITION, self._frame(self.t_us, self.control.last_estimate, nav))
-            )
-        else:
-            result = mavlink.MAV_RESULT_UNSUPPORTED
-        self._send_acks(link, command, (result,), src)
-        if after:
-            link.send(after, *_AUTOPILOT)
-
-    def _send_acks(self, link: UdpLink, command: int, results: Iterable[int], src: tuple[int, int]) -> None:
-        link.send(
-            [mavlink.MAVLink_command_ack_message(command, r, 0, 0, src[0], src[1]) for r in results],
-            *_AUTOPILOT,
+        est = self.control.last_estimate
+        schedule, replies, effects = commandservice.handle(
+            self.schedules[rx.link],
+            msg,
+            self._frame(self.t_us, est, nav),
+            offboard_link=rx.link is LinkName.OFFBOARD,
+            gps_fix=est is None or est.gps_fix,
         )
+        self.schedules[rx.link] = schedule
+        self._carry_out(effects, t_s)
+        for reply in replies:  # the ACK, then what it asked for: a datagram each
+            link.send([reply], *_AUTOPILOT)
 
     def _on_setpoint(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
         msg = rx.msg
@@ -1034,84 +671,23 @@ class SitlApp:
         else:
             self._bad(t_s, f"SET_ATTITUDE_TARGET refused: {verdict.value}")
 
-    def _on_param_request_list(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        self.links[rx.link].send(
-            [param_value_message(self.params, i) for i in range(len(self.params))], *_AUTOPILOT
-        )
-
-    def _on_param_request_read(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        idx = msg.param_index
-        if idx < 0:
-            found = self.params.index_of(param_id_text(msg.param_id))
-            if found is None:
-                return
-            idx = found
-        if 0 <= idx < len(self.params):
-            self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
-
-    def _on_param_set(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        name = param_id_text(msg.param_id)
-        spec = self.params.spec(name)
-        if spec is None:
-            self._bad(t_s, "PARAM_SET for an unknown parameter", name=name)
-            return
-        src = (msg.get_srcSystem(), msg.get_srcComponent())
-        if not authority.may_set_param(src, frozenset(self._gcs_sysids)):
-            # answered as a refusal is: the unchanged value, and a word to the ground station
-            self._bad(t_s, "PARAM_SET refused: not from a GCS or the companion", name=name, source=list(src))
-            self._statustext(
-                mavlink.MAV_SEVERITY_WARNING, f"Param {name} not set: {src[0]}/{src[1]} not a GCS"[:50]
-            )
-            idx = self.params.index_of(name)
-            assert idx is not None
-            self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
-            return
-        value = decode_wire(spec, msg.param_value, msg.param_type)
-        store, outcome = set_param(self.params, name, value)
-        if outcome is SetOutcome.ACCEPTED:
+    def _on_param(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        store, replies, effects = paramservice.handle(self.params, rx.msg, frozenset(self._gcs_sysids))
+        if store is not self.params:
             self.params = store
             self.settings = ap.settings_from(self.shell.autopilot, self.params)
             self.control.set_params(self.params)
-            self._event(t_s, "PARAM", name=name, value=value)
-        else:
-            self._bad(t_s, f"PARAM_SET refused: {outcome.value}", name=name)
-        idx = self.params.index_of(name)
-        assert idx is not None
-        self.links[rx.link].send([param_value_message(self.params, idx)], *_AUTOPILOT)
+        self._carry_out(effects, t_s)
+        if replies:
+            self.links[rx.link].send(replies, *_AUTOPILOT)
 
-    def _on_mission_request_list(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        self.links[rx.link].send(
-            [
-                mavlink.MAVLink_mission_count_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), 0, msg.mission_type
-                )
-            ],
-            *_AUTOPILOT,
-        )
-
-    def _on_mission_other(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        mtype = msg.get_type()
-        result = (
-            mavlink.MAV_MISSION_ACCEPTED if mtype == "MISSION_CLEAR_ALL" else mavlink.MAV_MISSION_UNSUPPORTED
-        )
-        self.links[rx.link].send(
-            [
-                mavlink.MAVLink_mission_ack_message(
-                    msg.get_srcSystem(), msg.get_srcComponent(), result, getattr(msg, "mission_type", 0)
-                )
-            ],
-            *_AUTOPILOT,
-        )
+    def _on_mission(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
+        self.links[rx.link].send(missionservice.handle(rx.msg), *_AUTOPILOT)
 
     def _on_timesync(self, rx: Received, t_s: float, nav: ap.Nav) -> None:
-        msg = rx.msg
-        if msg.tc1 == 0:
-            tc1 = max(1, self.t_us * 1000)  # ns since boot; 0 would read as a request
-            self.links[rx.link].send([mavlink.MAVLink_timesync_message(tc1, msg.ts1)], *_AUTOPILOT)
+        replies = timesync.handle(rx.msg, self.t_us)
+        if replies:
+            self.links[rx.link].send(replies, *_AUTOPILOT)
 
     # ------------------------------------------------------------------ effects and logs
     def _apply(self, new_state: ap.AutopilotState, fx: ap.Effects, t_s: float) -> None:
@@ -1125,6 +701,16 @@ class SitlApp:
             log.info(
                 "t=%.2f s: %s %s", t_s, new_state.mode.px4_name, "armed" if new_state.armed else "disarmed"
             )
+
+    def _carry_out(self, effects: Iterable[Effect], t_s: float) -> None:
+        """A service's effects, in order: log events (``BAD_INPUT`` counted too), STATUSTEXT."""
+        for fx in effects:
+            if isinstance(fx, Announcement):
+                self._statustext(fx.severity, fx.text)
+            elif fx.kind == BAD_INPUT:
+                self._bad(t_s, **dict(fx.data))
+            else:
+                self._event(t_s, fx.kind, **dict(fx.data))
 
     def _statustext(self, severity: int, text: str) -> None:
         """STATUSTEXT goes only to links that have heard a GCS-type HEARTBEAT, as on PX4 1.16
@@ -1213,7 +799,7 @@ class SitlApp:
         lat, lon, alt = self.geo.to_geodetic(p_world)
         g = est.gps_p_world_ned_m
         glat, glon, galt = self.geo.to_geodetic(g)
-        battery = max(0.0, 100.0 - 100.0 * (t_us / 1e6) / 1800.0)
+        battery = battery_at(self.physics.battery, t_us / 1e6)
         return tm.TelemetryFrame(
             t_us=t_us,
             armed=self.state.armed,
@@ -1236,39 +822,24 @@ class SitlApp:
             else tm.NO_FIX,
             accel_frd_m_s2=est.accel_frd_m_s2,
             gyro_frd_rad_s=est.gyro_frd_rad_s,
-            baro_alt_m=est.baro_alt_m,
+            baro_alt_amsl_m=est.baro_alt_amsl_m,
             range_m=est.range_m,
             range_min_m=self.physics.sensors.range_min_m,
             range_max_m=self.physics.sensors.range_max_m,
-            battery_remaining_pct=round(battery),
-            battery_voltage_v=14.8 + 2.0 * battery / 100.0,
+            battery_remaining_pct=battery.remaining_pct,
+            battery_voltage_v=battery.voltage_v,
             prearm_ok=True,
             time_unix_us=self._boot_unix_us + t_us,
         )
 
 
-_GLOBAL_FRAMES = frozenset(
-    {
-        mavlink.MAV_FRAME_GLOBAL,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-        mavlink.MAV_FRAME_GLOBAL_INT,
-        mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT,
-        mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
-    }
-)
-
 _HANDLERS: dict[str, Callable[[SitlApp, Received, float, ap.Nav], None]] = {
     "COMMAND_LONG": SitlApp._on_command,
     "COMMAND_INT": SitlApp._on_command,
     "SET_ATTITUDE_TARGET": SitlApp._on_setpoint,
-    "PARAM_REQUEST_LIST": SitlApp._on_param_request_list,
-    "PARAM_REQUEST_READ": SitlApp._on_param_request_read,
-    "PARAM_SET": SitlApp._on_param_set,
-    "MISSION_REQUEST_LIST": SitlApp._on_mission_request_list,
-    "MISSION_COUNT": SitlApp._on_mission_other,
-    "MISSION_CLEAR_ALL": SitlApp._on_mission_other,
-    "TIMESYNC": SitlApp._on_timesync,
+    **{mtype: SitlApp._on_param for mtype in paramservice.MESSAGES},
+    **{mtype: SitlApp._on_mission for mtype in missionservice.MESSAGES},
+    **{mtype: SitlApp._on_timesync for mtype in timesync.MESSAGES},
 }
 
 
