@@ -283,7 +283,7 @@ class UdpLink:
         self._signing_key = signing.key if signing is not None else None
         self._signing_ts = signing.first_outgoing_timestamp() if signing is not None else 0
         self._link_id = link_id
-        self._encoders: dict[tuple[int, int], FrameEncoder] = {}
+        self._encoders: dict[tuple[int, int, bool], FrameEncoder] = {}
         self._parser = FrameParser(signing)
         self._on_bad = on_bad
         #: Where packed datagrams go instead of the socket (the SITL's link impairment,
