@@ -650,6 +650,7 @@ class SitlApp:
             self._frame(self.t_us, est, nav),
             offboard_link=rx.link is LinkName.OFFBOARD,
             gps_fix=est is None or est.gps_fix,
+            gcs_sysids=frozenset(self._gcs_sysids),
         )
         self.schedules[rx.link] = schedule
         self._carry_out(effects, t_s)

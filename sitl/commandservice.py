@@ -70,12 +70,14 @@ def handle(
     *,
     offboard_link: bool,
     gps_fix: bool,
+    gcs_sysids: frozenset[int] = frozenset(),
 ) -> tuple[tm.StreamSchedule, tuple[mavlink.MAVLink_message, ...], tuple[Effect, ...]]:
     """A command for the shell -> (the link's schedule, replies, effects).
 
     ``schedule``: the stream schedule of the link the command came on; ``frame``: the telemetry
     of now (its ``t_us`` is the time a changed stream restarts from); ``offboard_link``: the
-    command came on the offboard link; ``gps_fix``: the estimate has a GPS fix.
+    command came on the offboard link; ``gps_fix``: the estimate has a GPS fix; ``gcs_sysids``:
+    the systems that have sent a GCS-type HEARTBEAT (sitl/authority.py).
     """
     command = msg.command
     params = command_params(msg)
@@ -83,7 +85,9 @@ def handle(
     effects: tuple[Effect, ...] = ()
     sent: tuple[mavlink.MAVLink_message, ...] = ()
     if command == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
-        schedule, result, effects = _set_interval(schedule, params, src, frame.t_us, offboard_link)
+        schedule, result, effects = _set_interval(
+            schedule, params, src, frame.t_us, offboard_link, gcs_sysids
+        )
     elif command == mavlink.MAV_CMD_REQUEST_MESSAGE:
         mid = int(params[0]) if math.isfinite(params[0]) else -1
         if mid in tm.REQUESTABLE_IDS and (gps_fix or mid != tm.ID_GLOBAL_POSITION_INT):
@@ -98,20 +102,23 @@ def handle(
 
 
 def _set_interval(
-    schedule: tm.StreamSchedule, params: Params, src: tuple[int, int], t_us: int, offboard_link: bool
+    schedule: tm.StreamSchedule,
+    params: Params,
+    src: tuple[int, int],
+    t_us: int,
+    offboard_link: bool,
+    gcs_sysids: frozenset[int],
 ) -> tuple[tm.StreamSchedule, int, tuple[Effect, ...]]:
     mid, interval_us = params[0], params[1]
     if not math.isfinite(mid) or not math.isfinite(interval_us):
         return schedule, mavlink.MAV_RESULT_DENIED, ()
-    refusal = authority.interval_refusal(int(mid), interval_us, src, offboard_link=offboard_link)
+    refusal = authority.interval_refusal(
+        int(mid), interval_us, src, offboard_link=offboard_link, gcs_sysids=gcs_sysids
+    )
     if refusal is None:
         schedule, result = tm.set_interval(schedule, int(mid), interval_us, t_us)
         return schedule, result, ()
-    if refusal == mavlink.MAV_RESULT_DENIED:
-        refused = bad_input(
-            "SET_MESSAGE_INTERVAL refused: would stop another peer's stream",
-            msg_id=int(mid),
-            source=list(src),
-        )
-        return schedule, refusal, (refused,)
-    return schedule, refusal, ()
+    result, why = refusal
+    if why:
+        return schedule, result, (bad_input(why, msg_id=int(mid), source=list(src)),)
+    return schedule, result, ()

@@ -438,7 +438,9 @@ def test_an_unsigned_mission_lands_under_fuzz_and_refuses_strangers_params_and_i
     assert_common(f)
     bad = f.stop["bad_input"]
     refused_params = bad.get("PARAM_SET refused: not from a GCS or the companion", 0)
-    refused_intervals = bad.get("SET_MESSAGE_INTERVAL refused: would stop another peer's stream", 0)
+    refused_intervals = bad.get("SET_MESSAGE_INTERVAL refused: not from a GCS or the companion", 0) + bad.get(
+        "SET_MESSAGE_INTERVAL refused: would stop another peer's stream", 0
+    )
     # the platform link's frames go to the platform system alone (it takes no commands)
     census = {n: hostile_census(f.plans[f"sitl.{n}"]) for n in ("offboard", "gcs")}
     param_sets = census["offboard"]["PARAM_SET"] + census["gcs"]["PARAM_SET"]

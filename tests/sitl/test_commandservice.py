@@ -9,6 +9,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from sitl import commandservice as cs
 from sitl import telemetry as tm
+from sitl.authority import STOPS_PEER_STREAM, STRANGER_INTERVAL
 from sitl.effects import bad_input
 from tests.sitl.test_telemetry import frame
 from tests.sitl.wire import received
@@ -67,14 +68,41 @@ def test_a_stranger_may_not_stop_the_control_stream() -> None:
     assert acked(replies) == (cmd, mavlink.MAV_RESULT_DENIED, (42, 1))
     assert effects == (
         bad_input(
-            "SET_MESSAGE_INTERVAL refused: would stop another peer's stream",
+            STRANGER_INTERVAL,
             msg_id=tm.ID_ATTITUDE,
             source=[42, 1],
         ),
     )
-    # on the GCS link ATTITUDE is no one's control stream
-    schedule, replies, _ = answer(command(cmd, tm.ID_ATTITUDE, -1, src=(42, 1)), offboard_link=False)
+    # nor may a ground station stop it on the offboard link: it is the companion's
+    schedule, replies, effects = answer(command(cmd, tm.ID_ATTITUDE, -1, src=GCS))
+    assert schedule is ONBOARD and acked(replies)[1] == mavlink.MAV_RESULT_DENIED
+    assert effects == (bad_input(STOPS_PEER_STREAM, msg_id=tm.ID_ATTITUDE, source=list(GCS)),)
+    # on the GCS link ATTITUDE is no one's control stream: a ground station may stop it there
+    schedule, replies, _ = answer(command(cmd, tm.ID_ATTITUDE, -1, src=(255, 190)), offboard_link=False)
     assert acked(replies)[1] == mavlink.MAV_RESULT_ACCEPTED and tm.ID_ATTITUDE not in schedule.interval_us
+
+
+def test_a_stranger_may_change_no_stream_but_restore_a_default() -> None:
+    """Unsigned, anyone on loopback can send: a system that is neither a ground station (255, or
+    one that sent a GCS HEARTBEAT) nor the companion may not stop or retime any stream, on any
+    link; a ground station and the companion may."""
+    cmd = mavlink.MAV_CMD_SET_MESSAGE_INTERVAL
+    gpi = tm.ID_GLOBAL_POSITION_INT
+    for offboard_link in (True, False):
+        for interval_us in (-1, 1e6, 1000):
+            schedule, replies, effects = answer(
+                command(cmd, gpi, interval_us, src=(42, 1)), offboard_link=offboard_link
+            )
+            assert schedule is ONBOARD and acked(replies)[1] == mavlink.MAV_RESULT_DENIED
+            assert effects == (bad_input(STRANGER_INTERVAL, msg_id=gpi, source=[42, 1]),)
+    assert acked(answer(command(cmd, gpi, 0, src=(42, 1)))[1])[1] == mavlink.MAV_RESULT_ACCEPTED
+    for src in (COMPANION, (255, 190)):
+        schedule, replies, _ = answer(command(cmd, gpi, -1, src=src))
+        assert acked(replies)[1] == mavlink.MAV_RESULT_ACCEPTED and gpi not in schedule.interval_us
+    # a system that announced itself as a ground station
+    ok = cs.handle(ONBOARD, command(cmd, gpi, -1, src=(42, 1)), frame(), offboard_link=True,
+                               gps_fix=True, gcs_sysids=frozenset({42}))  # fmt: skip
+    assert acked(ok[1])[1] == mavlink.MAV_RESULT_ACCEPTED
 
 
 def test_heartbeat_interval_fails_as_on_px4_and_nan_is_denied() -> None:

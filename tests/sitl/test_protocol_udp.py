@@ -479,7 +479,7 @@ def test_a_stranger_cannot_stop_the_heartbeat_or_the_control_stream() -> None:
             assert stranger.recv(0.2) == [], "nothing was diverted to the stranger"
         finally:
             stranger.close()
-        assert app.bad_input["SET_MESSAGE_INTERVAL refused: would stop another peer's stream"] == 2
+        assert app.bad_input["SET_MESSAGE_INTERVAL refused: not from a GCS or the companion"] == 2
 
 
 def round_trip(client: Client) -> None:
