@@ -141,7 +141,7 @@ def cmd_envelope(args: argparse.Namespace) -> int:
     try:
         rows = run_envelope(out, speeds, rates, _controllers(args.controller) or ["paper"],
                             [m.strip() for m in args.mount.split(",")], range(1, args.seeds + 1), args.workers,
-                            resume=args.resume)  # fmt: skip
+                            resume=args.resume, fly_all=args.fly_all)  # fmt: skip
     except ValueError as exc:
         print(f"missions envelope: {exc}", file=sys.stderr)
         return 2
@@ -149,6 +149,10 @@ def cmd_envelope(args: argparse.Namespace) -> int:
         mark = "" if r["feasible"] else "  (beyond the airframe)"
         mark = mark if r.get("caught", True) else mark + "  (outruns the intercept's cruise)"
         pad = f"{r['median_pad_m']:.3f} m" if r["median_pad_m"] is not None else "-"
+        if r["landed_share"] is None:
+            print(f"{r['controller']:8s} {r['mount']:6s} v={r['speed_m_s']:5.1f} r={r['turn_rate_rad_s']:.2f}: "
+                  f"not flown{mark}")  # fmt: skip
+            continue
         print(f"{r['controller']:8s} {r['mount']:6s} v={r['speed_m_s']:5.1f} r={r['turn_rate_rad_s']:.2f}: "
               f"landed {r['landed_share']:.0%}, pad {pad}, {r['outcomes']}{mark}")  # fmt: skip
     print(f"[missions] {out / 'envelope.csv'}, {out / 'envelope.png'}", file=sys.stderr)
@@ -292,6 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--workers", type=int, default=None)
     e.add_argument("--out", default=None)
     e.add_argument("--resume", action="store_true", help="skip the flights --out already holds")
+    e.add_argument("--fly-all", action="store_true", help="fly the cells beyond the airframe too")
     e.set_defaults(func=cmd_envelope)
     args = ap.parse_args(argv)
     if args.cmd in ("campaign", "compare", "faults"):

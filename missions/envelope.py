@@ -19,6 +19,7 @@ the chase begins, and the intercept closes at v_c - v (v_c its cruise, ``cruise_
 top speed): each cell flies the base mission's duration plus that chase (:func:`chase_s`, at most
 ``MAX_DURATION_S``), so a fast deck is not scored a failure for the time it takes to reach it. A
 deck at v_c or faster cannot be caught from behind at the cruise speed; the map marks it O.
+Cells marked X or O are not flown (``--fly-all`` flies them too).
 
 Only the fixed camera exists so far: ``--mount gimbal`` is refused with a clear message.
 """
@@ -81,6 +82,12 @@ def chase_s(cfg: InterceptConfig, mass_kg: float, cell: Cell) -> float | None:
 def cell_duration_s(base_s: float, cfg: InterceptConfig, mass_kg: float, cell: Cell) -> float:
     chase = chase_s(cfg, mass_kg, cell)
     return base_s if chase is None else min(MAX_DURATION_S, base_s + chase)
+
+
+def flyable(cfg: InterceptConfig, mass_kg: float, cell: Cell) -> bool:
+    """Within the airframe and not outrunning the intercept: the cells worth a flight (the others
+    are marked from the physics, X or O, unless ``--fly-all``)."""
+    return feasible(cfg, mass_kg, cell) and chase_s(cfg, mass_kg, cell) is not None
 
 
 def accepted(s: dict[str, Any]) -> bool:
@@ -146,9 +153,13 @@ def envelope_specs(
 
 
 def tabulate(
-    summaries: Sequence[dict[str, Any]], cells: Sequence[Cell], mass_kg: float
+    summaries: Sequence[dict[str, Any]],
+    cells: Sequence[Cell],
+    mass_kg: float,
+    unflown: Sequence[tuple[Cell, str, str]] = (),
 ) -> list[dict[str, Any]]:
-    """One row per (cell, controller, mount): landed share, median pad error, feasibility."""
+    """One row per (cell, controller, mount): landed share, median pad error, feasibility; the
+    ``unflown`` (cell, controller, mount) get a row with no flight (landed_share None)."""
     cfg = InterceptConfig()
     rows = []
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
@@ -156,6 +167,13 @@ def tabulate(
         scen = s.get("scenario", "")
         cell_name, _, mount = scen.rpartition("-")
         groups.setdefault((cell_name, s.get("controller", "?"), mount), []).append(s)
+    for cell, controller, mount in unflown:
+        rows.append({
+            "speed_m_s": cell.speed_m_s, "turn_rate_rad_s": cell.turn_rate_rad_s, "controller": controller,
+            "mount": mount, "flights": 0, "landed_share": None, "median_pad_m": None, "outcomes": "",
+            "force_ratio": round(required_force_ratio(cfg, mass_kg, cell), 3),
+            "feasible": feasible(cfg, mass_kg, cell), "caught": chase_s(cfg, mass_kg, cell) is not None,
+        })  # fmt: skip
     for (cell_name, controller, mount), group in sorted(groups.items()):
         cell = next(c for c in cells if c.name == cell_name)
         pads = [
@@ -203,7 +221,7 @@ def draw(path: Path, rows: Sequence[dict[str, Any]], speeds: Sequence[float], ra
             if (r["controller"], r["mount"]) != (ctl, mount):
                 continue
             j, k = rates.index(r["turn_rate_rad_s"]), speeds.index(r["speed_m_s"])
-            share[j, k] = r["landed_share"]
+            share[j, k] = r["landed_share"] if r["landed_share"] is not None else np.nan
             pad[j, k] = r["median_pad_m"] if r["median_pad_m"] is not None else np.nan
             infeasible[j, k] = not r["feasible"]
             outrun[j, k] = not r.get("caught", True)
@@ -247,6 +265,7 @@ def run_envelope(
     workers: int | None = None,
     *,
     resume: bool = False,
+    fly_all: bool = False,
 ) -> list[dict[str, Any]]:
     from missionfile import load
     from missions.campaign import run_campaign
@@ -254,9 +273,12 @@ def run_envelope(
 
     cells = [Cell(v, r) for r in rates for v in speeds]
     mass = load_physics(load(BASE_MISSION)).vehicle.mass_kg
-    specs = envelope_specs(cells, controllers, mounts, seeds, mass)
+    cfg = InterceptConfig()
+    flown = cells if fly_all else [c for c in cells if flyable(cfg, mass, c)]
+    unflown = [(c, ctl, m) for c in cells if c not in flown for ctl in controllers for m in mounts]
+    specs = envelope_specs(flown, controllers, mounts, seeds, mass)
     result = run_campaign(specs, out, workers=workers, resume=resume, figures=False)
-    rows = tabulate(result.summaries, cells, mass)
+    rows = tabulate(result.summaries, cells, mass, unflown)
     write_csv(out / "envelope.csv", rows)
     draw(out / "envelope.png", rows, list(speeds), list(rates))
     return rows

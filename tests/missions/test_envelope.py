@@ -17,6 +17,7 @@ from missions.envelope import (
     draw,
     envelope_specs,
     feasible,
+    flyable,
     required_force_ratio,
     tabulate,
     write_csv,
@@ -82,6 +83,18 @@ def test_a_fast_deck_gets_the_time_its_chase_takes_and_an_outrunning_one_is_mark
         [{"outcome": "TIMEOUT", "scenario": "v14-r0-fixed", "controller": "paper"}], [Cell(14.0, 0.0)], 1.1
     )
     assert row[0]["feasible"] and not row[0]["caught"]  # within the top speed, beyond the cruise
+    assert not flyable(CFG, 1.1, Cell(14.0, 0.0)) and flyable(CFG, 1.1, Cell(12.0, 0.0))
+
+
+def test_a_cell_not_flown_gets_a_row_and_a_mark_but_no_share(tmp_path):
+    cells = [Cell(0.0, 0.0), Cell(14.0, 0.4)]
+    ok = {"outcome": "LANDED", "pad_distance_m": 0.02, "touchdown_v_z_m_s": 0.2, "touchdown_v_h_m_s": 0.05,
+          "touchdown_tilt_deg": 3.0, "controller": "paper", "scenario": "v0-r0-fixed"}  # fmt: skip
+    rows = tabulate([ok], cells, 1.1, unflown=[(Cell(14.0, 0.4), "paper", "fixed")])
+    by = {(r["speed_m_s"], r["turn_rate_rad_s"]): r for r in rows}
+    assert by[(14.0, 0.4)]["flights"] == 0 and by[(14.0, 0.4)]["landed_share"] is None
+    assert by[(0.0, 0.0)]["landed_share"] == 1.0
+    assert draw(tmp_path / "e.png", rows, [0.0, 14.0], [0.0, 0.4]).stat().st_size > 10_000
 
 
 def test_the_gimbal_mount_is_refused_until_it_exists(tmp_path):
