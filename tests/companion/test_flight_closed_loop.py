@@ -85,6 +85,14 @@ class Flight:
             if ev.outcome is ContactOutcome.TOUCHDOWN and ev.surface is Surface.DECK
         ]
 
+    def error_jumps_into(self, phase: Phase) -> list[float]:
+        """|p_e| just after each entry into ``phase`` minus just before it (m)."""
+        out = []
+        for k in range(1, len(self.phase)):
+            if self.phase[k] is phase and self.phase[k - 1] is not phase:
+                out.append(self.p_e_norm[k] - self.p_e_norm[k - 1])
+        return out
+
     def crashes(self):
         return [ev for _, ev in self.contacts if ev.outcome is ContactOutcome.CRASH]
 
@@ -468,6 +476,8 @@ def test_it_lands_on_the_other_missions_platforms(mission, chi_s, pad_m):
     td = f.deck_touchdowns()[0]
     assert math.hypot(*td.p_surface_m) < pad_m
     assert math.hypot(td.v_rel_ned_m_s[0], td.v_rel_ned_m_s[1]) < 0.3
+    # the orbit's sphere starts where HOMING aimed: the target does not jump at the hand-over
+    assert max(f.error_jumps_into(Phase.ORBIT)) < 0.05, f.error_jumps_into(Phase.ORBIT)
 
 
 def test_the_paper_mission_file_states_the_working_set():
