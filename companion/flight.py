@@ -33,6 +33,7 @@ from companion.guidance import (
     GuidanceConfig,
     GuidanceState,
     SphereMode,
+    TargetMotion,
     YawMode,
     near_side_target_about,
     platform_heading,
@@ -382,18 +383,96 @@ def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState
 def flight_step(
     cfg: FlightConfig, state: FlightState, inputs: FlightInputs
 ) -> tuple[FlightState, FlightOutput]:
-    """One control step (pure). Robust to jitter and repeated t_s (dt = 0 advances nothing)."""
+    """One control step (pure). Robust to jitter and repeated t_s (dt = 0 advances nothing).
+
+    The stages, in order, each a pure function of what the earlier ones gave:
+    :func:`measurement_stage` (clock, sanitised measurements) -> :func:`observer_stage` (9) ->
+    :func:`supervisor_stage` (phases, Fig. 2; divergence guards) -> :func:`turn_stage` (the
+    platform's acceleration and heading) -> :func:`view_stage` (view pole, sphere geometry) ->
+    :func:`sphere_stage` (guidance state on the phase transitions) -> :func:`target_stage`
+    (p_e and the feed-forward of (2)/(3) or (48), the intercept) -> :func:`controller_stage`
+    ((17)-(43) or the baseline) -> :func:`touchdown_stage` (thrust ramp) -> :func:`output_stage`
+    (the guidance ODEs advance, the next state, the diagnostics).
+    """
+    m = measurement_stage(state, inputs)
+    obs, t_plat = observer_stage(cfg, state, m, inputs.v_ned_m_s)
+    sup, guard, transitions = supervisor_stage(cfg, state, inputs, m, obs)
+    phase = sup.phase
+    plat = turn_stage(cfg, state, m, obs)
+    pole, pole_h, gcfg = view_stage(cfg, state, obs, plat, phase, m.dt_s)
+    guid = sphere_stage(gcfg, state.guid, transitions, obs, pole, pole_h, plat.psi_t_rad)
+    blind = obs is None or (m.t_s - t_plat > cfg.supervisor.blind_hold_s and phase not in _VISION_PHASES)
+    if obs is None or blind:
+        target = hold_target(state, inputs.p_ned_m, phase)
+    else:
+        target = target_stage(cfg, gcfg, state, inputs, m, obs, phase, guid, pole, pole_h, plat)
+    ctrl, cmd = controller_stage(cfg, state, inputs, m, phase, plat.psi_t_rad, target)
+    touchdown_thrust = touchdown_start_stage(cfg, state, transitions)
+    thrust, rate_sp = touchdown_stage(
+        cfg.supervisor, inputs, obs, plat.a_r_ned_m_s2, m.t_s - sup.t_phase_s, phase, cmd, touchdown_thrust
+    )
+    guid, p_e_norm, view_err, rel_speed = advance_stage(
+        cfg, gcfg, state, inputs, m, phase, guid, blind, target
+    )
+    new_state = _make_state(
+        t_s=m.t_s,
+        phase=phase,
+        sup=sup,
+        obs=obs,
+        guid=guid,
+        ctrl=ctrl,
+        yaw_hold_rad=state.yaw_hold_rad,
+        psi_t_rad=plat.psi_t_rad,
+        t_last_platform_s=t_plat,
+        hold_p_ned_m=target.hold_p_ned_m,
+        last_p_e_norm_m=p_e_norm,
+        last_rel_speed_m_s=rel_speed,
+        last_thrust_n=thrust,
+        touchdown_thrust_n=touchdown_thrust,
+        rejected_inputs=m.rejected_inputs,
+        t_entry_s=state.t_entry_s,
+        guard=guard,
+        pole_ned=pole,
+        view_error_m=view_err,
+        turn=plat.turn,
+        intercept_v_h_m_s=target.intercept_v_h_m_s,
+    )
+    out = _make_output(
+        thrust_n=thrust,
+        rate_frd_rad_s=rate_sp,
+        phase=phase,
+        transitions=transitions,
+        request_disarm=phase is Phase.LANDED,
+        diag=diag_stage(inputs, new_state, target, cmd, rate_sp, blind, m.vision is not None),
+    )
+    return new_state, out
+
+
+@dataclass(frozen=True, slots=True)
+class StepMeasurements:
+    """The step's clock and its optional measurements, sanitised (:func:`measurement_stage`)."""
+
+    t_s: float  # the sample's time, never before the previous step's
+    dt_s: float  # since the previous step: 0 for a repeated or older sample, at most _MAX_DT_S
+    vision: VisionFix | None
+    p_rel_gps_ned_m: Vec3 | None
+    v_platform_ned_m_s: Vec3 | None
+    rejected_inputs: int  # the running count, this step's dropped measurements included
+
+
+def measurement_stage(state: FlightState, inputs: FlightInputs) -> StepMeasurements:
+    """The step's clock (never run backwards; a gap is integrated as at most ``_MAX_DT_S``) and its
+    optional measurements, a non-finite one dropped and counted. A non-finite vehicle state raises
+    :class:`FlightInputError` naming the field."""
     _check_vehicle(inputs)
     t = inputs.t_s
     dt = t - state.t_s
     if not dt > 0.0:
         dt = 0.0
-        t = state.t_s  # never run the clock backwards
+        t = state.t_s
     elif dt > _MAX_DT_S:
         dt = _MAX_DT_S
-    air = cfg.airframe
     rejected = state.rejected_inputs
-    # ---- sanitise optional measurements
     vision = inputs.vision
     if vision is not None and not (_finite1(vision.t_s) and _finite3(vision.p_rel_ned_m)):
         vision, rejected = None, rejected + 1
@@ -403,259 +482,433 @@ def flight_step(
     vplat = inputs.v_platform_ned_m_s
     if vplat is not None and not _finite3(vplat):
         vplat, rejected = None, rejected + 1
+    return _make_measurements(
+        t_s=t, dt_s=dt, vision=vision, p_rel_gps_ned_m=gps, v_platform_ned_m_s=vplat, rejected_inputs=rejected
+    )
 
-    # ---- observer (9)
-    sup_cfg = cfg.supervisor
+
+def observer_stage(
+    cfg: FlightConfig, state: FlightState, m: StepMeasurements, v_ned_m_s: Vec3
+) -> tuple[ObserverState | None, float]:
+    """The observer (9) and the last time the platform was measured.
+
+    Started on the first measurement (vision, else the GPS difference); then predicted with the
+    vehicle's velocity and corrected by a vision fix (delay-compensated), else by the GPS difference
+    when no fix has come for ``vision_lost_timeout_s``; a fresh platform velocity is fused into v_hat_R.
+    """
     obs = state.obs
+    t = m.t_s
     t_plat = state.t_last_platform_s
-    vision_recent = t - state.sup.t_last_vision_s <= sup_cfg.vision_lost_timeout_s
+    vision, gps, vplat = m.vision, m.p_rel_gps_ned_m, m.v_platform_ned_m_s
     if obs is None:
         if vision is not None:
-            obs = observer_start(t, vision.p_rel_ned_m, vplat)
-            t_plat = t
-        elif gps is not None:
-            obs = observer_start(t, gps, vplat)
-            t_plat = t
-    else:
-        obs = observer_predict(cfg.observer, obs, t, inputs.v_ned_m_s)
-        if vision is not None:
-            obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
-            t_plat = t
-        elif gps is not None and not vision_recent:
-            obs = observer_correct_gps(cfg.observer, obs, gps, dt)
-            t_plat = t
-        if vplat is not None:
-            obs = observer_fuse_platform_velocity(cfg.observer, obs, vplat, dt)
+            return observer_start(t, vision.p_rel_ned_m, vplat), t
+        if gps is not None:
+            return observer_start(t, gps, vplat), t
+        return None, t_plat
+    vision_recent = t - state.sup.t_last_vision_s <= cfg.supervisor.vision_lost_timeout_s
+    obs = observer_predict(cfg.observer, obs, t, v_ned_m_s)
+    if vision is not None:
+        obs = observer_correct_delayed(cfg.observer, obs, vision.t_s, vision.p_rel_ned_m)
+        t_plat = t
+    elif gps is not None and not vision_recent:
+        obs = observer_correct_gps(cfg.observer, obs, gps, m.dt_s)
+        t_plat = t
+    if vplat is not None:
+        obs = observer_fuse_platform_velocity(cfg.observer, obs, vplat, m.dt_s)
+    return obs, t_plat
 
-    # ---- supervisor
+
+def supervisor_stage(
+    cfg: FlightConfig,
+    state: FlightState,
+    inputs: FlightInputs,
+    m: StepMeasurements,
+    obs: ObserverState | None,
+) -> tuple[SupervisorState, GuardState, tuple[Transition, ...]]:
+    """The supervisor's phase logic (Fig. 2) on this step's view, then the divergence guards (ABORT).
+
+    The errors it judges are the previous step's; the height above the deck is the observer's."""
     height = obs.p_hat_ned_m[2] if obs is not None else math.inf
-    gps_range = math.sqrt(gps[0] ** 2 + gps[1] ** 2 + gps[2] ** 2) if gps is not None else None
+    gps = m.p_rel_gps_ned_m
     view = _make_view(
-        t,
-        bool(inputs.chi),
-        bool(inputs.landed),
-        vision is not None,
-        gps_range,
-        state.last_p_e_norm_m,
-        state.last_rel_speed_m_s,
-        height,
+        t_s=m.t_s,
+        chi=bool(inputs.chi),
+        landed=bool(inputs.landed),
+        vision_new=m.vision is not None,
+        gps_range_m=math.sqrt(gps[0] ** 2 + gps[1] ** 2 + gps[2] ** 2) if gps is not None else None,
+        p_e_norm_m=state.last_p_e_norm_m,
+        rel_speed_m_s=state.last_rel_speed_m_s,
+        height_above_deck_m=height,
     )
-    sup, transitions = supervisor_step(sup_cfg, state.sup, view)
-    guard, sup, transitions = _guard_stage(cfg.guards, state, inputs, t, height, sup, transitions)
-    phase = sup.phase
+    sup, transitions = supervisor_step(cfg.supervisor, state.sup, view)
+    guard, sup, transitions = _guard_stage(cfg.guards, state, inputs, m.t_s, height, sup, transitions)
+    return sup, guard, transitions
 
-    # ---- the platform's acceleration (coordinated turn at speed) and heading psi_t
-    turn = turn_update(cfg.turn, state.turn, t, vplat)
-    a_plat: Vec3 = (0.0, 0.0, 0.0)
-    psi_t, dpsi_t = state.psi_t_rad, 0.0
-    if obs is not None:
-        a_plat = blend_acceleration(cfg.turn, turn, obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2)
-        v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
-        psi_t, dpsi_t = platform_heading(v_src, a_plat, psi_t, cfg.guidance.heading_min_speed_m_s)
 
-    # ---- the view pole and the orbit's geometry (issue 10.1, guidance module docstring)
-    pole = _view_pole_stage(cfg, state.pole_ned, obs, a_plat, dt)
-    pole_h = to_heading_frame(pole, psi_t)
-    view_err = state.view_error_m
-    gcfg = _view_geometry_stage(cfg.guidance, view_err, a_plat, phase)
-    max_incl = math.radians(gcfg.max_homing_inclination_deg)
-    # ---- guidance: p_rt and its derivatives for this phase
-    guid = state.guid
-    icept_v = None if phase is not Phase.SEARCH else state.intercept_v_h_m_s
-    blind = obs is None or (t - t_plat > sup_cfg.blind_hold_s and phase not in _VISION_PHASES)
-    hold_p = state.hold_p_ned_m
-    touchdown_thrust = state.touchdown_thrust_n
+@dataclass(frozen=True, slots=True)
+class PlatformMotion:
+    """The platform's motion the guidance uses this step (:func:`turn_stage`)."""
+
+    turn: TurnState  # the turn-rate model (companion/turnrate.py)
+    a_r_ned_m_s2: Vec3  # the platform's acceleration: the observer's, blended with the coordinated turn
+    psi_t_rad: float  # the platform heading psi_t
+    dpsi_t_rad_s: float  # its rate
+
+
+def turn_stage(
+    cfg: FlightConfig, state: FlightState, m: StepMeasurements, obs: ObserverState | None
+) -> PlatformMotion:
+    """The turn model (coordinated turn at speed) and the platform heading psi_t: from the broadcast
+    velocity when fresh, else from the observer's v_hat_R. Without an observer: no acceleration, the
+    heading held."""
+    turn = turn_update(cfg.turn, state.turn, m.t_s, m.v_platform_ned_m_s)
+    if obs is None:
+        return _make_platform(turn=turn, a_r_ned_m_s2=_ZERO3, psi_t_rad=state.psi_t_rad, dpsi_t_rad_s=0.0)
+    a_plat = blend_acceleration(cfg.turn, turn, obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2)
+    vplat = m.v_platform_ned_m_s
+    v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
+    psi_t, dpsi_t = platform_heading(v_src, a_plat, state.psi_t_rad, cfg.guidance.heading_min_speed_m_s)
+    return _make_platform(turn=turn, a_r_ned_m_s2=a_plat, psi_t_rad=psi_t, dpsi_t_rad_s=dpsi_t)
+
+
+def view_stage(
+    cfg: FlightConfig,
+    state: FlightState,
+    obs: ObserverState | None,
+    plat: PlatformMotion,
+    phase: Phase,
+    dt_s: float,
+) -> tuple[Vec3, Vec3, GuidanceConfig]:
+    """The view pole (NED, and in the heading frame) and the guidance config with the sphere's
+    radius and the orbit's inclination for this phase (issue 10.1, companion/guidance.py)."""
+    pole = _view_pole_stage(cfg, state.pole_ned, obs, plat.a_r_ned_m_s2, dt_s)
+    gcfg = _view_geometry_stage(cfg.guidance, state.view_error_m, plat.a_r_ned_m_s2, phase)
+    return pole, to_heading_frame(pole, plat.psi_t_rad), gcfg
+
+
+def sphere_stage(
+    gcfg: GuidanceConfig,
+    guid: GuidanceState | None,
+    transitions: tuple[Transition, ...],
+    obs: ObserverState | None,
+    pole: Vec3,
+    pole_h: Vec3,
+    psi_t_rad: float,
+) -> GuidanceState | None:
+    """The spherical guidance state across this step's transitions: started at the near-side point
+    (2)/(3) on entering a phase on the sphere (if not on it already), dropped on SEARCH / HOMING."""
     for tr in transitions:
-        if tr.to_phase in (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT):
+        if tr.to_phase in _ON_SPHERE:
             if guid is None and obs is not None:
+                max_incl = math.radians(gcfg.max_homing_inclination_deg)
                 guid = sphere_start_about(
                     near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
-                    psi_t,
+                    psi_t_rad,
                     pole_h,
                 )
-        elif tr.to_phase in (Phase.SEARCH, Phase.HOMING):
+        elif tr.to_phase in _OFF_SPHERE:
             guid = None
-        if tr.to_phase is Phase.TOUCHDOWN:
-            # at most touchdown_start_thrust_g of the weight: leaning against a fast deck's drag the
-            # vehicle holds more than its weight in thrust, which lifts it off again once the contact
-            # has levelled it (SIH at 5 m/s: 11 N on 9.8, a bounce, then a crash sliding off)
-            weight_n = air.mass_kg * air.gravity_m_s2
-            touchdown_thrust = min(state.last_thrust_n, sup_cfg.touchdown_start_thrust_g * weight_n)
-    rates = (0.0, 0.0, 0.0, 0.0)
-    if blind:
-        if hold_p is None:
-            hold_p = inputs.p_ned_m
-        motion = zero_motion((0.0, 0.0, 0.0))
-        p_e = (inputs.p_ned_m[0] - hold_p[0], inputs.p_ned_m[1] - hold_p[1], inputs.p_ned_m[2] - hold_p[2])
-        v_ff: Vec3 = (0.0, 0.0, 0.0)
-        a_ff: Vec3 = (0.0, 0.0, 0.0)
-    else:
-        hold_p = None
-        assert obs is not None
-        mode = _SPHERE_MODE.get(phase)
-        if mode is None or guid is None:
-            motion = turning_motion(
-                near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
-                turn_rate(cfg.turn, turn, obs.v_hat_ned_m_s),
-            )
-        else:
-            motion, rates = sphere_target_about(
-                gcfg, guid, mode, state.last_p_e_norm_m, psi_t, dpsi_t, pole_h
-            )
-        ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
-        p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
-        vh, ah = obs.v_hat_ned_m_s, a_plat
-        v_ff = (
-            vh[0] + motion.v_rt_ned_m_s[0],
-            vh[1] + motion.v_rt_ned_m_s[1],
-            vh[2] + motion.v_rt_ned_m_s[2],
-        )
-        a_ff = (
-            ah[0] + motion.a_rt_ned_m_s2[0],
-            ah[1] + motion.a_rt_ned_m_s2[1],
-            ah[2] + motion.a_rt_ned_m_s2[2],
-        )
-        icfg = cfg.intercept
-        d_h = math.hypot(p_e[0], p_e[1])
-        if phase is Phase.SEARCH and icfg.enabled and d_h > icfg.min_range_m:
-            # issue 10.3: a collision course to the predicted meeting point; from 2 min_range in to
-            # min_range it hands over linearly to the ordinary homing (position feedback)
-            ic = intercept_velocity(icfg, air.mass_kg, (-p_e[0], -p_e[1]), (vh[0], vh[1]), (ah[0], ah[1]))
-            mu_h = (inputs.v_ned_m_s[0], inputs.v_ned_m_s[1])
-            v_cmd = lead_limited(icfg, ic.v_cmd_h_m_s, mu_h)
-            v_cmd = slewed(icfg, v_cmd, icept_v if icept_v is not None else mu_h, dt)
-            icept_v = v_cmd
-            w = min(1.0, (d_h - icfg.min_range_m) / icfg.min_range_m)
-            v_ff = (v_ff[0] + (v_cmd[0] - v_ff[0]) * w, v_ff[1] + (v_cmd[1] - v_ff[1]) * w, v_ff[2])
-            a_ff = (a_ff[0] * (1.0 - w), a_ff[1] * (1.0 - w), a_ff[2])
-            # the height: at least cruise_height_m above the deck while far (the near side of a
-            # small sphere seen from tens of metres is its rim, ~1 m up), handed over with the same blend
-            p_e_z_far = -ph_[2] - min(prt[2], -icfg.cruise_height_m)
-            p_e = (p_e[0] * (1.0 - w), p_e[1] * (1.0 - w), p_e[2] + (p_e_z_far - p_e[2]) * w)
-        else:
-            icept_v = None
-        drag_t = drag_acceleration(icfg, air.mass_kg, v_ff)
-        a_ff = (a_ff[0] + drag_t[0], a_ff[1] + drag_t[1], a_ff[2] + drag_t[2])
+    return guid
 
-    # ---- controller
-    yaw_ref = psi_t if gcfg.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
+
+def touchdown_start_stage(
+    cfg: FlightConfig, state: FlightState, transitions: tuple[Transition, ...]
+) -> float:
+    """The thrust the TOUCHDOWN ramp starts from: on entering TOUCHDOWN the last thrust, at most
+    ``touchdown_start_thrust_g`` of the weight (leaning against a fast deck's drag the vehicle holds
+    more than its weight in thrust, which lifts it off again once the contact has levelled it: SIH at
+    5 m/s, 11 N on 9.8, a bounce, then a crash sliding off); otherwise the previous value."""
+    for tr in transitions:
+        if tr.to_phase is Phase.TOUCHDOWN:
+            air = cfg.airframe
+            weight_n = air.mass_kg * air.gravity_m_s2
+            return min(state.last_thrust_n, cfg.supervisor.touchdown_start_thrust_g * weight_n)
+    return state.touchdown_thrust_n
+
+
+@dataclass(frozen=True, slots=True)
+class Target:
+    """What the controller tracks this step (:func:`target_stage` / :func:`hold_target`)."""
+
+    motion: TargetMotion  # the target relative to the platform, p_rt, and its derivatives
+    sphere_rates: tuple[float, float, float, float]  # the guidance ODEs' rates (sphere_advance)
+    p_e_ned_m: Vec3  # the tracking error p_Q - p_t
+    v_ff_ned_m_s: Vec3  # the target's velocity (feed-forward)
+    a_ff_ned_m_s2: Vec3  # the target's acceleration (feed-forward, drag included)
+    hold_p_ned_m: Vec3 | None  # where the vehicle hovers while blind
+    intercept_v_h_m_s: tuple[float, float] | None  # the intercept's command (slew-limited), SEARCH
+
+
+def hold_target(state: FlightState, p_ned_m: Vec3, phase: Phase) -> Target:
+    """Blind (no measurement of the platform for ``blind_hold_s``): hover where the vehicle was
+    when it went blind, no feed-forward."""
+    hold_p = state.hold_p_ned_m if state.hold_p_ned_m is not None else p_ned_m
+    return _make_target(
+        motion=_HOLD_MOTION,
+        sphere_rates=_NO_RATES,
+        p_e_ned_m=(p_ned_m[0] - hold_p[0], p_ned_m[1] - hold_p[1], p_ned_m[2] - hold_p[2]),
+        v_ff_ned_m_s=_ZERO3,
+        a_ff_ned_m_s2=_ZERO3,
+        hold_p_ned_m=hold_p,
+        intercept_v_h_m_s=state.intercept_v_h_m_s if phase is Phase.SEARCH else None,
+    )
+
+
+def target_stage(
+    cfg: FlightConfig,
+    gcfg: GuidanceConfig,
+    state: FlightState,
+    inputs: FlightInputs,
+    m: StepMeasurements,
+    obs: ObserverState,
+    phase: Phase,
+    guid: GuidanceState | None,
+    pole: Vec3,
+    pole_h: Vec3,
+    plat: PlatformMotion,
+) -> Target:
+    """The target for this phase: the near-side point (2)/(3) turning with the platform, or on the
+    sphere (48), (52)-(54); p_e = p_Q - p_t and the feed-forward v_hat_R + v_rt, a_hat_R + a_rt
+    (plus the drag the target's velocity meets); in SEARCH far out the intercept (issue 10.3)."""
+    mode = _SPHERE_MODE.get(phase)
+    rates = _NO_RATES
+    if mode is None or guid is None:
+        max_incl = math.radians(gcfg.max_homing_inclination_deg)
+        motion = turning_motion(
+            near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
+            turn_rate(cfg.turn, plat.turn, obs.v_hat_ned_m_s),
+        )
+    else:
+        motion, rates = sphere_target_about(
+            gcfg, guid, mode, state.last_p_e_norm_m, plat.psi_t_rad, plat.dpsi_t_rad_s, pole_h
+        )
+    ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
+    p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
+    vh, ah = obs.v_hat_ned_m_s, plat.a_r_ned_m_s2
+    vrt, art = motion.v_rt_ned_m_s, motion.a_rt_ned_m_s2
+    v_ff = (vh[0] + vrt[0], vh[1] + vrt[1], vh[2] + vrt[2])
+    a_ff = (ah[0] + art[0], ah[1] + art[1], ah[2] + art[2])
+    icfg = cfg.intercept
+    icept_v = None
+    if phase is Phase.SEARCH and icfg.enabled and math.hypot(p_e[0], p_e[1]) > icfg.min_range_m:
+        p_e, v_ff, a_ff, icept_v = intercept_blend(
+            icfg,
+            cfg.airframe.mass_kg,
+            last_v_h_m_s=state.intercept_v_h_m_s,
+            v_r_ned_m_s=vh,
+            a_r_ned_m_s2=ah,
+            mu_ned_m_s=inputs.v_ned_m_s,
+            dt_s=m.dt_s,
+            p_e_ned_m=p_e,
+            v_ff_ned_m_s=v_ff,
+            a_ff_ned_m_s2=a_ff,
+            z_floor_ned_m=-ph_[2] - min(prt[2], -icfg.cruise_height_m),
+        )
+    drag_t = drag_acceleration(icfg, cfg.airframe.mass_kg, v_ff)
+    return _make_target(
+        motion=motion,
+        sphere_rates=rates,
+        p_e_ned_m=p_e,
+        v_ff_ned_m_s=v_ff,
+        a_ff_ned_m_s2=(a_ff[0] + drag_t[0], a_ff[1] + drag_t[1], a_ff[2] + drag_t[2]),
+        hold_p_ned_m=None,
+        intercept_v_h_m_s=icept_v,
+    )
+
+
+def intercept_blend(
+    icfg: InterceptConfig,
+    mass_kg: float,
+    *,
+    last_v_h_m_s: tuple[float, float] | None,
+    v_r_ned_m_s: Vec3,
+    a_r_ned_m_s2: Vec3,
+    mu_ned_m_s: Vec3,
+    dt_s: float,
+    p_e_ned_m: Vec3,
+    v_ff_ned_m_s: Vec3,
+    a_ff_ned_m_s2: Vec3,
+    z_floor_ned_m: float,
+) -> tuple[Vec3, Vec3, Vec3, tuple[float, float]]:
+    """Issue 10.3, in SEARCH beyond ``min_range_m``: a collision course to the predicted meeting
+    point (companion/intercept.py: lead- and slew-limited from ``last_v_h_m_s``, else from the
+    vehicle's velocity mu); from 2 min_range in to min_range it hands over linearly to the ordinary
+    homing (position feedback). The vertical error: ``z_floor_ned_m`` (at least ``cruise_height_m``
+    above the deck while far: the near side of a small sphere seen from tens of metres is its rim,
+    ~1 m up), handed over with the same blend. Returns p_e, v_ff, a_ff and the velocity command."""
+    p_e, v_ff, a_ff = p_e_ned_m, v_ff_ned_m_s, a_ff_ned_m_s2
+    vh, ah, mu = v_r_ned_m_s, a_r_ned_m_s2, mu_ned_m_s
+    d_h = math.hypot(p_e[0], p_e[1])
+    ic = intercept_velocity(icfg, mass_kg, (-p_e[0], -p_e[1]), (vh[0], vh[1]), (ah[0], ah[1]))
+    mu_h = (mu[0], mu[1])
+    v_cmd = lead_limited(icfg, ic.v_cmd_h_m_s, mu_h)
+    v_cmd = slewed(icfg, v_cmd, last_v_h_m_s if last_v_h_m_s is not None else mu_h, dt_s)
+    w = min(1.0, (d_h - icfg.min_range_m) / icfg.min_range_m)
+    v_ff = (v_ff[0] + (v_cmd[0] - v_ff[0]) * w, v_ff[1] + (v_cmd[1] - v_ff[1]) * w, v_ff[2])
+    a_ff = (a_ff[0] * (1.0 - w), a_ff[1] * (1.0 - w), a_ff[2])
+    p_e = (p_e[0] * (1.0 - w), p_e[1] * (1.0 - w), p_e[2] + (z_floor_ned_m - p_e[2]) * w)
+    return p_e, v_ff, a_ff, v_cmd
+
+
+def controller_stage(
+    cfg: FlightConfig,
+    state: FlightState,
+    inputs: FlightInputs,
+    m: StepMeasurements,
+    phase: Phase,
+    psi_t_rad: float,
+    target: Target,
+) -> tuple[HomingState | BaselineState, ControlCommand]:
+    """The controller on this step's target: the homing controller (17)-(43) or the PX4-style
+    baseline, its tilt limit (SEARCH's own for homing) scaled by the entry envelope (E1); the yaw
+    reference is psi_t (yaw_mode "platform") or the yaw held at entry. The adaptive laws run in
+    HOMING, ORBIT and DESCENT; LANDED holds level."""
+    yaw_ref = psi_t_rad if cfg.guidance.yaw_mode is YawMode.PLATFORM else state.yaw_hold_rad
     if cfg.controller is ControllerKind.BASELINE:
         tilt_max = cfg.baseline.tilt_max_deg
     else:
         tilt_max = cfg.homing.search_tilt_max_deg if phase is Phase.SEARCH else cfg.homing.tilt_max_deg
-    env = envelope(cfg.entry, tilt_max, t - state.t_entry_s)
-    ref = _make_ref(  # TrackingReference
-        p_e,
-        v_ff,
-        a_ff,
-        yaw_ref,
-        phase in _ADAPTING,  # adapt
-        phase is Phase.LANDED,  # level
-        phase is Phase.SEARCH,  # search
-        env,  # envelope (E1)
+    ref = _make_ref(
+        p_e_ned_m=target.p_e_ned_m,
+        v_ff_ned_m_s=target.v_ff_ned_m_s,
+        a_ff_ned_m_s2=target.a_ff_ned_m_s2,
+        yaw_ref_rad=yaw_ref,
+        adapt=phase in _ADAPTING,
+        level=phase is Phase.LANDED,
+        search=phase is Phase.SEARCH,
+        envelope=envelope(cfg.entry, tilt_max, m.t_s - state.t_entry_s),
     )
-    r_b_i = rotation_zyx(*inputs.euler_rad)
-    veh = _make_veh(inputs.v_ned_m_s, inputs.euler_rad, inputs.rate_frd_rad_s, r_b_i)
-    ctrl: HomingState | BaselineState
-    cmd: ControlCommand
+    veh = _make_veh(
+        mu_ned_m_s=inputs.v_ned_m_s,
+        euler_rad=inputs.euler_rad,
+        rate_frd_rad_s=inputs.rate_frd_rad_s,
+        r_b_i=rotation_zyx(*inputs.euler_rad),
+    )
     if cfg.controller is ControllerKind.BASELINE:
         assert isinstance(state.ctrl, BaselineState)
-        ctrl, cmd = baseline_step(cfg.baseline, air, state.ctrl, t, dt, ref, veh)
-    else:
-        assert isinstance(state.ctrl, HomingState)
-        ctrl, cmd = homing_step(cfg.homing, air, state.ctrl, t, dt, ref, veh)
-    thrust = cmd.thrust_n
-    rate_sp = cmd.rate_frd_rad_s
+        return baseline_step(cfg.baseline, cfg.airframe, state.ctrl, m.t_s, m.dt_s, ref, veh)
+    assert isinstance(state.ctrl, HomingState)
+    return homing_step(cfg.homing, cfg.airframe, state.ctrl, m.t_s, m.dt_s, ref, veh)
+
+
+def touchdown_stage(
+    sup_cfg: SupervisorConfig,
+    inputs: FlightInputs,
+    obs: ObserverState | None,
+    a_r_ned_m_s2: Vec3,
+    t_in_phase_s: float,
+    phase: Phase,
+    cmd: ControlCommand,
+    start_thrust_n: float,
+) -> tuple[float, Vec3]:
+    """The thrust and rates sent: the controller's, but in TOUCHDOWN the thrust ramped down
+    (:func:`_touchdown_thrust`) and in LANDED zero thrust and rates."""
     if phase is Phase.TOUCHDOWN:
-        thrust = _touchdown_thrust(sup_cfg, inputs, obs, a_plat, t - sup.t_phase_s, thrust, touchdown_thrust)
-    elif phase is Phase.LANDED:
-        thrust, rate_sp = 0.0, (0.0, 0.0, 0.0)
+        thrust = _touchdown_thrust(
+            sup_cfg, inputs, obs, a_r_ned_m_s2, t_in_phase_s, cmd.thrust_n, start_thrust_n
+        )
+        return thrust, cmd.rate_frd_rad_s
+    if phase is Phase.LANDED:
+        return 0.0, (0.0, 0.0, 0.0)
+    return cmd.thrust_n, cmd.rate_frd_rad_s
 
-    # ---- advance the guidance ODEs
+
+def advance_stage(
+    cfg: FlightConfig,
+    gcfg: GuidanceConfig,
+    state: FlightState,
+    inputs: FlightInputs,
+    m: StepMeasurements,
+    phase: Phase,
+    guid: GuidanceState | None,
+    blind: bool,
+    target: Target,
+) -> tuple[GuidanceState | None, float, float, float]:
+    """After the controller: the guidance ODEs advance over dt (not while blind), and the errors the
+    next step's supervisor judges: |p_e|, the low-passed view error (on the sphere, converged) and
+    the low-passed relative speed |mu - v_ff| (a noisy GPS velocity, plain GPS 0.3 m/s, would
+    otherwise keep it above homing_rel_speed_m_s however well it tracks).
+    Returns the guidance state, |p_e|, the view error and the relative speed."""
+    dt = m.dt_s
     if guid is not None and not blind and dt > 0.0:
-        guid = sphere_advance(gcfg, guid, rates, dt)
-
-    mu = inputs.v_ned_m_s
+        guid = sphere_advance(gcfg, guid, target.sphere_rates, dt)
+    p_e, v_ff, mu = target.p_e_ned_m, target.v_ff_ned_m_s, inputs.v_ned_m_s
     p_e_norm = math.sqrt(p_e[0] ** 2 + p_e[1] ** 2 + p_e[2] ** 2)
+    view_err = state.view_error_m
     if phase in _FOLLOWING:
         view_err += (min(p_e_norm, 1.0) - view_err) * lowpass_gain(dt, gcfg.view_error_tau_s)
     rel_speed = math.sqrt((mu[0] - v_ff[0]) ** 2 + (mu[1] - v_ff[1]) ** 2 + (mu[2] - v_ff[2]) ** 2)
-    # low-passed for the supervisor's convergence test: a noisy GPS velocity (plain GPS: 0.3 m/s)
-    # would otherwise keep |mu - v_ff| above homing_rel_speed_m_s however well it tracks
-    rel_speed = _lowpassed(state.last_rel_speed_m_s, rel_speed, dt, sup_cfg.rel_speed_tau_s)
-    new_state = _make_state(  # FlightState, in field order
-        t,
-        phase,
-        sup,
-        obs,
-        guid,
-        ctrl,
-        state.yaw_hold_rad,
-        psi_t,
-        t_plat,
-        hold_p,
-        p_e_norm,
-        rel_speed,
-        thrust,
-        touchdown_thrust,
-        rejected,
-        state.t_entry_s,
-        guard,
-        pole,
-        view_err,
-        turn,
-        icept_v,
-    )
-    pq = inputs.p_ned_m
-    prt = motion.p_rt_ned_m
+    rel_speed = _lowpassed(state.last_rel_speed_m_s, rel_speed, dt, cfg.supervisor.rel_speed_tau_s)
+    return guid, p_e_norm, view_err, rel_speed
+
+
+def diag_stage(
+    inputs: FlightInputs,
+    state: FlightState,
+    target: Target,
+    cmd: ControlCommand,
+    rate_sp_frd_rad_s: Vec3,
+    blind: bool,
+    vision_used: bool,
+) -> FlightDiag:
+    """The step's diagnostics (the paper's figures 4-9) from the new ``state``, the target tracked
+    and the controller's command; p_t = p_Q + p_hat + p_rt (or p_Q - p_e while blind)."""
+    obs, g, ctrl = state.obs, state.guid, state.ctrl
+    pq, p_e, prt = inputs.p_ned_m, target.p_e_ned_m, target.motion.p_rt_ned_m
     if obs is not None and not blind:
         ph = obs.p_hat_ned_m
         p_t = (pq[0] + ph[0] + prt[0], pq[1] + ph[1] + prt[1], pq[2] + ph[2] + prt[2])
     else:
         p_t = (pq[0] - p_e[0], pq[1] - p_e[1], pq[2] - p_e[2])
-    zero3 = (0.0, 0.0, 0.0)
     if isinstance(ctrl, HomingState):
         rho_hat, theta_hat, sigma_hat = ctrl.rho_hat_m_s, ctrl.theta_hat, ctrl.sigma_hat_frd_m_s2
     else:
         nan = math.nan
         rho_hat, theta_hat, sigma_hat = nan, (nan,) * 9, (nan, nan, nan)
-    g = guid
-    diag = _make_diag(  # FlightDiag, in field order
-        t,
-        _PHASE_INDEX[phase],
-        p_t,
-        p_e,
-        cmd.th_p_m_s,
-        cmd.rb3e,
-        cmd.mu_e_ned_m_s,
-        cmd.mu_star_ned_m_s,
-        cmd.psi_e_rad,
-        rho_hat,
-        theta_hat,
-        sigma_hat,
-        obs.p_hat_ned_m if obs is not None else zero3,
-        obs.v_hat_ned_m_s if obs is not None else zero3,
-        obs.a_hat_ned_m_s2 if obs is not None else zero3,
-        g.ell_m if g is not None else math.sqrt(prt[0] ** 2 + prt[1] ** 2 + prt[2] ** 2),
-        g.lam_rad if g is not None else math.nan,
-        g.rho_rad if g is not None else math.nan,
-        psi_t,
-        1.0 if inputs.chi else 0.0,
-        cmd.alpha_cmd_rad_s,
-        rate_sp,
-        thrust,
-        1.0 if cmd.saturated else 0.0,
-        float(rejected),
-        1.0 if vision is not None else 0.0,
+    return _make_diag(
+        t_s=state.t_s,
+        phase_index=_PHASE_INDEX[state.phase],
+        p_t_ned_m=p_t,
+        p_e_ned_m=p_e,
+        th_p_m_s=cmd.th_p_m_s,
+        rb3e=cmd.rb3e,
+        mu_e_ned_m_s=cmd.mu_e_ned_m_s,
+        mu_star_ned_m_s=cmd.mu_star_ned_m_s,
+        psi_e_rad=cmd.psi_e_rad,
+        rho_hat_m_s=rho_hat,
+        theta_hat_m_s=theta_hat,
+        sigma_hat_frd_m_s2=sigma_hat,
+        p_hat_ned_m=obs.p_hat_ned_m if obs is not None else _ZERO3,
+        v_hat_r_ned_m_s=obs.v_hat_ned_m_s if obs is not None else _ZERO3,
+        a_hat_r_ned_m_s2=obs.a_hat_ned_m_s2 if obs is not None else _ZERO3,
+        ell_m=g.ell_m if g is not None else math.sqrt(prt[0] ** 2 + prt[1] ** 2 + prt[2] ** 2),
+        lambda_t_rad=g.lam_rad if g is not None else math.nan,
+        rho_t_rad=g.rho_rad if g is not None else math.nan,
+        psi_t_rad=state.psi_t_rad,
+        chi=1.0 if inputs.chi else 0.0,
+        alpha_cmd_rad_s=cmd.alpha_cmd_rad_s,
+        rate_sp_frd_rad_s=rate_sp_frd_rad_s,
+        thrust_n=state.last_thrust_n,
+        saturated=1.0 if cmd.saturated else 0.0,
+        rejected_inputs=float(state.rejected_inputs),
+        vision_fix=1.0 if vision_used else 0.0,
     )
-    out = _make_output(thrust, rate_sp, phase, transitions, phase is Phase.LANDED, diag)
-    return new_state, out
 
 
-# positional constructors of the objects rebuilt every step (the same frozen objects, half the cost)
-_make_view = frozen_maker(SupervisorView)
-_make_ref = frozen_maker(TrackingReference)
-_make_veh = frozen_maker(VehicleSample)
+# keyword constructors of the objects rebuilt every step (mathutil.frozen_maker: the same frozen
+# objects as their __init__, half the cost, every field named)
+_make_view = frozen_maker(SupervisorView, keywords=True)
+_make_ref = frozen_maker(TrackingReference, keywords=True)
+_make_veh = frozen_maker(VehicleSample, keywords=True)
+_make_measurements = frozen_maker(StepMeasurements, keywords=True)
+_make_platform = frozen_maker(PlatformMotion, keywords=True)
+_make_target = frozen_maker(Target, keywords=True)
+_ZERO3: Vec3 = (0.0, 0.0, 0.0)
+_NO_RATES = (0.0, 0.0, 0.0, 0.0)
+_HOLD_MOTION = zero_motion(_ZERO3)
+_ON_SPHERE = (Phase.ORBIT, Phase.DESCENT, Phase.REACQUIRE, Phase.HOLD, Phase.ABORT)  # sphere_stage starts it
+_OFF_SPHERE = (Phase.SEARCH, Phase.HOMING)  # sphere_stage drops it
 
 
 def _guard_stage(
@@ -744,9 +997,9 @@ def _view_geometry_stage(gcfg: GuidanceConfig, view_err: float, a_plat: Vec3, ph
     return gcfg
 
 
-_make_state = frozen_maker(FlightState)
-_make_diag = frozen_maker(FlightDiag)
-_make_output = frozen_maker(FlightOutput)
+_make_state = frozen_maker(FlightState, keywords=True)
+_make_diag = frozen_maker(FlightDiag, keywords=True)
+_make_output = frozen_maker(FlightOutput, keywords=True)
 
 
 #: the phases in which the adaptive laws (18), (19), (28) run: on vision, near the target. HOMING

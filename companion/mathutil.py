@@ -81,23 +81,38 @@ def all_finite(values: tuple[float, ...]) -> bool:
     return all(math.isfinite(v) for v in values)
 
 
-def frozen_maker(cls: type[T]) -> Callable[..., T]:
-    """A positional constructor for a frozen, slotted dataclass that skips its generated __init__.
+def frozen_maker(cls: type[T], *, keywords: bool = False) -> Callable[..., T]:
+    """A constructor for a frozen, slotted dataclass that skips its generated __init__.
 
-    The frozen __init__ assigns every field through object.__setattr__ (about 0.18 us a field here);
-    setting the slots through their member descriptors directly builds the very same object in about
-    half the time. Used for the few state objects rebuilt on every 100 Hz step. No validation runs:
-    only for classes without __post_init__.
+    The frozen __init__ assigns every field through object.__setattr__ (about 0.18 us a field
+    here). This builds the very same object for a fraction of that: the fields are stored into an
+    instance of a plain twin class with the same ``__slots__`` (ordinary slot stores, which the
+    interpreter specialises), whose ``__class__`` is then set to ``cls`` (the layouts are identical,
+    so Python allows the assignment). For a class the twin cannot mirror (slots inherited from a
+    base) the slots are set through their member descriptors instead. Used for the state objects
+    rebuilt on every 100 Hz step. No validation runs: only for classes without __post_init__.
+
+    Positional by default; ``keywords=True`` makes every field a required keyword-only argument
+    (``make(t_s=..., phase=...)``: no order to get wrong, a missing or misspelt field is a TypeError).
     """
     if not dataclasses.is_dataclass(cls):
         raise TypeError(f"{cls!r} is not a dataclass")
     names = [f.name for f in dataclasses.fields(cls)]
     if hasattr(cls, "__post_init__"):
         raise TypeError(f"{cls.__name__} validates in __post_init__: build it normally")
+    slots = getattr(cls, "__slots__", ())
+    twin_ok = cls.__bases__ == (object,) and set(names) <= set(slots) and "__dict__" not in slots
     env: dict[str, Any] = {"_new": object.__new__, "_cls": cls}
-    env.update({f"_s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)})
-    args = ", ".join(f"a{i}" for i in range(len(names)))
-    body = "".join(f"    _s{i}(o, a{i})\n" for i in range(len(names)))
-    exec(f"def make({args}):\n    o = _new(_cls)\n{body}    return o\n", env)
+    params = names if keywords else [f"a{i}" for i in range(len(names))]
+    args = ("*, " if keywords and params else "") + ", ".join(params)
+    if twin_ok:
+        env["_twin"] = type(f"_{cls.__name__}Twin", (), {"__slots__": tuple(slots)})
+        body = "".join(f"    _o.{n} = {a}\n" for n, a in zip(names, params, strict=True))
+        body = f"    _o = _new(_twin)\n{body}    _o.__class__ = _cls\n"
+    else:
+        env.update({f"_s{i}": getattr(cls, n).__set__ for i, n in enumerate(names)})
+        body = "".join(f"    _s{i}(_o, {a})\n" for i, a in enumerate(params))
+        body = f"    _o = _new(_cls)\n{body}"
+    exec(f"def make({args}):\n{body}    return _o\n", env)
     make: Callable[..., T] = env["make"]
     return make
