@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO
 
+from companion import mav
 from companion.core import OUR_COMPONENT, CompanionConfig, CompanionCore, heartbeat
 from companion.link import AnswerCache, PeerLink, handle_tick_once
 from companion.sequencer import Outcome
@@ -77,8 +78,6 @@ class Daemon:
     def __init__(
         self, cfg: CompanionConfig, opts: DaemonOptions, clock: Callable[[], float] = time.monotonic
     ) -> None:
-        from pymavlink import mavutil
-
         self.opts = opts
         self.clock = clock
         # one signing guard for every connection: one stream table (docs/SIGNING.md)
@@ -87,10 +86,7 @@ class Daemon:
             self.signing = SigningGuard(cfg.link.signing_key, state_file=cfg.link.signing_state_file or None)
 
         def connect(url: str, link_id: int):
-            conn = mavutil.mavlink_connection(
-                url, source_system=1, source_component=OUR_COMPONENT, dialect="common", autoreconnect=True
-            )
-            _speak_mavlink2(conn)
+            conn = mav.connect(url, source_system=1, source_component=OUR_COMPONENT)
             if self.signing is not None:
                 # outgoing frames signed by pymavlink; incoming ones checked by the guard
                 # (signature before timestamp; unsigned frames refused)
@@ -116,15 +112,9 @@ class Daemon:
     def send_all(self, msgs: list) -> None:
         """Pack with pymavlink (sequence numbers, signing) and write them in one go: a tick's
         commands and its setpoint leave as one datagram, which wakes the autopilot once."""
-        mav = self.conn.mav
-        bufs = []
-        for m in msgs:
-            buf = m.pack(mav)
-            mav.seq = (mav.seq + 1) % 256
-            mav.total_packets_sent += 1
-            mav.total_bytes_sent += len(buf)
-            bufs.append(buf)
-            if self.tlog is not None:
+        bufs = mav.pack_all(self.conn.mav, msgs)
+        if self.tlog is not None:
+            for buf in bufs:
                 self.tlog.write(buf)
         self.link.write(b"".join(bufs))
 
@@ -259,21 +249,6 @@ class Daemon:
         self.link.close()
         if self.platform is not None:
             self.platform.close()
-
-
-def _speak_mavlink2(conn) -> None:
-    """Make a pymavlink connection frame MAVLink 2 from its first byte.
-
-    mavutil starts in MAVLink 1 unless told otherwise and switches when it first hears a v2
-    frame; the project speaks MAVLink 2 only (and signing needs it), so switch now.
-    """
-    from pymavlink.dialects.v20 import common as mavlink2
-
-    if getattr(conn, "WIRE_PROTOCOL_VERSION", "2.0") != "2.0" or not isinstance(conn.mav, mavlink2.MAVLink):
-        conn.mav = mavlink2.MAVLink(conn, srcSystem=conn.source_system, srcComponent=conn.source_component)
-        conn.mav.robust_parsing = conn.robust_parsing
-        conn.WIRE_PROTOCOL_VERSION = "2.0"
-        conn.first_byte = False
 
 
 def log(text: str) -> None:

@@ -33,6 +33,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mavlink
 
+from companion import mav as mavadapter
+
 _MAX_DATAGRAM = 65535
 
 
@@ -57,21 +59,20 @@ class PeerLink:
         self.peer = peer
         self.peer_address: tuple[str, int] | None = None
         self.counters = PeerCounters()
-        from pymavlink import mavutil
-
         # mavutil's UDP connections (udpin, udpout): datagrams, with their senders' addresses
-        self._udp = isinstance(conn, mavutil.mavudp)
-        self._udp_server = self._udp and bool(conn.udp_server)
+        self._udp = mavadapter.is_udp(conn)
+        self._udp_server = self._udp and mavadapter.udp_server(conn)
+        self._sock: Any = mavadapter.udp_socket(conn) if self._udp else None
 
     def selectable(self) -> Any:
         """What ``select`` waits on for this connection."""
-        return self.conn.port if self._udp else self.conn.fd
+        return self._sock if self._udp else mavadapter.stream_fd(self.conn)
 
     def wait(self, timeout_s: float) -> bool:
         """True when something is ready to read within ``timeout_s``."""
         if self._udp:
             try:
-                ready, _, _ = select.select([self.conn.port], [], [], max(0.0, timeout_s))
+                ready, _, _ = select.select([self._sock], [], [], max(0.0, timeout_s))
             except (InterruptedError, ValueError):
                 return False
             return bool(ready)
@@ -85,7 +86,7 @@ class PeerLink:
                 return []
             return self._good(self.conn.mav.parse_buffer(data) or [])
         try:
-            data, addr = self.conn.port.recvfrom(_MAX_DATAGRAM)
+            data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
         except (BlockingIOError, InterruptedError):
             return []
         except OSError:  # e.g. ICMP port unreachable reported on some platforms
@@ -97,7 +98,7 @@ class PeerLink:
         msgs = self._parse_datagram(data)
         if self.peer_address is None:
             if self._udp_server:
-                self.conn.clients.add(addr)  # as mavutil's own recv: replies go where it would send them
+                mavadapter.add_udp_client(self.conn, addr)  # replies go where mavutil would send them
             if any(
                 m.get_type() == "HEARTBEAT" and (m.get_srcSystem(), m.get_srcComponent()) == self.peer
                 for m in msgs
@@ -109,8 +110,7 @@ class PeerLink:
         """From now on, take datagrams from ``addr`` only and send to it alone."""
         self.peer_address = addr
         if self._udp_server:
-            self.conn.clients = {addr}
-            self.conn.clients_last_alive = {addr: 0.0}
+            mavadapter.send_only_to(self.conn, addr)
 
     def _parse_datagram(self, data: bytes) -> list:
         mav = self.conn.mav
@@ -120,7 +120,7 @@ class PeerLink:
         msgs = mav.parse_buffer(data) or []
         if mav.buf_len() > 0:  # the datagram ended inside a frame: drop the partial frame
             self.counters.truncated_datagrams += 1
-            _reset_parser(mav)
+            mavadapter.reset_parser(mav)
         return self._good(msgs)
 
     def _good(self, msgs: Sequence) -> list:
@@ -135,7 +135,7 @@ class PeerLink:
     def write(self, data: bytes) -> None:
         if self._udp_server and self.peer_address is not None:
             with contextlib.suppress(OSError):  # as mavutil's write: a send error is not fatal
-                self.conn.port.sendto(data, self.peer_address)
+                self._sock.sendto(data, self.peer_address)
             return
         self.conn.write(data)
 
@@ -183,32 +183,12 @@ def parse_v2_datagram(mav: mavlink.MAVLink, data: bytes) -> list | None:
     ``parse_buffer`` on random and damaged datagrams. Only for a robust parser with an empty
     buffer and no callback (the companion's UDP connections): otherwise None.
     """
-    if mav.buf_len() or mav.callback is not None or not mav.robust_parsing:
+    if not mavadapter.parser_idle(mav):
         return None
     frames = split_v2_frames(data)
     if frames is None:
         return None
-    mav.total_bytes_received += len(data)
-    out = []
-    for frame in frames:
-        try:
-            if frame[2] & ~_SIGNED:  # pymavlink's check and message, before it decodes
-                raise mavlink.MAVError(f"invalid incompat_flags 0x{frame[2]:x} 0x{_V2:x} {_HEADER_AND_CRC}")
-            m = mav.decode(frame)
-        except mavlink.MAVError as reason:
-            m = mavlink.MAVLink_bad_data(frame, reason.message)
-            mav.total_receive_errors += 1
-        mav.total_packets_received += 1
-        out.append(m)
-    return out
-
-
-def _reset_parser(mav: mavlink.MAVLink) -> None:
-    """Empty pymavlink's parse buffer (it has no public reset): the state of a fresh parser."""
-    mav.buf = bytearray()
-    mav.buf_index = 0
-    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
-    mav.have_prefix_error = False
+    return mavadapter.decode_frames(mav, frames, len(data))
 
 
 @dataclass(slots=True)
