@@ -22,6 +22,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from missionfile import checks
+
 
 @dataclass(frozen=True, slots=True)
 class GuardConfig:
@@ -37,15 +39,11 @@ class GuardConfig:
     tracking_hold_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if not 0.0 < self.tilt_max_deg < 180.0:
-            raise ValueError(f"tilt_max_deg must be in (0, 180) (got {self.tilt_max_deg})")
-        for name in ("descent_rate_max_m_s", "tracking_error_max_m"):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
-        for name in ("tilt_hold_s", "descent_hold_s", "tracking_hold_s", "descent_guard_height_m"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"{name} must be >= 0 (got {v})")
+        checks.in_interval("tilt_max_deg", self.tilt_max_deg, 0.0, 180.0)
+        checks.positive_fields(self, "descent_rate_max_m_s", "tracking_error_max_m")
+        checks.non_negative_fields(
+            self, "tilt_hold_s", "descent_hold_s", "tracking_hold_s", "descent_guard_height_m", finite=True
+        )
 
 
 @dataclass(frozen=True, slots=True)

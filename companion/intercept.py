@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 from companion.mathutil import Vec3
+from missionfile import checks
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,29 +59,23 @@ class InterceptConfig:
     def __post_init__(self) -> None:
         if not self.thrust_to_weight > 1.0:
             raise ValueError(f"thrust_to_weight must be > 1 (got {self.thrust_to_weight})")
-        if not 0.0 < self.tilt_max_deg < 90.0:
-            raise ValueError(f"tilt_max_deg must be in (0, 90) (got {self.tilt_max_deg})")
-        for name in ("drag_linear_n_per_m_s", "drag_quadratic_n_per_m2_s2"):
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
+        checks.in_interval("tilt_max_deg", self.tilt_max_deg, 0.0, 90.0)
+        checks.non_negative_fields(self, "drag_linear_n_per_m_s", "drag_quadratic_n_per_m2_s2")
         if not self.drag_linear_n_per_m_s + self.drag_quadratic_n_per_m2_s2 > 0.0:
             raise ValueError(
                 "drag_linear_n_per_m_s + drag_quadratic_n_per_m2_s2 must be > 0 (no drag: no top speed)"
             )
-        if not 0.0 < self.cruise_fraction <= 1.0:
-            raise ValueError(f"cruise_fraction must be in (0, 1] (got {self.cruise_fraction})")
-        for name in (
+        checks.in_interval("cruise_fraction", self.cruise_fraction, 0.0, 1.0, high_closed=True)
+        checks.positive_fields(
+            self,
             "brake_accel_m_s2",
             "min_range_m",
             "cruise_height_m",
             "max_lead_time_s",
             "max_velocity_lead_m_s",
             "slew_accel_m_s2",
-        ):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
-        if not self.accel_horizon_s >= 0.0:
-            raise ValueError(f"accel_horizon_s must be >= 0 (got {self.accel_horizon_s})")
+        )
+        checks.non_negative("accel_horizon_s", self.accel_horizon_s)
 
 
 def usable_tilt_rad(cfg: InterceptConfig) -> float:

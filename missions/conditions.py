@@ -34,6 +34,7 @@ The conditions and the tables they set (see :data:`CONDITIONS`):
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import zlib
 from collections.abc import Mapping
@@ -104,18 +105,9 @@ CONDITIONS: dict[str, tuple[tuple[float, float], str]] = {
     "initial_offset_e_m": ((-50.0, 50.0), "[vehicle] initial_position_ned_m east offset"),
 }
 
-# defaults of the tables the conditions touch, when the mission does not give them
-# (the dataclass defaults of sitl/config.py, which are missions/paper.toml's values)
-_SENSOR_SIGMAS = (
-    "gps_sigma_m",
-    "gps_velocity_sigma_m_s",
-    "roll_pitch_sigma_rad",
-    "yaw_sigma_rad",
-    "gyro_sigma_rad_s",
-    "range_sigma_m",
-    "accel_sigma_m_s2",
-    "baro_sigma_m",
-)
+# defaults of the tables the conditions touch, when the mission does not give them: the dataclass
+# defaults of sitl/config.py (missions/paper.toml's values); `sensor_noise_scale` scales every noise
+# sigma of [sensors], i.e. every SensorConfig field named `*_sigma_<unit>` (docs/CONTRACTS.md "Names")
 _USES_SPEED = ("line", "turn", "stop_and_go")
 _USES_YAW_RATE = ("turn",)
 
@@ -274,7 +266,7 @@ def apply_conditions(doc: Mapping[str, Any], conditions: Mapping[str, Value]) ->
         k = float(c["sensor_noise_scale"])
         defaults = SensorConfig()
         sensors = table("sensors")
-        for key in _SENSOR_SIGMAS:
+        for key in (f.name for f in dataclasses.fields(SensorConfig) if "_sigma_" in f.name):
             sensors[key] = float(sensors.get(key, getattr(defaults, key))) * k
     for key in ("gps_sigma_m", "gps_velocity_sigma_m_s", "range_sigma_m"):
         if key in c:

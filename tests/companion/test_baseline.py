@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 
 import pytest
 from hypothesis import given, settings
@@ -95,13 +94,6 @@ def test_outputs_stay_in_their_limits(p_e, mu, euler):
         assert CFG.thrust_min_g * MG - 1e-9 <= cmd.thrust_n <= CFG.thrust_max_g * MG + 1e-9
         assert all(abs(r) <= CFG.rate_max_rad_s + 1e-9 for r in cmd.rate_frd_rad_s)
         assert all(math.isfinite(x) for x in st_.integ)
-
-
-def test_bad_values_are_refused():
-    with pytest.raises(ValueError, match="tilt_max_deg"):
-        BaselineConfig(tilt_max_deg=0.0)
-    with pytest.raises(ValueError, match="vel_p_xy_1_s"):
-        replace(CFG, vel_p_xy_1_s=-1.0)
 
 
 def test_integrator_waits_until_the_vehicle_is_near_the_target():

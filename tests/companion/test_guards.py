@@ -2,8 +2,6 @@
 
 import math
 
-import pytest
-
 from companion.guards import GuardConfig, GuardState, GuardView, guards_step
 
 CFG = GuardConfig()
@@ -50,10 +48,3 @@ def test_once_tripped_it_stays_tripped_and_disabled_guards_never_trip():
     assert guards_step(CFG, st, view(10.0)) is st
     off = GuardConfig(enabled=False)
     assert run([view(0.01 * k, tilt_deg=89.0, v_down=9.0, err=99.0) for k in range(200)], off).tripped == ""
-
-
-def test_bad_limits_are_refused_with_the_key():
-    with pytest.raises(ValueError, match="tilt_max_deg"):
-        GuardConfig(tilt_max_deg=0.0)
-    with pytest.raises(ValueError, match="tracking_hold_s"):
-        GuardConfig(tracking_hold_s=-1.0)

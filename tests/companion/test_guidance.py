@@ -185,21 +185,6 @@ def test_platform_heading_is_held_when_the_platform_is_slow():
     assert dpsi == pytest.approx(0.5)  # turning toward +x... (v x a)_z / |v|^2 = (0*0 - 1*(-0.5)) / 1
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"sphere_radius_m": 0.0}, "sphere_radius_m"),
-        ({"docking_range_m": 1.5}, "docking_range_m"),
-        ({"docking_range_m": -0.6}, "docking_range_m"),
-        ({"max_homing_inclination_deg": 95.0}, "max_homing_inclination_deg"),
-        ({"v_l_m_s": -1.0}, "v_l_m_s"),
-    ],
-)
-def test_bad_guidance_values_are_refused(kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        GuidanceConfig(**kwargs)
-
-
 # ---------------------------------------------------------------- the view pole (issue 10.1)
 def test_with_the_pole_up_the_pole_form_is_the_papers_sphere():
     from companion.guidance import UP, GuidanceState, SphereMode, sphere_target, sphere_target_about

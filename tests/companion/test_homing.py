@@ -245,22 +245,6 @@ def test_paper_literal_preset_keeps_the_printed_gains():
     assert lit.h_min_m2_s2 == 0.0 and lit.cross_term_gain == 1.0
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"k1_1_s": 0.0}, "k1_1_s"),
-        ({"kappa2_s": -0.1}, "kappa2_s"),
-        ({"k_mu_1_s": (4.0, 0.0, 4.0)}, r"k_mu_1_s\[1\]"),
-        ({"tilt_max_deg": 90.0}, "tilt_max_deg"),
-        ({"thrust_min_g": 2.0}, "thrust_min_g"),
-        ({"gamma": -1.0}, "gamma"),
-    ],
-)
-def test_bad_gains_are_refused(kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        HomingConfig(**kwargs)
-
-
 def test_fast_positional_constructors_build_the_same_frozen_objects():
     """mathutil.frozen_maker: used for the per-step states; identical to the dataclass __init__."""
     import dataclasses

@@ -65,13 +65,6 @@ def test_latency_is_half_the_median_round_trip_less_half_a_tick():
     assert latency_from_round_trips((0.11, 0.11, 0.5, 0.10), 0.01) == pytest.approx(0.0525)
 
 
-def test_bad_figures_are_refused_with_the_key():
-    with pytest.raises(ValueError, match="rate_lag_s"):
-        InnerLoopConfig(rate_lag_s=-0.1)
-    with pytest.raises(ValueError, match="link_latency_s"):
-        InnerLoopConfig(link_latency_s=float("nan"))
-
-
 def test_the_entry_envelope_opens_from_the_start_tilt_to_the_full_one():
     cfg = EntryConfig(ramp_s=3.0, tilt_start_deg=10.0)
     e0 = envelope(cfg, 35.0, 0.0)

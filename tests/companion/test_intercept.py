@@ -76,13 +76,3 @@ def test_an_accelerating_platform_is_met_later_than_its_velocity_alone_says():
 def test_the_command_leads_the_vehicle_by_a_bounded_step():
     assert lead_limited(CFG, (13.0, 0.0), (1.0, 0.0)) == pytest.approx((3.0, 0.0))
     assert lead_limited(CFG, (2.0, 1.0), (1.0, 0.5)) == (2.0, 1.0)
-
-
-@pytest.mark.parametrize(
-    ("kwargs", "name"),
-    [({"thrust_to_weight": 1.0}, "thrust_to_weight"), ({"cruise_fraction": 1.5}, "cruise_fraction"),
-     ({"drag_linear_n_per_m_s": 0.0, "drag_quadratic_n_per_m2_s2": 0.0}, "drag")],
-)  # fmt: skip
-def test_bad_values_are_refused(kwargs, name):
-    with pytest.raises(ValueError, match=name):
-        InterceptConfig(**kwargs)

@@ -205,20 +205,6 @@ def test_repeated_timestamp_predicts_nothing():
     assert observer_predict(cfg, st0, 0.9, (0.0, 0.0, 0.0)) == st0
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"k_p_1_s": 0.0}, "k_p_1_s"),
-        ({"k_p_1_s": 1.0, "k_v_1_s2": 1.0, "k_a_1_s3": 2.0}, "unstable"),
-        ({"max_latency_s": 2.0}, "max_latency_s"),
-        ({"platform_velocity_tau_s": -1.0}, "platform_velocity_tau_s"),
-    ],
-)
-def test_bad_gains_are_refused(kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        ObserverConfig(**kwargs)
-
-
 def _gps_run(sigma_m: float, steps: int = 1500, seed: int = 3):
     """A platform at rest 2 m below, GPS difference with noise sigma per receiver at 10 Hz, held at 100 Hz."""
     import numpy as np

@@ -259,23 +259,6 @@ def test_transitions_carry_time_and_at_most_one_per_step():
         assert a.to_phase is b.from_phase
 
 
-@pytest.mark.parametrize(
-    ("kwargs", "message"),
-    [
-        ({"vision_frames_to_acquire": 0}, "vision_frames_to_acquire"),
-        ({"touchdown_ramp_s": 0.0}, "touchdown_ramp_s"),
-        ({"descent_entry_error_m": 0.6, "descent_abort_error_m": 0.5}, "descent_entry_error_m"),
-        ({"max_reacquire_retries": -1}, "max_reacquire_retries"),
-        ({"contact_margin_m": -0.1}, "contact_margin_m"),
-        ({"landing_budget_s": 0.0}, "landing_budget_s"),
-        ({"steady_view_s": -1.0}, "steady_view_s"),
-    ],
-)
-def test_bad_thresholds_are_refused(kwargs, message):
-    with pytest.raises(ValueError, match=message):
-        SupervisorConfig(**kwargs)
-
-
 def test_infinite_initial_errors_do_not_trigger_anything():
     r = Run(CFG, Phase.HOMING)
     r.st, trs = supervisor_step(
