@@ -224,7 +224,7 @@ class CompanionCore:
         flight_done = self.flight_output is not None and self.flight_output.request_disarm
         flight_aborted = self.flight_output is not None and self.flight_output.phase.name == "ABORT"
         platform_fix = self.inputs.platform_fix
-        platform_alt = platform_fix.alt_m if platform_fix is not None else None
+        platform_alt = platform_fix.alt_amsl_m if platform_fix is not None else None
         abort_mode = ABORT_MODES[cfg.flight.supervisor.abort_action.value]
         self.seq, commands = sq.advance(
             cfg.sequencer, self.seq, self.inputs, platform_alt, flight_done, flight_aborted, abort_mode
@@ -238,14 +238,14 @@ class CompanionCore:
         out.append(attitude_target(time_boot_ms, thrust_norm, rates))
         return out
 
-    def _control(self, t: float) -> tuple[float, tuple[float, float, float]]:
+    def _control(self, t_s: float) -> tuple[float, tuple[float, float, float]]:
         hover = self.inputs.hover_thrust or self.cfg.table.hover_thrust
         flying = self.seq.stage in (sq.Stage.OFFBOARD, sq.Stage.FLIGHT)
         if not (self.seq.flight_started and flying):
             # zero thrust until the autopilot says the vehicle is in the air (unknown = on the ground)
             idle = hover if self.inputs.landed_state in sq.AIRBORNE else 0.0
             return idle, (0.0, 0.0, 0.0)
-        fi = self._flight_inputs(t)
+        fi = self._flight_inputs(t_s)
         try:
             if self.flight_state is None:
                 tick_s = 1.0 / self.cfg.flight.inner_loop.control_rate_hz
@@ -268,7 +268,7 @@ class CompanionCore:
         self.flight_output = out
         self._new_transitions.extend(out.transitions)
         if self.on_step is not None:
-            self.on_step(t, out)
+            self.on_step(t_s, out)
         air = self.cfg.flight.airframe
         thrust_norm = out.thrust_n / (air.mass_kg * air.gravity_m_s2) * hover
         thrust_norm = min(1.0, max(0.0, thrust_norm)) if math.isfinite(thrust_norm) else hover
@@ -276,17 +276,17 @@ class CompanionCore:
         self._last_setpoint = (thrust_norm, (r[0], r[1], r[2]))
         return self._last_setpoint
 
-    def _flight_inputs(self, t: float) -> FlightInputs:
+    def _flight_inputs(self, t_s: float) -> FlightInputs:
         s, fresh = self.inputs, self.cfg.freshness
-        p, v = inp.vehicle_position(s, t)
+        p, v = inp.vehicle_position(s, t_s)
         fix, self._fix = self._fix, None
         if self.cfg.sequencer.bringup:  # no platform in a bring-up: the flight core holds where it is
             return FlightInputs(
-                t_s=t, p_ned_m=p, v_ned_m_s=v, euler_rad=s.euler_rad, rate_frd_rad_s=s.rate_frd_rad_s,
+                t_s=t_s, p_ned_m=p, v_ned_m_s=v, euler_rad=s.euler_rad, rate_frd_rad_s=s.rate_frd_rad_s,
                 landed=s.landed_state == inp.LANDED_ON_GROUND,
             )  # fmt: skip
         return FlightInputs(
-            t_s=t,
+            t_s=t_s,
             p_ned_m=p,
             v_ned_m_s=v,
             euler_rad=s.euler_rad,
@@ -296,19 +296,19 @@ class CompanionCore:
             vision=fix,
             chi=inp.chi(s, fresh),
             landed=s.landed_state == inp.LANDED_ON_GROUND,
-            range_m=inp.range_m(s, fresh),
+            height_m=inp.height_m(s, fresh),
         )
 
-    def _param_requests(self, t: float) -> list:
+    def _param_requests(self, t_s: float) -> list:
         """Ask for MPC_THR_HOVER (the autopilot's hover thrust) every request_retry_s until it answers."""
         if self.inputs.hover_thrust is not None or self.inputs.heartbeat_t_s is None:
             return []
-        if self._param_t_s is not None and t - self._param_t_s < self.cfg.table.request_retry_s - 1e-9:
+        if self._param_t_s is not None and t_s - self._param_t_s < self.cfg.table.request_retry_s - 1e-9:
             return []
-        self._param_t_s = t
+        self._param_t_s = t_s
         return [mavlink.MAVLink_param_request_read_message(1, 1, b"MPC_THR_HOVER", -1)]
 
-    def _descent_params(self, t: float) -> list:
+    def _descent_params(self, t_s: float) -> list:
         """COM_OF_LOSS_T / COM_OBL_RC_ACT for the descent (companion/descentparams.py): read the
         autopilot's values first, set the descent's at DESCENT, restore them after; every request
         repeated each request_retry_s until the PARAM_VALUE shows it."""
@@ -322,8 +322,8 @@ class CompanionCore:
         retry = self.cfg.table.request_retry_s - 1e-9
         out: list = []
         unread = [n for n in dp.NAMES if n not in self._managed_original]
-        if unread and (self._managed_read_t_s is None or t - self._managed_read_t_s >= retry):
-            self._managed_read_t_s = t
+        if unread and (self._managed_read_t_s is None or t_s - self._managed_read_t_s >= retry):
+            self._managed_read_t_s = t_s
             out.extend(mavlink.MAVLink_param_request_read_message(1, 1, n.encode(), -1) for n in unread)
         phase = self.flight_output.phase.name if self.flight_output is not None else ""
         descending = phase in ("DESCENT", "TOUCHDOWN") and self.seq.stage is sq.Stage.FLIGHT
@@ -333,12 +333,12 @@ class CompanionCore:
             if cur is not None and dp.same(name, cur, value):
                 continue
             last = self._managed_sent_t_s.get(name)
-            if last is None or t - last >= retry:
-                self._managed_sent_t_s[name] = t
+            if last is None or t_s - last >= retry:
+                self._managed_sent_t_s[name] = t_s
                 out.append(dp.param_set(name, value))
         return out
 
-    def _vision_requests(self, t: float) -> list:
+    def _vision_requests(self, t_s: float) -> list:
         """Camera requests, only once the camera (1/100) has sent a HEARTBEAT: the stream and the
         calibration at once; the calibration again every request_retry_s until CAMERA_INFORMATION
         is in (a restarted companion needs it while the images still flow); the stream again
@@ -346,16 +346,16 @@ class CompanionCore:
         frames = self.vision.link.frames_ok
         if frames != self._frames_seen:
             self._frames_seen = frames
-            self._last_frame_t_s = t
+            self._last_frame_t_s = t_s
         last = self._last_frame_t_s if self._last_frame_t_s is not None else self._vision_requested_t_s
         if self.inputs.camera_heartbeat_t_s is None:
             return []
         uncalibrated = self.vision.intrinsics is None and (
             self._vision_requested_t_s is None
-            or t - self._vision_requested_t_s >= self.cfg.table.request_retry_s - 1e-9
+            or t_s - self._vision_requested_t_s >= self.cfg.table.request_retry_s - 1e-9
         )
-        if uncalibrated or last is None or t - last >= self.cfg.table.vision_restart_s:
-            self._vision_requested_t_s = t
+        if uncalibrated or last is None or t_s - last >= self.cfg.table.vision_restart_s:
+            self._vision_requested_t_s = t_s
             self._last_frame_t_s = None
             return list(self.vision.start_messages())
         return []

@@ -232,7 +232,7 @@ class FlightInputs:
     vision: VisionFix | None = None  # a new fix since the last step
     chi: bool = False  # landing authorisation (fresh)
     landed: bool = False  # EXTENDED_SYS_STATE ON_GROUND
-    range_m: float | None = None  # vertical distance below from the rangefinder
+    height_m: float | None = None  # above what is below, from the rangefinder (vertical, not slant)
 
 
 _DIAG_VECTORS = {
@@ -565,9 +565,9 @@ def turn_stage(
     turn = turn_update(cfg.turn, state.turn, m.t_s, m.v_platform_ned_m_s)
     if obs is None:
         return _make_platform(turn=turn, a_r_ned_m_s2=_ZERO3, psi_t_rad=state.psi_t_rad, dpsi_t_rad_s=0.0)
-    a_plat = blend_acceleration(cfg.turn, turn, obs.v_hat_ned_m_s, obs.a_hat_ned_m_s2)
+    a_plat = blend_acceleration(cfg.turn, turn, obs.v_hat_r_ned_m_s, obs.a_hat_r_ned_m_s2)
     vplat = m.v_platform_ned_m_s
-    v_src = vplat if vplat is not None else obs.v_hat_ned_m_s
+    v_src = vplat if vplat is not None else obs.v_hat_r_ned_m_s
     psi_t, dpsi_t = platform_heading(v_src, a_plat, state.psi_t_rad, cfg.guidance.heading_min_speed_m_s)
     return _make_platform(turn=turn, a_r_ned_m_s2=a_plat, psi_t_rad=psi_t, dpsi_t_rad_s=dpsi_t)
 
@@ -677,7 +677,7 @@ def target_stage(
         max_incl = math.radians(gcfg.max_homing_inclination_deg)
         motion = turning_motion(
             near_side_target_about(obs.p_hat_ned_m, gcfg.sphere_radius_m, max_incl, pole),
-            turn_rate(cfg.turn, plat.turn, obs.v_hat_ned_m_s),
+            turn_rate(cfg.turn, plat.turn, obs.v_hat_r_ned_m_s),
         )
     else:
         motion, rates = sphere_target_about(
@@ -685,7 +685,7 @@ def target_stage(
         )
     ph_, prt = obs.p_hat_ned_m, motion.p_rt_ned_m
     p_e = (-ph_[0] - prt[0], -ph_[1] - prt[1], -ph_[2] - prt[2])
-    vh, ah = obs.v_hat_ned_m_s, plat.a_r_ned_m_s2
+    vh, ah = obs.v_hat_r_ned_m_s, plat.a_r_ned_m_s2
     vrt, art = motion.v_rt_ned_m_s, motion.a_rt_ned_m_s2
     v_ff = (vh[0] + vrt[0], vh[1] + vrt[1], vh[2] + vrt[2])
     a_ff = (ah[0] + art[0], ah[1] + art[1], ah[2] + art[2])
@@ -880,8 +880,8 @@ def diag_stage(
         theta_hat_m_s=theta_hat,
         sigma_hat_frd_m_s2=sigma_hat,
         p_hat_ned_m=obs.p_hat_ned_m if obs is not None else _ZERO3,
-        v_hat_r_ned_m_s=obs.v_hat_ned_m_s if obs is not None else _ZERO3,
-        a_hat_r_ned_m_s2=obs.a_hat_ned_m_s2 if obs is not None else _ZERO3,
+        v_hat_r_ned_m_s=obs.v_hat_r_ned_m_s if obs is not None else _ZERO3,
+        a_hat_r_ned_m_s2=obs.a_hat_r_ned_m_s2 if obs is not None else _ZERO3,
         ell_m=g.ell_m if g is not None else math.sqrt(prt[0] ** 2 + prt[1] ** 2 + prt[2] ** 2),
         lambda_t_rad=g.lam_rad if g is not None else math.nan,
         rho_t_rad=g.rho_rad if g is not None else math.nan,
@@ -952,7 +952,7 @@ def _touchdown_thrust(
     speeds up or brakes before the autopilot reports the vehicle on it (then held at the start
     value): the thrust's horizontal part is what keeps the vehicle with the deck until the feet
     touch (a 1 m/s^2 deck left a ramped-down vehicle 0.3 m/s behind at contact)."""
-    sink = inputs.v_ned_m_s[2] - (obs.v_hat_ned_m_s[2] if obs is not None else 0.0)
+    sink = inputs.v_ned_m_s[2] - (obs.v_hat_r_ned_m_s[2] if obs is not None else 0.0)
     if sink >= sup_cfg.touchdown_max_sink_m_s:
         return thrust_n
     deck_steady = math.hypot(a_plat[0], a_plat[1]) < sup_cfg.touchdown_max_deck_accel_m_s2
@@ -970,7 +970,7 @@ def _view_pole_stage(
     if obs is None or not gcfg.align_with_thrust or not dt > 0.0:
         return pole
     air = cfg.airframe
-    drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_ned_m_s)
+    drag_r = drag_acceleration(cfg.intercept, air.mass_kg, obs.v_hat_r_ned_m_s)
     raw = view_pole(gcfg, a_plat, drag_r, air.gravity_m_s2)
     k = lowpass_gain(dt, gcfg.pole_tau_s)
     px, py, pz = (

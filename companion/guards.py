@@ -66,10 +66,10 @@ class GuardState:
     tripped: str = ""  # why, once a guard has tripped ("" while none has)
 
 
-def _since(cond: bool, since: float | None, t: float) -> float | None:
+def _since(cond: bool, since: float | None, t_s: float) -> float | None:
     if not cond:
         return None
-    return t if since is None else since
+    return t_s if since is None else since
 
 
 def guards_step(cfg: GuardConfig, st: GuardState, v: GuardView) -> GuardState:

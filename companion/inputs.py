@@ -2,7 +2,7 @@
 
 Pure: :func:`fold` takes the current :class:`InputState` and one decoded pymavlink
 message and returns the next state; the accessors (:func:`vehicle_position`,
-:func:`relative_gps_ned_m`, :func:`platform_velocity_ned_m_s`, :func:`chi`, :func:`range_m`) read
+:func:`relative_gps_ned_m`, :func:`platform_velocity_ned_m_s`, :func:`chi`, :func:`height_m`) read
 it at the time of an attitude sample, and ``CompanionCore._flight_inputs`` (companion/core.py)
 builds the flight core's :class:`~companion.flight.FlightInputs` from them.
 
@@ -49,7 +49,7 @@ class Fix:
     t_s: float
     lat_deg: float
     lon_deg: float
-    alt_m: float
+    alt_amsl_m: float
     v_ned_m_s: tuple[float, float, float]
 
 
@@ -76,7 +76,7 @@ class InputState:
     platform_heartbeat_t_s: float | None = None
     chi: bool = False
     land_auth_t_s: float | None = None
-    range_m: float | None = None
+    height_m: float | None = None  # above what is below, from the rangefinder (tilt-corrected)
     range_t_s: float | None = None
     hover_thrust: float | None = None
     camera_heartbeat_t_s: float | None = None  # the camera (1/100) has been heard
@@ -149,9 +149,9 @@ def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:
             return s
         d_m = msg.current_distance / 100.0
         if not (msg.min_distance <= msg.current_distance <= msg.max_distance):
-            return replace(s, range_m=None, range_t_s=s.t_s)
+            return replace(s, height_m=None, range_t_s=s.t_s)
         roll, pitch, _ = s.euler_rad
-        return replace(s, range_m=d_m * math.cos(roll) * math.cos(pitch), range_t_s=s.t_s)
+        return replace(s, height_m=d_m * math.cos(roll) * math.cos(pitch), range_t_s=s.t_s)
     if kind == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER" and 0.0 < msg.param_value < 1.0:
         return replace(s, hover_thrust=float(msg.param_value))
     if kind == "PARAM_VALUE" and msg.param_id in MANAGED_PARAMS:
@@ -167,7 +167,7 @@ def _fix(t_s: float, msg) -> Fix:
         t_s=t_s,
         lat_deg=msg.lat * 1e-7,
         lon_deg=msg.lon * 1e-7,
-        alt_m=msg.alt * 1e-3,
+        alt_amsl_m=msg.alt * 1e-3,
         v_ned_m_s=(msg.vx / 100.0, msg.vy / 100.0, msg.vz / 100.0),
     )
 
@@ -197,7 +197,7 @@ def relative_gps_ned_m(s: InputState, fresh: Freshness) -> tuple[float, float, f
         return None
     if not (_fresh(s.t_s, q.t_s, fresh.gps_s) and _fresh(s.t_s, r.t_s, fresh.platform_s)):
         return None
-    n, e, d = pymap3d.geodetic2ned(r.lat_deg, r.lon_deg, r.alt_m, q.lat_deg, q.lon_deg, q.alt_m)
+    n, e, d = pymap3d.geodetic2ned(r.lat_deg, r.lon_deg, r.alt_amsl_m, q.lat_deg, q.lon_deg, q.alt_amsl_m)
     lead = q.t_s - r.t_s
     return (
         float(n) + r.v_ned_m_s[0] * lead,
@@ -219,9 +219,9 @@ def chi(s: InputState, fresh: Freshness) -> bool:
     return s.chi and _fresh(s.t_s, s.land_auth_t_s, fresh.land_auth_s)
 
 
-def range_m(s: InputState, fresh: Freshness) -> float | None:
+def height_m(s: InputState, fresh: Freshness) -> float | None:
     """Vertical distance to what is below (rangefinder slant range times cos(roll) cos(pitch))."""
-    return s.range_m if _fresh(s.t_s, s.range_t_s, fresh.range_s) else None
+    return s.height_m if _fresh(s.t_s, s.range_t_s, fresh.range_s) else None
 
 
 def vehicle_position(

@@ -114,8 +114,8 @@ class ObserverState:
 
     t_s: float
     p_hat_ned_m: Vec3
-    v_hat_ned_m_s: Vec3
-    a_hat_ned_m_s2: Vec3
+    v_hat_r_ned_m_s: Vec3
+    a_hat_r_ned_m_s2: Vec3
     t_last_fix_s: float  # exposure time of the last accepted vision fix (-inf: none yet)
     # the vehicle's recent dead-reckoned displacement (t, n, e, d) = integral of mu, newest last
     history: tuple[tuple[float, float, float, float], ...]
@@ -135,8 +135,8 @@ def observer_start(t_s: float, p_rel_ned_m: Vec3, v_platform_ned_m_s: Vec3 | Non
     return ObserverState(
         t_s=t_s,
         p_hat_ned_m=p_rel_ned_m,
-        v_hat_ned_m_s=v,
-        a_hat_ned_m_s2=(0.0, 0.0, 0.0),
+        v_hat_r_ned_m_s=v,
+        a_hat_r_ned_m_s2=(0.0, 0.0, 0.0),
         t_last_fix_s=-math.inf,
         history=((t_s, 0.0, 0.0, 0.0),),
     )
@@ -152,8 +152,8 @@ def observer_predict(cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_
     if not dt > 0.0:
         return st
     px, py, pz = st.p_hat_ned_m
-    vx, vy, vz = st.v_hat_ned_m_s
-    ax, ay, az = st.a_hat_ned_m_s2
+    vx, vy, vz = st.v_hat_r_ned_m_s
+    ax, ay, az = st.a_hat_r_ned_m_s2
     if cfg.model is ObserverModel.CONSTANT_ACCELERATION:
         h2 = 0.5 * dt * dt
         px += (vx - mu_ned_m_s[0]) * dt + ax * h2
@@ -175,7 +175,7 @@ def observer_predict(cfg: ObserverConfig, st: ObserverState, t_s: float, mu_ned_
         t_s,
         (px, py, pz),
         _cap_speed(cfg, (vx, vy, vz)),
-        st.a_hat_ned_m_s2,
+        st.a_hat_r_ned_m_s2,
         st.t_last_fix_s,
         hist,
         st.resets,
@@ -214,8 +214,8 @@ def observer_correct_delayed(
     lag = max(lag, 0.0)
     qx, qy, qz = _vehicle_position_at(st.history, t_meas_s)
     nx, ny, nz = st.history[-1][1:]
-    vx, vy, vz = st.v_hat_ned_m_s
-    ax, ay, az = st.a_hat_ned_m_s2 if cfg.model is ObserverModel.CONSTANT_ACCELERATION else (0.0, 0.0, 0.0)
+    vx, vy, vz = st.v_hat_r_ned_m_s
+    ax, ay, az = st.a_hat_r_ned_m_s2 if cfg.model is ObserverModel.CONSTANT_ACCELERATION else (0.0, 0.0, 0.0)
     h2 = 0.5 * lag * lag
     # p_R(now) - p_R(t_meas) ~ v_now lag - a lag^2 / 2 (v_now is the velocity at the end of the interval)
     back = (
@@ -266,7 +266,7 @@ def observer_correct_gps(
         if t - since < cfg.gps_reset_s:
             return replace(st, gps_outlier_since_s=since, gps_refused=st.gps_refused + 1)
         return replace(
-            st, p_hat_ned_m=p_meas_ned_m, a_hat_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1,
+            st, p_hat_ned_m=p_meas_ned_m, a_hat_r_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1,
             gps_outlier_since_s=None, gps_noise_m2=e2,
         )  # fmt: skip
     noise = st.gps_noise_m2 + (e2 - st.gps_noise_m2) * lowpass_gain(dt_s, cfg.gps_noise_tau_s)
@@ -289,7 +289,7 @@ def observer_fuse_platform_velocity(
     """Pull v_hat_R toward the platform's broadcast GPS velocity with time constant platform_velocity_tau_s."""
     if cfg.platform_velocity_tau_s <= 0.0 or not dt_s > 0.0:
         return st
-    v0 = st.v_hat_ned_m_s
+    v0 = st.v_hat_r_ned_m_s
     dvx, dvy, dvz = (
         v_platform_ned_m_s[0] - v0[0],
         v_platform_ned_m_s[1] - v0[1],
@@ -298,14 +298,14 @@ def observer_fuse_platform_velocity(
     if dvx * dvx + dvy * dvy + dvz * dvz > cfg.platform_velocity_gate_m_s**2:
         return st  # an implausible broadcast velocity: refused (the innovation gate on velocity)
     g = lowpass_gain(dt_s, cfg.platform_velocity_tau_s)
-    v = st.v_hat_ned_m_s
+    v = st.v_hat_r_ned_m_s
     v_new = (
         v[0] + (v_platform_ned_m_s[0] - v[0]) * g,
         v[1] + (v_platform_ned_m_s[1] - v[1]) * g,
         v[2] + (v_platform_ned_m_s[2] - v[2]) * g,
     )
     return _make_state(
-        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_ned_m_s2, st.t_last_fix_s, st.history, st.resets, st.outliers,
+        st.t_s, st.p_hat_ned_m, v_new, st.a_hat_r_ned_m_s2, st.t_last_fix_s, st.history, st.resets, st.outliers,
         st.gps_noise_m2, st.gps_outlier_since_s, st.gps_refused,
     )  # fmt: skip
 
@@ -317,12 +317,12 @@ def _apply_innovation(
         if st.outliers + 1 < cfg.outliers_before_reset:
             return replace(st, outliers=st.outliers + 1)  # refused
         return replace(
-            st, p_hat_ned_m=p_now, a_hat_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1, outliers=0
+            st, p_hat_ned_m=p_now, a_hat_r_ned_m_s2=(0.0, 0.0, 0.0), resets=st.resets + 1, outliers=0
         )
     # K_p T <= 1 keeps the held-innovation update a contraction after a long gap.
     t = min(max(hold_s, 0.0), cfg.max_hold_s, 1.0 / cfg.k_p_1_s)
     kp, kv = cfg.k_p_1_s * t, cfg.k_v_1_s2 * t
-    p, v, a = st.p_hat_ned_m, st.v_hat_ned_m_s, st.a_hat_ned_m_s2
+    p, v, a = st.p_hat_ned_m, st.v_hat_r_ned_m_s, st.a_hat_r_ned_m_s2
     p_new = (p[0] + kp * e[0], p[1] + kp * e[1], p[2] + kp * e[2])
     v_new = _cap_speed(cfg, (v[0] + kv * e[0], v[1] + kv * e[1], v[2] + kv * e[2]))
     if cfg.model is ObserverModel.CONSTANT_ACCELERATION:

@@ -296,7 +296,7 @@ def advance(
             )
         elif not missing_for_arming(cfg, inputs, platform_alt_amsl_m):
             assert inputs.vehicle_fix is not None
-            base = inputs.vehicle_fix.alt_m if cfg.bringup else platform_alt_amsl_m
+            base = inputs.vehicle_fix.alt_amsl_m if cfg.bringup else platform_alt_amsl_m
             assert base is not None
             alt = base + cfg.search_altitude_m
             if inputs.armed:
@@ -315,7 +315,9 @@ def advance(
     elif st is Stage.TAKEOFF and idle(seq):
         fix = inputs.vehicle_fix
         target = seq.takeoff_alt_amsl_m
-        reached = fix is not None and target is not None and abs(fix.alt_m - target) < cfg.takeoff_tolerance_m
+        reached = (
+            fix is not None and target is not None and abs(fix.alt_amsl_m - target) < cfg.takeoff_tolerance_m
+        )
         # PX4 ends AUTO.TAKEOFF in Hold once it is at the altitude: that counts as reached too
         finished = seq.takeoff_seen and inputs.mode == "LOITER" and inputs.landed_state == LANDED_IN_AIR
         slow = abs(inputs.v_ned_m_s[2]) < cfg.handover_climb_rate_m_s and inputs.landed_state == LANDED_IN_AIR
@@ -326,7 +328,7 @@ def advance(
             seq = replace(seq, settled_since_t_s=since)
         settled = since is not None and t - since >= cfg.handover_settle_s
         if ((reached and inputs.mode in ("TAKEOFF", "LOITER")) or finished) and settled:
-            where = f"{fix.alt_m:.1f} m AMSL" if fix is not None else "take-off done"
+            where = f"{fix.alt_amsl_m:.1f} m AMSL" if fix is not None else "take-off done"
             seq = replace(
                 _to(seq, Stage.OFFBOARD, t, f"at {where}, climb settled"),
                 queue=(set_mode("OFFBOARD", True),),

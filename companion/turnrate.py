@@ -91,10 +91,10 @@ def turn_update(cfg: TurnConfig, st: TurnState, t_s: float, v_ned_m_s: Vec3 | No
     return TurnState(t_s, v, omega, a_dv, along)
 
 
-def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_ned_m_s2: Vec3) -> Vec3:
+def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_r_ned_m_s2: Vec3) -> Vec3:
     """omega e3 x v + the along-track acceleration, blended by speed with the low-speed estimate
     (module docstring): a_dv where the broadcast flows, else the observer's a_hat."""
-    ax, ay, az = a_hat_ned_m_s2
+    ax, ay, az = a_hat_r_ned_m_s2
     vx, vy = v_ned_m_s[0], v_ned_m_s[1]
     speed = math.hypot(vx, vy)
     flowing = st.a_dv_h_m_s2 is not None
@@ -104,7 +104,7 @@ def blend_acceleration(cfg: TurnConfig, st: TurnState, v_ned_m_s: Vec3, a_hat_ne
     if w == 0.0:
         return (ax, ay, az)
     ux, uy = vx / speed, vy / speed
-    along = st.along_m_s2 if flowing else a_hat_ned_m_s2[0] * ux + a_hat_ned_m_s2[1] * uy
+    along = st.along_m_s2 if flowing else a_hat_r_ned_m_s2[0] * ux + a_hat_r_ned_m_s2[1] * uy
     om = st.omega_rad_s
     mx, my = -om * vy + along * ux, om * vx + along * uy
     return (ax + (mx - ax) * w, ay + (my - ay) * w, az)

@@ -184,7 +184,7 @@ def test_the_tracking_error_is_the_vehicle_minus_the_target_point():
     p_rt = target.motion.p_rt_ned_m
     expected = tuple(-a - b for a, b in zip(obs.p_hat_ned_m, p_rt, strict=True))  # type: ignore[attr-defined]
     assert target.p_e_ned_m == pytest.approx(expected, abs=1e-12)
-    v_exp = [a + b for a, b in zip(obs.v_hat_ned_m_s, target.motion.v_rt_ned_m_s, strict=True)]  # type: ignore[attr-defined]
+    v_exp = [a + b for a, b in zip(obs.v_hat_r_ned_m_s, target.motion.v_rt_ned_m_s, strict=True)]  # type: ignore[attr-defined]
     assert target.v_ff_ned_m_s == pytest.approx(v_exp, abs=1e-12)
     assert target.intercept_v_h_m_s is None and target.hold_p_ned_m is None
 

@@ -78,7 +78,7 @@ def test_every_field_of_the_new_state_matches_an_independent_source(samples, con
         assert state.sup.phase is state.phase
         assert state.obs is not None and state.guid is None
         assert state.obs.p_hat_ned_m == d.p_hat_ned_m
-        assert state.obs.v_hat_ned_m_s == d.v_hat_r_ned_m_s
+        assert state.obs.v_hat_r_ned_m_s == d.v_hat_r_ned_m_s
         if isinstance(state.ctrl, HomingState):
             assert state.ctrl.rho_hat_m_s == d.rho_hat_m_s
         assert state.yaw_hold_rad == prev.yaw_hold_rad

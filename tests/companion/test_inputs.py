@@ -82,7 +82,7 @@ def test_downward_range_is_converted_from_slant_to_vertical():
         1000, 10, 4000, 300, mavlink.MAV_DISTANCE_SENSOR_LASER, 0, 25, 0
     )
     s = inp.fold(s, wire(ds))
-    assert inp.range_m(s, inp.Freshness()) == pytest.approx(3.0 * math.cos(roll) * math.cos(pitch), abs=1e-6)
+    assert inp.height_m(s, inp.Freshness()) == pytest.approx(3.0 * math.cos(roll) * math.cos(pitch), abs=1e-6)
 
 
 def test_heartbeat_mode_is_read_with_pymavlinks_px4_interpretation():

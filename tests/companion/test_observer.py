@@ -90,7 +90,7 @@ def _run_continuous(
         st_ = observer_correct(cfg, st_, tuple(p_true), dt)
         ts.append(t)
         eps.append(p_true - np.array(st_.p_hat_ned_m))
-        evs.append(v_true - np.array(st_.v_hat_ned_m_s))
+        evs.append(v_true - np.array(st_.v_hat_r_ned_m_s))
     return np.array(ts), np.array(eps), np.array(evs)
 
 
@@ -157,7 +157,7 @@ def test_vision_latency_is_compensated():
     cfg = ObserverConfig()
     errs, st_ = _vision_run(cfg, latency_s=0.04, compensate=True)
     assert max(errs[-100:]) < 2e-3
-    assert st_.v_hat_ned_m_s == pytest.approx((1.0, 0.5, 0.0), abs=0.01)
+    assert st_.v_hat_r_ned_m_s == pytest.approx((1.0, 0.5, 0.0), abs=0.01)
     naive, _ = _vision_run(cfg, latency_s=0.04, compensate=False)
     rel_speed = np.linalg.norm(np.array([1.0, 0.5, 0.0]) - np.array([-1.5, 0.8, 0.2]))
     assert min(naive[-100:]) > 0.5 * rel_speed * 0.04  # without it p_hat lags by ~ speed x latency
@@ -184,7 +184,7 @@ def test_an_outlier_beyond_the_gate_is_refused_and_a_persistent_jump_reinitialis
     for _ in range(3):  # the platform really is elsewhere (e.g. GPS -> vision hand-over offset)
         st_ = observer_correct(cfg, st_, (5.0, 0.0, 2.0), 0.01)
     assert st_.p_hat_ned_m == (5.0, 0.0, 2.0)
-    assert st_.v_hat_ned_m_s == st2.v_hat_ned_m_s  # the velocity estimate is kept
+    assert st_.v_hat_r_ned_m_s == st2.v_hat_r_ned_m_s  # the velocity estimate is kept
     assert st_.resets == 1 and st_.outliers == 0
 
 
@@ -193,7 +193,7 @@ def test_broadcast_platform_velocity_is_fused_with_its_time_constant():
     st_ = observer_start(0.0, (0.0, 0.0, 2.0))
     for _ in range(20):
         st_ = observer_fuse_platform_velocity(cfg, st_, (1.0, 0.0, 0.0), 0.01)
-    assert st_.v_hat_ned_m_s[0] == pytest.approx(1.0 - math.exp(-0.2 / 0.2), abs=1e-12)
+    assert st_.v_hat_r_ned_m_s[0] == pytest.approx(1.0 - math.exp(-0.2 / 0.2), abs=1e-12)
     off = ObserverConfig(platform_velocity_tau_s=0.0)
     assert observer_fuse_platform_velocity(off, st_, (9.0, 0.0, 0.0), 0.01) == st_
 
@@ -224,7 +224,7 @@ def _gps_run(sigma_m: float, steps: int = 1500, seed: int = 3):
         st = observer_predict(cfg, st, t, (0.0, 0.0, 0.0))
         st = observer_correct_gps(cfg, st, meas, 0.01)
         if k > 500:
-            v_err.append(math.hypot(*st.v_hat_ned_m_s))
+            v_err.append(math.hypot(*st.v_hat_r_ned_m_s))
     return st, float(np.sqrt(np.mean(np.square(v_err))))
 
 
@@ -258,4 +258,4 @@ def test_an_implausible_platform_velocity_is_refused():
     st = observer_start(0.0, (0.0, 0.0, 2.0), (5.0, 0.0, 0.0))
     assert observer_fuse_platform_velocity(cfg, st, (25.0, 0.0, 0.0), 0.01) is st
     moved = observer_fuse_platform_velocity(cfg, st, (5.5, 0.0, 0.0), 0.01)
-    assert moved.v_hat_ned_m_s[0] > 5.0
+    assert moved.v_hat_r_ned_m_s[0] > 5.0

@@ -54,7 +54,7 @@ def reference_predict(cfg: ObserverConfig, s: ObserverState, dt: float, mu: np.n
     aug = np.zeros((12, 12))
     aug[:9, :9], aug[:9, 9:] = a, b
     phi = expm(aug * dt)
-    x = np.concatenate([s.p_hat_ned_m, s.v_hat_ned_m_s, s.a_hat_ned_m_s2])
+    x = np.concatenate([s.p_hat_ned_m, s.v_hat_r_ned_m_s, s.a_hat_r_ned_m_s2])
     return phi[:9, :9] @ x + phi[:9, 9:] @ mu
 
 
@@ -62,7 +62,7 @@ def reference_correct(cfg: ObserverConfig, s: ObserverState, e: np.ndarray, hold
     t = min(max(hold_s, 0.0), cfg.max_hold_s, 1.0 / cfg.k_p_1_s)
     k_a = cfg.k_a_1_s3 if cfg.model is ObserverModel.CONSTANT_ACCELERATION else 0.0
     gain = np.kron(np.array([cfg.k_p_1_s, cfg.k_v_1_s2, k_a])[:, None], I3)  # 9 x 3
-    x = np.concatenate([s.p_hat_ned_m, s.v_hat_ned_m_s, s.a_hat_ned_m_s2])
+    x = np.concatenate([s.p_hat_ned_m, s.v_hat_r_ned_m_s, s.a_hat_r_ned_m_s2])
     return x + t * gain @ e
 
 
@@ -86,8 +86,8 @@ def states(draw, cfg: ObserverConfig) -> ObserverState:
     return ObserverState(
         t_s=t,
         p_hat_ned_m=draw(_vec3(-20.0, 20.0)),
-        v_hat_ned_m_s=draw(_vec3(-10.0, 10.0)),
-        a_hat_ned_m_s2=acc,
+        v_hat_r_ned_m_s=draw(_vec3(-10.0, 10.0)),
+        a_hat_r_ned_m_s2=acc,
         t_last_fix_s=t - draw(_f(0.05, 0.3)),
         history=history,
     )
@@ -106,9 +106,9 @@ def test_prediction_is_the_exact_solution_of_the_model(case, dt, mu):
     new = observer_predict(cfg, s, s.t_s + dt, mu)
     x = reference_predict(cfg, s, dt, np.asarray(mu))
     assert np.allclose(new.p_hat_ned_m, x[0:3], rtol=TOL, atol=TOL)
-    assert np.allclose(new.v_hat_ned_m_s, x[3:6], rtol=TOL, atol=TOL)
-    assert new.a_hat_ned_m_s2 == s.a_hat_ned_m_s2  # (and x[6:9] is it too: the model keeps a)
-    assert np.allclose(x[6:9], s.a_hat_ned_m_s2, atol=0.0)
+    assert np.allclose(new.v_hat_r_ned_m_s, x[3:6], rtol=TOL, atol=TOL)
+    assert new.a_hat_r_ned_m_s2 == s.a_hat_r_ned_m_s2  # (and x[6:9] is it too: the model keeps a)
+    assert np.allclose(x[6:9], s.a_hat_r_ned_m_s2, atol=0.0)
     # the vehicle's recorded path gains its displacement mu dt
     assert new.t_s == s.t_s + dt and new.history[-1][0] == new.t_s
     assert np.allclose(
@@ -125,8 +125,8 @@ def test_correction_is_the_held_innovation_euler_step(case, e, hold_s):
     new = observer_correct(cfg, s, tuple(meas), hold_s)
     x = reference_correct(cfg, s, meas - np.asarray(s.p_hat_ned_m), hold_s)
     assert np.allclose(new.p_hat_ned_m, x[0:3], rtol=TOL, atol=TOL)
-    assert np.allclose(new.v_hat_ned_m_s, x[3:6], rtol=TOL, atol=TOL)
-    assert np.allclose(new.a_hat_ned_m_s2, x[6:9], rtol=TOL, atol=TOL)
+    assert np.allclose(new.v_hat_r_ned_m_s, x[3:6], rtol=TOL, atol=TOL)
+    assert np.allclose(new.a_hat_r_ned_m_s2, x[6:9], rtol=TOL, atol=TOL)
 
 
 @settings(max_examples=120, deadline=None, derandomize=True)
@@ -139,7 +139,7 @@ def test_delayed_fix_is_compared_with_p_hat_at_its_exposure_time(case, lag_fract
     lag = s.t_s - t_meas
     # p_hat at t_meas: the platform model run backwards, plus the vehicle's displacement since then
     a, _ = model_matrices(cfg)
-    plat = expm(a * -lag) @ np.concatenate([np.zeros(3), s.v_hat_ned_m_s, s.a_hat_ned_m_s2])
+    plat = expm(a * -lag) @ np.concatenate([np.zeros(3), s.v_hat_r_ned_m_s, s.a_hat_r_ned_m_s2])
     vehicle_then = np.array([np.interp(t_meas, hist[:, 0], hist[:, k]) for k in (1, 2, 3)])
     p_back = np.asarray(s.p_hat_ned_m) + plat[0:3] + (hist[-1, 1:] - vehicle_then)
     meas = p_back + np.asarray(e_back)
@@ -147,8 +147,8 @@ def test_delayed_fix_is_compared_with_p_hat_at_its_exposure_time(case, lag_fract
     x = reference_correct(cfg, s, meas - p_back, t_meas - s.t_last_fix_s)
     assert new.t_last_fix_s == t_meas
     assert np.allclose(new.p_hat_ned_m, x[0:3], rtol=TOL, atol=TOL)
-    assert np.allclose(new.v_hat_ned_m_s, x[3:6], rtol=TOL, atol=TOL)
-    assert np.allclose(new.a_hat_ned_m_s2, x[6:9], rtol=TOL, atol=TOL)
+    assert np.allclose(new.v_hat_r_ned_m_s, x[3:6], rtol=TOL, atol=TOL)
+    assert np.allclose(new.a_hat_r_ned_m_s2, x[6:9], rtol=TOL, atol=TOL)
 
 
 def test_configs_above_cover_both_models():

@@ -248,7 +248,7 @@ def test_bringup_arms_without_a_platform_takes_off_above_the_take_off_point_hold
     seq, inputs = drain_configure(sq.SequencerState(), 0.0)
     seq, cmds = sq.advance(BRINGUP, seq, inputs, None, False, False)
     assert seq.stage is sq.Stage.ARM, "no platform needed"
-    assert seq.takeoff_alt_amsl_m == inputs.vehicle_fix.alt_m + BRINGUP.search_altitude_m
+    assert seq.takeoff_alt_amsl_m == inputs.vehicle_fix.alt_amsl_m + BRINGUP.search_altitude_m
     flying = replace(
         inputs, armed=True, mode="OFFBOARD", custom_mode=px4_custom_mode("OFFBOARD"),
         landed_state=mavlink.MAV_LANDED_STATE_IN_AIR,
