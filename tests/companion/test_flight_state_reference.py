@@ -1,8 +1,8 @@
 """companion.flight: the state ``flight_step`` hands on says what its field names say.
 
-``flight_step`` rebuilds its ``FlightState`` every 100 Hz step with a positional constructor
-(``frozen_maker``: no per-field checks), so two swapped arguments of the same type would go
-unnoticed by the closed-loop tests as long as the vehicle still lands. Here every field of the new
+``flight_step`` rebuilds its ``FlightState`` every 100 Hz step from its stages' results, by keyword
+but without per-field checks (``frozen_maker``), so a stage result handed to the wrong field of the
+same type would go unnoticed by the closed-loop tests as long as the vehicle still lands. Here every field of the new
 state is checked against an independent source of the same quantity: the step's own outputs and
 diagnostics, the inputs, or the previous state, over random inputs in the SEARCH phase (GPS only,
 where the target motion is zero, so the relative speed is |mu - v_hat_R|).
