@@ -58,7 +58,17 @@ def _state(**kw: object):
 
 def _cmd(thrust_n: float = 9.0) -> ControlCommand:
     z = (0.0, 0.0, 0.0)
-    return ControlCommand(thrust_n, (0.1, 0.2, 0.3), z, z, z, (0.0, 0.0), 0.0, z, False)
+    return ControlCommand(
+        thrust_n=thrust_n,
+        rate_frd_rad_s=(0.1, 0.2, 0.3),
+        th_p_m_s=z,
+        mu_star_ned_m_s=z,
+        mu_e_ned_m_s=z,
+        rb3e=(0.0, 0.0),
+        psi_e_rad=0.0,
+        alpha_cmd_rad_s=z,
+        saturated=False,
+    )
 
 
 # ---- measurement_stage: the clock and the sanitised measurements
@@ -168,7 +178,7 @@ def test_blind_it_holds_the_point_where_it_went_blind_with_no_feed_forward():
 
 
 def _search_target(cfg: FlightConfig, gps: tuple[float, float, float]) -> tuple[Target, object]:
-    st = replace(initial_flight_state(cfg, _inputs(t_s=1.0, p_rel_gps_ned_m=gps)))
+    st = initial_flight_state(cfg, _inputs(t_s=1.0, p_rel_gps_ned_m=gps))
     inp = _inputs(t_s=1.01, p_rel_gps_ned_m=gps)
     m = measurement_stage(st, inp)
     obs, _ = observer_stage(cfg, st, m, inp.v_ned_m_s)
@@ -223,7 +233,15 @@ def test_the_relative_speed_is_low_passed_exactly_and_the_view_error_only_on_the
     inp = _inputs(t_s=1.01, v_ned_m_s=(3.0, 0.0, 4.0))
     m = measurement_stage(st, inp)
     z = (0.0, 0.0, 0.0)
-    tgt = Target(zero_motion(z), (0.0, 0.0, 0.0, 0.0), (0.0, 0.6, 0.8), z, z, None, None)
+    tgt = Target(
+        motion=zero_motion(z),
+        sphere_rates=(0.0, 0.0, 0.0, 0.0),
+        p_e_ned_m=(0.0, 0.6, 0.8),
+        v_ff_ned_m_s=z,
+        a_ff_ned_m_s2=z,
+        hold_p_ned_m=None,
+        intercept_v_h_m_s=None,
+    )
     _, p_e_norm, view_err, rel = advance_stage(CFG, CFG.guidance, st, inp, m, Phase.HOMING, None, False, tgt)
     k = 1.0 - math.exp(-m.dt_s / tau)
     assert p_e_norm == pytest.approx(1.0, rel=1e-12)
