@@ -1,8 +1,8 @@
 """companion.flight: the state ``flight_step`` hands on says what its field names say.
 
-``flight_step`` rebuilds its ``FlightState`` every 100 Hz step with a positional constructor
-(``frozen_maker``: no per-field checks), so two swapped arguments of the same type would go
-unnoticed by the closed-loop tests as long as the vehicle still lands. Here every field of the new
+``flight_step`` rebuilds its ``FlightState`` every 100 Hz step from its stages' results, by keyword
+but without per-field checks (``frozen_maker``), so a stage result handed to the wrong field of the
+same type would go unnoticed by the closed-loop tests as long as the vehicle still lands. Here every field of the new
 state is checked against an independent source of the same quantity: the step's own outputs and
 diagnostics, the inputs, or the previous state, over random inputs in the SEARCH phase (GPS only,
 where the target motion is zero, so the relative speed is |mu - v_hat_R|).
@@ -78,7 +78,7 @@ def test_every_field_of_the_new_state_matches_an_independent_source(samples, con
         assert state.sup.phase is state.phase
         assert state.obs is not None and state.guid is None
         assert state.obs.p_hat_ned_m == d.p_hat_ned_m
-        assert state.obs.v_hat_ned_m_s == d.v_hat_r_ned_m_s
+        assert state.obs.v_hat_r_ned_m_s == d.v_hat_r_ned_m_s
         if isinstance(state.ctrl, HomingState):
             assert state.ctrl.rho_hat_m_s == d.rho_hat_m_s
         assert state.yaw_hold_rad == prev.yaw_hold_rad
