@@ -21,7 +21,7 @@ from missionfile import MissionFileError, load
 from sitl.app import SitlApp
 from sitl.autopilot_config import load_shell
 from sitl.clock import LockstepTimeout
-from sitl.imagestream import camera_participant
+from sitl.imagestream import camera_participants
 
 EXIT_OK = 0
 EXIT_BAD_MISSION = 2
@@ -97,7 +97,8 @@ def main(argv: list[str] | None = None) -> int:
             mission, lockstep=args.lockstep, out_dir=args.out, seed=args.seed, shell=_shell(mission, args)
         )
         if not args.no_camera:
-            app.add_participant(camera_participant(mission, app.physics, seed=app.seed))
+            for participant in camera_participants(mission, app.physics, seed=app.seed):
+                app.add_participant(participant)
     except (MissionFileError, SigningStateError) as exc:
         print(f"sitl: {exc}", file=sys.stderr)
         return EXIT_BAD_MISSION

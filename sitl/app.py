@@ -23,7 +23,10 @@ Tick participants (the platform system, the camera) are objects with ``sysid``, 
 is a :class:`WorldSnapshot`.  Their messages go out on the offboard link with their own
 source ids (and on the GCS link too if the participant has ``gcs = True``); messages
 addressed to their (sysid, compid) are handed to ``handle`` and the replies sent back on the
-link the request came from.  Register one with :meth:`SitlApp.add_participant`.
+link the request came from.  Register one with :meth:`SitlApp.add_participant`.  A participant
+with ``takes_for_autopilot(msg) -> bool`` provides a service of the autopilot itself (the gimbal
+manager, sitl/gimbal_device.py): the messages addressed to 1/1 (or 1/0) that it takes go to its
+``handle`` instead of the autopilot's handlers.
 """
 
 from __future__ import annotations
@@ -892,6 +895,13 @@ class SitlApp:
             return
         target_sys = getattr(msg, "target_system", None)
         target_comp = getattr(msg, "target_component", None)
+        if target_sys in (0, 1) and target_comp in (0, 1):
+            # services of the autopilot that a participant provides (the gimbal manager)
+            for p in self.participants:
+                takes = getattr(p, "takes_for_autopilot", None)
+                if takes is not None and takes(msg):
+                    self._to_participant(p, rx)
+                    return
         if target_sys is not None and target_sys not in (0, 1):
             for p in self.participants:
                 if p.sysid == target_sys and target_comp in (0, p.compid):

@@ -5,7 +5,8 @@ height, the ground at ``z = ground_z_m``), so each is drawn with one homography
 (:func:`plane_homography`) of its texture into the image, and the truth of any deck point is
 known to the pixel (:func:`project_ned`). Camera model: pinhole, intrinsics from the
 ``[camera]`` table, no distortion; camera frame x right, y down, z along the optical axis
-(OpenCV), R_C^I = R_B^I R_B^C with R_B^C from the mounting (docs/PAPER-MAP.md, section 1).
+(OpenCV), R_C^I = R_B^I R_B^C with R_B^C from the mounting (docs/PAPER-MAP.md, section 1), or,
+on the gimbal (``[camera] mount = "gimbal"``), the gimbal's R_C^I at the exposure (sitl/gimbal.py).
 
 Textures are mip-mapped (``cv2.pyrDown``) and the level is chosen from the ground sample
 distance at the image centre, so distant markers do not alias. The ground is a periodic
@@ -232,10 +233,12 @@ def quat_to_matrix(q_wxyz) -> np.ndarray:
     )
 
 
-def camera_pose(scene: Scene, p_body_ned_m, q_wxyz) -> CameraPose:
-    """R_C^I = R_B^I R_B^C and the camera centre p_Q + R_B^I offset."""
+def camera_pose(scene: Scene, p_body_ned_m, q_wxyz, r_ned_cam: np.ndarray | None = None) -> CameraPose:
+    """R_C^I = R_B^I R_B^C (or the gimbal's ``r_ned_cam``) and the camera centre p_Q + R_B^I offset."""
     r_ned_body = quat_to_matrix(q_wxyz)
     p = np.asarray(p_body_ned_m, dtype=float) + r_ned_body @ np.asarray(scene.cfg.offset_frd_m, dtype=float)
+    if r_ned_cam is not None:
+        return CameraPose(np.asarray(r_ned_cam, dtype=float), p)
     return CameraPose(r_ned_body @ scene.r_body_cam, p)
 
 
@@ -395,11 +398,14 @@ def render(
     platform_p_ned_m,
     platform_yaw_rad: float,
     frame_index: int = 0,
+    r_ned_cam: np.ndarray | None = None,
 ) -> np.ndarray:
-    """The grey image (H x W uint8) the camera sees from the vehicle's true pose."""
+    """The grey image (H x W uint8) the camera sees from the vehicle's true pose.
+
+    ``r_ned_cam``: the camera's R_C^I when it is not the body mounting's (a gimbal, sitl/gimbal.py)."""
     k, geo = scene.intrinsics, scene.geometry
     size = (k.width_px, k.height_px)
-    pose = camera_pose(scene, p_body_ned_m, q_wxyz)
+    pose = camera_pose(scene, p_body_ned_m, q_wxyz, r_ned_cam)
     cam_z = float(pose.p_cam_ned_m[2])
     img = np.full((k.height_px, k.width_px), SKY_GREY, np.uint8)
     deck_z = float(platform_p_ned_m[2])
@@ -488,8 +494,10 @@ def render(
     return img
 
 
-def truth_pad_centre_px(scene: Scene, p_body_ned_m, q_wxyz, platform_p_ned_m) -> tuple[np.ndarray, float]:
+def truth_pad_centre_px(
+    scene: Scene, p_body_ned_m, q_wxyz, platform_p_ned_m, r_ned_cam: np.ndarray | None = None
+) -> tuple[np.ndarray, float]:
     """Where the pad centre (p_R) lands in the image, and its depth z_c (m)."""
-    pose = camera_pose(scene, p_body_ned_m, q_wxyz)
+    pose = camera_pose(scene, p_body_ned_m, q_wxyz, r_ned_cam)
     px, depth = project_ned(scene, pose, [platform_p_ned_m])
     return px[0], float(depth[0])

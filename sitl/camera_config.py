@@ -12,6 +12,7 @@ import math
 from dataclasses import dataclass, field
 
 from missionfile import Mission, bind
+from sitl.gimbal_config import GimbalConfig, Mount
 
 Vec3 = tuple[float, float, float]
 
@@ -78,7 +79,10 @@ class CameraConfig:
     ``offset_frd_m`` from the body origin. ``latency_s`` is exposure-to-send; a frame is lost
     with ``drop_probability`` (its trigger number is skipped). ``noise_sigma`` is the standard
     deviation of the additive Gaussian image noise in grey levels. ``pixel_pitch_mm`` only sets
-    the physical sensor size reported in CAMERA_INFORMATION.
+    the physical sensor size reported in CAMERA_INFORMATION. ``mount``: ``"fixed"`` (the body
+    mounting above) or ``"gimbal"`` (the 2-axis stabilised gimbal of ``[camera.gimbal]``,
+    sitl/gimbal.py, which replaces the mounting rotation: ``mounting_rpy_deg`` must then be zero;
+    the offset is the gimbal's centre).
     """
 
     rate_hz: float = 30.0
@@ -93,6 +97,8 @@ class CameraConfig:
     offset_frd_m: Vec3 = (0.0, 0.0, 0.0)
     pixel_pitch_mm: float = 0.003
     pad: PadConfig = field(default_factory=PadConfig)
+    mount: Mount = Mount.FIXED
+    gimbal: GimbalConfig = field(default_factory=GimbalConfig)
 
     def __post_init__(self) -> None:
         _check(
@@ -126,6 +132,10 @@ class CameraConfig:
         _check(
             self.pad.inner_size_m <= 0.8 * self.pad.outer_size_m / self.pad.cells,
             f"pad.inner_size_m must fit in the outer marker's centre cell (<= {0.8 * self.pad.outer_size_m / self.pad.cells:.3f} m)",
+        )
+        _check(
+            self.mount is Mount.FIXED or not any(self.mounting_rpy_deg),
+            f'mounting_rpy_deg must be zero with mount = "gimbal" (got {self.mounting_rpy_deg})',
         )
 
     @property

@@ -15,7 +15,8 @@ Protocol (MAVLink image transmission, common dialect):
   intact. It is plain JPEG: any decoder ignores COM segments.
 - REQUEST_MESSAGE (512) for CAMERA_INFORMATION (259), or the legacy
   REQUEST_CAMERA_INFORMATION (521), gets a COMMAND_ACK and CAMERA_INFORMATION (focal length
-  and sensor size in mm, resolution); any other command addressed to 1/100 is acknowledged
+  and sensor size in mm, resolution, and ``gimbal_device_id``: 154 when the camera rides the
+  gimbal of sitl/gimbal_device.py, whose attitude at the exposure it then renders from, else 0); any other command addressed to 1/100 is acknowledged
   UNSUPPORTED (an unknown broadcast one is left to the components that know it). A HEARTBEAT
   (MAV_TYPE_CAMERA) goes out at 1 Hz.
 
@@ -35,7 +36,7 @@ import math
 import struct
 import zlib
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import cv2
@@ -45,6 +46,8 @@ from pymavlink.dialects.v20 import common as mavlink
 from missionfile import Mission
 from sitl.camera import Scene, SceneGeometry, deck_texture, make_scene, render
 from sitl.camera_config import CameraConfig, load_camera_config
+from sitl.gimbal_config import Mount
+from sitl.gimbal_device import GimbalDevice, GimbalManager
 
 PAYLOAD_BYTES = 253
 COM_TAG = b"DLK1"
@@ -119,8 +122,11 @@ class EncapsulatedChunk(mavlink.MAVLink_encapsulated_data_message):
         return self._pack(mav, self.crc_extra, self._laid_out)
 
 
-def camera_information(cfg: CameraConfig, t_s: float) -> mavlink.MAVLink_camera_information_message:
-    """CAMERA_INFORMATION: intrinsics as focal length and sensor size (mm) plus resolution."""
+def camera_information(
+    cfg: CameraConfig, t_s: float, gimbal_device_id: int = 0
+) -> mavlink.MAVLink_camera_information_message:
+    """CAMERA_INFORMATION: intrinsics as focal length and sensor size (mm) plus resolution, and the
+    component id of the gimbal device carrying the camera (0: none, the camera is fixed)."""
     pitch = cfg.pixel_pitch_mm
     return mavlink.MAVLink_camera_information_message(
         time_boot_ms=_ms(t_s),
@@ -136,7 +142,7 @@ def camera_information(cfg: CameraConfig, t_s: float) -> mavlink.MAVLink_camera_
         flags=0,
         cam_definition_version=0,
         cam_definition_uri=b"",
-        gimbal_device_id=0,
+        gimbal_device_id=gimbal_device_id,
         camera_device_id=0,
     )
 
@@ -153,6 +159,7 @@ class Truth:
     q_wxyz: tuple[float, float, float, float]
     platform_p_ned_m: tuple[float, float, float]
     platform_yaw_rad: float
+    r_ned_cam: np.ndarray | None = None  # the camera's R_C^I on a gimbal (None: the body mounting)
 
 
 def truth_of(world: Any) -> Truth:
@@ -192,8 +199,10 @@ class CameraParticipant:
         geometry: SceneGeometry | None = None,
         seed: int = 0,
         scene: Scene | None = None,
+        gimbal: GimbalDevice | None = None,
     ) -> None:
         self.cfg = cfg
+        self.gimbal = gimbal
         self.geometry = geometry or SceneGeometry()
         self._rng = np.random.default_rng([seed, 100])
         self.streaming = False
@@ -252,7 +261,8 @@ class CameraParticipant:
             return []  # a broadcast command we do not know: the components that do will answer
         result = MAV_RESULT_ACCEPTED if wants_info else MAV_RESULT_UNSUPPORTED
         ack = mavlink.MAVLink_command_ack_message(cmd, result, 0, 0, src_sys, src_comp)
-        return [ack, camera_information(self.cfg, self._t_s)] if wants_info else [ack]
+        gimbal_id = self.gimbal.compid if self.gimbal is not None else 0
+        return [ack, camera_information(self.cfg, self._t_s, gimbal_id)] if wants_info else [ack]
 
     # ------------------------------------------------------------------ ticks
     def on_tick(self, t_s: float, world: Any) -> list[mavlink.MAVLink_message]:
@@ -288,6 +298,8 @@ class CameraParticipant:
             self.counters.dropped += 1
             return
         truth = truth_of(world)
+        if self.gimbal is not None:
+            truth = replace(truth, r_ned_cam=self.gimbal.r_ned_cam_at(t_s, world))
         exposure_usec = max(0, round(t_s * 1e6))
         job = self._worker.submit(self._render_frame, truth, seq, exposure_usec)
         self._pending.append((t_s + self.cfg.latency_s, job))
@@ -303,6 +315,7 @@ class CameraParticipant:
             self.geometry.deck_top_ned_m(truth.platform_p_ned_m),
             truth.platform_yaw_rad,
             seq,
+            truth.r_ned_cam,
         )
         cfg = self.cfg
         jpeg = encode_jpeg(img, cfg.jpeg_quality, seq, exposure_usec)
@@ -345,3 +358,15 @@ def camera_participant(mission: Mission | None, physics: Any = None, seed: int =
             deck_height_m=physics.platform.deck_height_m,
         )
     return CameraParticipant(load_camera_config(mission), geometry, seed=seed)
+
+
+def camera_participants(mission: Mission | None, physics: Any = None, seed: int = 1) -> list[Any]:
+    """The tick participants of a mission's camera: the camera alone (``[camera] mount = "fixed"``),
+    or the gimbal device (1/154), its manager (1/1) and the camera it carries (``"gimbal"``).
+    Register each with ``SitlApp.add_participant``."""
+    cam = camera_participant(mission, physics, seed)
+    if cam.cfg.mount is not Mount.GIMBAL:
+        return [cam]
+    device = GimbalDevice(cam.cfg.gimbal)
+    cam.gimbal = device
+    return [device, GimbalManager(device), cam]
