@@ -12,7 +12,12 @@ Pipeline per frame (``VisionFrontEnd``):
    through the intrinsics, then turned through the mounting R_B^C into the paper's camera
    convention (camera axes = body axes, f = 1) as (u, v) (:func:`paper_uv`);
 4. the attitude at the exposure time, interpolated from the ATTITUDE stream (the fix waits
-   for the first ATTITUDE at or after the exposure, so it is never extrapolated);
+   for the first ATTITUDE at or after the exposure, so it is never extrapolated); and the
+   camera's own attitude R_C^I at the exposure: the body's composed with the mounting R_B^C for
+   a fixed camera, or, when the camera rides a gimbal (CAMERA_INFORMATION names its
+   ``gimbal_device_id`` and that component has sent a HEARTBEAT as MAV_TYPE_GIMBAL), the
+   gimbal's attitude from its GIMBAL_DEVICE_ATTITUDE_STATUS stream interpolated to the exposure
+   (again waiting for the first status at or after it; :class:`GimbalTrack`);
 5. the vertical relative height h from the rangefinder's slant range r (DISTANCE_SENSOR,
    downward): h = r cos(phi) cos(theta) at the range sample's own attitude (docs/PAPER-MAP.md
    D16), interpolated to the exposure time (or, with only a sample before it, carried there
@@ -21,7 +26,9 @@ Pipeline per frame (``VisionFrontEnd``):
    (:func:`deck_height`);
 6. eq. (6), p = (h/h_uv) R_C^I [u, v, 1]^T (:func:`companion.measurements.relative_from_image`),
    corrected for the camera's offset from the body origin; and, side by side, the marker's full
-   pose from its known size (PnP, IPPE_SQUARE).
+   pose from its known size (PnP, IPPE_SQUARE). On a gimbal, (6) is evaluated in the frame
+   R_C^I R_B^C,nominal^T (the camera as if it were bolted down in the nominal mount on a body
+   with that attitude), so the paper's form with camera axes = body axes holds unchanged.
 
 Which one the supervisor gets (``fix_source``): by default (6), with h the inverse-variance
 mean of the rangefinder's height and the marker's PnP height (:func:`fuse_heights`). The two
@@ -55,6 +62,10 @@ from companion.vision_config import CameraIntrinsics, FixSource, VisionConfig
 
 #: R_B^C of the nominal mounting (docs/PAPER-MAP.md, section 1): camera axes (columns) in FRD body axes.
 R_BODY_CAM_NOMINAL = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+#: the OpenCV camera axes (columns) in MAVLink gimbal axes (x along the optical axis, y right, z down)
+R_GIMBAL_CAM = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+_GIMBAL_VEHICLE_FRAME = mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_VEHICLE_FRAME
+_GIMBAL_EARTH_FRAME = mavlink.GIMBAL_DEVICE_FLAGS_YAW_IN_EARTH_FRAME
 AUTOPILOT = (1, 1)
 ORIENTATION_DOWN = mavlink.MAV_SENSOR_ROTATION_PITCH_270
 HISTORY = 256
@@ -391,6 +402,97 @@ def pnp_pose(det: Detection, k: CameraIntrinsics) -> tuple[np.ndarray, np.ndarra
     return rot, tvec.reshape(3)
 
 
+def matrix_of_quat(q_wxyz) -> np.ndarray:
+    """Rotation matrix of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = (float(c) for c in q_wxyz)
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    w, x, y, z = w / n, x / n, y / n, z / n
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def euler_of(r: np.ndarray) -> Vec3:
+    """ZYX (roll, pitch, yaw) of a rotation matrix; at pitch +-90 deg roll is taken 0."""
+    pitch = math.asin(min(1.0, max(-1.0, -float(r[2, 0]))))
+    if math.hypot(r[2, 1], r[2, 2]) < 1e-9:
+        return 0.0, pitch, math.atan2(-float(r[0, 1]), float(r[1, 1]))
+    return math.atan2(float(r[2, 1]), float(r[2, 2])), pitch, math.atan2(float(r[1, 0]), float(r[0, 0]))
+
+
+def rot_z(yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+@dataclass(frozen=True, slots=True)
+class GimbalSample:
+    """One GIMBAL_DEVICE_ATTITUDE_STATUS: q and the yaw that takes it to the earth frame.
+
+    ``delta_yaw_rad`` None: a vehicle-frame q without delta_yaw (the legacy form), to be turned by
+    the vehicle's own heading from ATTITUDE."""
+
+    q_wxyz: tuple[float, float, float, float]
+    delta_yaw_rad: float | None
+
+
+def gimbal_sample(msg) -> GimbalSample | None:
+    """The status's attitude as the message defines it (q_earth = q_delta_yaw * q_vehicle), or None.
+
+    YAW_IN_EARTH_FRAME: q is in the earth frame. YAW_IN_VEHICLE_FRAME: in the vehicle frame (the
+    earth frame turned by the heading), delta_yaw the heading. Neither (legacy): YAW_LOCK says
+    earth, else vehicle frame with delta_yaw ignored.
+    """
+    q = tuple(float(c) for c in msg.q)
+    if len(q) != 4 or not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 0.5:
+        return None
+    flags = int(msg.flags)
+    dy = float(getattr(msg, "delta_yaw", math.nan))
+    if flags & _GIMBAL_EARTH_FRAME and not flags & _GIMBAL_VEHICLE_FRAME:
+        return GimbalSample((q[0], q[1], q[2], q[3]), 0.0)
+    if flags & _GIMBAL_VEHICLE_FRAME and not flags & _GIMBAL_EARTH_FRAME:
+        return GimbalSample((q[0], q[1], q[2], q[3]), dy if math.isfinite(dy) else None)
+    if flags & (_GIMBAL_EARTH_FRAME | _GIMBAL_VEHICLE_FRAME):
+        return None  # both: not allowed
+    if flags & mavlink.GIMBAL_DEVICE_FLAGS_YAW_LOCK:
+        return GimbalSample((q[0], q[1], q[2], q[3]), 0.0)
+    return GimbalSample((q[0], q[1], q[2], q[3]), None)
+
+
+def interpolate_gimbal(t0: float, s0: GimbalSample, t1: float, s1: GimbalSample, t: float) -> GimbalSample:
+    """Normalised linear interpolation of q (sign-aligned) and of delta_yaw across +/-pi.
+
+    Statuses come every 20 ms at 50 Hz, so nlerp equals slerp to far below the attitude noise."""
+    if t1 <= t0:
+        return s1
+    a = (t - t0) / (t1 - t0)
+    q0, q1 = s0.q_wxyz, s1.q_wxyz
+    sign = 1.0 if sum(x * y for x, y in zip(q0, q1, strict=True)) >= 0.0 else -1.0
+    q = tuple(x + a * (sign * y - x) for x, y in zip(q0, q1, strict=True))
+    n = math.sqrt(sum(c * c for c in q))
+    dy = None
+    if s0.delta_yaw_rad is not None and s1.delta_yaw_rad is not None:
+        dy = wrap_pi(s0.delta_yaw_rad + a * wrap_pi(s1.delta_yaw_rad - s0.delta_yaw_rad))
+    return GimbalSample((q[0] / n, q[1] / n, q[2] / n, q[3] / n), dy)
+
+
+def camera_from_gimbal(sample: GimbalSample, vehicle_yaw_rad: float) -> np.ndarray:
+    """R_C^I (OpenCV camera axes) of a camera on the gimbal: Rz(delta_yaw) R(q) R_G^C."""
+    dy = sample.delta_yaw_rad if sample.delta_yaw_rad is not None else vehicle_yaw_rad
+    return rot_z(dy) @ matrix_of_quat(sample.q_wxyz) @ R_GIMBAL_CAM
+
+
+class Mount(enum.Enum):
+    """How the camera is carried, as the wire tells it."""
+
+    FIXED = "fixed"
+    GIMBAL = "gimbal"
+
+
 # ---------------------------------------------------------------------------- the front end
 @dataclass(slots=True)
 class _Pending:
@@ -464,10 +566,19 @@ class VisionFrontEnd:
         self._detector = PadDetector(cfg)
         self._track: tuple[float, np.ndarray] | None = None  # last exposure time and marker corners
         self._f_px = 1.0
+        # the gimbal carrying the camera: its component from CAMERA_INFORMATION, its HEARTBEAT, its statuses
+        self.gimbal_compid: int | None = None
+        self.gimbal_heard = False
+        self._gimbal = _History()
 
     @property
     def link(self):
         return self.reassembler.stats
+
+    @property
+    def mount(self) -> Mount:
+        """GIMBAL once the camera has named a gimbal device that has sent a gimbal HEARTBEAT."""
+        return Mount.GIMBAL if self.gimbal_compid is not None and self.gimbal_heard else Mount.FIXED
 
     def stats(self) -> dict[str, int]:
         """Flat counters for the logs: frames ok/dropped (by reason), detections, fixes, refusals."""
@@ -516,7 +627,28 @@ class VisionFrontEnd:
                 euler = (float(msg.roll), float(msg.pitch), float(msg.yaw))
                 if all(math.isfinite(a) for a in euler):
                     self._attitude.add(msg.time_boot_ms / 1000.0, euler)
-                    return self._resolve(msg.time_boot_ms / 1000.0)
+                    if self.gimbal_compid is None:
+                        return self._resolve(msg.time_boot_ms / 1000.0)
+                    return self._resolve_known()
+            return None
+        if kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
+            if self.gimbal_compid is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == (
+                self.cfg.camera_system_id,
+                self.gimbal_compid,
+            ):
+                sample = gimbal_sample(msg)
+                if sample is not None:
+                    self._gimbal.add(msg.time_boot_ms / 1000.0, sample)
+                    return self._resolve_known()
+            return None
+        if kind == "HEARTBEAT":
+            if (
+                self.gimbal_compid is not None
+                and (msg.get_srcSystem(), msg.get_srcComponent())
+                == (self.cfg.camera_system_id, self.gimbal_compid)
+                and msg.type == mavlink.MAV_TYPE_GIMBAL
+            ):
+                self.gimbal_heard = True
             return None
         if kind == "DISTANCE_SENSOR":
             self._on_range(msg)
@@ -527,13 +659,15 @@ class VisionFrontEnd:
             return None
         if kind == "CAMERA_INFORMATION":
             src = (msg.get_srcSystem(), msg.get_srcComponent())
-            if self.cfg.intrinsics is None and src == (
-                self.cfg.camera_system_id,
-                self.cfg.camera_component_id,
-            ):
-                k = intrinsics_from_camera_information(msg)
-                if k is not None:
-                    self.intrinsics = k
+            if src == (self.cfg.camera_system_id, self.cfg.camera_component_id):
+                gid = int(getattr(msg, "gimbal_device_id", 0))
+                if gid != 0 and gid != self.gimbal_compid:  # the camera rides a gimbal (a MAVLink component)
+                    self.gimbal_compid, self.gimbal_heard = gid, False
+                    self._gimbal = _History()
+                if self.cfg.intrinsics is None:
+                    k = intrinsics_from_camera_information(msg)
+                    if k is not None:
+                        self.intrinsics = k
             return None
         if kind in ("ENCAPSULATED_DATA", "DATA_TRANSMISSION_HANDSHAKE", "CAMERA_TRIGGER"):
             frame = self.reassembler.on_message(msg)
@@ -607,9 +741,17 @@ class VisionFrontEnd:
             self._pending.popleft()
             self.counters.no_attitude += 1
         self._pending.append(_Pending(frame.seq, frame.exposure_t_s, det, diagonal_centre(xy), xy, pnp))
+        if self.gimbal_compid is not None:
+            return self._resolve_known()
         if self._attitude.t:
             return self._resolve(self._attitude.t[-1])
         return None
+
+    def _resolve_known(self) -> VisionFix | None:
+        """Resolve the detections whose exposure both the ATTITUDE and the gimbal streams cover."""
+        if not self._attitude.t or not self._gimbal.t:
+            return None
+        return self._resolve(min(self._attitude.t[-1], self._gimbal.t[-1]))
 
     def _resolve(self, now_s: float) -> VisionFix | None:
         fix = None
@@ -689,6 +831,19 @@ class VisionFrontEnd:
             return None
         return self._attitude.v[j]
 
+    def _camera_at(self, t: float, vehicle_yaw_rad: float) -> np.ndarray | None:
+        """R_C^I of the camera on the gimbal at t, interpolated between the statuses around it."""
+        if self.mount is not Mount.GIMBAL:
+            return None
+        b = self._gimbal.bracket(t)
+        if b is None:
+            return None
+        i, j = b
+        gt, gv = self._gimbal.t, self._gimbal.v
+        if gt[j] - gt[i] > self.cfg.attitude_max_gap_s:
+            return None
+        return camera_from_gimbal(interpolate_gimbal(gt[i], gv[i], gt[j], gv[j], t), vehicle_yaw_rad)
+
     def _fix(self, p: _Pending) -> VisionFix | None:
         euler = self._attitude_at(p.t_s)
         if euler is None:
@@ -696,7 +851,17 @@ class VisionFrontEnd:
             return None
         r = np.array(rotation_zyx(*euler)).reshape(3, 3)
         offset_ned = r @ self.offset_frd_m
-        r_ned_cam = r @ self.r_body_cam
+        # (6) in the paper's form: the attitude of a body carrying the camera in the mount r_mount
+        euler_cam, r_mount = euler, self.r_body_cam
+        if self.gimbal_compid is None:
+            r_ned_cam = r @ self.r_body_cam
+        else:
+            cam = self._camera_at(p.t_s, euler[2])
+            if cam is None:
+                self.counters.no_attitude += 1
+                return None
+            r_ned_cam = cam
+            euler_cam, r_mount = euler_of(cam @ R_BODY_CAM_NOMINAL.T), R_BODY_CAM_NOMINAL
         rot_m, t_m = p.pnp
         p_pnp = r_ned_cam @ t_m + offset_ned
         yaw_pnp = _yaw_of(r_ned_cam @ rot_m[:, 1])
@@ -719,19 +884,19 @@ class VisionFrontEnd:
         else:
             h_body = fuse_heights(h_r, self.cfg.range_sigma_m, h_pnp, sigma_pnp)
         h_cam = h_body - float(offset_ned[2])
-        uv = paper_uv(p.xy_centre, self.r_body_cam)
+        uv = paper_uv(p.xy_centre, r_mount)
         p_eq6 = yaw_eq6 = None
         h_uv = float("nan")
         if uv is not None and h_cam > 0:
-            h_uv = h_uv_of(uv[0], uv[1], euler)
+            h_uv = h_uv_of(uv[0], uv[1], euler_cam)
             if h_uv >= self.cfg.min_h_uv:
                 try:
-                    rel = relative_from_image(uv[0], uv[1], h_cam, euler)
+                    rel = relative_from_image(uv[0], uv[1], h_cam, euler_cam)
                 except MeasurementError:
                     rel = None
                 if rel is not None:
                     p_eq6 = (rel[0] + offset_ned[0], rel[1] + offset_ned[1], rel[2] + offset_ned[2])
-                    yaw_eq6 = self._yaw_eq6(p.xy_corners, h_cam, euler)
+                    yaw_eq6 = self._yaw_eq6(p.xy_corners, h_cam, euler_cam, r_mount)
         centre_px = tuple(float(c) for c in p.det.corners_px.mean(axis=0))
         report = VisionReport(
             t_s=p.t_s,
@@ -763,11 +928,13 @@ class VisionFrontEnd:
         yaw_rel = wrap_pi(yaw_eq6 - euler[2]) if yaw_eq6 is not None else None
         return VisionFix(p.t_s, p_eq6, yaw_rel)
 
-    def _yaw_eq6(self, xy_corners: np.ndarray, h_cam: float, euler: Vec3) -> float | None:
+    def _yaw_eq6(
+        self, xy_corners: np.ndarray, h_cam: float, euler: Vec3, r_mount: np.ndarray
+    ) -> float | None:
         """Pad heading from its four corners, each put on the deck plane by (6) with the same h."""
         pts = []
         for xy in xy_corners:
-            uv = paper_uv(xy, self.r_body_cam)
+            uv = paper_uv(xy, r_mount)
             if uv is None:
                 return None
             try:
