@@ -35,9 +35,10 @@ from companion.flight import (
     load_flight_config,
     schedule_gains,
 )
+from companion.gimbal_pointing import flight_config_for_mount
 from companion.innerloop import latency_from_round_trips
 from companion.measurements import VisionFix
-from companion.vision import VisionFrontEnd
+from companion.vision import Mount, VisionFrontEnd
 from companion.vision_config import VisionConfig, load_vision_config
 from missionfile import Mission, bind
 
@@ -251,6 +252,11 @@ class CompanionCore:
                 tick_s = 1.0 / self.cfg.flight.inner_loop.control_rate_hz
                 self.link_latency_s = latency_from_round_trips(self.seq.round_trips_s, tick_s)
                 self.flight_cfg = schedule_gains(self.cfg.flight, self.link_latency_s)
+                if self.vision.mount is Mount.GIMBAL:  # the camera held down: the paper's vertical pole
+                    self.flight_cfg = flight_config_for_mount(self.flight_cfg, self.vision.mount)
+                    self.transitions.append(
+                        f"camera on the gimbal 1/{self.vision.gimbal_compid}: view pole vertical"
+                    )
                 self.flight_state = initial_flight_state(self.flight_cfg, fi)
                 h = self.flight_cfg.homing
                 self.transitions.append(

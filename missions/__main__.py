@@ -285,7 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--speeds", default="0,2,4,6,8,10,12,14", help="platform speeds, m/s")
     e.add_argument("--turn-rates", default="0,0.1,0.2,0.3,0.4", help="turn rates, rad/s")
     e.add_argument("--controller", default="paper,baseline")
-    e.add_argument("--mount", default="fixed", help="camera mounts (only fixed exists)")
+    e.add_argument("--mount", default="fixed", help="camera mounts: fixed, gimbal (comma-separated)")
     e.add_argument("--seeds", type=int, default=1)
     e.add_argument("--workers", type=int, default=None)
     e.add_argument("--out", default=None)

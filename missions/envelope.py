@@ -14,7 +14,9 @@ specific force sqrt((v r)^2 + (D(v) / m)^2), D(v) = c_1 v + c_2 v^2, which the t
 up to g tan(theta_max) (theta_max the tilt limit, or acos(1 / thrust_to_weight) if smaller); the
 straight-line limit is the top speed of :func:`companion.intercept.top_speed_m_s`.
 
-Only the fixed camera exists so far: ``--mount gimbal`` is refused with a clear message.
+``--mount fixed,gimbal`` flies every cell with each camera mount: ``gimbal`` overlays
+``[camera] mount = "gimbal"`` (the 2-axis stabilised gimbal, sitl/gimbal.py); an unknown mount
+is refused with the known ones.
 """
 
 from __future__ import annotations
@@ -32,7 +34,7 @@ from companion.intercept import InterceptConfig, usable_tilt_rad
 BASE_MISSION = Path(__file__).resolve().parent / "turn-10ms.toml"
 SPEEDS_M_S = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
 TURN_RATES_RAD_S = (0.0, 0.1, 0.2, 0.3, 0.4)
-MOUNTS = ("fixed",)
+MOUNTS = ("fixed", "gimbal")
 ACCEPT_PAD_M, ACCEPT_VZ_M_S, ACCEPT_VH_M_S, ACCEPT_TILT_DEG = 0.15, 0.5, 0.3, 35.0
 
 
@@ -83,6 +85,11 @@ def cell_patch(cell: Cell) -> dict[str, Any]:
     }
 
 
+def mount_patch(mount: str) -> dict[str, Any]:
+    """The mission overlay of a camera mount (nothing for the mission's own, fixed, camera)."""
+    return {} if mount == "fixed" else {"camera": {"mount": mount}}
+
+
 def envelope_specs(
     cells: Sequence[Cell], controllers: Sequence[str], mounts: Sequence[str], seeds: Sequence[int]
 ) -> list:
@@ -90,9 +97,7 @@ def envelope_specs(
 
     for m in mounts:
         if m not in MOUNTS:
-            raise ValueError(
-                f"--mount {m!r}: only {', '.join(MOUNTS)} exists (the gimbal of issue 10.2 is not built)"
-            )
+            raise ValueError(f"--mount {m!r}: unknown camera mount (known: {', '.join(MOUNTS)})")
     text = BASE_MISSION.read_text(encoding="utf-8")
     specs = []
     for cell in cells:
@@ -106,7 +111,7 @@ def envelope_specs(
                             mission_text=text,
                             controller=c,
                             seed=s,
-                            patch=cell_patch(cell),
+                            patch={**cell_patch(cell), **mount_patch(m)},
                             scenario=f"{cell.name}-{m}",
                         )
                     )

@@ -54,7 +54,14 @@ def test_every_cell_is_a_flight_of_the_campaign_runner_with_its_platform_overlai
     assert specs[0].patch == {"platform": {"trajectory": "turn", "speed_m_s": 4.0, "yaw_rate_rad_s": 0.1}}
 
 
-def test_the_gimbal_mount_is_refused_until_it_exists(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "missions", "envelope", "--mount", "gimbal", "--out", str(tmp_path)],
+def test_the_gimbal_mount_overlays_the_camera_table_and_an_unknown_one_is_refused(tmp_path):
+    specs = envelope_specs([Cell(10.0, 0.3)], ["paper"], ["fixed", "gimbal"], [1])
+    assert [s.scenario for s in specs] == ["v10-r0.3-fixed", "v10-r0.3-gimbal"]
+    assert "camera" not in specs[0].patch
+    assert specs[1].patch == {
+        "platform": {"trajectory": "turn", "speed_m_s": 10.0, "yaw_rate_rad_s": 0.3},
+        "camera": {"mount": "gimbal"},
+    }
+    proc = subprocess.run([sys.executable, "-m", "missions", "envelope", "--mount", "wobbly", "--out", str(tmp_path)],
                           cwd=ROOT, capture_output=True, text=True, timeout=60)  # fmt: skip
-    assert proc.returncode == 2 and "only fixed exists" in proc.stderr
+    assert proc.returncode == 2 and "unknown camera mount" in proc.stderr and "fixed, gimbal" in proc.stderr

@@ -1,0 +1,68 @@
+"""What the companion does with a gimbal-stabilised camera (issue 10.2): geometry and pointing.
+
+The vision front end learns the mount from the wire (companion/vision.py: CAMERA_INFORMATION's
+``gimbal_device_id`` and the gimbal's HEARTBEAT) and evaluates (6) with the camera's own
+attitude at the exposure. Two things follow here, both pure:
+
+- the sphere's geometry (:func:`flight_config_for_mount`). The view pole of
+  companion/guidance.py leans the sphere with the thrust so that a camera bolted to the body
+  keeps the pad in the image while the vehicle leans. On the gimbal the camera is held looking
+  straight down whatever the lean, so the pole is the paper's vertical again
+  (``align_with_thrust = false``): the pad is in the image centre from above it, as in the
+  paper's Section III. Everything else (the view range and orbit inclination from the field of
+  view) is unchanged: the half field of view is measured from the vertical instead of the pole.
+- the pointing (:func:`look_ahead_pitch_rad`, optional, ``[companion.vision] gimbal_look_ahead``):
+  while searching (no fix yet, the platform known by GPS), the camera pitches up towards the
+  platform along the vehicle's heading, at most ``look_ahead_max_deg`` from the vertical (the
+  ray inclination (6) accepts, ``min_h_uv``, bounds it), so that the pad enters the image
+  earlier; once the vision has the pad the camera goes back to straight down for homing. The
+  command is GIMBAL_MANAGER_SET_PITCHYAW to the autopilot's gimbal manager (1/1), the
+  high-rate form without acknowledgement, sent when the wanted pitch moves by more than
+  ``look_ahead_step_deg`` or every second.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+from pymavlink.dialects.v20 import common as mavlink
+
+from companion.flight import FlightConfig
+from companion.mathutil import Vec3, clamp
+from companion.vision import Mount
+
+DOWN_PITCH_RAD = -math.pi / 2.0
+
+
+def flight_config_for_mount(cfg: FlightConfig, mount: Mount) -> FlightConfig:
+    """The flight config for the camera's mount: the view pole vertical on a gimbal."""
+    if mount is not Mount.GIMBAL or not cfg.guidance.align_with_thrust:
+        return cfg
+    return replace(cfg, guidance=replace(cfg.guidance, align_with_thrust=False))
+
+
+def look_ahead_pitch_rad(p_rel_ned_m: Vec3, yaw_rad: float, max_from_vertical_rad: float) -> float:
+    """The earth-frame camera pitch that looks at the platform along the vehicle's heading.
+
+    The platform at p = p_R - p_Q (NED), d its horizontal distance ahead along the heading and h
+    its depth below: pitch = -atan2(h, d), clamped to within ``max_from_vertical_rad`` of
+    straight down (-90 deg); straight down when it is behind or beside the vehicle or not below it.
+    """
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    ahead = c * p_rel_ned_m[0] + s * p_rel_ned_m[1]
+    below = p_rel_ned_m[2]
+    if not (ahead > 0.0 and below > 0.0):
+        return DOWN_PITCH_RAD
+    pitch = -math.atan2(below, ahead)
+    return clamp(pitch, DOWN_PITCH_RAD, DOWN_PITCH_RAD + max_from_vertical_rad)
+
+
+def pitch_message(
+    pitch_rad: float, gimbal_compid: int
+) -> mavlink.MAVLink_gimbal_manager_set_pitchyaw_message:
+    """GIMBAL_MANAGER_SET_PITCHYAW to the autopilot's manager: pitch (rad, horizon-relative), yaw 0."""
+    nan = float("nan")
+    return mavlink.MAVLink_gimbal_manager_set_pitchyaw_message(
+        1, 1, 0, gimbal_compid, pitch_rad, 0.0, nan, nan
+    )
