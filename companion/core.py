@@ -35,7 +35,7 @@ from companion.flight import (
     load_flight_config,
     schedule_gains,
 )
-from companion.gimbal_pointing import flight_config_for_mount
+from companion.gimbal_pointing import PointingState, flight_config_for_mount, pointing_step
 from companion.innerloop import latency_from_round_trips
 from companion.measurements import VisionFix
 from companion.vision import Mount, VisionFrontEnd
@@ -163,6 +163,7 @@ class CompanionCore:
         )
         self.rejected_samples = 0
         self.transitions: list[str] = []
+        self._pointing = PointingState()
 
     # ------------------------------------------------------------------ queries
     @property
@@ -219,6 +220,7 @@ class CompanionCore:
             self._last_heartbeat_t_s = t
             out.append(heartbeat())
         out.extend(self._vision_requests(t))
+        out.extend(self._gimbal_pointing(t))
         out.extend(self._param_requests(t))
         out.extend(self._descent_params(t))
 
@@ -365,6 +367,20 @@ class CompanionCore:
             self._last_frame_t_s = None
             return list(self.vision.start_messages())
         return []
+
+    def _gimbal_pointing(self, t: float) -> list:
+        """The gimbal's look-ahead while searching (companion/gimbal_pointing.py); nothing unless
+        the camera rides a gimbal and ``[companion.vision] gimbal_look_ahead`` asks for it."""
+        v = self.vision
+        if v.mount is not Mount.GIMBAL or not self.cfg.vision.gimbal_look_ahead or v.gimbal_compid is None:
+            return []
+        out = self.flight_output
+        searching = out is None or out.phase.name == "SEARCH"
+        p_rel = inp.relative_gps_ned_m(self.inputs, self.cfg.freshness)
+        self._pointing, msgs = pointing_step(
+            self.cfg.vision, self._pointing, t, searching, p_rel, self.inputs.euler_rad[2], v.gimbal_compid
+        )
+        return msgs
 
     def _statustexts(self) -> list:
         lines = list(self.seq.log[self._log_sent :])

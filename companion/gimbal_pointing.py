@@ -24,15 +24,25 @@ attitude at the exposure. Two things follow here, both pure:
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.flight import FlightConfig
 from companion.mathutil import Vec3, clamp
 from companion.vision import Mount
+from companion.vision_config import VisionConfig
 
 DOWN_PITCH_RAD = -math.pi / 2.0
+RESEND_S = 1.0
+
+
+@dataclass(frozen=True, slots=True)
+class PointingState:
+    """The last pitch sent to the gimbal manager and when (None: nothing sent yet)."""
+
+    pitch_rad: float | None = None
+    t_s: float = -math.inf
 
 
 def flight_config_for_mount(cfg: FlightConfig, mount: Mount) -> FlightConfig:
@@ -66,3 +76,26 @@ def pitch_message(
     return mavlink.MAVLink_gimbal_manager_set_pitchyaw_message(
         1, 1, 0, gimbal_compid, pitch_rad, 0.0, nan, nan
     )
+
+
+def pointing_step(
+    cfg: VisionConfig,
+    state: PointingState,
+    t_s: float,
+    searching: bool,
+    p_rel_gps_ned_m: Vec3 | None,
+    yaw_rad: float,
+    gimbal_compid: int,
+) -> tuple[PointingState, list]:
+    """The look-ahead: the pitch wanted now and the message to send, if any (module docstring).
+
+    ``searching``: no vision fix yet in this attempt (the flight core's SEARCH); otherwise, or
+    without the platform's GPS, the camera looks straight down.
+    """
+    want = DOWN_PITCH_RAD
+    if searching and p_rel_gps_ned_m is not None:
+        want = look_ahead_pitch_rad(p_rel_gps_ned_m, yaw_rad, math.radians(cfg.look_ahead_max_deg))
+    moved = state.pitch_rad is None or abs(want - state.pitch_rad) > math.radians(cfg.look_ahead_step_deg)
+    if not moved and t_s - state.t_s < RESEND_S - 1e-9:
+        return state, []
+    return PointingState(want, t_s), [pitch_message(want, gimbal_compid)]

@@ -110,6 +110,10 @@ class VisionConfig:
     - ``threshold_window_px``: the adaptive-threshold window of the detector (odd, >= 3).
     - ``max_frame_bytes``: larger announced frames are refused unreassembled.
     - ``camera_system_id``/``camera_component_id``: whose images to take.
+    - ``gimbal_look_ahead``: with the camera on a gimbal (learnt from the wire), pitch it up
+      towards the platform while searching, at most ``look_ahead_max_deg`` from straight down,
+      re-commanded when the wanted pitch moves by ``look_ahead_step_deg``
+      (companion/gimbal_pointing.py); off: the gimbal is left looking down.
     """
 
     pad: PadLayout = field(default_factory=PadLayout)
@@ -129,6 +133,9 @@ class VisionConfig:
     max_frame_bytes: int = 1_000_000
     camera_system_id: int = 1
     camera_component_id: int = 100
+    gimbal_look_ahead: bool = False
+    look_ahead_max_deg: float = 45.0
+    look_ahead_step_deg: float = 1.0
 
     def __post_init__(self) -> None:
         _check(
@@ -159,6 +166,14 @@ class VisionConfig:
             f"threshold_window_px must be odd and >= 3 (got {self.threshold_window_px})",
         )
         _check(self.max_frame_bytes >= 1024, f"max_frame_bytes must be >= 1024 (got {self.max_frame_bytes})")
+        _check(
+            0.0 <= self.look_ahead_max_deg <= 60.0,
+            f"look_ahead_max_deg must be in [0, 60] (got {self.look_ahead_max_deg})",
+        )
+        _check(
+            0.0 < self.look_ahead_step_deg <= 10.0,
+            f"look_ahead_step_deg must be in (0, 10] (got {self.look_ahead_step_deg})",
+        )
 
 
 def load_vision_config(mission: Mission | None) -> VisionConfig:
