@@ -13,8 +13,9 @@ horizon; default 0 and -90 deg, straight down); yaw follows the vehicle (no yaw 
 target solves that exactly (:func:`joint_target`): with R_B^I's third row r and the command's
 e3^T R_G^I = t = (-sin pitch, cos pitch sin roll, cos pitch cos roll), the roll joint a makes
 (r Rx(a))_y = t_y, and the pitch joint b rotates the remaining (x, z) pair onto (t_x, t_z); the
-camera's yaw is then whatever the two joints give (a 2-axis gimbal cannot choose it). A target
-beyond the joint limits saturates there.
+camera's yaw is then whatever the two joints give (a 2-axis gimbal cannot choose it; looking
+straight down it is exactly the vehicle's, as the joints undo the ZYX attitude's roll and pitch in
+order). A target beyond the joint limits saturates there.
 
 Dynamics. Each joint follows its target with a first-order response (``tau_s``, exact
 discretisation over the step) and a slew-rate cap (``rate_limit_deg_s``), inside its hardware

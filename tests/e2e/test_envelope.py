@@ -2,7 +2,9 @@
 
 Each lands within 0.15 m of the pad centre, touching down with |v_z| <= 0.5 m/s, |v_h| <= 0.3 m/s
 relative to the deck and a tilt <= 35 deg, with the fixed camera; and reports the time from
-OFFBOARD to the first vision fix. The seeds change the sensor noise, not the trajectories.
+OFFBOARD to the first vision fix. The seeds change the sensor noise, not the trajectories. The
+same holds with the camera on the 2-axis gimbal (``turn-10ms-gimbal``, docs/GIMBAL.md), the
+companion having learnt the mount from the wire.
 """
 
 from __future__ import annotations
@@ -45,3 +47,14 @@ def assert_landed_on_the_pad(s: dict) -> None:
 @pytest.mark.parametrize("mission", LANDING)
 def test_the_envelope_missions_land_on_the_pad(mission, seed, tmp_path):
     assert_landed_on_the_pad(fly(mission, seed, tmp_path / "run"))
+
+
+GIMBAL_LANDING = ["turn-10ms-gimbal"]
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("mission", GIMBAL_LANDING)
+def test_the_gimbal_missions_land_on_the_pad(mission, seed, tmp_path):
+    out = tmp_path / "run"
+    assert_landed_on_the_pad(fly(mission, seed, out))
+    assert "camera on the gimbal 1/154" in (out / "companion.log").read_text()

@@ -115,3 +115,25 @@ def test_config_refuses_bad_limits():
         GimbalConfig(pitch_max_deg=-100.0)
     with pytest.raises(ValueError, match="status_rate_hz"):
         GimbalConfig(status_rate_hz=10.0)
+
+
+def test_the_camera_on_the_gimbal_renders_a_tilted_vehicle_as_a_level_one():
+    """Rolled 20 deg and pitched -10 deg, the gimbal holds the image a level vehicle's fixed camera
+    takes. Looking straight down, the roll-then-pitch joints undo the ZYX attitude's roll and pitch
+    exactly, so the camera's yaw is the vehicle's (no 2-axis residual at the nadir)."""
+    from sitl.camera import make_scene, render, truth_pad_centre_px
+    from sitl.camera_config import CameraConfig
+
+    scene = make_scene(CameraConfig(noise_sigma=0.0), seed=1)
+    p_body, pad = (0.4, -0.3, -3.0), (0.0, 0.0, 0.0)
+    q_level = g.quat_from_matrix(r_b(0, 0, 30))
+    r_tilt = r_b(20, -10, 30)
+    s = settle(g.GimbalCommand(), r_tilt)
+    r_cam = g.r_ned_cam(r_tilt, s)
+    np.testing.assert_allclose(r_cam, r_b(0, 0, 30) @ R_BODY_CAM_NOMINAL, atol=1e-9)
+    px_fixed, _ = truth_pad_centre_px(scene, p_body, q_level, pad)
+    px_gimbal, _ = truth_pad_centre_px(scene, p_body, g.quat_from_matrix(r_tilt), pad, r_cam)
+    np.testing.assert_allclose(px_gimbal, px_fixed, atol=1e-6)
+    img = render(scene, p_body, g.quat_from_matrix(r_tilt), pad, 0.0, 0, r_cam)
+    ref = render(scene, p_body, q_level, pad, 0.0, 0)
+    assert np.mean(np.abs(img.astype(int) - ref.astype(int))) < 0.5
