@@ -25,10 +25,11 @@ What PX4's gimbal (the ``gimbal`` module as manager, a MAVLink gimbal device) do
 one does not: no yaw axis (a yaw command other than 0 is refused, see sitl/gimbal_device.py);
 no angular-rate control (the rate fields of the commands are ignored); no ROI / point-at-location
 (MAV_CMD_DO_SET_ROI_*); no control arbitration (MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
-primary / secondary control: every source is obeyed); no RC input, retract or neutral modes;
-no gimbal-internal attitude estimator (the joints are driven from the true vehicle attitude,
-with no estimation error or drift); and the joints are independent first-order systems rather
-than motors with inertia, friction and a PID.
+primary / secondary control: every source is obeyed); no GIMBAL_MANAGER_STATUS stream and no
+GIMBAL_MANAGER_SET_ATTITUDE (the manager answers PITCHYAW and its information only); no RC
+input, retract or neutral modes; no gimbal-internal attitude estimator (the joints are driven
+from the true vehicle attitude, with no estimation error or drift); and the joints are
+independent first-order systems rather than motors with inertia, friction and a PID.
 """
 
 from __future__ import annotations
