@@ -24,9 +24,10 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 LANDING = ["accel-12ms", "chase-10ms", "figure8-6ms", "turn-10ms"]
 
 
-def fly(name: str, seed: int, out: Path) -> dict:
+def fly(name: str | Path, seed: int, out: Path) -> dict:
+    mission_path = name if isinstance(name, Path) else MISSIONS / f"{name}.toml"
     proc = subprocess.run(
-        [sys.executable, "-m", "missions", "run", str(MISSIONS / f"{name}.toml"), "--seed", str(seed), "--out", str(out)],
+        [sys.executable, "-m", "missions", "run", str(mission_path), "--seed", str(seed), "--out", str(out)],
         cwd=ROOT, capture_output=True, text=True, timeout=560,
     )  # fmt: skip
     path = out / "summary.json"
@@ -57,4 +58,15 @@ GIMBAL_LANDING = ["turn-10ms-gimbal"]
 def test_the_gimbal_missions_land_on_the_pad(mission, seed, tmp_path):
     out = tmp_path / "run"
     assert_landed_on_the_pad(fly(mission, seed, out))
+    assert "camera on the gimbal 1/154" in (out / "companion.log").read_text()
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("mission", LANDING)
+def test_the_envelope_missions_land_with_the_camera_on_the_gimbal(mission, seed, tmp_path):
+    """The same decks with ``[camera] mount = "gimbal"`` written into the mission."""
+    path = tmp_path / f"{mission}-gimbal.toml"
+    path.write_text((MISSIONS / f"{mission}.toml").read_text() + '\n[camera]\nmount = "gimbal"\n')
+    out = tmp_path / "run"
+    assert_landed_on_the_pad(fly(path, seed, out))
     assert "camera on the gimbal 1/154" in (out / "companion.log").read_text()
