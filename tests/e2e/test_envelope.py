@@ -62,9 +62,9 @@ def test_the_gimbal_missions_land_on_the_pad(mission, seed, tmp_path):
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
-@pytest.mark.parametrize("mission", LANDING)
+@pytest.mark.parametrize("mission", [m for m in LANDING if m != "turn-10ms"])  # that one is bundled
 def test_the_envelope_missions_land_with_the_camera_on_the_gimbal(mission, seed, tmp_path):
-    """The same decks with ``[camera] mount = "gimbal"`` written into the mission."""
+    """The other decks with ``[camera] mount = "gimbal"`` written into the mission."""
     path = tmp_path / f"{mission}-gimbal.toml"
     path.write_text((MISSIONS / f"{mission}.toml").read_text() + '\n[camera]\nmount = "gimbal"\n')
     out = tmp_path / "run"
