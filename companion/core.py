@@ -39,7 +39,7 @@ from companion.gimbal_pointing import PointingState, flight_config_for_mount, po
 from companion.innerloop import latency_from_round_trips
 from companion.measurements import VisionFix
 from companion.vision import Mount, VisionFrontEnd
-from companion.vision_config import VisionConfig, load_vision_config
+from companion.vision_config import GimbalPointing, VisionConfig, load_vision_config
 from missionfile import Mission, bind
 
 OUR_COMPONENT = mavlink.MAV_COMP_ID_ONBOARD_COMPUTER
@@ -254,11 +254,17 @@ class CompanionCore:
                 tick_s = 1.0 / self.cfg.flight.inner_loop.control_rate_hz
                 self.link_latency_s = latency_from_round_trips(self.seq.round_trips_s, tick_s)
                 self.flight_cfg = schedule_gains(self.cfg.flight, self.link_latency_s)
-                if self.vision.mount is Mount.GIMBAL:  # the camera held down: the paper's vertical pole
-                    self.flight_cfg = flight_config_for_mount(self.flight_cfg, self.vision.mount)
-                    self.transitions.append(
-                        f"camera on the gimbal 1/{self.vision.gimbal_compid}: view pole vertical"
+                if (
+                    self.vision.mount is Mount.GIMBAL
+                ):  # held down: the paper's vertical pole; or along the pole
+                    pointing = self.cfg.vision.gimbal_pointing
+                    self.flight_cfg = flight_config_for_mount(self.flight_cfg, self.vision.mount, pointing)
+                    how = (
+                        "view pole vertical"
+                        if pointing is GimbalPointing.DOWN
+                        else "pointed along the view pole"
                     )
+                    self.transitions.append(f"camera on the gimbal 1/{self.vision.gimbal_compid}: {how}")
                 self.flight_state = initial_flight_state(self.flight_cfg, fi)
                 h = self.flight_cfg.homing
                 self.transitions.append(
@@ -369,16 +375,19 @@ class CompanionCore:
         return []
 
     def _gimbal_pointing(self, t: float) -> list:
-        """The gimbal's look-ahead while searching (companion/gimbal_pointing.py); nothing unless
-        the camera rides a gimbal and ``[companion.vision] gimbal_look_ahead`` asks for it."""
+        """The gimbal's pointing (companion/gimbal_pointing.py): nothing unless the camera rides a
+        gimbal and ``[companion.vision] gimbal_look_ahead`` or ``gimbal_pointing = "pole"`` asks."""
         v = self.vision
-        if v.mount is not Mount.GIMBAL or not self.cfg.vision.gimbal_look_ahead or v.gimbal_compid is None:
+        vc = self.cfg.vision
+        active = vc.gimbal_look_ahead or vc.gimbal_pointing is GimbalPointing.POLE
+        if v.mount is not Mount.GIMBAL or not active or v.gimbal_compid is None:
             return []
         out = self.flight_output
         searching = out is None or out.phase.name == "SEARCH"
         p_rel = inp.relative_gps_ned_m(self.inputs, self.cfg.freshness)
+        pole = self.flight_state.pole_ned if self.flight_state is not None else None
         self._pointing, msgs = pointing_step(
-            self.cfg.vision, self._pointing, t, searching, p_rel, self.inputs.euler_rad[2], v.gimbal_compid
+            vc, self._pointing, t, searching, p_rel, self.inputs.euler_rad[2], v.gimbal_compid, pole
         )
         return msgs
 

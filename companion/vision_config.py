@@ -25,6 +25,13 @@ def _check(ok: bool, message: str) -> None:
         raise ValueError(message)
 
 
+class GimbalPointing(enum.Enum):
+    """Where the companion points a gimbal-carried camera (companion/gimbal_pointing.py)."""
+
+    DOWN = "down"  # straight down; the sphere's view pole vertical
+    POLE = "pole"  # along the thrust-aligned view pole (companion/guidance.py), as a fixed camera would look
+
+
 class FixSource(enum.Enum):
     """Which relative position goes to the flight core as the VisionFix."""
 
@@ -110,6 +117,8 @@ class VisionConfig:
     - ``threshold_window_px``: the adaptive-threshold window of the detector (odd, >= 3).
     - ``max_frame_bytes``: larger announced frames are refused unreassembled.
     - ``camera_system_id``/``camera_component_id``: whose images to take.
+    - ``gimbal_pointing``: ``down`` (the camera held straight down, the view pole vertical) or
+      ``pole`` (the camera pointed along the thrust-aligned view pole, the pole kept).
     - ``gimbal_look_ahead``: with the camera on a gimbal (learnt from the wire), pitch it up
       towards the platform while searching, at most ``look_ahead_max_deg`` from straight down,
       re-commanded when the wanted pitch moves by ``look_ahead_step_deg``
@@ -133,6 +142,7 @@ class VisionConfig:
     max_frame_bytes: int = 1_000_000
     camera_system_id: int = 1
     camera_component_id: int = 100
+    gimbal_pointing: GimbalPointing = GimbalPointing.DOWN
     gimbal_look_ahead: bool = False
     look_ahead_max_deg: float = 45.0
     look_ahead_step_deg: float = 1.0

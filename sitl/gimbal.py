@@ -22,7 +22,7 @@ discretisation over the step) and a slew-rate cap (``rate_limit_deg_s``), inside
 limits (sitl/gimbal_config.py). :func:`step` is pure over :class:`GimbalState`.
 
 What PX4's gimbal (the ``gimbal`` module as manager, a MAVLink gimbal device) does that this
-one does not: no yaw axis (a yaw command other than 0 is refused, see sitl/gimbal_device.py);
+one does not: no yaw axis (a yaw is reached, near the nadir, through the roll joint instead);
 no angular-rate control (the rate fields of the commands are ignored); no ROI / point-at-location
 (MAV_CMD_DO_SET_ROI_*); no control arbitration (MAV_CMD_DO_GIMBAL_MANAGER_CONFIGURE,
 primary / secondary control: every source is obeyed); no GIMBAL_MANAGER_STATUS stream and no
@@ -48,10 +48,15 @@ DOWN_PITCH_RAD = -math.pi / 2.0
 
 @dataclass(frozen=True, slots=True)
 class GimbalCommand:
-    """The commanded camera attitude: earth-frame (horizon-relative) roll and pitch, rad."""
+    """The commanded camera attitude: earth-frame (horizon-relative) roll and pitch, rad.
+
+    With ``yaw_rad`` (relative to the vehicle's heading) the command is a pointing direction
+    instead: the optical axis along Rz(psi + yaw) (cos pitch, 0, -sin pitch), reached through the
+    roll joint (:func:`pointing_target`); the camera's roll about its axis is then what follows."""
 
     roll_rad: float = 0.0
     pitch_rad: float = DOWN_PITCH_RAD
+    yaw_rad: float | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,6 +102,21 @@ def clamp_joints(cfg: GimbalConfig, roll_rad: float, pitch_rad: float) -> tuple[
     return min(hi_r, max(lo_r, roll_rad)), min(hi_p, max(lo_p, pitch_rad))
 
 
+def pointing_target(cfg: GimbalConfig, cmd: GimbalCommand, r_ned_frd: np.ndarray) -> tuple[float, float]:
+    """The joints that put the optical axis along the commanded direction (pitch, yaw), clamped.
+
+    d_B = R_B^I^T d = (cos b, sin a sin b, -cos a sin b) for b in [-pi, 0], so
+    a = atan2(-d_y, d_z) and b = -atan2(hypot(d_y, d_z), d_x)."""
+    r = np.asarray(r_ned_frd, float)
+    psi = math.atan2(r[1, 0], r[0, 0]) + (cmd.yaw_rad or 0.0)
+    cp = math.cos(cmd.pitch_rad)
+    d = np.array([cp * math.cos(psi), cp * math.sin(psi), -math.sin(cmd.pitch_rad)])
+    db = r.T @ d
+    s = math.hypot(db[1], db[2])
+    a = math.atan2(-db[1], db[2]) if s > 1e-9 else 0.0
+    return clamp_joints(cfg, a, -math.atan2(s, db[0]))
+
+
 def joint_target(cfg: GimbalConfig, cmd: GimbalCommand, r_ned_frd: np.ndarray) -> tuple[float, float]:
     """The joint angles (roll, pitch) that give the commanded earth-frame roll and pitch, clamped.
 
@@ -104,6 +124,8 @@ def joint_target(cfg: GimbalConfig, cmd: GimbalCommand, r_ned_frd: np.ndarray) -
     vehicle's attitude makes unreachable (|t_y| > |r_yz|) is approached as closely as the roll
     joint allows.
     """
+    if cmd.yaw_rad is not None:
+        return pointing_target(cfg, cmd, r_ned_frd)
     r = np.asarray(r_ned_frd, float)[2]  # third row: e3^T R_B^I
     sp, cp = math.sin(cmd.pitch_rad), math.cos(cmd.pitch_rad)
     t = (-sp, cp * math.sin(cmd.roll_rad), cp * math.cos(cmd.roll_rad))

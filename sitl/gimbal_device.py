@@ -21,10 +21,12 @@ manager messages addressed to the autopilot (``takes_for_autopilot``), and it fo
 accepts to its device:
 
 - MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW (1000), COMMAND_LONG or COMMAND_INT: param1 pitch (deg,
-  positive up, relative to the horizon; NaN: keep), param2 yaw (deg; this gimbal has no yaw
-  axis: only 0 or NaN), param7 gimbal device id (0 or 154). ACCEPTED, or DENIED for a pitch
-  outside what the device can hold level ([max(-90, pitch_min), min(90, pitch_max)] deg), a
-  non-finite pitch other than NaN, a yaw, or another device id. Rates (param3, param4) and
+  positive up, relative to the horizon; NaN: keep), param2 yaw (deg, right of the heading; NaN
+  or 0: none). Without a yaw the camera holds that pitch with its roll level; with one (this
+  gimbal has no yaw axis) the optical axis is pointed along that direction through the roll
+  joint, as far as the joints reach. param7 gimbal device id (0 or 154). ACCEPTED, or DENIED
+  for a pitch outside what the device can hold level ([max(-90, pitch_min), min(90, pitch_max)]
+  deg), a non-finite pitch or yaw other than NaN, or another device id. Rates (param3, param4) and
   flags (param5) are not acted on;
 - GIMBAL_MANAGER_SET_PITCHYAW (287), the high-rate form (rad, no acknowledgement): the same
   checks; a refused one is counted and dropped;
@@ -111,8 +113,8 @@ def pitchyaw_refusal(cfg: GimbalConfig, pitch_rad: float, yaw_rad: float) -> str
             return "pitch not finite"
         if not lo - 1e-9 <= pitch_rad <= hi + 1e-9:
             return f"pitch {math.degrees(pitch_rad):.1f} deg outside [{math.degrees(lo):.0f}, {math.degrees(hi):.0f}]"
-    if not math.isnan(yaw_rad) and not abs(yaw_rad) <= _NO_YAW_TOL_RAD:
-        return "no yaw axis"
+    if math.isinf(yaw_rad):
+        return "yaw not finite"
     return None
 
 
@@ -288,8 +290,11 @@ class GimbalManager:
         if refusal is not None or device_id not in (0, dev.compid):
             dev.counters.commands_refused += 1
             return False
-        if not math.isnan(pitch_rad):
-            dev.set_command(GimbalCommand(0.0, pitch_rad))  # forwarded: roll held level
+        pitch = dev.command.pitch_rad if math.isnan(pitch_rad) else pitch_rad
+        if math.isnan(yaw_rad) or abs(yaw_rad) <= _NO_YAW_TOL_RAD:
+            dev.set_command(GimbalCommand(0.0, pitch))  # forwarded: roll held level
+        else:  # a 2-axis gimbal has no yaw axis: the direction is reached through the roll joint
+            dev.set_command(GimbalCommand(0.0, pitch, yaw_rad))
         dev.counters.commands_accepted += 1
         return True
 

@@ -13,6 +13,7 @@ from companion.gimbal_pointing import (
     flight_config_for_mount,
     look_ahead_pitch_rad,
     pointing_step,
+    pole_pitch_yaw,
 )
 from companion.vision import Mount
 from companion.vision_config import VisionConfig
@@ -55,3 +56,22 @@ def test_pointing_sends_on_change_and_once_a_second_then_back_down():
     assert len(msgs) == 1  # the once-a-second repeat
     s, msgs = pointing_step(CFG, s, 1.01, False, (3.0, 0.0, 4.0), 0.0, 154)
     assert len(msgs) == 1 and msgs[0].pitch == pytest.approx(DOWN_PITCH_RAD)
+
+
+def test_pointing_along_the_view_pole():
+    # a pole leaning 30 deg towards the east (the thrust of a turn to the right, heading north): the
+    # camera looks down the pole, 60 deg below the horizon to the west, as a body camera would
+    lean = math.radians(30)
+    pole = (0.0, math.sin(lean), -math.cos(lean))
+    pitch, yaw = pole_pitch_yaw(pole, 0.0)
+    assert pitch == pytest.approx(-math.radians(60)) and yaw == pytest.approx(-math.pi / 2)
+    assert pole_pitch_yaw((0.0, 0.0, -1.0), 1.0) == (pytest.approx(DOWN_PITCH_RAD), 0.0)
+    assert pole_pitch_yaw(pole, -math.pi / 2)[1] == pytest.approx(0.0)  # heading west: straight ahead
+    # the fixed mount's flight config is kept when the camera is pointed along the pole
+    from companion.vision_config import GimbalPointing
+
+    cfg = FlightConfig()
+    assert flight_config_for_mount(cfg, Mount.GIMBAL, GimbalPointing.POLE) is cfg
+    vc = VisionConfig(gimbal_pointing=GimbalPointing.POLE)
+    _, msgs = pointing_step(vc, PointingState(), 0.0, False, None, 0.0, 154, pole)
+    assert msgs[0].pitch == pytest.approx(-math.radians(60)) and msgs[0].yaw == pytest.approx(-math.pi / 2)

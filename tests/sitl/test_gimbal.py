@@ -137,3 +137,13 @@ def test_the_camera_on_the_gimbal_renders_a_tilted_vehicle_as_a_level_one():
     img = render(scene, p_body, g.quat_from_matrix(r_tilt), pad, 0.0, 0, r_cam)
     ref = render(scene, p_body, q_level, pad, 0.0, 0)
     assert np.mean(np.abs(img.astype(int) - ref.astype(int))) < 0.5
+
+
+@pytest.mark.parametrize("att", [(0, 0, 0), (20, -10, 40), (-15, 25, -100)])
+def test_a_pointing_direction_is_reached_through_the_roll_joint(att):
+    """pitch -60 deg, 30 deg right of the heading: the optical axis along Rz(psi + yaw)(cos p, 0, -sin p)."""
+    r = r_b(*att)
+    s = settle(g.GimbalCommand(0.0, math.radians(-60), math.radians(30)), r)
+    psi, p = math.radians(att[2] + 30), math.radians(-60)
+    want = [math.cos(p) * math.cos(psi), math.cos(p) * math.sin(psi), -math.sin(p)]
+    np.testing.assert_allclose(g.r_ned_gimbal(r, s)[:, 0], want, atol=1e-9)

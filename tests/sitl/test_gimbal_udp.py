@@ -253,11 +253,27 @@ def test_manager_pitchyaw_command_moves_the_camera_within_its_rate():
         assert math.degrees(pitch_of(ls.statuses(0.3)[-1])) == pytest.approx(-80.0, abs=0.1)
 
 
+def test_a_yaw_is_reached_through_the_roll_joint():
+    """No yaw axis, but a direction off the heading is a pitch plus a roll of the outer joint."""
+    with gimbal_sitl() as ls:
+        ls.run(None, 0.1)
+        ls.conn.mav.command_long_send(
+            1, 1, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0, -60.0, 30.0, NAN, NAN, 0, 0, 0
+        )
+        assert ls.ack(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW).result == mavlink.MAV_RESULT_ACCEPTED
+        m = ls.statuses(1.0)[-1]
+        axis = matrix_from_quat(m.q)[:, 0]  # the optical axis in the vehicle frame
+        p, y = math.radians(-60.0), math.radians(30.0)
+        np.testing.assert_allclose(
+            axis, [math.cos(p) * math.cos(y), math.cos(p) * math.sin(y), -math.sin(p)], atol=1e-3
+        )
+
+
 @pytest.mark.parametrize(
     "pitch_deg, yaw_deg, device",
-    [(-100.0, NAN, 0), (45.0, NAN, 0), (math.inf, NAN, 0), (-40.0, 30.0, 0), (-40.0, NAN, 99)],
+    [(-100.0, NAN, 0), (45.0, NAN, 0), (math.inf, NAN, 0), (-40.0, math.inf, 0), (-40.0, NAN, 99)],
 )
-def test_out_of_range_angles_a_yaw_or_another_device_are_denied(pitch_deg, yaw_deg, device):
+def test_out_of_range_or_infinite_angles_or_another_device_are_denied(pitch_deg, yaw_deg, device):
     with gimbal_sitl() as ls:
         ls.run(None, 0.1)
         ls.conn.mav.command_long_send(
