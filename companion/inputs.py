@@ -114,7 +114,7 @@ def _finite(*xs: float) -> bool:
     return all(math.isfinite(x) for x in xs)
 
 
-def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:
+def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:  # noqa: C901 (complexity 16: to be split, issue 13)
     if kind == "ATTITUDE":
         e = (msg.roll, msg.pitch, msg.yaw)
         w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)

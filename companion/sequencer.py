@@ -261,7 +261,7 @@ def idle(seq: SequencerState) -> bool:
     return seq.pending is None and not seq.queue
 
 
-def advance(
+def advance(  # noqa: C901 (complexity 29: to be split, issue 13)
     cfg: SequencerConfig,
     seq: SequencerState,
     inputs: InputState,

@@ -253,7 +253,7 @@ def _exhausted(
     return _go(st, t, Phase.ABORT, f"{why}: abort ({cfg.abort_action.value})")
 
 
-def supervisor_step(
+def supervisor_step(  # noqa: C901 (complexity 29: to be split, issue 13)
     cfg: SupervisorConfig, st: SupervisorState, v: SupervisorView
 ) -> tuple[SupervisorState, tuple[Transition, ...]]:
     t = v.t_s

@@ -115,7 +115,7 @@ def _build(cls: type[T], raw: dict[str, Any], source: str, where: str, allow: fr
         raise MissionFileError(source, where, str(exc)) from None
 
 
-def _coerce(tp: Any, value: Any, source: str, key: str, allow_sub: frozenset[str]) -> Any:
+def _coerce(tp: Any, value: Any, source: str, key: str, allow_sub: frozenset[str]) -> Any:  # noqa: C901 (complexity 26: to be split, issue 13)
     origin = typing.get_origin(tp)
     args = typing.get_args(tp)
     if origin in (typing.Union, types.UnionType):

@@ -21,7 +21,9 @@ top speed): each cell flies the base mission's duration plus that chase (:func:`
 deck at v_c or faster cannot be caught from behind at the cruise speed; the map marks it O.
 Cells marked X or O are not flown (``--fly-all`` flies them too).
 
-Only the fixed camera exists so far: ``--mount gimbal`` is refused with a clear message.
+``--mount fixed,gimbal`` flies every cell with each camera mount: ``gimbal`` overlays
+``[camera] mount = "gimbal"`` (the 2-axis stabilised gimbal, sitl/gimbal.py); an unknown mount
+is refused with the known ones.
 """
 
 from __future__ import annotations
@@ -39,7 +41,7 @@ from companion.intercept import InterceptConfig, top_speed_m_s, usable_tilt_rad
 BASE_MISSION = Path(__file__).resolve().parent / "turn-10ms.toml"
 SPEEDS_M_S = (0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 12.0, 14.0)
 TURN_RATES_RAD_S = (0.0, 0.1, 0.2, 0.3, 0.4)
-MOUNTS = ("fixed",)
+MOUNTS = ("fixed", "gimbal")
 #: from the mission's start to the OFFBOARD hand-over (arming, PX4's take-off, its loiter; 7.9 s on
 #: the paper airframe): the deck's lead at the start of the chase is its speed times this
 HANDOVER_S = 10.0
@@ -114,6 +116,11 @@ def cell_patch(cell: Cell, duration_s: float) -> dict[str, Any]:
     }
 
 
+def mount_patch(mount: str) -> dict[str, Any]:
+    """The mission overlay of a camera mount (nothing for the mission's own, fixed, camera)."""
+    return {} if mount == "fixed" else {"camera": {"mount": mount}}
+
+
 def envelope_specs(
     cells: Sequence[Cell],
     controllers: Sequence[str],
@@ -125,9 +132,7 @@ def envelope_specs(
 
     for m in mounts:
         if m not in MOUNTS:
-            raise ValueError(
-                f"--mount {m!r}: only {', '.join(MOUNTS)} exists (the gimbal of issue 10.2 is not built)"
-            )
+            raise ValueError(f"--mount {m!r}: unknown camera mount (known: {', '.join(MOUNTS)})")
     from missionfile import loads
 
     text = BASE_MISSION.read_text(encoding="utf-8")
@@ -145,7 +150,10 @@ def envelope_specs(
                             mission_text=text,
                             controller=c,
                             seed=s,
-                            patch=cell_patch(cell, cell_duration_s(base_s, cfg, mass_kg, cell)),
+                            patch={
+                                **cell_patch(cell, cell_duration_s(base_s, cfg, mass_kg, cell)),
+                                **mount_patch(m),
+                            },
                             scenario=f"{cell.name}-{m}",
                         )
                     )

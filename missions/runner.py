@@ -297,7 +297,7 @@ def run(opts: RunOptions, stop_requested: Callable[[], bool] | None = None) -> R
         return _fly(opts, scenario, mission_copy, ports, stop_requested)
 
 
-def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_requested) -> RunResult:
+def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_requested) -> RunResult:  # noqa: C901 (complexity 31: to be split, issue 13)
     from sitl.config import load_physics
 
     out = opts.out

@@ -34,7 +34,10 @@ Tick participants (the platform system, the camera) are objects with ``sysid``, 
 is a :class:`WorldSnapshot`.  Their messages go out on the offboard link with their own
 source ids (and on the GCS link too if the participant has ``gcs = True``); messages
 addressed to their (sysid, compid) are handed to ``handle`` and the replies sent back on the
-link the request came from.  Register one with :meth:`SitlApp.add_participant`.
+link the request came from.  Register one with :meth:`SitlApp.add_participant`.  A participant
+with ``takes_for_autopilot(msg) -> bool`` provides a service of the autopilot itself (the gimbal
+manager, sitl/gimbal_device.py): the messages addressed to 1/1 (or 1/0) that it takes go to its
+``handle`` instead of the autopilot's handlers.
 """
 
 from __future__ import annotations
@@ -329,7 +332,7 @@ class SitlApp:
         self.links = {}
 
     # ------------------------------------------------------------------ the tick
-    def _tick(self, pacer: RealTimePacer) -> None:
+    def _tick(self, pacer: RealTimePacer) -> None:  # noqa: C901 (complexity 17: to be split, issue 13)
         t_us = self.t_us
         t_s = t_us / 1e6
         plat = platform_state(self.physics.platform, t_s)
@@ -591,6 +594,13 @@ class SitlApp:
         if where.refused is not None:
             self._carry_out((where.refused,), t_s)
             return
+        if where.autopilot and getattr(msg, "target_system", None) in (0, 1):
+            # services of the autopilot that a participant provides (the gimbal manager)
+            for p in self.participants:
+                takes = getattr(p, "takes_for_autopilot", None)
+                if takes is not None and takes(msg):
+                    self._to_participant(p, rx)
+                    return
         for i in where.participants:
             self._to_participant(self.participants[i], rx)
         if not where.autopilot:

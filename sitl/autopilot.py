@@ -406,7 +406,7 @@ def handle_setpoint(
     return replace(state, setpoint=RateSetpoint(t_s, rates, thrust)), SetpointVerdict.ACCEPTED
 
 
-def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tuple[AutopilotState, Effects]:
+def tick(settings: Settings, state: AutopilotState, t_s: float, nav: Nav) -> tuple[AutopilotState, Effects]:  # noqa: C901 (complexity 17: to be split, issue 13)
     """Time-driven transitions at a control tick (call once per tick, before control_demand)."""
     fx = NO_EFFECTS
     # land detector bookkeeping
