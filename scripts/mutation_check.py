@@ -69,7 +69,7 @@ def stage3_drag_from_stage2_velocity(src: str) -> str:
 
 
 def stage4_motor_lag_from_mid_step(src: str) -> str:
-    i, j = _dynamics_block(src, "# stage 4", "s = dt / 6.0")
+    i, j = _dynamics_block(src, "# stage 4", "s = dt_s / 6.0")
     block, n = re.subn(r"\b(o[TLMN]) \* e1\b", r"\1 * eh", src[i:j])
     if n != 4:
         raise PlantError(f"sitl/dynamics.py: expected 4 stage-4 lag factors '* e1', found {n}")
