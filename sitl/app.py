@@ -175,7 +175,7 @@ class SitlApp:
         self.landed: Landed | None = initial_landed(self.world, self.vehicle)
         self.home_world_ned_m = cfg.vehicle.initial_position_ned_m
         self.geo = tm.LocalGeodetic(
-            cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
+            cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_amsl_m
         )
         self.home_geo = self.geo.to_geodetic(self.home_world_ned_m)
         self.params: ParamStore = make_store(sitl_param_specs(self.shell.autopilot, cfg))
@@ -206,7 +206,7 @@ class SitlApp:
         self._pending: deque[Received] = deque()
         # the platform gets its own converter: its anchor follows the platform, the vehicle's the vehicle
         platform_geo = tm.LocalGeodetic(
-            cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_m
+            cfg.world.origin_lat_deg, cfg.world.origin_lon_deg, cfg.world.origin_alt_amsl_m
         )
         self.participants: list[Any] = [PlatformSystem(cfg.platform, cfg.sensors, platform_geo, seed)]
         self._chi = False

@@ -59,7 +59,7 @@ class WorldConfig:
 
     origin_lat_deg: float = 47.397742
     origin_lon_deg: float = 8.545594
-    origin_alt_m: float = 488.0
+    origin_alt_amsl_m: float = 488.0
     ground_z_m: float = 1.5
     gravity_m_s2: float = 9.8  # the paper's g
     wind_ned_m_s: Vec3 = (0.0, 0.0, 0.0)  # steady wind; drag acts on the air-relative velocity
@@ -70,7 +70,7 @@ class WorldConfig:
     def __post_init__(self) -> None:
         _finite("origin_lat_deg", self.origin_lat_deg)
         _finite("origin_lon_deg", self.origin_lon_deg)
-        _finite("origin_alt_m", self.origin_alt_m)
+        _finite("origin_alt_amsl_m", self.origin_alt_amsl_m)
         if not -90.0 <= self.origin_lat_deg <= 90.0:
             raise ValueError(f"origin_lat_deg must be in [-90, 90] (got {self.origin_lat_deg})")
         if not -180.0 <= self.origin_lon_deg <= 180.0:

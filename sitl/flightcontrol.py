@@ -112,7 +112,7 @@ class FlightControl:
         self.range_glitches: dict[str, int] = {}
         self._next_imu_us = 0
         self._accel: tuple[float, float, float] = (0.0, 0.0, -physics.world.gravity_m_s2)
-        self._baro = physics.world.origin_alt_m
+        self._baro = physics.world.origin_alt_amsl_m
         self.home_world_ned_m = physics.vehicle.initial_position_ned_m
         self.last_estimate: Estimate | None = None
         self._init_controllers()
@@ -184,7 +184,7 @@ class FlightControl:
                 else acceleration_ned(vehicle, wrench, self.world.params)
             )
             self._accel = sensors.accelerometer(a_ned, q, cfg.world.gravity_m_s2, rng, sc)
-            self._baro = sensors.baro(p, cfg.world.origin_alt_m, rng, sc)
+            self._baro = sensors.baro(p, cfg.world.origin_alt_amsl_m, rng, sc)
             self._next_imu_us = t_us + self.IMU_PERIOD_US
         accel, baro = self._accel, self._baro
         h = self.home_world_ned_m
@@ -250,7 +250,7 @@ class FlightControl:
         kind = demand.kind
         if kind is ap.DemandKind.MOTORS_OFF or kind is ap.DemandKind.IDLE:
             self._reset_controllers()
-            adv = world_advance(world, vehicle, landed, (0.0, 0.0, 0.0, 0.0), t_s, n=substeps, dt=dt)
+            adv = world_advance(world, vehicle, landed, (0.0, 0.0, 0.0, 0.0), t_s, n=substeps, dt_s=dt)
             return AdvanceResult(adv.state, adv.landed, 0.0, adv.events)
         if kind is ap.DemandKind.RATES:
             self.pos_state = None

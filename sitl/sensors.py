@@ -112,9 +112,9 @@ def accelerometer(
     return (f[0] + d[0], f[1] + d[1], f[2] + d[2])
 
 
-def baro(p_ned_m: Vec3, origin_alt_m: float, rng: np.random.Generator, cfg: SensorConfig) -> float:
+def baro(p_ned_m: Vec3, origin_alt_amsl_m: float, rng: np.random.Generator, cfg: SensorConfig) -> float:
     """Barometric altitude AMSL (m): origin altitude minus NED z, + noise of ``baro_sigma_m``."""
-    return origin_alt_m - p_ned_m[2] + cfg.baro_sigma_m * float(rng.normal())
+    return origin_alt_amsl_m - p_ned_m[2] + cfg.baro_sigma_m * float(rng.normal())
 
 
 def true_range(world: World, p_ned_m: Vec3, q: Quat, plat: PlatformState) -> tuple[float, Surface | None]:

@@ -197,11 +197,11 @@ def resolve_contact(
     state: VehicleState,
     plat: PlatformState,
     landed: Landed | None,
-    dt: float = PHYSICS_DT_S,
+    dt_s: float = PHYSICS_DT_S,
 ) -> tuple[VehicleState, ContactEvent | None, Landed | None]:
     """Apply ground/deck contact after a physics step: (state, event or None, landed or None).
 
-    ``plat`` is the platform at the state's time; ``dt`` the step just taken (bounds how far the
+    ``plat`` is the platform at the state's time; ``dt_s`` the step just taken (bounds how far the
     feet may have sunk through the deck top in one step).
     """
     if landed is not None:
@@ -241,7 +241,7 @@ def resolve_contact(
         v_rel = (v[0] - (pv[0] - r * ry), v[1] - (pv[1] + r * rx), v[2] - pv[2])
         depth = feet[2] - top_z
         landed_here = Landed(Surface.DECK, fx, fy, yaw - plat.yaw_rad)
-        if depth > max(v_rel[2], 0.0) * dt + _PENETRATION_TOL_M:
+        if depth > max(v_rel[2], 0.0) * dt_s + _PENETRATION_TOL_M:
             ev = ContactEvent(
                 ContactOutcome.CRASH, Surface.DECK, (fx, fy), v_rel, tilt, "hit the side of the platform"
             )
@@ -302,7 +302,7 @@ def advance(
     rotor_cmd_n: Rotor4,
     t_s: float,
     n: int = 10,
-    dt: float = PHYSICS_DT_S,
+    dt_s: float = PHYSICS_DT_S,
 ) -> Advance:
     """``n`` physics steps from sim time ``t_s`` with a held rotor command, contact every step.
 
@@ -314,15 +314,15 @@ def advance(
     wrench_at = _disturbance_source(world)
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     for k in range(n):
-        t0 = t_s + k * dt
-        t1 = t_s + (k + 1) * dt
-        state = step(state, rotor_cmd_n, wrench_at(t0 + 0.5 * dt), params, dt)
+        t0 = t_s + k * dt_s
+        t1 = t_s + (k + 1) * dt_s
+        state = step(state, rotor_cmd_n, wrench_at(t0 + 0.5 * dt_s), params, dt_s)
         if landed is None and _clear_above(state, feet_m, top_z):
             continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt)
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
         if ev is not None:
             events.append((t1, ev))
-    return Advance(state=state, landed=landed, t_s=t_s + n * dt, events=tuple(events))
+    return Advance(state=state, landed=landed, t_s=t_s + n * dt_s, events=tuple(events))
 
 
 @dataclass(frozen=True, slots=True)
@@ -348,7 +348,7 @@ def advance_rate_controlled(
     t_s: float,
     rng: np.random.Generator,
     n: int = 10,
-    dt: float = PHYSICS_DT_S,
+    dt_s: float = PHYSICS_DT_S,
     deficit_frd_n_m: Vec3 = (0.0, 0.0, 0.0),
 ) -> RateLoopResult:
     """The autopilot's inner loop for ``n`` physics steps: every step a noisy gyro sample
@@ -368,27 +368,27 @@ def advance_rate_controlled(
     if ctl.law is RateLaw.PX4:
         thrust_norm = thrust_n / world.params.thrust_max_n
         return advance_px4(
-            world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt
+            world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt_s
         )
     for k in range(n):
-        t0 = t_s + k * dt
-        t1 = t0 + dt
+        t0 = t_s + k * dt_s
+        t1 = t0 + dt_s
         w = state.rate_frd_rad_s
         nz = noise[k]
         ctl_state, torque = ctl.update(
-            ctl_state, rate_sp_frd_rad_s, (w[0] + nz[0], w[1] + nz[1], w[2] + nz[2]), dt, deficit
+            ctl_state, rate_sp_frd_rad_s, (w[0] + nz[0], w[1] + nz[1], w[2] + nz[2]), dt_s, deficit
         )
         m = mix(thrust_n, torque, params)
         deficit = m.torque_deficit_frd_n_m
-        state = step(state, m.rotor_thrust_n, wrench_at(t0 + 0.5 * dt), params, dt)
+        state = step(state, m.rotor_thrust_n, wrench_at(t0 + 0.5 * dt_s), params, dt_s)
         if landed is None and _clear_above(state, feet_m, top_z):
             continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt)
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
         if ev is not None:
             events.append((t1, ev))
     if m is None:
         m = mix(thrust_n, (0.0, 0.0, 0.0), params)
-    return RateLoopResult(state, landed, t_s + n * dt, tuple(events), ctl_state, m)
+    return RateLoopResult(state, landed, t_s + n * dt_s, tuple(events), ctl_state, m)
 
 
 # ------------------------------------------------------------------------- the px4 loop
@@ -435,21 +435,21 @@ def advance_px4(
     t_s: float,
     rng: np.random.Generator,
     n: int = 10,
-    dt: float = PHYSICS_DT_S,
+    dt_s: float = PHYSICS_DT_S,
 ) -> RateLoopResult:
     """PX4's inner loop for ``n`` physics steps (docs/PX4-INNER-LOOP.md).
 
-    Every ``round(1 / (loop_rate dt))`` physics steps (4 at 1 kHz: SIH's 250 Hz gyro) a noisy
+    Every ``round(1 / (loop_rate dt_s))`` physics steps (4 at 1 kHz: SIH's 250 Hz gyro) a noisy
     gyro sample (``[sensors] gyro_sigma_rad_s``) goes through :func:`sitl.ratecontrol.px4_rate_step`
     and :func:`sitl.mixer.allocate_px4`; the outputs u_i are held (zero-order) until the next
     sample; the motors follow them as SIH's do, discretely at each new output,
-    m_i += dt / T_TAU (u_i - m_i) (``motor_time_constant_s`` = SIH_T_TAU), and the rotor thrusts
+    m_i += dt_s / T_TAU (u_i - m_i) (``motor_time_constant_s`` = SIH_T_TAU), and the rotor thrusts
     m_i T_max,i act on the RK4 steps until the next sample.  Contact is checked every step, as in ``advance``.
     ``thrust_norm`` is the collective thrust setpoint in [0, 1] (SET_ATTITUDE_TARGET.thrust).
     """
     cfg = ctl.px4
     k = px4_coeffs(cfg)
-    every = max(1, round(k.dt_s / dt))
+    every = max(1, round(k.dt_s / dt_s))
     pst = ctl_state.px4 if ctl_state.px4 is not None else Px4LoopState()
     params = world.params
     hi = params.rotor_max_n
@@ -463,12 +463,12 @@ def advance_px4(
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     is_landed = landed is not None
     motor_params = _instant_motors(params)
-    alpha_m = min(1.0, k.dt_s / params.motor_time_constant_s)  # SIH: u += dt / T_TAU (out - u)
+    alpha_m = min(1.0, k.dt_s / params.motor_time_constant_s)  # SIH: u += dt_s / T_TAU (out - u)
     mo = pst.motor if pst.started else tuple(x / hi for x in state.rotor_thrust_n)
     cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
     j = 0
     for step_i in range(n):
-        t0 = t_s + step_i * dt
+        t0 = t_s + step_i * dt_s
         if countdown == 0:
             w = state.rate_frd_rad_s
             if noise is not None:
@@ -489,12 +489,12 @@ def advance_px4(
             cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
             countdown = every
         countdown -= 1
-        state = step(state, cmd, wrench_at(t0 + 0.5 * dt), motor_params, dt)
+        state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
         if landed is None and _clear_above(state, feet_m, top_z):
             continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt), landed, dt)
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s)
         if ev is not None:
-            events.append((t0 + dt, ev))
+            events.append((t0 + dt_s, ev))
     pst = Px4LoopState(
         pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
         pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started, pst.motor,
@@ -502,4 +502,4 @@ def advance_px4(
     new_ctl = RateControlState(px4=pst)
     thrust, torque = rotor_wrench(cmd, params)
     m = _new_result(cmd, thrust, torque, (0.0, 0.0, 0.0), any(pst.sat_positive) or any(pst.sat_negative))
-    return RateLoopResult(state, landed, t_s + n * dt, tuple(events), new_ctl, m)
+    return RateLoopResult(state, landed, t_s + n * dt_s, tuple(events), new_ctl, m)
