@@ -35,6 +35,7 @@ Everything is plain floats: this runs at 100 Hz inside Python.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 from companion.mathutil import Vec3, frozen_maker, lowpass_gain, wrap_pi
@@ -76,6 +77,26 @@ def _cap_apart(x: float, y: float, z: float, h_max: float, v_max: float) -> tupl
     if abs(z) > v_max:
         z, capped = math.copysign(v_max, z), True
     return x, y, z, capped
+
+
+def _positive(v: float) -> bool:
+    return v > 0.0
+
+
+def _nonnegative(v: float) -> bool:
+    return v >= 0.0
+
+
+def _below_right_angle(v: float) -> bool:
+    return 0.0 < v < 90.0
+
+
+def _require(cfg: object, names: tuple[str, ...], ok: Callable[[float], bool], what: str) -> None:
+    """ValueError naming the first of ``names`` whose value fails ``ok`` (NaN fails every test)."""
+    for name in names:
+        v = getattr(cfg, name)
+        if not ok(v):
+            raise ValueError(f"{name} must be {what} (got {v})")
 
 
 @dataclass(frozen=True, slots=True)
@@ -136,9 +157,7 @@ class HomingConfig:
             "kappa4_s",
             "mu_star_tau_s",
         )
-        for name in positive:
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
+        _require(self, positive, _positive, "> 0")
         for i, k in enumerate(self.k_mu_1_s):
             if not k > 0.0:
                 raise ValueError(f"k_mu_1_s[{i}] must be > 0 (got {k})")
@@ -156,26 +175,18 @@ class HomingConfig:
             "h_alpha_1_s",
             "h_min_m2_s2",
         )
-        for name in nonneg:
-            if not getattr(self, name) >= 0.0:
-                raise ValueError(f"{name} must be >= 0 (got {getattr(self, name)})")
-        for name in (
+        _require(self, nonneg, _nonnegative, ">= 0")
+        limits = (
             "backstep_accel_max_m_s2",
             "adapt_error_m",
             "position_error_cap_m",
             "max_feedback_speed_m_s",
             "search_feedback_speed_m_s",
             "rate_max_rad_s",
-        ):
-            if not getattr(self, name) > 0.0:
-                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
-        for name in ("tilt_max_deg", "search_tilt_max_deg"):
-            if not 0.0 < getattr(self, name) < 90.0:
-                raise ValueError(f"{name} must be in (0, 90) (got {getattr(self, name)})")
-        if not self.sigma_adapt_speed_error_m_s > 0.0:
-            raise ValueError(
-                f"sigma_adapt_speed_error_m_s must be > 0 (got {self.sigma_adapt_speed_error_m_s})"
-            )
+        )
+        _require(self, limits, _positive, "> 0")
+        _require(self, ("tilt_max_deg", "search_tilt_max_deg"), _below_right_angle, "in (0, 90)")
+        _require(self, ("sigma_adapt_speed_error_m_s",), _positive, "> 0")
         if not 0.0 < self.zeta3_min_g < self.zeta3_max_g:
             raise ValueError(
                 f"need 0 < zeta3_min_g < zeta3_max_g (got {self.zeta3_min_g}, {self.zeta3_max_g})"
@@ -184,10 +195,7 @@ class HomingConfig:
             raise ValueError(
                 f"need 0 <= thrust_min_g < thrust_max_g (got {self.thrust_min_g}, {self.thrust_max_g})"
             )
-        if not self.cross_term_gain >= 0.0:
-            raise ValueError(f"cross_term_gain must be >= 0 (got {self.cross_term_gain})")
-        if not self.cross_term_max_rad_s >= 0.0:
-            raise ValueError(f"cross_term_max_rad_s must be >= 0 (got {self.cross_term_max_rad_s})")
+        _require(self, ("cross_term_gain", "cross_term_max_rad_s"), _nonnegative, ">= 0")
 
 
 def paper_literal_homing() -> HomingConfig:
@@ -303,29 +311,77 @@ def homing_start(t_s: float, yaw_rad: float, previous: HomingState | None = None
     return HomingState(t_s, True, (0.0, 0.0), z3, yaw_rad, z3, z3, 0.0, (0.0,) * 9, z3)
 
 
-def homing_step(
-    cfg: HomingConfig,
-    air: AirframeConfig,
-    st: HomingState,
-    t_s: float,
-    dt_s: float,
-    ref: TrackingReference,
-    veh: VehicleSample,
-) -> tuple[HomingState, ControlCommand]:
-    """One control update: outputs from the current states, then the filters and adaptive laws advance."""
-    m, g = air.mass_kg, air.gravity_m_s2
-    r11, r12, r13, r21, r22, r23, _r31, _r32, r33 = veh.r_b_i
-    phi, theta, psi = veh.euler_rad
-    q_rate = veh.rate_frd_rad_s[1]
-    mux, muy, muz = veh.mu_ned_m_s
-    fresh = st.fresh
-    saturated = False
-    act_sat = False  # the actuator-side limits (zeta_3, tilt, thrust) only
-    slewed = False  # the slew limit of mu*'s feedback part acted this step
+@dataclass(frozen=True, slots=True)
+class VelocityReference:
+    """Stage (17)-(19): th_p, the feedback part of mu* (after its caps and slew limit), mu* and dmu*/dt."""
 
-    # ---- (17): th_p = k1 (p_Q - p_t), with |p_Q - p_t| capped
+    th_p_m_s: Vec3
+    th_p_sq_m2_s2: float  # |th_p|^2
+    den_m_s: float  # sqrt(h_p + |th_p|^2), the robust term's denominator (17)/(18)
+    basis: tuple[float, float]  # w1, w2 of Pi(t) (w3 = 1)
+    fb_s: Vec3  # feedback part of mu* after the slew limit (the next state's fb_s)
+    fb_f: Vec3  # its low-pass (the next state's fb_f)
+    mu_star_ned_m_s: Vec3
+    dmu_star_ned_m_s2: Vec3
+    capped: bool  # the position error or the feedback speed cap acted
+    slewed: bool  # the slew limit of mu*'s feedback part acted
+
+
+@dataclass(frozen=True, slots=True)
+class ThrustDemand:
+    """Stage (23)/(27)/(29)-(30): mu_e, the clamped zeta turned into T and xi."""
+
+    mu_e_ned_m_s: Vec3
+    thrust_n: float
+    xi: tuple[float, float]  # desired [R13, R23]
+    act_sat: bool  # zeta_3, tilt or thrust limit acted
+
+
+@dataclass(frozen=True, slots=True)
+class TiltRates:
+    """Stage (26)/(33)/(37): DSC filter 1 on xi, Rb3e and alpha_R (before the rate limit)."""
+
+    xi_hat: tuple[float, float]
+    rb3e: tuple[float, float]
+    alpha_rp_rad_s: tuple[float, float]  # alpha_R = [p, q] demand
+
+
+@dataclass(frozen=True, slots=True)
+class YawRate:
+    """Stage (40)-(43): filter 3's output psi_hat_c, psi_e and alpha_r (before the rate limit)."""
+
+    psi_hat_c_rad: float
+    psi_e_rad: float
+    alpha_r_rad_s: float
+
+
+@dataclass(frozen=True, slots=True)
+class RateSetpoint:
+    """Stage (35)/(42): the rate-limited demand and its DSC filters 2 and 4 (the setpoint)."""
+
+    alpha_cmd_rad_s: Vec3  # before filters 2/4
+    alpha_hat_rad_s: Vec3
+
+
+@dataclass(frozen=True, slots=True)
+class Adaptation:
+    """Stage (18), (19), (28): the advanced adaptive estimates."""
+
+    rho_hat_m_s: float
+    theta_hat: tuple[float, ...]
+    sigma_hat_frd_m_s2: Vec3
+
+
+def velocity_reference(
+    cfg: HomingConfig, st: HomingState, t_s: float, dt_s: float, ref: TrackingReference, mu: Vec3
+) -> VelocityReference:
+    """(17): th_p = k1 (p_Q - p_t), |p_Q - p_t| capped; mu* = feed-forward - th_p
+    - rho_hat th_p / sqrt(h_p + |th_p|^2) + Pi^T Theta_hat, its feedback part capped and slewed;
+    dmu*/dt = target acceleration + a dirty derivative of the feedback part."""
+    mux, muy, muz = mu
+    fresh = st.fresh
+    slewed = False
     ex, ey, ez = ref.p_e_ned_m
-    en = math.sqrt(ex * ex + ey * ey + ez * ez)  # the raw error gates the adaptation below
     # while searching, the cap lets k1 |e| reach the search speed cap (a low k1, from the gain rule,
     # would otherwise cap the closing speed at k1 position_error_cap_m). While searching, horizontal
     # and vertical are capped apart, as PX4's position controller limits them: a chase tens of metres
@@ -337,7 +393,6 @@ def homing_step(
         ex, ey, ez, capped = _cap_apart(ex, ey, ez, cap, cfg.position_error_cap_m)
     else:
         ex, ey, ez, capped = _cap_norm(ex, ey, ez, cfg.position_error_cap_m)
-    saturated = saturated or capped
     k1 = cfg.k1_1_s
     thx, thy, thz = k1 * ex, k1 * ey, k1 * ez
     th2 = thx * thx + thy * thy + thz * thz
@@ -349,14 +404,13 @@ def homing_step(
     env = ref.envelope
     vcap = (cfg.search_feedback_speed_m_s if ref.search else cfg.max_feedback_speed_m_s) * env
     if ref.search:
-        fx, fy, fz, capped = _cap_apart(fx, fy, fz, vcap, cfg.max_feedback_speed_m_s * env)
+        fx, fy, fz, fcapped = _cap_apart(fx, fy, fz, vcap, cfg.max_feedback_speed_m_s * env)
     else:
-        fx, fy, fz, capped = _cap_norm(fx, fy, fz, vcap)
-    saturated = saturated or capped
+        fx, fy, fz, fcapped = _cap_norm(fx, fy, fz, vcap)
     wt = cfg.basis_w_rad_s * t_s
     w1, w2 = math.sin(wt), math.cos(wt)
-    th9 = st.theta_hat
     if cfg.use_basis:
+        th9 = st.theta_hat
         fx += w1 * th9[0] + w2 * th9[3] + th9[6]
         fy += w1 * th9[1] + w2 * th9[4] + th9[7]
         fz += w1 * th9[2] + w2 * th9[5] + th9[8]
@@ -380,7 +434,6 @@ def homing_step(
             slewed = True
             k = step / dn
             fx, fy, fz = sx + dx_ * k, sy + dy_ * k, sz + dz_ * k
-    msx, msy, msz = vfx + fx, vfy + fy, vfz + fz
     # dmu*/dt = target acceleration + dirty derivative of the feedback part
     if fresh:
         bfx, bfy, bfz = fx, fy, fz
@@ -389,44 +442,94 @@ def homing_step(
         bx, by, bz = st.fb_f
         bfx, bfy, bfz = bx + (fx - bx) * gd, by + (fy - by) * gd, bz + (fz - bz) * gd
     itau = 1.0 / cfg.mu_star_tau_s
-    dmsx, dmsy, dmsz = afx + (fx - bfx) * itau, afy + (fy - bfy) * itau, afz + (fz - bfz) * itau
+    return _make_vref(
+        th_p_m_s=(thx, thy, thz),
+        th_p_sq_m2_s2=th2,
+        den_m_s=den,
+        basis=(w1, w2),
+        fb_s=(fx, fy, fz),
+        fb_f=(bfx, bfy, bfz),
+        mu_star_ned_m_s=(vfx + fx, vfy + fy, vfz + fz),
+        dmu_star_ned_m_s2=(afx + (fx - bfx) * itau, afy + (fy - bfy) * itau, afz + (fz - bfz) * itau),
+        capped=capped or fcapped,
+        slewed=slewed,
+    )
 
-    # ---- (23)/(27): mu_e and zeta = K_mu mu_e + Y sigma_hat + k1 th_p + g e3, Y sigma = R sigma_b - dmu*/dt
+
+def thrust_demand(
+    cfg: HomingConfig,
+    air: AirframeConfig,
+    st: HomingState,
+    ref: TrackingReference,
+    veh: VehicleSample,
+    vr: VelocityReference,
+) -> ThrustDemand:
+    """(23): mu_e = mu - mu*; (27): zeta = K_mu mu_e + Y sigma_hat + k1 th_p + g e3 with
+    Y sigma = R sigma_b - dmu*/dt, zeta_3 and the tilt clamped (docs/PAPER-MAP.md D17);
+    (29): T = m zeta_3 / (c_phi c_theta), measured angles, clamped; (30): xi = c_phi c_theta
+    [zeta_1, zeta_2] / zeta_3 (the desired R13, R23)."""
+    m, g = air.mass_kg, air.gravity_m_s2
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = veh.r_b_i
+    mux, muy, muz = veh.mu_ned_m_s
+    msx, msy, msz = vr.mu_star_ned_m_s
+    act_sat = False
     mex, mey, mez = mux - msx, muy - msy, muz - msz
-    sbx, sby, sbz = st.sigma_hat_frd_m_s2
-    kmx, kmy, kmz = cfg.k_mu_1_s
     if ref.level:
         zx, zy, zz = 0.0, 0.0, g
     else:
+        sbx, sby, sbz = st.sigma_hat_frd_m_s2
+        kmx, kmy, kmz = cfg.k_mu_1_s
+        dmsx, dmsy, dmsz = vr.dmu_star_ned_m_s2
+        k1 = cfg.k1_1_s
+        thx, thy, thz = vr.th_p_m_s
         # the backstepping term k1 th_p, capped (far from the target it would add k1^2 |e| m/s^2)
         bsx, bsy, bsz, _ = _cap_norm(k1 * thx, k1 * thy, k1 * thz, cfg.backstep_accel_max_m_s2)
         zx = kmx * mex + (r11 * sbx + r12 * sby + r13 * sbz) - dmsx + bsx
         zy = kmy * mey + (r21 * sbx + r22 * sby + r23 * sbz) - dmsy + bsy
-        zz = kmz * mez + (_r31 * sbx + _r32 * sby + r33 * sbz) - dmsz + bsz + g
+        zz = kmz * mez + (r31 * sbx + r32 * sby + r33 * sbz) - dmsz + bsz + g
     # zeta_3 in [zeta3_min, zeta3_max] g, then |zeta_h| <= zeta_3 tan(tilt_max) (docs/PAPER-MAP.md D17)
     z3min, z3max = cfg.zeta3_min_g * g, cfg.zeta3_max_g * g
     if zz < z3min:
-        zz, saturated, act_sat = z3min, True, True
+        zz, act_sat = z3min, True
     elif zz > z3max:
-        zz, saturated, act_sat = z3max, True, True
+        zz, act_sat = z3max, True
     zh = math.sqrt(zx * zx + zy * zy)
     tilt_max = cfg.search_tilt_max_deg if ref.search else cfg.tilt_max_deg
-    zh_max = zz * math.tan(math.radians(tilt_max)) * env
+    zh_max = zz * math.tan(math.radians(tilt_max)) * ref.envelope
     if zh > zh_max:
         s = zh_max / zh
-        zx, zy, saturated, act_sat = zx * s, zy * s, True, True
-    # ---- (29): T = m zeta_3 / (c_phi c_theta), measured angles
+        zx, zy, act_sat = zx * s, zy * s, True
+    # (29), with c_phi c_theta = R33 kept away from 0
     c = r33 if r33 > 0.2 else 0.2
     thrust = m * zz / c
     tmin, tmax = cfg.thrust_min_g * m * g, cfg.thrust_max_g * m * g
     if thrust < tmin:
-        thrust, saturated, act_sat = tmin, True, True
+        thrust, act_sat = tmin, True
     elif thrust > tmax:
-        thrust, saturated, act_sat = tmax, True, True
-    # ---- (30): xi = c_phi c_theta [zeta_1, zeta_2] / zeta_3 (desired R13, R23)
-    xix, xiy = c * zx / zz, c * zy / zz
-    # ---- (26) on xi (docs/PAPER-MAP.md D12): kappa1 dxi_hat/dt + xi_hat = xi
-    if fresh:
+        thrust, act_sat = tmax, True
+    return _make_thrust(
+        mu_e_ned_m_s=(mex, mey, mez),
+        thrust_n=thrust,
+        xi=(c * zx / zz, c * zy / zz),  # (30)
+        act_sat=act_sat,
+    )
+
+
+def tilt_rates(
+    cfg: HomingConfig,
+    air: AirframeConfig,
+    st: HomingState,
+    dt_s: float,
+    ref: TrackingReference,
+    veh: VehicleSample,
+    td: ThrustDemand,
+) -> TiltRates:
+    """(26) on xi (docs/PAPER-MAP.md D12): kappa1 dxi_hat/dt + xi_hat = xi; (33): Rb3e = [R13, R23]
+    - xi_hat; (37): alpha_R = R_hat^-1 (-k3 Rb3e + dxi_hat/dt + (T/m) mu_e_h), the cross term scaled
+    and clipped (D24), R_hat^-1 by its cofactors with det R_hat = R33 (32)."""
+    r11, r12, r13, r21, r22, r23 = veh.r_b_i[:6]
+    xix, xiy = td.xi
+    if st.fresh:
         xhx, xhy = xix, xiy
     else:
         g1 = lowpass_gain(dt_s, cfg.kappa1_s)
@@ -435,33 +538,37 @@ def homing_step(
         dxhx, dxhy = (xix - xhx) / cfg.kappa1_s, (xiy - xhy) / cfg.kappa1_s
     else:
         dxhx = dxhy = 0.0
-    # ---- (33): Rb3e = [R13, R23] - xi_hat; (37): alpha_R = R_hat^-1 (-k3 Rb3e + dxi_hat + (T/m) mu_e_h)
     ebx, eby = r13 - xhx, r23 - xhy
     if ref.level:
         crx = cry = 0.0
     else:
-        tm = cfg.cross_term_gain * thrust / m
+        tm = cfg.cross_term_gain * td.thrust_n / air.mass_kg
         cmax = cfg.cross_term_max_rad_s
-        crx, cry = tm * mex, tm * mey
-        if crx > cmax:
-            crx = cmax
-        elif crx < -cmax:
-            crx = -cmax
-        if cry > cmax:
-            cry = cmax
-        elif cry < -cmax:
-            cry = -cmax
+        crx, cry = tm * td.mu_e_ned_m_s[0], tm * td.mu_e_ned_m_s[1]
+        crx = -cmax if crx < -cmax else cmax if crx > cmax else crx
+        cry = -cmax if cry < -cmax else cmax if cry > cmax else cry
     k3 = cfg.k3_1_s
     bx_, by_ = -k3 * ebx + dxhx + crx, -k3 * eby + dxhy + cry
     det = r11 * r22 - r12 * r21  # = R33 (cofactor), (32)
     if abs(det) < 0.2:
         det = 0.2 if det >= 0.0 else -0.2
     # R_hat = [[-R12, R11], [-R22, R21]] -> inverse = [[R21, -R11], [R22, -R12]] / det
-    apx = (r21 * bx_ - r11 * by_) / det
-    apy = (r22 * bx_ - r12 * by_) / det
-    # ---- (40)-(43): yaw reference filter 3, psi_e, alpha_r
+    return _make_tilt(
+        xi_hat=(xhx, xhy),
+        rb3e=(ebx, eby),
+        alpha_rp_rad_s=((r21 * bx_ - r11 * by_) / det, (r22 * bx_ - r12 * by_) / det),
+    )
+
+
+def yaw_rate(
+    cfg: HomingConfig, st: HomingState, dt_s: float, ref: TrackingReference, veh: VehicleSample
+) -> YawRate:
+    """(40): psi_d through filter 3, kappa3 dpsi_hat_c/dt + psi_hat_c = psi_d (wrapped); (41):
+    psi_e = psi - psi_hat_c (wrapped); (43): alpha_r = -(s_phi / c_phi) q + (c_theta / c_phi)
+    (-k4 psi_e + dpsi_hat_c/dt), the corrected yaw kinematics (D14), c_phi kept away from 0."""
+    phi, theta, psi = veh.euler_rad
     psi_d = ref.yaw_ref_rad
-    if fresh:
+    if st.fresh:
         psc = psi_d
     else:
         g3 = lowpass_gain(dt_s, cfg.kappa3_s)
@@ -472,94 +579,170 @@ def homing_step(
     ct = math.cos(theta)
     if abs(cf) < 0.2:
         cf = 0.2 if cf >= 0.0 else -0.2
-    apz = -(sf / cf) * q_rate + (ct / cf) * (-cfg.k4_1_s * psi_e + dpsc)
-    rmax = cfg.rate_max_rad_s * env
+    apz = -(sf / cf) * veh.rate_frd_rad_s[1] + (ct / cf) * (-cfg.k4_1_s * psi_e + dpsc)
+    return _make_yaw(psi_hat_c_rad=psc, psi_e_rad=psi_e, alpha_r_rad_s=apz)
+
+
+def rate_setpoint(
+    cfg: HomingConfig, st: HomingState, dt_s: float, ref: TrackingReference, tr: TiltRates, yr: YawRate
+) -> RateSetpoint:
+    """(35)/(42): [alpha_R; alpha_r] clipped to the rate limit, then DSC filters 2 (kappa2, roll and
+    pitch) and 4 (kappa4, yaw), kappa dalpha_hat/dt + alpha_hat = alpha: the setpoint alpha_hat_g."""
+    rmax = cfg.rate_max_rad_s * ref.envelope
+    apx, apy = tr.alpha_rp_rad_s
+    apz = yr.alpha_r_rad_s
     apx = -rmax if apx < -rmax else rmax if apx > rmax else apx
     apy = -rmax if apy < -rmax else rmax if apy > rmax else apy
     apz = -rmax if apz < -rmax else rmax if apz > rmax else apz
-    # ---- (35)/(42): DSC filters 2 and 4 -> the rate setpoint alpha_hat_g
-    if fresh:
+    if st.fresh:
         ahx, ahy, ahz = apx, apy, apz
     else:
         g2 = lowpass_gain(dt_s, cfg.kappa2_s)
         g4 = lowpass_gain(dt_s, cfg.kappa4_s)
         a0, a1, a2 = st.alpha_hat
         ahx, ahy, ahz = a0 + (apx - a0) * g2, a1 + (apy - a1) * g2, a2 + (apz - a2) * g4
+    return _make_rates(alpha_cmd_rad_s=(apx, apy, apz), alpha_hat_rad_s=(ahx, ahy, ahz))
 
-    # ---- adaptive laws (18), (19), (28): gated, frozen while saturated, leaked, projected
-    rho, th_new, sig = st.rho_hat_m_s, th9, st.sigma_hat_frd_m_s2
+
+def adaptation(
+    cfg: HomingConfig,
+    st: HomingState,
+    dt_s: float,
+    ref: TrackingReference,
+    veh: VehicleSample,
+    vr: VelocityReference,
+    td: ThrustDemand,
+) -> Adaptation:
+    """(18), (19), (28): gated by the tracking error, frozen while saturated, leaked, projected."""
+    ex, ey, ez = ref.p_e_ned_m
+    en = math.sqrt(ex * ex + ey * ey + ez * ez)  # the raw error gates the adaptation
+    saturated = vr.capped or td.act_sat
     gate = not ref.level and not saturated and en < cfg.adapt_error_m and dt_s > 0.0
+    rho, th_new = st.rho_hat_m_s, st.theta_hat
     if gate and ref.adapt:
-        drho = k1 * cfg.k2 * th2 / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
-        rho = min(max(rho + drho * dt_s, 0.0), cfg.rho_max_m_s)
-        if cfg.use_basis and cfg.gamma > 0.0:
-            kg = -k1 * cfg.gamma * dt_s
-            lk = 1.0 - cfg.theta_leak_1_s * dt_s
-            tmx = cfg.theta_max_m_s
-            ga, gb = kg * w1, kg * w2
-            th_new = (
-                _proj(th9[0] * lk + ga * thx, tmx),
-                _proj(th9[1] * lk + ga * thy, tmx),
-                _proj(th9[2] * lk + ga * thz, tmx),
-                _proj(th9[3] * lk + gb * thx, tmx),
-                _proj(th9[4] * lk + gb * thy, tmx),
-                _proj(th9[5] * lk + gb * thz, tmx),
-                _proj(th9[6] * lk + kg * thx, tmx),
-                _proj(th9[7] * lk + kg * thy, tmx),
-                _proj(th9[8] * lk + kg * thz, tmx),
-            )
+        rho, th_new = _adapt_path(cfg, st, dt_s, vr)
     # sigma_hat (28) integrates a disturbance (drag, wind). Near the target: the same gate as the
     # path adaptation. Searching far away: a steady chase (the speed cap holding, mu* not slewing)
     # with a lasting velocity error is drag, so there it adapts within the actuator limits too
-    mue2 = mex * mex + mey * mey + mez * mez
-    chase = (
-        not ref.level
-        and not act_sat
-        and not slewed
-        and mue2 < cfg.sigma_adapt_speed_error_m_s**2
-        and dt_s > 0.0
-    )
-    gate_sigma = (ref.search and chase) or (not ref.search and gate)
+    if ref.search:
+        mex, mey, mez = td.mu_e_ned_m_s
+        gate_sigma = (
+            not ref.level
+            and not td.act_sat
+            and not vr.slewed
+            and mex * mex + mey * mey + mez * mez < cfg.sigma_adapt_speed_error_m_s**2
+            and dt_s > 0.0
+        )
+    else:
+        gate_sigma = gate
+    sig = st.sigma_hat_frd_m_s2
     if gate_sigma and cfg.lambda_sigma > 0.0:
-        # d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2); in every phase
-        ls = cfg.lambda_sigma * dt_s
-        s0 = sbx + ls * (r11 * mex + r21 * mey + _r31 * mez)
-        s1 = sby + ls * (r12 * mex + r22 * mey + _r32 * mez)
-        s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
-        sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-        if sn > cfg.sigma_max_m_s2:
-            s = cfg.sigma_max_m_s2 / sn
-            s0, s1, s2 = s0 * s, s1 * s, s2 * s
-        sig = (s0, s1, s2)
+        sig = _adapt_sigma(cfg, dt_s, veh.r_b_i, sig, td.mu_e_ned_m_s)
+    return _make_adapt(rho_hat_m_s=rho, theta_hat=th_new, sigma_hat_frd_m_s2=sig)
 
+
+def _adapt_path(
+    cfg: HomingConfig, st: HomingState, dt_s: float, vr: VelocityReference
+) -> tuple[float, tuple[float, ...]]:
+    """(18): drho_hat/dt = k1 k2 |th_p|^2 / sqrt(h_p + |th_p|^2) - leak rho_hat, in [0, rho_max];
+    (19): dTheta_hat/dt = -k1 Gamma Pi th_p - leak Theta_hat, each entry projected (D19, D20)."""
+    k1 = cfg.k1_1_s
+    rho, th9 = st.rho_hat_m_s, st.theta_hat
+    den = vr.den_m_s
+    drho = k1 * cfg.k2 * vr.th_p_sq_m2_s2 / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
+    rho = min(max(rho + drho * dt_s, 0.0), cfg.rho_max_m_s)
+    if not (cfg.use_basis and cfg.gamma > 0.0):
+        return rho, th9
+    thx, thy, thz = vr.th_p_m_s
+    w1, w2 = vr.basis
+    kg = -k1 * cfg.gamma * dt_s
+    lk = 1.0 - cfg.theta_leak_1_s * dt_s
+    tmx = cfg.theta_max_m_s
+    ga, gb = kg * w1, kg * w2
+    return rho, (
+        _proj(th9[0] * lk + ga * thx, tmx),
+        _proj(th9[1] * lk + ga * thy, tmx),
+        _proj(th9[2] * lk + ga * thz, tmx),
+        _proj(th9[3] * lk + gb * thx, tmx),
+        _proj(th9[4] * lk + gb * thy, tmx),
+        _proj(th9[5] * lk + gb * thz, tmx),
+        _proj(th9[6] * lk + kg * thx, tmx),
+        _proj(th9[7] * lk + kg * thy, tmx),
+        _proj(th9[8] * lk + kg * thz, tmx),
+    )
+
+
+def _adapt_sigma(cfg: HomingConfig, dt_s: float, r_b_i: tuple[float, ...], sig: Vec3, mu_e: Vec3) -> Vec3:
+    """(28): d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2; D10), in
+    every phase; the norm capped at sigma_max."""
+    r11, r12, r13, r21, r22, r23, r31, r32, r33 = r_b_i
+    sbx, sby, sbz = sig
+    mex, mey, mez = mu_e
+    ls = cfg.lambda_sigma * dt_s
+    s0 = sbx + ls * (r11 * mex + r21 * mey + r31 * mez)
+    s1 = sby + ls * (r12 * mex + r22 * mey + r32 * mez)
+    s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
+    sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    if sn > cfg.sigma_max_m_s2:
+        s = cfg.sigma_max_m_s2 / sn
+        s0, s1, s2 = s0 * s, s1 * s, s2 * s
+    return (s0, s1, s2)
+
+
+def homing_step(
+    cfg: HomingConfig,
+    air: AirframeConfig,
+    st: HomingState,
+    t_s: float,
+    dt_s: float,
+    ref: TrackingReference,
+    veh: VehicleSample,
+) -> tuple[HomingState, ControlCommand]:
+    """One control update: outputs from the current states, then the filters and adaptive laws advance.
+
+    The stages, in order: velocity_reference (17)-(19), thrust_demand (23)/(27)/(29)-(30),
+    tilt_rates (26)/(33)/(37), yaw_rate (40)-(43), rate_setpoint (35)/(42) and adaptation
+    (18)/(19)/(28)."""
+    vr = velocity_reference(cfg, st, t_s, dt_s, ref, veh.mu_ned_m_s)
+    td = thrust_demand(cfg, air, st, ref, veh, vr)
+    tr = tilt_rates(cfg, air, st, dt_s, ref, veh, td)
+    yr = yaw_rate(cfg, st, dt_s, ref, veh)
+    rs = rate_setpoint(cfg, st, dt_s, ref, tr, yr)
+    ad = adaptation(cfg, st, dt_s, ref, veh, vr, td)
     new = _make_state(  # HomingState
         st.t0_s,
         False,
-        (xhx, xhy),
-        (ahx, ahy, ahz),
-        psc,
-        (fx, fy, fz),
-        (bfx, bfy, bfz),
-        rho,
-        th_new,
-        sig,
+        tr.xi_hat,
+        rs.alpha_hat_rad_s,
+        yr.psi_hat_c_rad,
+        vr.fb_s,
+        vr.fb_f,
+        ad.rho_hat_m_s,
+        ad.theta_hat,
+        ad.sigma_hat_frd_m_s2,
     )
     cmd = _make_cmd(  # ControlCommand
-        thrust,
-        (ahx, ahy, ahz),
-        (thx, thy, thz),
-        (msx, msy, msz),
-        (mex, mey, mez),
-        (ebx, eby),
-        psi_e,
-        (apx, apy, apz),
-        saturated,
+        td.thrust_n,
+        rs.alpha_hat_rad_s,
+        vr.th_p_m_s,
+        vr.mu_star_ned_m_s,
+        td.mu_e_ned_m_s,
+        tr.rb3e,
+        yr.psi_e_rad,
+        rs.alpha_cmd_rad_s,
+        vr.capped or td.act_sat,
     )
     return new, cmd
 
 
 _make_state = frozen_maker(HomingState)
 _make_cmd = frozen_maker(ControlCommand)
+_make_vref = frozen_maker(VelocityReference, keywords=True)
+_make_thrust = frozen_maker(ThrustDemand, keywords=True)
+_make_tilt = frozen_maker(TiltRates, keywords=True)
+_make_yaw = frozen_maker(YawRate, keywords=True)
+_make_rates = frozen_maker(RateSetpoint, keywords=True)
+_make_adapt = frozen_maker(Adaptation, keywords=True)
 
 
 def _proj(x: float, limit: float) -> float:

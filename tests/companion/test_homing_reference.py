@@ -56,8 +56,10 @@ def cap_apart(v: np.ndarray, h_limit: float, v_limit: float) -> tuple[np.ndarray
 
 
 def reference_homing(
-    cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, dt, ref: TrackingReference, veh
+    cfg: HomingConfig, air: AirframeConfig, s: HomingState, t, dt, ref: TrackingReference, veh, inner=None
 ):
+    """(state, command) as dicts; ``inner``, if a dict, receives the intermediate signals that
+    homing_step's stages hand on (tests/companion/test_homing_stages.py)."""
     m, g = air.mass_kg, air.gravity_m_s2
     phi, theta, psi = veh.euler_rad
     R = Rotation.from_euler("ZYX", [psi, theta, phi]).as_matrix()  # R_B^I
@@ -85,6 +87,7 @@ def reference_homing(
     else:
         fb, capped = cap_norm(fb, v_cap)
     sat |= capped
+    path_capped = sat
     w = np.array([math.sin(cfg.basis_w_rad_s * t), math.cos(cfg.basis_w_rad_s * t), 1.0])
     Pi_T = np.kron(w, np.eye(3))  # Pi^T: 3 x 9, Pi^T Theta = sum_j w_j Theta_j
     theta_hat = np.asarray(s.theta_hat)
@@ -176,6 +179,11 @@ def reference_homing(
     if ((ref.search and chase) or (not ref.search and gate)) and cfg.lambda_sigma > 0.0:
         sigma, _ = cap_norm(sigma + cfg.lambda_sigma * dt * (R.T @ mu_e), cfg.sigma_max_m_s2)
 
+    if inner is not None:
+        inner.update(
+            th2=float(th @ th), den=den, basis=w[:2], dmu_star=dmu_star, capped=path_capped, slewed=slewed,
+            act_sat=act_sat, xi=xi, alpha_R=alpha_R, alpha_r=alpha_r,
+        )  # fmt: skip
     state = dict(
         xi_hat=xi_hat, alpha_hat=alpha_hat, psi_hat_c_rad=psi_c, fb_s=fb, fb_f=fb_f,
         rho_hat_m_s=rho, theta_hat=theta_hat, sigma_hat_frd_m_s2=sigma,
