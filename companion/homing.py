@@ -29,7 +29,10 @@ Three departures from the printed structure, each found necessary in closed loop
 * The k1 th_p term of (27) is capped at ``backstep_accel_max_m_s2`` (1 m/s^2): far from the
   target it adds k1^2 |e| of acceleration demand on top of K_mu mu_e.
 
-Everything is plain floats: this runs at 100 Hz inside Python.
+Everything is plain floats: this runs at 100 Hz inside Python. homing_step is six stages, one per
+equation group, each a pure function returning a frozen record; inside them the exact filter gain
+1 - exp(-dt/kappa) (companion/mathutil.py lowpass_gain; every kappa > 0 by HomingConfig) and the
+clips are written out in line, which pays for the stages' calls.
 """
 
 from __future__ import annotations
@@ -38,9 +41,11 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from companion.mathutil import Vec3, frozen_maker, lowpass_gain, wrap_pi
+from companion.mathutil import Vec3, frozen_maker
 
 _INF = math.inf
+_PI = math.pi
+_TWO_PI = 2.0 * math.pi  # as companion/mathutil.py's wrap_pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -438,7 +443,7 @@ def velocity_reference(
     if fresh:
         bfx, bfy, bfz = fx, fy, fz
     else:
-        gd = lowpass_gain(dt_s, cfg.mu_star_tau_s)
+        gd = 1.0 - math.exp(-dt_s / cfg.mu_star_tau_s)
         bx, by, bz = st.fb_f
         bfx, bfy, bfz = bx + (fx - bx) * gd, by + (fy - by) * gd, bz + (fz - bz) * gd
     itau = 1.0 / cfg.mu_star_tau_s
@@ -532,7 +537,7 @@ def tilt_rates(
     if st.fresh:
         xhx, xhy = xix, xiy
     else:
-        g1 = lowpass_gain(dt_s, cfg.kappa1_s)
+        g1 = 1.0 - math.exp(-dt_s / cfg.kappa1_s)
         xhx, xhy = st.xi_hat[0] + (xix - st.xi_hat[0]) * g1, st.xi_hat[1] + (xiy - st.xi_hat[1]) * g1
     if cfg.use_xi_dot_feedforward:
         dxhx, dxhy = (xix - xhx) / cfg.kappa1_s, (xiy - xhy) / cfg.kappa1_s
@@ -571,10 +576,12 @@ def yaw_rate(
     if st.fresh:
         psc = psi_d
     else:
-        g3 = lowpass_gain(dt_s, cfg.kappa3_s)
-        psc = wrap_pi(st.psi_hat_c_rad + wrap_pi(psi_d - st.psi_hat_c_rad) * g3)
-    dpsc = wrap_pi(psi_d - psc) / cfg.kappa3_s
-    psi_e = wrap_pi(psi - psc)
+        g3 = 1.0 - math.exp(-dt_s / cfg.kappa3_s)
+        psc = st.psi_hat_c_rad + ((psi_d - st.psi_hat_c_rad + _PI) % _TWO_PI - _PI) * g3
+        psc = (psc + _PI) % _TWO_PI - _PI
+    # wrap_pi (companion/mathutil.py) written out: (a + pi) mod 2 pi - pi
+    dpsc = ((psi_d - psc + _PI) % _TWO_PI - _PI) / cfg.kappa3_s
+    psi_e = (psi - psc + _PI) % _TWO_PI - _PI
     sf, cf = math.sin(phi), math.cos(phi)
     ct = math.cos(theta)
     if abs(cf) < 0.2:
@@ -597,8 +604,8 @@ def rate_setpoint(
     if st.fresh:
         ahx, ahy, ahz = apx, apy, apz
     else:
-        g2 = lowpass_gain(dt_s, cfg.kappa2_s)
-        g4 = lowpass_gain(dt_s, cfg.kappa4_s)
+        g2 = 1.0 - math.exp(-dt_s / cfg.kappa2_s)
+        g4 = 1.0 - math.exp(-dt_s / cfg.kappa4_s)
         a0, a1, a2 = st.alpha_hat
         ahx, ahy, ahz = a0 + (apx - a0) * g2, a1 + (apy - a1) * g2, a2 + (apz - a2) * g4
     return _make_rates(alpha_cmd_rad_s=(apx, apy, apz), alpha_hat_rad_s=(ahx, ahy, ahz))
@@ -620,7 +627,35 @@ def adaptation(
     gate = not ref.level and not saturated and en < cfg.adapt_error_m and dt_s > 0.0
     rho, th_new = st.rho_hat_m_s, st.theta_hat
     if gate and ref.adapt:
-        rho, th_new = _adapt_path(cfg, st, dt_s, vr)
+        # (18): drho_hat/dt = k1 k2 |th_p|^2 / sqrt(h_p + |th_p|^2) - leak rho_hat, in [0, rho_max]
+        k1 = cfg.k1_1_s
+        den = vr.den_m_s
+        drho = k1 * cfg.k2 * vr.th_p_sq_m2_s2 / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
+        rho = min(max(rho + drho * dt_s, 0.0), cfg.rho_max_m_s)
+        if cfg.use_basis and cfg.gamma > 0.0:
+            # (19): dTheta_hat/dt = -k1 Gamma Pi th_p - leak Theta_hat (D19, D20), each entry
+            # projected onto [-theta_max, theta_max] (written out: this runs at 100 Hz)
+            th9 = th_new
+            thx, thy, thz = vr.th_p_m_s
+            w1, w2 = vr.basis
+            kg = -k1 * cfg.gamma * dt_s
+            lk = 1.0 - cfg.theta_leak_1_s * dt_s
+            ga, gb = kg * w1, kg * w2
+            v0, v1, v2 = th9[0] * lk + ga * thx, th9[1] * lk + ga * thy, th9[2] * lk + ga * thz
+            v3, v4, v5 = th9[3] * lk + gb * thx, th9[4] * lk + gb * thy, th9[5] * lk + gb * thz
+            v6, v7, v8 = th9[6] * lk + kg * thx, th9[7] * lk + kg * thy, th9[8] * lk + kg * thz
+            m_ = cfg.theta_max_m_s
+            th_new = (
+                -m_ if v0 < -m_ else m_ if v0 > m_ else v0,
+                -m_ if v1 < -m_ else m_ if v1 > m_ else v1,
+                -m_ if v2 < -m_ else m_ if v2 > m_ else v2,
+                -m_ if v3 < -m_ else m_ if v3 > m_ else v3,
+                -m_ if v4 < -m_ else m_ if v4 > m_ else v4,
+                -m_ if v5 < -m_ else m_ if v5 > m_ else v5,
+                -m_ if v6 < -m_ else m_ if v6 > m_ else v6,
+                -m_ if v7 < -m_ else m_ if v7 > m_ else v7,
+                -m_ if v8 < -m_ else m_ if v8 > m_ else v8,
+            )
     # sigma_hat (28) integrates a disturbance (drag, wind). Near the target: the same gate as the
     # path adaptation. Searching far away: a steady chase (the speed cap holding, mu* not slewing)
     # with a lasting velocity error is drag, so there it adapts within the actuator limits too
@@ -637,56 +672,21 @@ def adaptation(
         gate_sigma = gate
     sig = st.sigma_hat_frd_m_s2
     if gate_sigma and cfg.lambda_sigma > 0.0:
-        sig = _adapt_sigma(cfg, dt_s, veh.r_b_i, sig, td.mu_e_ned_m_s)
+        # (28): d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2; D10), in
+        # every phase; the norm capped at sigma_max
+        r11, r12, r13, r21, r22, r23, r31, r32, r33 = veh.r_b_i
+        sbx, sby, sbz = sig
+        mex, mey, mez = td.mu_e_ned_m_s
+        ls = cfg.lambda_sigma * dt_s
+        s0 = sbx + ls * (r11 * mex + r21 * mey + r31 * mez)
+        s1 = sby + ls * (r12 * mex + r22 * mey + r32 * mez)
+        s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
+        sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+        if sn > cfg.sigma_max_m_s2:
+            s = cfg.sigma_max_m_s2 / sn
+            s0, s1, s2 = s0 * s, s1 * s, s2 * s
+        sig = (s0, s1, s2)
     return _make_adapt(rho_hat_m_s=rho, theta_hat=th_new, sigma_hat_frd_m_s2=sig)
-
-
-def _adapt_path(
-    cfg: HomingConfig, st: HomingState, dt_s: float, vr: VelocityReference
-) -> tuple[float, tuple[float, ...]]:
-    """(18): drho_hat/dt = k1 k2 |th_p|^2 / sqrt(h_p + |th_p|^2) - leak rho_hat, in [0, rho_max];
-    (19): dTheta_hat/dt = -k1 Gamma Pi th_p - leak Theta_hat, each entry projected (D19, D20)."""
-    k1 = cfg.k1_1_s
-    rho, th9 = st.rho_hat_m_s, st.theta_hat
-    den = vr.den_m_s
-    drho = k1 * cfg.k2 * vr.th_p_sq_m2_s2 / den - cfg.rho_leak_1_s * rho if den > 0.0 else 0.0
-    rho = min(max(rho + drho * dt_s, 0.0), cfg.rho_max_m_s)
-    if not (cfg.use_basis and cfg.gamma > 0.0):
-        return rho, th9
-    thx, thy, thz = vr.th_p_m_s
-    w1, w2 = vr.basis
-    kg = -k1 * cfg.gamma * dt_s
-    lk = 1.0 - cfg.theta_leak_1_s * dt_s
-    tmx = cfg.theta_max_m_s
-    ga, gb = kg * w1, kg * w2
-    return rho, (
-        _proj(th9[0] * lk + ga * thx, tmx),
-        _proj(th9[1] * lk + ga * thy, tmx),
-        _proj(th9[2] * lk + ga * thz, tmx),
-        _proj(th9[3] * lk + gb * thx, tmx),
-        _proj(th9[4] * lk + gb * thy, tmx),
-        _proj(th9[5] * lk + gb * thz, tmx),
-        _proj(th9[6] * lk + kg * thx, tmx),
-        _proj(th9[7] * lk + kg * thy, tmx),
-        _proj(th9[8] * lk + kg * thz, tmx),
-    )
-
-
-def _adapt_sigma(cfg: HomingConfig, dt_s: float, r_b_i: tuple[float, ...], sig: Vec3, mu_e: Vec3) -> Vec3:
-    """(28): d sigma_b/dt = Lambda Y^T mu_e with Y = R (body-frame disturbance, m/s^2; D10), in
-    every phase; the norm capped at sigma_max."""
-    r11, r12, r13, r21, r22, r23, r31, r32, r33 = r_b_i
-    sbx, sby, sbz = sig
-    mex, mey, mez = mu_e
-    ls = cfg.lambda_sigma * dt_s
-    s0 = sbx + ls * (r11 * mex + r21 * mey + r31 * mez)
-    s1 = sby + ls * (r12 * mex + r22 * mey + r32 * mez)
-    s2 = sbz + ls * (r13 * mex + r23 * mey + r33 * mez)
-    sn = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
-    if sn > cfg.sigma_max_m_s2:
-        s = cfg.sigma_max_m_s2 / sn
-        s0, s1, s2 = s0 * s, s1 * s, s2 * s
-    return (s0, s1, s2)
 
 
 def homing_step(
@@ -743,8 +743,3 @@ _make_tilt = frozen_maker(TiltRates, keywords=True)
 _make_yaw = frozen_maker(YawRate, keywords=True)
 _make_rates = frozen_maker(RateSetpoint, keywords=True)
 _make_adapt = frozen_maker(Adaptation, keywords=True)
-
-
-def _proj(x: float, limit: float) -> float:
-    """Projection of one Theta_hat entry onto [-limit, limit]."""
-    return -limit if x < -limit else limit if x > limit else x
