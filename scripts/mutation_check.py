@@ -15,7 +15,7 @@ a. ``sitl/dynamics.py:step``: stage 3's drag computed from the stage-2 velocity;
 b. ``sitl/dynamics.py:step``: stage 4's motor lag taken at the mid-step value (stage 2/3's);
 c. ``companion/flight.py:flight_step``: two arguments of the ``FlightState`` it builds swapped
    (``last_p_e_norm_m`` and ``last_rel_speed_m_s``, both floats);
-d. ``companion/homing.py:homing_step``: one entry of R_hat's inverse in (37) wrong (R12 for R11).
+d. ``companion/homing.py`` (``tilt_rates``, homing_step's (37) stage): one entry of R_hat's inverse in (37) wrong (R12 for R11).
 """
 
 from __future__ import annotations
@@ -124,10 +124,10 @@ def swap_flight_state_arguments(src: str, a: str = "last_p_e_norm_m", b: str = "
 
 
 def homing_r_hat_inverse_transposed(src: str) -> str:
-    old = "apx = (r21 * bx_ - r11 * by_) / det"
+    old = "(r21 * bx_ - r11 * by_) / det"
     if src.count(old) != 1:
         raise PlantError("companion/homing.py: the (37) R_hat inverse line not found")
-    return src.replace(old, "apx = (r21 * bx_ - r12 * by_) / det")
+    return src.replace(old, "(r21 * bx_ - r12 * by_) / det")
 
 
 DYNAMICS_TESTS = ("tests/sitl/test_dynamics_reference.py", "tests/sitl/test_dynamics.py")
