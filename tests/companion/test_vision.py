@@ -283,7 +283,12 @@ def test_random_poses_within_2_percent_of_range(h, off, euler, plat):
         err = np.linalg.norm(np.asarray(fix.p_rel_ned_m) - p_true)
         assert err <= bound_m(p_true), (err, chain.fe.last_report)
         yaw_rel_true = math.remainder(plat[2] - euler[2], 2 * math.pi)
-        assert abs(math.remainder(fix.yaw_rel_rad - yaw_rel_true, 2 * math.pi)) < math.radians(3)
+        # the yaw comes from the marker's corners: one pixel over its side is atan(1 / side), and a
+        # marker the detector still reads may be smaller than the 22 px this test demands of it
+        # (12 px: 4.8 deg; found when the example sequence changed)
+        side = side_px(px_in) if fully_visible(px_in, d_in) else side_px(px_out)
+        yaw_tol = max(math.radians(3), math.atan2(1.0, side))
+        assert abs(math.remainder(fix.yaw_rel_rad - yaw_rel_true, 2 * math.pi)) < yaw_tol
 
 
 # The property test above tallies its cases here (its source, and with it hypothesis's derandomized
