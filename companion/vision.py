@@ -493,6 +493,235 @@ class Mount(enum.Enum):
     GIMBAL = "gimbal"
 
 
+# ---------------------------------------------------------------------------- time series
+@dataclass(slots=True)
+class TimeSeries:
+    """Samples on the autopilot clock, in time order: the vision histories (attitude, range,
+    vertical speed, gimbal status) all kept and looked up the same way.
+
+    ``t`` holds the sample times (s), ``v`` the values. A sample at the time of the last
+    replaces it; one before it means the autopilot clock went back (a restart) and starts the
+    series afresh. The oldest ``keep`` samples are dropped once there are twice as many.
+    """
+
+    t: list[float] = field(default_factory=list)
+    v: list = field(default_factory=list)
+    keep: int = HISTORY
+
+    def add(self, t_s: float, value) -> None:
+        if self.t and t_s < self.t[-1]:
+            self.t.clear()  # the autopilot clock went back: a restart
+            self.v.clear()
+        if self.t and t_s == self.t[-1]:
+            self.v[-1] = value
+            return
+        self.t.append(t_s)
+        self.v.append(value)
+        if len(self.t) > 2 * self.keep:
+            del self.t[: self.keep]
+            del self.v[: self.keep]
+
+    @property
+    def last_t_s(self) -> float | None:
+        """The newest sample's time; None while empty."""
+        return self.t[-1] if self.t else None
+
+    def bracket(self, t_s: float) -> tuple[int, int] | None:
+        """Indices (i, j) with t_i <= t <= t_j (i == j on an exact hit); None outside the series.
+
+        None after the newest sample too: a value at t waits for a sample at or after it."""
+        if not self.t or t_s < self.t[0] or t_s > self.t[-1]:
+            return None
+        j = bisect.bisect_left(self.t, t_s)
+        if self.t[j] == t_s:
+            return j, j
+        return j - 1, j
+
+    def around(self, t_s: float) -> list[int]:
+        """The index of the sample at t, else those of its neighbours (one at either end)."""
+        j = bisect.bisect_left(self.t, t_s)
+        if j < len(self.t) and self.t[j] == t_s:
+            return [j]
+        return [i for i in (j - 1, j) if 0 <= i < len(self.t)]
+
+    def nearest(self, t_s: float, max_age_s: float):
+        """The value of the sample nearest t (the earlier on a tie), None if none within max_age_s."""
+        ts = self.t
+        if not ts:
+            return None
+        j = bisect.bisect_left(ts, t_s)
+        j = min((i for i in (j - 1, j) if 0 <= i < len(ts)), key=lambda i: abs(ts[i] - t_s))
+        return self.v[j] if abs(ts[j] - t_s) <= max_age_s else None
+
+    def interpolated(self, t_s: float, max_gap_s: float, interpolate: Callable):
+        """``interpolate(t_i, v_i, t_j, v_j, t)`` between the samples bracketing t, or None:
+        outside the series (not yet covered) or across a gap wider than max_gap_s."""
+        b = self.bracket(t_s)
+        if b is None:
+            return None
+        i, j = b
+        if self.t[j] - self.t[i] > max_gap_s:
+            return None
+        return interpolate(self.t[i], self.v[i], self.t[j], self.v[j], t_s)
+
+
+# ---------------------------------------------------------------------------- stages
+def attitude_at(attitude: TimeSeries, t_s: float, max_gap_s: float) -> Vec3 | None:
+    """ATTITUDE (roll, pitch, yaw) interpolated to t; None until a sample at or after t."""
+    return attitude.interpolated(t_s, max_gap_s, interpolate_euler)
+
+
+def vertical_range_at(
+    rng: TimeSeries, attitude: TimeSeries, vz: TimeSeries, t_s: float, cfg: VisionConfig
+) -> float | None:
+    """Rangefinder height h = r cos(phi) cos(theta) of the body origin at t (any surface).
+
+    Each range sample is levelled at its own attitude (docs/PAPER-MAP.md D16); two samples
+    around t on the same surface are interpolated, else the nearest is carried to t."""
+    if not rng.t:
+        return None
+    samples: list[tuple[float, float]] = []
+    for idx in rng.around(t_s):
+        r, t_r = rng.v[idx], rng.t[idx]
+        if r is None or abs(t_r - t_s) > cfg.range_max_age_s:
+            continue
+        e = attitude_at(attitude, t_r, cfg.attitude_max_gap_s) or attitude.nearest(
+            t_r, cfg.attitude_max_gap_s
+        )
+        if e is None:
+            continue
+        samples.append((t_r, r * math.cos(e[0]) * math.cos(e[1])))
+    if not samples:
+        return None
+    if len(samples) == 2:
+        (t0, h0), (t1, h1) = samples
+        if abs(h1 - h0) < 0.5 * cfg.deck_height_m and t1 > t0:
+            return h0 + (t_s - t0) / (t1 - t0) * (h1 - h0)
+    t_r, h_r = min(samples, key=lambda s: abs(s[0] - t_s))
+    # a lone sample (the range comes at ~10 Hz): carry it to t with the vehicle's vertical
+    # speed (LOCAL_POSITION_NED; the deck is taken to move level): h = p_R,z - p_Q,z
+    v = vz.nearest(t_s, cfg.range_max_age_s)
+    return h_r - v * (t_s - t_r) if v is not None else h_r
+
+
+def gimbal_camera_at(
+    gimbal: TimeSeries, t_s: float, vehicle_yaw_rad: float, max_gap_s: float
+) -> np.ndarray | None:
+    """R_C^I of the camera on the gimbal at t, interpolated between the statuses around it."""
+    sample = gimbal.interpolated(t_s, max_gap_s, interpolate_gimbal)
+    return None if sample is None else camera_from_gimbal(sample, vehicle_yaw_rad)
+
+
+@dataclass(frozen=True, slots=True)
+class ExposureAttitude:
+    """The attitudes at one exposure: the body's, the camera's R_C^I, and (6)'s frame.
+
+    (6) is evaluated for a body with ``euler_eq6_rad`` carrying the camera in ``r_body_cam_eq6``:
+    the body itself and the configured mount for a fixed camera; on a gimbal, the camera as if
+    bolted down in the nominal mount (R_C^I R_B^C,nominal^T)."""
+
+    euler_rad: Vec3
+    r_ned_body: np.ndarray
+    r_ned_cam: np.ndarray
+    euler_eq6_rad: Vec3
+    r_body_cam_eq6: np.ndarray
+
+
+def fixed_exposure_attitude(
+    euler_rad: Vec3, r_ned_body: np.ndarray, r_body_cam: np.ndarray
+) -> ExposureAttitude:
+    """A camera bolted to the body: R_C^I = R_B^I R_B^C."""
+    return ExposureAttitude(euler_rad, r_ned_body, r_ned_body @ r_body_cam, euler_rad, r_body_cam)
+
+
+def gimbal_exposure_attitude(
+    euler_rad: Vec3, r_ned_body: np.ndarray, r_ned_cam: np.ndarray
+) -> ExposureAttitude:
+    """A camera on the gimbal: R_C^I from its status, (6) in the nominal mount's frame."""
+    r_eq6 = euler_of(r_ned_cam @ R_BODY_CAM_NOMINAL.T)
+    return ExposureAttitude(euler_rad, r_ned_body, r_ned_cam, r_eq6, R_BODY_CAM_NOMINAL)
+
+
+@dataclass(frozen=True, slots=True)
+class Height:
+    """The height chosen for (6): ``h_body_m`` (None: no fix under the fix source), where it
+    came from, and the rangefinder's deck height if it was usable."""
+
+    h_body_m: float | None
+    source: HeightSource
+    h_range_m: float | None
+
+
+def choose_height(
+    h_vertical_m: float | None, h_pnp_m: float, sigma_pnp_m: float, cfg: VisionConfig
+) -> Height:
+    """The body origin's height above the deck for (6): the rangefinder's (deck edge handled by
+    :func:`deck_height`), the PnP height, or their inverse-variance mean (:func:`fuse_heights`),
+    as ``fix_source`` says. ``eq6-range`` without a usable range has none."""
+    h_src = HeightSource.PNP
+    h_r = None
+    if h_vertical_m is not None:
+        h_r, h_src = deck_height(h_vertical_m, h_pnp_m, cfg.deck_height_m)
+        if h_src is HeightSource.PNP:
+            h_r = None
+    if cfg.fix_source is FixSource.EQ6_RANGE:
+        return Height(h_r, h_src, h_r)
+    if h_r is None:
+        return Height(h_pnp_m, h_src, None)
+    return Height(fuse_heights(h_r, cfg.range_sigma_m, h_pnp_m, sigma_pnp_m), h_src, h_r)
+
+
+def yaw_eq6(xy_corners: np.ndarray, h_cam_m: float, euler_rad: Vec3, r_body_cam: np.ndarray) -> float | None:
+    """Pad heading from its four corners, each put on the deck plane by (6) with the same h."""
+    pts = []
+    for xy in xy_corners:
+        uv = paper_uv(xy, r_body_cam)
+        if uv is None:
+            return None
+        try:
+            pts.append(np.array(relative_from_image(uv[0], uv[1], h_cam_m, euler_rad)))
+        except MeasurementError:
+            return None
+    forward = (pts[0] - pts[3]) + (pts[1] - pts[2])
+    return _yaw_of(forward)
+
+
+@dataclass(frozen=True, slots=True)
+class Eq6Result:
+    """(6) for one detection: (u, v), h_uv (NaN if not evaluated), p and the pad's yaw (None if refused)."""
+
+    uv: tuple[float, float] | None
+    h_uv: float
+    p_ned_m: Vec3 | None
+    yaw_rad: float | None
+
+
+def eq6_relative(
+    xy_centre: np.ndarray,
+    xy_corners: np.ndarray,
+    h_cam_m: float,
+    att: ExposureAttitude,
+    offset_ned_m: np.ndarray,
+    min_h_uv: float,
+) -> Eq6Result:
+    """Eq. (6), p = (h/h_uv) R_C^I [u, v, 1]^T, plus the camera's offset from the body origin.
+
+    Refused (p None) if the centre's ray does not point along +z of (6)'s body, the camera is
+    not above the deck, or h_uv < min_h_uv (a ray too shallow)."""
+    uv = paper_uv(xy_centre, att.r_body_cam_eq6)
+    if uv is None or not h_cam_m > 0:
+        return Eq6Result(uv, float("nan"), None, None)
+    h_uv = h_uv_of(uv[0], uv[1], att.euler_eq6_rad)
+    if not h_uv >= min_h_uv:
+        return Eq6Result(uv, h_uv, None, None)
+    try:
+        rel = relative_from_image(uv[0], uv[1], h_cam_m, att.euler_eq6_rad)
+    except MeasurementError:
+        return Eq6Result(uv, h_uv, None, None)
+    p = (rel[0] + offset_ned_m[0], rel[1] + offset_ned_m[1], rel[2] + offset_ned_m[2])
+    return Eq6Result(uv, h_uv, p, yaw_eq6(xy_corners, h_cam_m, att.euler_eq6_rad, att.r_body_cam_eq6))
+
+
 # ---------------------------------------------------------------------------- the front end
 @dataclass(slots=True)
 class _Pending:
@@ -504,32 +733,62 @@ class _Pending:
     pnp: tuple[np.ndarray, np.ndarray]
 
 
-@dataclass(slots=True)
-class _History:
-    t: list[float] = field(default_factory=list)
-    v: list = field(default_factory=list)
+def measure(
+    p: _Pending,
+    att: ExposureAttitude,
+    h_vertical_m: float | None,
+    offset_ned_m: np.ndarray,
+    f_px: float,
+    cfg: VisionConfig,
+) -> VisionReport | None:
+    """One detection at its exposure attitude: PnP, the height, (6) side by side (a report).
 
-    def add(self, t: float, value) -> None:
-        if self.t and t < self.t[-1]:
-            self.t.clear()  # the autopilot clock went back: a restart
-            self.v.clear()
-        if self.t and t == self.t[-1]:
-            self.v[-1] = value
-            return
-        self.t.append(t)
-        self.v.append(value)
-        if len(self.t) > 2 * HISTORY:
-            del self.t[:HISTORY]
-            del self.v[:HISTORY]
+    None when the fix source has no height for (6) (``eq6-range`` without a usable range)."""
+    rot_m, t_m = p.pnp
+    p_pnp = att.r_ned_cam @ t_m + offset_ned_m
+    yaw_pnp = _yaw_of(att.r_ned_cam @ rot_m[:, 1])
+    h_pnp = float(p_pnp[2])
+    sigma_pnp = pnp_height_sigma_m(float(t_m[2]), p.det.size_m, f_px, cfg.corner_sigma_px)
+    height = choose_height(h_vertical_m, h_pnp, sigma_pnp, cfg)
+    if height.h_body_m is None:
+        return None
+    h_cam = height.h_body_m - float(offset_ned_m[2])
+    eq6 = eq6_relative(p.xy_centre, p.xy_corners, h_cam, att, offset_ned_m, cfg.min_h_uv)
+    centre_px = tuple(float(c) for c in p.det.corners_px.mean(axis=0))
+    return VisionReport(
+        t_s=p.t_s,
+        seq=p.frame_seq,
+        marker_id=p.det.marker_id,
+        centre_px=(centre_px[0], centre_px[1]),
+        uv=eq6.uv if eq6.uv is not None else (float("nan"), float("nan")),
+        h_uv=eq6.h_uv,
+        h_m=h_cam,
+        h_source=height.source,
+        h_range_m=height.h_range_m,
+        h_pnp_m=h_pnp,
+        euler_rad=att.euler_rad,
+        p_eq6_ned_m=eq6.p_ned_m,
+        yaw_eq6_rad=eq6.yaw_rad,
+        p_pnp_ned_m=(float(p_pnp[0]), float(p_pnp[1]), float(p_pnp[2])),
+        yaw_pnp_rad=yaw_pnp,
+    )
 
-    def bracket(self, t: float) -> tuple[int, int] | None:
-        """Indices (i, j) with t_i <= t <= t_j (i == j on an exact hit); None outside the history."""
-        if not self.t or t < self.t[0] or t > self.t[-1]:
-            return None
-        j = bisect.bisect_left(self.t, t)
-        if self.t[j] == t:
-            return j, j
-        return j - 1, j
+
+def fix_of(report: VisionReport, fix_source: FixSource) -> VisionFix | None:
+    """The supervisor's fix from a report: PnP's position, or (6)'s (None if (6) refused).
+
+    The yaw is the pad's relative to the body's."""
+    yaw_body = report.euler_rad[2]
+    if fix_source is FixSource.PNP:
+        return VisionFix(report.t_s, report.p_pnp_ned_m, wrap_pi(report.yaw_pnp_rad - yaw_body))
+    if report.p_eq6_ned_m is None:
+        return None
+    yaw_rel = wrap_pi(report.yaw_eq6_rad - yaw_body) if report.yaw_eq6_rad is not None else None
+    return VisionFix(report.t_s, report.p_eq6_ned_m, yaw_rel)
+
+
+#: the history kept of each stream (the name predates :class:`TimeSeries`)
+_History = TimeSeries
 
 
 class VisionFrontEnd:
@@ -539,6 +798,10 @@ class VisionFrontEnd:
     Local frames (OpenCV VideoCapture, :mod:`companion.camera_source`) go in by
     :meth:`on_grey_frame`. ``counters``, ``link`` (reassembly counters) and ``last_report``
     (eq. 6 and PnP side by side) are for the logs.
+
+    The state (histories, pending detections, the gimbal's identity) lives here; the work is
+    done by the stage functions above (:func:`attitude_at`, :func:`vertical_range_at`,
+    :func:`gimbal_camera_at`, :func:`measure`, :func:`fix_of`).
     """
 
     def __init__(
@@ -559,9 +822,9 @@ class VisionFrontEnd:
         self.offset_frd_m = np.asarray(cfg.offset_frd_m, float)
         self.counters = VisionCounters()
         self.last_report: VisionReport | None = None
-        self._attitude = _History()
-        self._range = _History()
-        self._vz = _History()
+        self._attitude = TimeSeries()
+        self._range = TimeSeries()
+        self._vz = TimeSeries()
         self._pending: deque[_Pending] = deque()
         self._detector = PadDetector(cfg)
         self._track: tuple[float, np.ndarray] | None = None  # last exposure time and marker corners
@@ -569,7 +832,18 @@ class VisionFrontEnd:
         # the gimbal carrying the camera: its component from CAMERA_INFORMATION, its HEARTBEAT, its statuses
         self.gimbal_compid: int | None = None
         self.gimbal_heard = False
-        self._gimbal = _History()
+        self._gimbal = TimeSeries()
+        self._routes: dict[str, Callable[[object], VisionFix | None]] = {
+            "ATTITUDE": self._on_attitude,
+            "GIMBAL_DEVICE_ATTITUDE_STATUS": self._on_gimbal_status,
+            "HEARTBEAT": self._on_heartbeat,
+            "DISTANCE_SENSOR": self._on_range,
+            "LOCAL_POSITION_NED": self._on_local_position,
+            "CAMERA_INFORMATION": self._on_camera_information,
+            "ENCAPSULATED_DATA": self._on_image_stream,
+            "DATA_TRANSMISSION_HANDSHAKE": self._on_image_stream,
+            "CAMERA_TRIGGER": self._on_image_stream,
+        }
 
     @property
     def link(self):
@@ -619,64 +893,78 @@ class VisionFrontEnd:
             )
         return out
 
-    def on_message(self, msg) -> VisionFix | None:  # noqa: C901 (complexity 21: to be split, issue 13)
+    def on_message(self, msg) -> VisionFix | None:
         """Consume one message; a fix comes out when its exposure attitude becomes known."""
-        kind = msg.get_type()
-        if kind == "ATTITUDE":
-            if (msg.get_srcSystem(), msg.get_srcComponent()) == AUTOPILOT:
-                euler = (float(msg.roll), float(msg.pitch), float(msg.yaw))
-                if all(math.isfinite(a) for a in euler):
-                    self._attitude.add(msg.time_boot_ms / 1000.0, euler)
-                    if self.gimbal_compid is None:
-                        return self._resolve(msg.time_boot_ms / 1000.0)
-                    return self._resolve_known()
+        route = self._routes.get(msg.get_type())
+        return None if route is None else route(msg)
+
+    def _from_gimbal(self, msg) -> bool:
+        """Sent by the gimbal device carrying the camera (as CAMERA_INFORMATION named it)?"""
+        return self.gimbal_compid is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == (
+            self.cfg.camera_system_id,
+            self.gimbal_compid,
+        )
+
+    def _on_attitude(self, msg) -> VisionFix | None:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != AUTOPILOT:
             return None
-        if kind == "GIMBAL_DEVICE_ATTITUDE_STATUS":
-            if self.gimbal_compid is not None and (msg.get_srcSystem(), msg.get_srcComponent()) == (
-                self.cfg.camera_system_id,
-                self.gimbal_compid,
-            ):
-                sample = gimbal_sample(msg)
-                if sample is not None:
-                    self._gimbal.add(msg.time_boot_ms / 1000.0, sample)
-                    return self._resolve_known()
+        euler = (float(msg.roll), float(msg.pitch), float(msg.yaw))
+        if not all(math.isfinite(a) for a in euler):
             return None
-        if kind == "HEARTBEAT":
-            if (
-                self.gimbal_compid is not None
-                and (msg.get_srcSystem(), msg.get_srcComponent())
-                == (self.cfg.camera_system_id, self.gimbal_compid)
-                and msg.type == mavlink.MAV_TYPE_GIMBAL
-            ):
-                self.gimbal_heard = True
+        self._attitude.add(msg.time_boot_ms / 1000.0, euler)
+        if self.gimbal_compid is None:
+            return self._resolve(msg.time_boot_ms / 1000.0)
+        return self._resolve_known()
+
+    def _on_gimbal_status(self, msg) -> VisionFix | None:
+        if not self._from_gimbal(msg):
             return None
-        if kind == "DISTANCE_SENSOR":
-            self._on_range(msg)
+        sample = gimbal_sample(msg)
+        if sample is None:
             return None
-        if kind == "LOCAL_POSITION_NED":
-            if (msg.get_srcSystem(), msg.get_srcComponent()) == AUTOPILOT and math.isfinite(msg.vz):
-                self._vz.add(msg.time_boot_ms / 1000.0, float(msg.vz))
+        self._gimbal.add(msg.time_boot_ms / 1000.0, sample)
+        return self._resolve_known()
+
+    def _on_heartbeat(self, msg) -> None:
+        if self._from_gimbal(msg) and msg.type == mavlink.MAV_TYPE_GIMBAL:
+            self.gimbal_heard = True
+
+    def _on_range(self, msg) -> None:
+        if msg.get_srcSystem() != AUTOPILOT[0] or msg.orientation != ORIENTATION_DOWN:
+            return
+        d, lo, hi = msg.current_distance, msg.min_distance, msg.max_distance
+        if not (lo <= d <= hi) or d <= 0:
+            self._range.add(msg.time_boot_ms / 1000.0, None)
+            return
+        self._range.add(msg.time_boot_ms / 1000.0, d / 100.0)
+
+    def _on_local_position(self, msg) -> None:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) == AUTOPILOT and math.isfinite(msg.vz):
+            self._vz.add(msg.time_boot_ms / 1000.0, float(msg.vz))
+
+    def _on_camera_information(self, msg) -> None:
+        if (msg.get_srcSystem(), msg.get_srcComponent()) != (
+            self.cfg.camera_system_id,
+            self.cfg.camera_component_id,
+        ):
+            return
+        gid = int(getattr(msg, "gimbal_device_id", 0))
+        if gid != 0 and gid != self.gimbal_compid:  # the camera rides a gimbal (a MAVLink component)
+            self.gimbal_compid, self.gimbal_heard = gid, False
+            self._gimbal = TimeSeries()
+        if self.cfg.intrinsics is None:
+            k = intrinsics_from_camera_information(msg)
+            if k is not None:
+                self.intrinsics = k
+
+    def _on_image_stream(self, msg) -> VisionFix | None:
+        frame = self.reassembler.on_message(msg)
+        if frame is None:
             return None
-        if kind == "CAMERA_INFORMATION":
-            src = (msg.get_srcSystem(), msg.get_srcComponent())
-            if src == (self.cfg.camera_system_id, self.cfg.camera_component_id):
-                gid = int(getattr(msg, "gimbal_device_id", 0))
-                if gid != 0 and gid != self.gimbal_compid:  # the camera rides a gimbal (a MAVLink component)
-                    self.gimbal_compid, self.gimbal_heard = gid, False
-                    self._gimbal = _History()
-                if self.cfg.intrinsics is None:
-                    k = intrinsics_from_camera_information(msg)
-                    if k is not None:
-                        self.intrinsics = k
+        if self.defer_frames:
+            self._frames.append(frame)
             return None
-        if kind in ("ENCAPSULATED_DATA", "DATA_TRANSMISSION_HANDSHAKE", "CAMERA_TRIGGER"):
-            frame = self.reassembler.on_message(msg)
-            if frame is not None:
-                if self.defer_frames:
-                    self._frames.append(frame)
-                    return None
-                return self.on_jpeg(frame)
-        return None
+        return self.on_jpeg(frame)
 
     def process_deferred(self) -> VisionFix | None:
         """Decode and detect the frames completed since the last call (``defer_frames`` mode).
@@ -689,15 +977,6 @@ class VisionFrontEnd:
         while self._frames:
             fix = self.on_jpeg(self._frames.popleft()) or fix
         return fix
-
-    def _on_range(self, msg) -> None:
-        if msg.get_srcSystem() != AUTOPILOT[0] or msg.orientation != ORIENTATION_DOWN:
-            return
-        d, lo, hi = msg.current_distance, msg.min_distance, msg.max_distance
-        if not (lo <= d <= hi) or d <= 0:
-            self._range.add(msg.time_boot_ms / 1000.0, None)
-            return
-        self._range.add(msg.time_boot_ms / 1000.0, d / 100.0)
 
     # ------------------------------------------------------------------ frames
     def on_jpeg(self, frame: JpegFrame) -> VisionFix | None:
@@ -769,177 +1048,37 @@ class VisionFrontEnd:
                 fix = f
         return fix
 
-    def _attitude_at(self, t: float) -> Vec3 | None:
-        b = self._attitude.bracket(t)
-        if b is None:
+    def _exposure_attitude(self, t_s: float) -> ExposureAttitude | None:
+        """The attitudes at the exposure (:class:`ExposureAttitude`) for the mount as known now;
+        None while a stream does not cover t, or when a named gimbal has not yet been heard."""
+        euler = attitude_at(self._attitude, t_s, self.cfg.attitude_max_gap_s)
+        if euler is None:
             return None
-        i, j = b
-        if self._attitude.t[j] - self._attitude.t[i] > self.cfg.attitude_max_gap_s:
-            return None
-        return interpolate_euler(
-            self._attitude.t[i], self._attitude.v[i], self._attitude.t[j], self._attitude.v[j], t
-        )
-
-    def _vertical_range_at(self, t: float) -> float | None:
-        """Rangefinder height h = r cos(phi) cos(theta) of the body origin at t (any surface)."""
-        rt, rv = self._range.t, self._range.v
-        if not rt:
-            return None
-        samples: list[tuple[float, float]] = []
-        for idx in self._range_indices(t):
-            r = rv[idx]
-            if r is None or abs(rt[idx] - t) > self.cfg.range_max_age_s:
-                continue
-            e = self._attitude_at(rt[idx]) or self._nearest_attitude(rt[idx])
-            if e is None:
-                continue
-            samples.append((rt[idx], r * math.cos(e[0]) * math.cos(e[1])))
-        if not samples:
-            return None
-        if len(samples) == 2:
-            (t0, h0), (t1, h1) = samples
-            if abs(h1 - h0) < 0.5 * self.cfg.deck_height_m and t1 > t0:
-                return h0 + (t - t0) / (t1 - t0) * (h1 - h0)
-        t_r, h_r = min(samples, key=lambda s: abs(s[0] - t))
-        # a lone sample (the range comes at ~10 Hz): carry it to t with the vehicle's vertical
-        # speed (LOCAL_POSITION_NED; the deck is taken to move level): h = p_R,z - p_Q,z
-        vz = self._vz_at(t)
-        return h_r - vz * (t - t_r) if vz is not None else h_r
-
-    def _vz_at(self, t: float) -> float | None:
-        vt = self._vz.t
-        if not vt:
-            return None
-        j = min(len(vt) - 1, bisect.bisect_left(vt, t))
-        j = min((i for i in (j - 1, j) if 0 <= i < len(vt)), key=lambda i: abs(vt[i] - t))
-        return self._vz.v[j] if abs(vt[j] - t) <= self.cfg.range_max_age_s else None
-
-    def _range_indices(self, t: float) -> list[int]:
-        rt = self._range.t
-        j = bisect.bisect_left(rt, t)
-        if j < len(rt) and rt[j] == t:
-            return [j]
-        return [i for i in (j - 1, j) if 0 <= i < len(rt)]
-
-    def _nearest_attitude(self, t: float) -> Vec3 | None:
-        at = self._attitude.t
-        if not at:
-            return None
-        j = bisect.bisect_left(at, t)
-        j = min((i for i in (j - 1, j) if 0 <= i < len(at)), key=lambda i: abs(at[i] - t))
-        if abs(at[j] - t) > self.cfg.attitude_max_gap_s:
-            return None
-        return self._attitude.v[j]
-
-    def _camera_at(self, t: float, vehicle_yaw_rad: float) -> np.ndarray | None:
-        """R_C^I of the camera on the gimbal at t, interpolated between the statuses around it."""
+        r_ned_body = np.array(rotation_zyx(*euler)).reshape(3, 3)
+        if self.gimbal_compid is None:
+            return fixed_exposure_attitude(euler, r_ned_body, self.r_body_cam)
         if self.mount is not Mount.GIMBAL:
             return None
-        b = self._gimbal.bracket(t)
-        if b is None:
-            return None
-        i, j = b
-        gt, gv = self._gimbal.t, self._gimbal.v
-        if gt[j] - gt[i] > self.cfg.attitude_max_gap_s:
-            return None
-        return camera_from_gimbal(interpolate_gimbal(gt[i], gv[i], gt[j], gv[j], t), vehicle_yaw_rad)
+        cam = gimbal_camera_at(self._gimbal, t_s, euler[2], self.cfg.attitude_max_gap_s)
+        return None if cam is None else gimbal_exposure_attitude(euler, r_ned_body, cam)
 
-    def _fix(self, p: _Pending) -> VisionFix | None:  # noqa: C901 (complexity 16: to be split, issue 13)
-        euler = self._attitude_at(p.t_s)
-        if euler is None:
+    def _fix(self, p: _Pending) -> VisionFix | None:
+        att = self._exposure_attitude(p.t_s)
+        if att is None:
             self.counters.no_attitude += 1
             return None
-        r = np.array(rotation_zyx(*euler)).reshape(3, 3)
-        offset_ned = r @ self.offset_frd_m
-        # (6) in the paper's form: the attitude of a body carrying the camera in the mount r_mount
-        euler_cam, r_mount = euler, self.r_body_cam
-        if self.gimbal_compid is None:
-            r_ned_cam = r @ self.r_body_cam
-        else:
-            cam = self._camera_at(p.t_s, euler[2])
-            if cam is None:
-                self.counters.no_attitude += 1
-                return None
-            r_ned_cam = cam
-            euler_cam, r_mount = euler_of(cam @ R_BODY_CAM_NOMINAL.T), R_BODY_CAM_NOMINAL
-        rot_m, t_m = p.pnp
-        p_pnp = r_ned_cam @ t_m + offset_ned
-        yaw_pnp = _yaw_of(r_ned_cam @ rot_m[:, 1])
-        h_pnp = float(p_pnp[2])
-        sigma_pnp = pnp_height_sigma_m(float(t_m[2]), p.det.size_m, self._f_px, self.cfg.corner_sigma_px)
-        h_range = self._vertical_range_at(p.t_s)
-        h_src = HeightSource.PNP
-        h_r = None
-        if h_range is not None:
-            h_r, h_src = deck_height(h_range, h_pnp, self.cfg.deck_height_m)
-            if h_src is HeightSource.PNP:
-                h_r = None
-        if self.cfg.fix_source is FixSource.EQ6_RANGE:
-            if h_r is None:
-                self.counters.no_height += 1
-                return None
-            h_body = h_r
-        elif h_r is None:
-            h_body = h_pnp
-        else:
-            h_body = fuse_heights(h_r, self.cfg.range_sigma_m, h_pnp, sigma_pnp)
-        h_cam = h_body - float(offset_ned[2])
-        uv = paper_uv(p.xy_centre, r_mount)
-        p_eq6 = yaw_eq6 = None
-        h_uv = float("nan")
-        if uv is not None and h_cam > 0:
-            h_uv = h_uv_of(uv[0], uv[1], euler_cam)
-            if h_uv >= self.cfg.min_h_uv:
-                try:
-                    rel = relative_from_image(uv[0], uv[1], h_cam, euler_cam)
-                except MeasurementError:
-                    rel = None
-                if rel is not None:
-                    p_eq6 = (rel[0] + offset_ned[0], rel[1] + offset_ned[1], rel[2] + offset_ned[2])
-                    yaw_eq6 = self._yaw_eq6(p.xy_corners, h_cam, euler_cam, r_mount)
-        centre_px = tuple(float(c) for c in p.det.corners_px.mean(axis=0))
-        report = VisionReport(
-            t_s=p.t_s,
-            seq=p.frame_seq,
-            marker_id=p.det.marker_id,
-            centre_px=(centre_px[0], centre_px[1]),
-            uv=uv if uv is not None else (float("nan"), float("nan")),
-            h_uv=h_uv,
-            h_m=h_cam,
-            h_source=h_src,
-            h_range_m=h_r,
-            h_pnp_m=h_pnp,
-            euler_rad=euler,
-            p_eq6_ned_m=p_eq6,
-            yaw_eq6_rad=yaw_eq6,
-            p_pnp_ned_m=(float(p_pnp[0]), float(p_pnp[1]), float(p_pnp[2])),
-            yaw_pnp_rad=yaw_pnp,
-        )
+        offset_ned = att.r_ned_body @ self.offset_frd_m
+        h_vertical = vertical_range_at(self._range, self._attitude, self._vz, p.t_s, self.cfg)
+        report = measure(p, att, h_vertical, offset_ned, self._f_px, self.cfg)
+        if report is None:
+            self.counters.no_height += 1
+            return None
         self.last_report = report
         if self.on_report is not None:
             self.on_report(report)
-        if self.cfg.fix_source is FixSource.PNP:
-            self.counters.fixes += 1
-            return VisionFix(p.t_s, report.p_pnp_ned_m, wrap_pi(yaw_pnp - euler[2]))
-        if p_eq6 is None:
+        fix = fix_of(report, self.cfg.fix_source)
+        if fix is None:
             self.counters.rejected += 1
             return None
         self.counters.fixes += 1
-        yaw_rel = wrap_pi(yaw_eq6 - euler[2]) if yaw_eq6 is not None else None
-        return VisionFix(p.t_s, p_eq6, yaw_rel)
-
-    def _yaw_eq6(
-        self, xy_corners: np.ndarray, h_cam: float, euler: Vec3, r_mount: np.ndarray
-    ) -> float | None:
-        """Pad heading from its four corners, each put on the deck plane by (6) with the same h."""
-        pts = []
-        for xy in xy_corners:
-            uv = paper_uv(xy, r_mount)
-            if uv is None:
-                return None
-            try:
-                pts.append(np.array(relative_from_image(uv[0], uv[1], h_cam, euler)))
-            except MeasurementError:
-                return None
-        forward = (pts[0] - pts[3]) + (pts[1] - pts[2])
-        return _yaw_of(forward)
+        return fix
