@@ -40,6 +40,15 @@ edge. On the paper mission PnP is about ten times more accurate below 1.5 m (doc
 (6)'s structure (image ray, exposure attitude, a height) and gets the better height wherever
 it is. ``eq6-range`` is the paper as printed (rangefinder only; no range, no fix); ``pnp``
 hands on the PnP position itself.
+
+Stages. ``VisionFrontEnd`` is the stateful shell: it routes each message by type into the
+histories (one :class:`TimeSeries` each for ATTITUDE, DISTANCE_SENSOR, LOCAL_POSITION_NED's vz
+and the gimbal's statuses), holds the detections waiting for their exposure attitude, and hands
+each one, once covered, to pure functions: :func:`attitude_at` and
+:func:`fixed_exposure_attitude` / :func:`gimbal_camera_at` + :func:`gimbal_exposure_attitude`
+(step 4, an :class:`ExposureAttitude`), :func:`vertical_range_at` (step 5), :func:`choose_height`
+(the h for (6) under ``fix_source``), :func:`eq6_relative` (step 6), :func:`measure` (all of it
+for one detection: a :class:`VisionReport`) and :func:`fix_of` (the supervisor's fix).
 """
 
 from __future__ import annotations
@@ -499,59 +508,59 @@ class TimeSeries:
     """Samples on the autopilot clock, in time order: the vision histories (attitude, range,
     vertical speed, gimbal status) all kept and looked up the same way.
 
-    ``t`` holds the sample times (s), ``v`` the values. A sample at the time of the last
+    ``t_s`` holds the sample times, ``values`` the values. A sample at the time of the last
     replaces it; one before it means the autopilot clock went back (a restart) and starts the
     series afresh. The oldest ``keep`` samples are dropped once there are twice as many.
     """
 
-    t: list[float] = field(default_factory=list)
-    v: list = field(default_factory=list)
+    t_s: list[float] = field(default_factory=list)
+    values: list = field(default_factory=list)
     keep: int = HISTORY
 
     def add(self, t_s: float, value) -> None:
-        if self.t and t_s < self.t[-1]:
-            self.t.clear()  # the autopilot clock went back: a restart
-            self.v.clear()
-        if self.t and t_s == self.t[-1]:
-            self.v[-1] = value
+        if self.t_s and t_s < self.t_s[-1]:
+            self.t_s.clear()  # the autopilot clock went back: a restart
+            self.values.clear()
+        if self.t_s and t_s == self.t_s[-1]:
+            self.values[-1] = value
             return
-        self.t.append(t_s)
-        self.v.append(value)
-        if len(self.t) > 2 * self.keep:
-            del self.t[: self.keep]
-            del self.v[: self.keep]
+        self.t_s.append(t_s)
+        self.values.append(value)
+        if len(self.t_s) > 2 * self.keep:
+            del self.t_s[: self.keep]
+            del self.values[: self.keep]
 
     @property
     def last_t_s(self) -> float | None:
         """The newest sample's time; None while empty."""
-        return self.t[-1] if self.t else None
+        return self.t_s[-1] if self.t_s else None
 
     def bracket(self, t_s: float) -> tuple[int, int] | None:
         """Indices (i, j) with t_i <= t <= t_j (i == j on an exact hit); None outside the series.
 
         None after the newest sample too: a value at t waits for a sample at or after it."""
-        if not self.t or t_s < self.t[0] or t_s > self.t[-1]:
+        if not self.t_s or t_s < self.t_s[0] or t_s > self.t_s[-1]:
             return None
-        j = bisect.bisect_left(self.t, t_s)
-        if self.t[j] == t_s:
+        j = bisect.bisect_left(self.t_s, t_s)
+        if self.t_s[j] == t_s:
             return j, j
         return j - 1, j
 
     def around(self, t_s: float) -> list[int]:
         """The index of the sample at t, else those of its neighbours (one at either end)."""
-        j = bisect.bisect_left(self.t, t_s)
-        if j < len(self.t) and self.t[j] == t_s:
+        j = bisect.bisect_left(self.t_s, t_s)
+        if j < len(self.t_s) and self.t_s[j] == t_s:
             return [j]
-        return [i for i in (j - 1, j) if 0 <= i < len(self.t)]
+        return [i for i in (j - 1, j) if 0 <= i < len(self.t_s)]
 
     def nearest(self, t_s: float, max_age_s: float):
         """The value of the sample nearest t (the earlier on a tie), None if none within max_age_s."""
-        ts = self.t
+        ts = self.t_s
         if not ts:
             return None
         j = bisect.bisect_left(ts, t_s)
         j = min((i for i in (j - 1, j) if 0 <= i < len(ts)), key=lambda i: abs(ts[i] - t_s))
-        return self.v[j] if abs(ts[j] - t_s) <= max_age_s else None
+        return self.values[j] if abs(ts[j] - t_s) <= max_age_s else None
 
     def interpolated(self, t_s: float, max_gap_s: float, interpolate: Callable):
         """``interpolate(t_i, v_i, t_j, v_j, t)`` between the samples bracketing t, or None:
@@ -560,9 +569,9 @@ class TimeSeries:
         if b is None:
             return None
         i, j = b
-        if self.t[j] - self.t[i] > max_gap_s:
+        if self.t_s[j] - self.t_s[i] > max_gap_s:
             return None
-        return interpolate(self.t[i], self.v[i], self.t[j], self.v[j], t_s)
+        return interpolate(self.t_s[i], self.values[i], self.t_s[j], self.values[j], t_s)
 
 
 # ---------------------------------------------------------------------------- stages
@@ -578,11 +587,11 @@ def vertical_range_at(
 
     Each range sample is levelled at its own attitude (docs/PAPER-MAP.md D16); two samples
     around t on the same surface are interpolated, else the nearest is carried to t."""
-    if not rng.t:
+    if not rng.t_s:
         return None
     samples: list[tuple[float, float]] = []
     for idx in rng.around(t_s):
-        r, t_r = rng.v[idx], rng.t[idx]
+        r, t_r = rng.values[idx], rng.t_s[idx]
         if r is None or abs(t_r - t_s) > cfg.range_max_age_s:
             continue
         e = attitude_at(attitude, t_r, cfg.attitude_max_gap_s) or attitude.nearest(
@@ -785,10 +794,6 @@ def fix_of(report: VisionReport, fix_source: FixSource) -> VisionFix | None:
         return None
     yaw_rel = wrap_pi(report.yaw_eq6_rad - yaw_body) if report.yaw_eq6_rad is not None else None
     return VisionFix(report.t_s, report.p_eq6_ned_m, yaw_rel)
-
-
-#: the history kept of each stream (the name predates :class:`TimeSeries`)
-_History = TimeSeries
 
 
 class VisionFrontEnd:
@@ -1022,15 +1027,15 @@ class VisionFrontEnd:
         self._pending.append(_Pending(frame.seq, frame.exposure_t_s, det, diagonal_centre(xy), xy, pnp))
         if self.gimbal_compid is not None:
             return self._resolve_known()
-        if self._attitude.t:
-            return self._resolve(self._attitude.t[-1])
+        if self._attitude.t_s:
+            return self._resolve(self._attitude.t_s[-1])
         return None
 
     def _resolve_known(self) -> VisionFix | None:
         """Resolve the detections whose exposure both the ATTITUDE and the gimbal streams cover."""
-        if not self._attitude.t or not self._gimbal.t:
+        if not self._attitude.t_s or not self._gimbal.t_s:
             return None
-        return self._resolve(min(self._attitude.t[-1], self._gimbal.t[-1]))
+        return self._resolve(min(self._attitude.t_s[-1], self._gimbal.t_s[-1]))
 
     def _resolve(self, now_s: float) -> VisionFix | None:
         fix = None

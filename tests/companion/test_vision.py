@@ -418,7 +418,7 @@ def test_bad_attitude_and_range_messages_are_refused_cleanly():
     for m in msgs:
         for p in parser.parse_buffer(m.pack(ap)):
             assert fe.on_message(p) is None
-    assert fe._attitude.t == [] and fe._range.v in ([], [None])
+    assert fe._attitude.t_s == [] and fe._range.values in ([], [None])
 
 
 def test_a_10_hz_rangefinder_is_carried_to_the_exposure_by_the_vertical_speed():

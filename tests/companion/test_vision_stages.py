@@ -62,24 +62,24 @@ def series(*samples) -> TimeSeries:
 # ---------------------------------------------------------------------------- TimeSeries
 def test_samples_are_kept_in_time_order():
     s = series((1.0, "a"), (1.1, "b"))
-    assert s.t == [1.0, 1.1] and s.v == ["a", "b"] and s.last_t_s == 1.1
+    assert s.t_s == [1.0, 1.1] and s.values == ["a", "b"] and s.last_t_s == 1.1
 
 
 def test_a_sample_at_the_last_time_replaces_it():
     s = series((1.0, "a"), (1.1, "b"), (1.1, "c"))
-    assert s.t == [1.0, 1.1] and s.v == ["a", "c"]
+    assert s.t_s == [1.0, 1.1] and s.values == ["a", "c"]
 
 
 def test_a_sample_before_the_last_is_a_clock_restart_and_starts_afresh():
     s = series((5.0, "a"), (5.1, "b"), (0.2, "c"))
-    assert s.t == [0.2] and s.v == ["c"]
+    assert s.t_s == [0.2] and s.values == ["c"]
 
 
 def test_the_oldest_half_is_dropped_at_twice_the_kept_length():
     s = TimeSeries(keep=3)
     for i in range(7):
         s.add(float(i), i)
-    assert s.t == [3.0, 4.0, 5.0, 6.0] and s.v == [3, 4, 5, 6]
+    assert s.t_s == [3.0, 4.0, 5.0, 6.0] and s.values == [3, 4, 5, 6]
 
 
 def test_an_empty_series_has_no_last_time_and_brackets_nothing():
@@ -308,11 +308,11 @@ def test_messages_are_routed_by_type_and_sender():
     fe = VisionFrontEnd(VisionConfig(intrinsics=K))
     wire(fe, mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0, 0, 0), comp=2)  # not the autopilot
     wire(fe, mavlink.MAVLink_sys_status_message(*([0] * 13)))  # not the front end's
-    assert fe._attitude.t == []
+    assert fe._attitude.t_s == []
     wire(fe, mavlink.MAVLink_attitude_message(1000, 0.1, 0.2, 0.3, 0, 0, 0))
     wire(fe, mavlink.MAVLink_distance_sensor_message(1000, 10, 4000, 400, 0, 0, 25, 0))
     wire(fe, mavlink.MAVLink_local_position_ned_message(1000, 0, 0, -4, 0, 0, 0.5))
-    assert fe._attitude.t == [1.0] and fe._range.v == [4.0] and fe._vz.v == [0.5]
+    assert fe._attitude.t_s == [1.0] and fe._range.values == [4.0] and fe._vz.values == [0.5]
     assert fe.mount is Mount.FIXED
     info = mavlink.MAVLink_camera_information_message(
         0, b"v" * 32, b"m" * 32, 0, 4.0, 6.4, 4.8, 640, 480, 0, 0, 0, b"", 154
