@@ -43,9 +43,9 @@ hands on the PnP position itself.
 
 Stages. ``VisionFrontEnd`` is the stateful shell: it routes each message by type into the
 histories (one :class:`TimeSeries` each for ATTITUDE, DISTANCE_SENSOR, LOCAL_POSITION_NED's vz
-and the gimbal's statuses), holds the detections waiting for their exposure attitude, and hands
-each one, once covered, to pure functions: :func:`attitude_at` and
-:func:`fixed_exposure_attitude` / :func:`gimbal_camera_at` + :func:`gimbal_exposure_attitude`
+and the gimbal's statuses), finds the pad in each frame (:func:`detect_tracked`, step 2), holds
+the detections waiting for their exposure attitude, and hands each one, once covered, to pure
+functions: :func:`attitude_at` and :func:`fixed_exposure_attitude` / :func:`gimbal_camera_at` + :func:`gimbal_exposure_attitude`
 (step 4, an :class:`ExposureAttitude`), :func:`vertical_range_at` (step 5), :func:`choose_height`
 (the h for (6) under ``fix_source``), :func:`eq6_relative` (step 6), :func:`measure` (all of it
 for one detection: a :class:`VisionReport`) and :func:`fix_of` (the supervisor's fix).
@@ -742,6 +742,22 @@ class _Pending:
     pnp: tuple[np.ndarray, np.ndarray]
 
 
+def detect_tracked(
+    detector: PadDetector, image: np.ndarray, exposure_t_s: float, track: tuple[float, np.ndarray] | None
+) -> Detection | None:
+    """The pad in ``image`` (step 2): first in the :func:`search_window` around the marker of an
+    earlier frame (``track``: its exposure time and corners) seen within TRACK_MAX_AGE_S, then,
+    lost there or not tracked, in the whole frame."""
+    h, w = image.shape[:2]
+    window = None
+    if track is not None and 0.0 <= exposure_t_s - track[0] <= TRACK_MAX_AGE_S:
+        window = search_window(track[1], w, h)
+    det = detector.detect(image, window)
+    if det is None and window is not None:
+        det = detector.detect(image)  # lost in the window: the whole frame
+    return det
+
+
 def measure(
     p: _Pending,
     att: ExposureAttitude,
@@ -1004,12 +1020,7 @@ class VisionFrontEnd:
         if k is None or (k.width_px, k.height_px) != (w, h):
             self.counters.no_intrinsics += 1
             return None
-        window = None
-        if self._track is not None and 0.0 <= frame.exposure_t_s - self._track[0] <= TRACK_MAX_AGE_S:
-            window = search_window(self._track[1], w, h)
-        det = self._detector.detect(frame.image, window)
-        if det is None and window is not None:
-            det = self._detector.detect(frame.image)  # lost in the window: the whole frame
+        det = detect_tracked(self._detector, frame.image, frame.exposure_t_s, self._track)
         self._track = (frame.exposure_t_s, det.corners_px) if det is not None else None
         if det is None:
             self.counters.no_detection += 1

@@ -29,6 +29,7 @@ from companion.vision import (
     attitude_at,
     body_to_camera_rotation,
     choose_height,
+    detect_tracked,
     diagonal_centre,
     eq6_relative,
     fix_of,
@@ -135,6 +136,36 @@ def test_nearest_takes_the_closer_sample_the_earlier_on_a_tie_within_the_age():
     assert s.nearest(1.2, 0.125) == "b" and s.nearest(1.05, 0.125) == "a"
     assert s.nearest(1.125, 0.125) == "a"  # both 0.125 s away
     assert s.nearest(1.5, 0.125) is None and s.nearest(1.5, 0.25) == "b"
+
+
+# ---------------------------------------------------------------------------- detection
+class FakeDetector:
+    """Records where it was asked to look; finds the pad only in the whole frame."""
+
+    def __init__(self, found):
+        self.found, self.windows = found, []
+
+    def detect(self, image, window=None):
+        self.windows.append(window)
+        return self.found if window is None else None
+
+
+def test_the_pad_is_looked_for_near_the_last_marker_then_in_the_whole_frame():
+    image = np.zeros((480, 640), np.uint8)
+    corners = np.array([[300.0, 200.0], [340.0, 200.0], [340.0, 240.0], [300.0, 240.0]])
+    det = Detection(0, 1.4, corners, 40.0)
+    fake = FakeDetector(det)
+    assert detect_tracked(fake, image, 1.1, (1.0, corners)) is det
+    assert fake.windows == [(252, 152, 389, 289), None]  # the window (48 px each way), then all
+
+
+def test_an_old_or_missing_track_searches_the_whole_frame_at_once():
+    image = np.zeros((480, 640), np.uint8)
+    corners = np.array([[300.0, 200.0], [340.0, 200.0], [340.0, 240.0], [300.0, 240.0]])
+    for track in (None, (0.5, corners), (1.2, corners)):  # none, 0.5 s old, from a later frame
+        fake = FakeDetector(None)
+        assert detect_tracked(fake, image, 1.0, track) is None
+        assert fake.windows == [None]
 
 
 # ---------------------------------------------------------------------------- exposure attitude
