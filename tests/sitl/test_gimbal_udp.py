@@ -131,6 +131,25 @@ def pitch_of(status) -> float:
     return -math.asin(max(-1.0, min(1.0, r[2, 0])))
 
 
+def camera_information(ls):
+    """CAMERA_INFORMATION from the camera 1/100, asked for with MAV_CMD_REQUEST_MESSAGE (the last
+    message of the half second after the request)."""
+    ls.conn.mav.command_long_send(
+        1,
+        100,
+        mavlink.MAV_CMD_REQUEST_MESSAGE,
+        0,
+        mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION,
+        0,
+        0,
+        0,
+        0,
+        0,
+        0,
+    )
+    return ls.run(lambda m: m.get_type() == "CAMERA_INFORMATION", 0.5)[-1]
+
+
 def test_heartbeat_information_and_the_camera_names_its_gimbal():
     with gimbal_sitl() as ls:
         seen = ls.run(
@@ -164,20 +183,7 @@ def test_heartbeat_information_and_the_camera_names_its_gimbal():
         )
         assert info.cap_flags & mavlink.GIMBAL_DEVICE_CAP_FLAGS_HAS_PITCH_AXIS
         assert not info.cap_flags & mavlink.GIMBAL_DEVICE_CAP_FLAGS_HAS_YAW_AXIS
-        ls.conn.mav.command_long_send(
-            1,
-            100,
-            mavlink.MAV_CMD_REQUEST_MESSAGE,
-            0,
-            mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
-        cam = ls.run(lambda m: m.get_type() == "CAMERA_INFORMATION", 0.5)[-1]
+        cam = camera_information(ls)
         assert cam.get_type() == "CAMERA_INFORMATION" and cam.gimbal_device_id == 154
         ls.conn.mav.command_long_send(
             1,
@@ -311,20 +317,7 @@ def test_without_the_gimbal_the_autopilot_has_no_gimbal_manager():
             1, 1, mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW, 0, -30.0, NAN, NAN, NAN, 0, 0, 0
         )
         assert ls.ack(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW).result == mavlink.MAV_RESULT_UNSUPPORTED
-        ls.conn.mav.command_long_send(
-            1,
-            100,
-            mavlink.MAV_CMD_REQUEST_MESSAGE,
-            0,
-            mavlink.MAVLINK_MSG_ID_CAMERA_INFORMATION,
-            0,
-            0,
-            0,
-            0,
-            0,
-            0,
-        )
-        cam = ls.run(lambda m: m.get_type() == "CAMERA_INFORMATION", 0.5)[-1]
+        cam = camera_information(ls)
         assert cam.get_type() == "CAMERA_INFORMATION" and cam.gimbal_device_id == 0
 
 
