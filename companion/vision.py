@@ -349,15 +349,15 @@ def h_uv_of(u: float, v: float, euler_rad: Vec3) -> float:
     return r[6] * u + r[7] * v + r[8]
 
 
-def interpolate_euler(t0: float, e0: Vec3, t1: float, e1: Vec3, t: float) -> Vec3:
+def interpolate_euler(t0_s: float, e0: Vec3, t1_s: float, e1: Vec3, t_s: float) -> Vec3:
     """Linear interpolation of (roll, pitch, yaw) with yaw unwrapped across +/-pi.
 
     Between ATTITUDE samples 10 ms apart the angles change by a few milliradians, so this
     equals slerp to well below the attitude noise.
     """
-    if t1 <= t0:
+    if t1_s <= t0_s:
         return e1
-    a = (t - t0) / (t1 - t0)
+    a = (t_s - t0_s) / (t1_s - t0_s)
     yaw = e0[2] + a * wrap_pi(e1[2] - e0[2])
     return (e0[0] + a * (e1[0] - e0[0]), e0[1] + a * (e1[1] - e0[1]), wrap_pi(yaw))
 
@@ -472,13 +472,13 @@ def gimbal_sample(msg) -> GimbalSample | None:
     return GimbalSample((q[0], q[1], q[2], q[3]), None)
 
 
-def interpolate_gimbal(t0: float, s0: GimbalSample, t1: float, s1: GimbalSample, t: float) -> GimbalSample:
+def interpolate_gimbal(t0_s: float, s0: GimbalSample, t1_s: float, s1: GimbalSample, t_s: float) -> GimbalSample:
     """Normalised linear interpolation of q (sign-aligned) and of delta_yaw across +/-pi.
 
     Statuses come every 20 ms at 50 Hz, so nlerp equals slerp to far below the attitude noise."""
-    if t1 <= t0:
+    if t1_s <= t0_s:
         return s1
-    a = (t - t0) / (t1 - t0)
+    a = (t_s - t0_s) / (t1_s - t0_s)
     q0, q1 = s0.q_wxyz, s1.q_wxyz
     sign = 1.0 if sum(x * y for x, y in zip(q0, q1, strict=True)) >= 0.0 else -1.0
     q = tuple(x + a * (sign * y - x) for x, y in zip(q0, q1, strict=True))
