@@ -472,7 +472,9 @@ def gimbal_sample(msg) -> GimbalSample | None:
     return GimbalSample((q[0], q[1], q[2], q[3]), None)
 
 
-def interpolate_gimbal(t0_s: float, s0: GimbalSample, t1_s: float, s1: GimbalSample, t_s: float) -> GimbalSample:
+def interpolate_gimbal(
+    t0_s: float, s0: GimbalSample, t1_s: float, s1: GimbalSample, t_s: float
+) -> GimbalSample:
     """Normalised linear interpolation of q (sign-aligned) and of delta_yaw across +/-pi.
 
     Statuses come every 20 ms at 50 Hz, so nlerp equals slerp to far below the attitude noise."""
