@@ -15,6 +15,7 @@ import tomllib
 from importlib.metadata import version
 from pathlib import Path
 
+import pytest
 from packaging.specifiers import SpecifierSet
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
@@ -55,7 +56,30 @@ def test_pack_all_does_the_bookkeeping_of_mavlink_send() -> None:
         assert getattr(ours, name) == getattr(ref, name), name
 
 
-def test_a_fresh_connection_frames_mavlink1_until_told_and_speak_mavlink2_switches_it() -> None:
+@pytest.fixture
+def pristine_mavutil(monkeypatch):
+    """mavutil as a fresh process has it. Its auto-switch on the first MAVLink 2 byte is
+    process-global: it sets ``os.environ["MAVLINK20"]`` and swaps the module's dialect to v2 for
+    every later connection, so after any plain mavutil link has heard a v2 frame in this process
+    (other tests), a fresh connection no longer starts as MAVLink 1."""
+    from pymavlink.dialects.v10 import common as mavlink1
+
+    monkeypatch.delenv("MAVLINK20", raising=False)
+    monkeypatch.setattr(mavutil, "mavlink", mavlink1)
+    monkeypatch.setattr(mavutil, "current_dialect", "common")
+
+
+def test_pymavlinks_auto_switch_is_process_global(pristine_mavutil) -> None:
+    import os
+
+    plain = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=191)
+    assert _first_heartbeat_swaps_the_parser(plain)
+    assert os.environ.get("MAVLINK20") == "1" and mavutil.mavlink.WIRE_PROTOCOL_VERSION == "2.0"
+
+
+def test_a_fresh_connection_frames_mavlink1_until_told_and_speak_mavlink2_switches_it(
+    pristine_mavutil,
+) -> None:
     rx, port = _udp_pair()
     try:
         plain = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=191)
@@ -87,7 +111,7 @@ def _first_heartbeat_swaps_the_parser(conn) -> bool:
         tx.close()
 
 
-def test_mavutil_swaps_its_parser_on_the_first_v2_frame_unless_speak_mavlink2_ran() -> None:
+def test_mavutil_swaps_its_parser_on_the_first_v2_frame_unless_speak_mavlink2_ran(pristine_mavutil) -> None:
     # the swap would drop a signing setup attached to the old parser object (docs/SIGNING.md)
     plain = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=191)
     assert _first_heartbeat_swaps_the_parser(plain)
