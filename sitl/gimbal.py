@@ -189,20 +189,6 @@ def quat_from_matrix(r: np.ndarray) -> tuple[float, float, float, float]:
     return (w, x, y, z)
 
 
-def matrix_from_quat(q_wxyz) -> np.ndarray:
-    """Rotation matrix of a quaternion (w, x, y, z) (normalised first)."""
-    w, x, y, z = (float(c) for c in q_wxyz)
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    w, x, y, z = w / n, x / n, y / n, z / n
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 def vehicle_frame_status(
     r_ned_frd: np.ndarray, state: GimbalState
 ) -> tuple[tuple[float, float, float, float], float]:

@@ -49,7 +49,6 @@ from sitl.gimbal import (
     GimbalCommand,
     GimbalState,
     euler_zyx,
-    matrix_from_quat,
     r_ned_cam,
     step,
     vehicle_frame_status,
@@ -235,7 +234,7 @@ class GimbalDevice:
         q = [float(c) for c in q_wxyz]
         if not all(math.isfinite(c) for c in q) or sum(c * c for c in q) < 1e-6:
             return False
-        roll, pitch, _ = euler_zyx(matrix_from_quat(q))
+        roll, pitch, _ = euler_zyx(quat_to_matrix(q))
         self.set_command(GimbalCommand(roll, pitch))
         return True
 

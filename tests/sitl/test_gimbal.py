@@ -9,7 +9,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from sitl import gimbal as g
-from sitl.camera import R_BODY_CAM_NOMINAL
+from sitl.camera import R_BODY_CAM_NOMINAL, quat_to_matrix
 from sitl.gimbal_config import GimbalConfig
 
 CFG = GimbalConfig()
@@ -97,7 +97,7 @@ def test_quaternion_helpers_match_scipy():
         x, y, z, w = rot.as_quat()
         ref = np.array([w, x, y, z]) * (1 if w >= 0 else -1)
         np.testing.assert_allclose(q, ref, atol=1e-12)
-        np.testing.assert_allclose(g.matrix_from_quat(q), rot.as_matrix(), atol=1e-12)
+        np.testing.assert_allclose(quat_to_matrix(q), rot.as_matrix(), atol=1e-12)
 
 
 def test_vehicle_frame_status_composes_back_to_earth():
@@ -107,7 +107,7 @@ def test_vehicle_frame_status_composes_back_to_earth():
     assert delta_yaw == pytest.approx(math.radians(135), abs=1e-12)
     c, sn = math.cos(delta_yaw), math.sin(delta_yaw)
     rz = np.array([[c, -sn, 0], [sn, c, 0], [0, 0, 1]])
-    np.testing.assert_allclose(rz @ g.matrix_from_quat(q_v), g.r_ned_gimbal(r, s), atol=1e-12)
+    np.testing.assert_allclose(rz @ quat_to_matrix(q_v), g.r_ned_gimbal(r, s), atol=1e-12)
 
 
 def test_config_refuses_bad_limits():

@@ -23,7 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 from missionfile import loads
 from sitl.app import SitlApp
 from sitl.autopilot_config import LinkConfig, ShellConfig
-from sitl.gimbal import matrix_from_quat
+from sitl.camera import quat_to_matrix
 from sitl.imagestream import camera_participants
 
 pytestmark = pytest.mark.timeout(60)
@@ -127,7 +127,7 @@ def gimbal_sitl(text: str = GIMBAL_MISSION) -> Iterator[Lockstep]:
 
 def pitch_of(status) -> float:
     """Earth-frame pitch of the camera's optical axis (rad) from a status's q (vehicle frame)."""
-    r = matrix_from_quat(status.q)
+    r = quat_to_matrix(status.q)
     return -math.asin(max(-1.0, min(1.0, r[2, 0])))
 
 
@@ -230,7 +230,7 @@ def test_status_at_50_hz_looking_down_in_the_vehicle_frame():
                 [math.sin(m.delta_yaw), math.cos(m.delta_yaw), 0],
                 [0, 0, 1],
             ]
-        ) @ matrix_from_quat(m.q)
+        ) @ quat_to_matrix(m.q)
         np.testing.assert_allclose(r_earth[:, 0], [0, 0, 1], atol=1e-4)  # optical axis down
         assert math.isnan(m.angular_velocity_x)
 
@@ -268,7 +268,7 @@ def test_a_yaw_is_reached_through_the_roll_joint():
         )
         assert ls.ack(mavlink.MAV_CMD_DO_GIMBAL_MANAGER_PITCHYAW).result == mavlink.MAV_RESULT_ACCEPTED
         m = ls.statuses(1.0)[-1]
-        axis = matrix_from_quat(m.q)[:, 0]  # the optical axis in the vehicle frame
+        axis = quat_to_matrix(m.q)[:, 0]  # the optical axis in the vehicle frame
         p, y = math.radians(-60.0), math.radians(30.0)
         np.testing.assert_allclose(
             axis, [math.cos(p) * math.cos(y), math.cos(p) * math.sin(y), -math.sin(p)], atol=1e-3
