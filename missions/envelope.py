@@ -175,13 +175,18 @@ def tabulate(
         scen = s.get("scenario", "")
         cell_name, _, mount = scen.rpartition("-")
         groups.setdefault((cell_name, s.get("controller", "?"), mount), []).append(s)
-    for cell, controller, mount in unflown:
-        rows.append({
+
+    def cell_row(cell: Cell, controller: str, mount: str) -> dict[str, Any]:
+        """The cell's columns and what the physics says of it."""
+        return {
             "speed_m_s": cell.speed_m_s, "turn_rate_rad_s": cell.turn_rate_rad_s, "controller": controller,
-            "mount": mount, "flights": 0, "landed_share": None, "median_pad_m": None, "outcomes": "",
-            "force_ratio": round(required_force_ratio(cfg, mass_kg, cell), 3),
+            "mount": mount, "force_ratio": round(required_force_ratio(cfg, mass_kg, cell), 3),
             "feasible": feasible(cfg, mass_kg, cell), "caught": chase_s(cfg, mass_kg, cell) is not None,
-        })  # fmt: skip
+        }  # fmt: skip
+
+    for cell, controller, mount in unflown:
+        rows.append({**cell_row(cell, controller, mount), "flights": 0, "landed_share": None,
+                     "median_pad_m": None, "outcomes": ""})  # fmt: skip
     for (cell_name, controller, mount), group in sorted(groups.items()):
         cell = next(c for c in cells if c.name == cell_name)
         pads = [
@@ -190,13 +195,10 @@ def tabulate(
             if g.get("outcome") == "LANDED" and g.get("pad_distance_m") is not None
         ]
         rows.append({
-            "speed_m_s": cell.speed_m_s, "turn_rate_rad_s": cell.turn_rate_rad_s, "controller": controller,
-            "mount": mount, "flights": len(group), "landed_share": sum(accepted(g) for g in group) / len(group),
+            **cell_row(cell, controller, mount), "flights": len(group),
+            "landed_share": sum(accepted(g) for g in group) / len(group),
             "median_pad_m": statistics.median(pads) if pads else None,
             "outcomes": " ".join(sorted(g.get("outcome", "?") for g in group)),
-            "force_ratio": round(required_force_ratio(cfg, mass_kg, cell), 3),
-            "feasible": feasible(cfg, mass_kg, cell),
-            "caught": chase_s(cfg, mass_kg, cell) is not None,
         })  # fmt: skip
     return rows
 
