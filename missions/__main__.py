@@ -230,6 +230,10 @@ def cmd_faults(args: argparse.Namespace) -> int:
     text = format_faults(rows)
     (out / "faults.txt").write_text(text + "\n")
     print(text)
+    missed = [r.scenario for r in rows if not r.as_expected]
+    if missed:
+        print(f"missions faults: not as expected: {', '.join(missed)}", file=sys.stderr)
+        return 1
     return 0
 
 

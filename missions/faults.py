@@ -12,8 +12,18 @@ reports what the SITL's truth says happened:
 - ``REFUSED``: the mission overlay was refused (the feature it needs does not exist: its key
   is unknown), reported with the file and key rather than faked.
 
-Rows that need the wall clock (a CPU hog, a killed companion) fly in real time; the others in
-lockstep, where the ``[link]`` impairments act in simulated time and a run is reproducible.
+Rows that need the wall clock (a CPU hog, a killed companion, a vehicle that must fly on after
+the companion stopped answering) fly in real time; the others in lockstep, where the ``[link]``
+impairments act in simulated time, a run is reproducible and its verdict does not depend on how
+busy the machine is.  The signed rogue rows are lockstep rows: the companion flies on.
+
+Every row says which outcomes it accepts (``expect``), from issue 9's acceptance: LANDED up to
+10 % loss, 50 ms latency, 50 % camera drops, GPS sigma 0.5 m and a companion restart; elsewhere
+any safe end (LANDED, SAFE-HOLD, FAILSAFE), never a CRASH. One row expects the crash: a forced
+disarm from a stranger with signing switched off. Real PX4 obeys MAV_CMD_COMPONENT_ARM_DISARM
+with 21196 from any sender, and so does the SITL; the row shows what the runner's default
+signing (the row above it) protects against (docs/SIGNING.md).  The table's verdict column and
+the command's exit status say whether every row ended as expected.
 """
 
 from __future__ import annotations
@@ -38,6 +48,11 @@ class FaultRow:
     realtime: bool = False
     note: str = ""
     signed: bool = False  # fault rows fly as their mission says (SIGNED rows carry their own key)
+    expect: tuple[str, ...] = ("LANDED", "SAFE-HOLD", "FAILSAFE")  # the outcomes the row accepts
+
+
+#: the rows that must land (issue 9's acceptance)
+MUST_LAND = ("LANDED",)
 
 
 def _link(**keys: float) -> dict[str, Any]:
@@ -51,12 +66,12 @@ SIGNED = {
 
 ROWS: tuple[FaultRow, ...] = (
     FaultRow("cpu-hog", hooks=FaultHooks(cpu_hogs=2), realtime=True, note="2 busy loops beside a real-time flight"),
-    FaultRow("loss-0", _link(loss_probability=0.0)),
-    FaultRow("loss-5", _link(loss_probability=0.05)),
-    FaultRow("loss-10", _link(loss_probability=0.10)),
+    FaultRow("loss-0", _link(loss_probability=0.0), expect=MUST_LAND),
+    FaultRow("loss-5", _link(loss_probability=0.05), expect=MUST_LAND),
+    FaultRow("loss-10", _link(loss_probability=0.10), expect=MUST_LAND),
     FaultRow("loss-30", _link(loss_probability=0.30)),
-    FaultRow("latency-20ms", _link(latency_s=0.020)),
-    FaultRow("latency-50ms", _link(latency_s=0.050)),
+    FaultRow("latency-20ms", _link(latency_s=0.020), expect=MUST_LAND),
+    FaultRow("latency-50ms", _link(latency_s=0.050), expect=MUST_LAND),
     FaultRow("latency-100ms", _link(latency_s=0.100)),
     FaultRow("dup-reorder-5", _link(duplicate_probability=0.05, reorder_probability=0.05)),
     FaultRow("kill-1.5m", hooks=FaultHooks(kill_companion_below_m=1.5), realtime=True,
@@ -66,19 +81,21 @@ ROWS: tuple[FaultRow, ...] = (
     FaultRow("kill-0.3m", hooks=FaultHooks(kill_companion_below_m=0.3), realtime=True,
              note="SIGKILL at 0.3 m (near the deck)"),
     FaultRow("kill-restart", hooks=FaultHooks(kill_companion_below_m=1.5, restart_companion_after_s=1.0),
-             realtime=True, note="SIGKILL at 1.5 m, a new companion 1 s later"),
-    FaultRow("camera-drop-50", {"camera": {"drop_probability": 0.5}}),
+             realtime=True, note="SIGKILL at 1.5 m, a new companion 1 s later", expect=MUST_LAND),
+    FaultRow("camera-drop-50", {"camera": {"drop_probability": 0.5}}, expect=MUST_LAND),
     FaultRow("camera-drop-95", {"camera": {"drop_probability": 0.95}}),
     FaultRow("camera-latency-0.3s", {"camera": {"latency_s": 0.3}}),
-    FaultRow("gps-sigma-0.5m", {"sensors": {"gps_sigma_m": 0.5}}),
+    FaultRow("gps-sigma-0.5m", {"sensors": {"gps_sigma_m": 0.5}}, expect=MUST_LAND),
     FaultRow("gps-dropout-5s", {"sensors": {"gps_outages_s": [[8.0, 13.0]], "platform_gps_outages_s": [[8.0, 13.0]]}},
              note="no GPS fix on the vehicle or the platform from 8 to 13 s"),
     FaultRow("range-glitch", {"sensors": {"range_glitch_probability": 0.05}},
              note="5 % of the 20 Hz range readings a spike, a zero or max range"),
-    FaultRow("rogue-disarm", hooks=FaultHooks(rogue_disarm_at_s=10.0), realtime=True,
-             note="a stranger's forced disarm at 10 s (real time: the SITL flies on without the companion)"),
-    FaultRow("rogue-disarm-signed", SIGNED, FaultHooks(rogue_disarm_at_s=10.0), realtime=True,
-             note="the same, both links signed"),
+    FaultRow("rogue-disarm", hooks=FaultHooks(rogue_disarm_at_s=10.0), signed=True,
+             note="a stranger's unsigned forced disarm at 10 s; the runner's default: a fresh signing key per run"),
+    FaultRow("rogue-disarm-signed", SIGNED, FaultHooks(rogue_disarm_at_s=10.0),
+             note="the same, both links signed with the mission's own key"),
+    FaultRow("rogue-disarm-no-signing", hooks=FaultHooks(rogue_disarm_at_s=10.0), realtime=True,
+             note="the same with signing off: obeyed, as real PX4 obeys a forced disarm", expect=("CRASH",)),
 )  # fmt: skip
 
 
@@ -148,6 +165,11 @@ class FaultResult:
     pad_distance_m: float | None
     max_tilt_deg: float | None
     detail: str
+    expect: tuple[str, ...] = ()
+
+    @property
+    def as_expected(self) -> bool:
+        return self.outcome in self.expect
 
 
 def run_faults(
@@ -181,14 +203,17 @@ def run_faults(
         hooks = [f"{h['hook']} at {h['t_s']:.1f} s" for h in s.get("hook_events", [])]
         if hooks:
             detail = ", ".join(hooks) + ("; " + detail if detail else "")
-        results.append(FaultResult(row.name, outcome, s.get("pad_distance_m"), s.get("max_tilt_deg"), detail))
+        results.append(
+            FaultResult(row.name, outcome, s.get("pad_distance_m"), s.get("max_tilt_deg"), detail, row.expect)
+        )
     return results
 
 
 def format_faults(results: list[FaultResult]) -> str:
-    head = ["scenario", "outcome", "pad dist m", "worst tilt deg", "detail"]
+    head = ["scenario", "outcome", "expected", "verdict", "pad dist m", "worst tilt deg", "detail"]
     rows = [
-        [r.scenario, r.outcome, "-" if r.pad_distance_m is None else f"{r.pad_distance_m:.3f}",
+        [r.scenario, r.outcome, "/".join(r.expect), "ok" if r.as_expected else "MISS",
+         "-" if r.pad_distance_m is None else f"{r.pad_distance_m:.3f}",
          "-" if r.max_tilt_deg is None else f"{r.max_tilt_deg:.1f}", r.detail[:120]]
         for r in results
     ]  # fmt: skip
