@@ -57,7 +57,7 @@ PROCESSES = ("sitl", "companion")
 #: what each process imports before its first tick (its fixed start-up cost)
 _IMPORTS = {
     "sitl": "import sitl.__main__, sitl.app, sitl.imagestream",
-    "companion": "import companion.daemon",
+    "companion": "import companion.__main__, companion.daemon",
 }
 
 

@@ -8,8 +8,15 @@ python -m companion replay RUN_DIR/flight.tlog [--mission FILE]
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from pathlib import Path
+
+# numpy's BLAS (OpenBLAS) serial, set before numpy loads (this module imports nothing heavy at its
+# top): the companion's matrices are 3x3 and never use a BLAS thread, and starting OpenBLAS's
+# thread pool costs ~40 ms of CPU per start (docs/RESULTS.md, "Speed"). A value set by the caller
+# is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 
 def main(argv: list[str] | None = None) -> int:

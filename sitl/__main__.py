@@ -9,6 +9,13 @@ A lockstep client that stops answering ends it with exit code 3; a bad mission f
 
 from __future__ import annotations
 
+import os
+
+# numpy's BLAS (OpenBLAS) serial, set before numpy loads: the SITL's matrices are 3x3 and never
+# use a BLAS thread, and starting OpenBLAS's thread pool costs ~40 ms of CPU per start
+# (docs/RESULTS.md, "Speed"). A value set by the caller is kept.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import argparse
 import logging
 import signal
