@@ -54,6 +54,9 @@ from missions.runner import RunOptions, run  # noqa: E402
 from missions.score import score_run  # noqa: E402
 
 PROCESSES = ("sitl", "companion")
+#: issue 12's aims for the paper mission with the camera
+CPU_AIM = 0.15  # CPU-s per simulated second, both processes
+RTF_AIM = 10.0  # wall real-time factor
 #: what each process imports before its first tick (its fixed start-up cost)
 _IMPORTS = {
     "sitl": "import sitl.__main__, sitl.app, sitl.imagestream",
@@ -216,6 +219,15 @@ def main() -> int:
         for tag, _ in variants:
             base = results[("base", camera)] if tag == "this" and len(variants) > 1 else None
             print(row(f"{tag} {label}", results[(tag, camera)], base))
+    on = results[("this", True)]
+    both = statistics.median(x.total_cpu_per_sim_s for x in on)
+    rtf = statistics.median(x.rtf for x in on)
+    print(
+        f"aim (issue 12), this checkout with the camera: <= {CPU_AIM} CPU-s per sim-s for both processes: "
+        f"{'met' if both <= CPU_AIM else f'missed ({both:.3f}, {both / CPU_AIM:.1f}x the aim)'}; "
+        f">= {RTF_AIM:.0f}x real time: {'met' if rtf >= RTF_AIM else f'missed ({rtf:.2f}x)'} "
+        f"(on one free core per process the CPU alone would allow {1 / max(statistics.median(x.cpu_per_sim_s(p) for x in on) for p in PROCESSES):.1f}x)"
+    )
     if len(variants) > 1:
         same = all(
             a.truth_sha256 == b.truth_sha256

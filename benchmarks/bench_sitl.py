@@ -38,6 +38,9 @@ from pymavlink.dialects.v20 import common as mavlink
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+#: issue 12's aim for the SITL's lockstep tick without the camera (x real time)
+RTF_AIM = 40.0
+
 _ATT = struct.Struct("<Iffffff")
 _LPN = struct.Struct("<Iffffff")
 
@@ -281,6 +284,13 @@ def main() -> None:
         f"{statistics.median(client_cpus) * 1e6:.1f} us"
     )
     print(f"ratio SITL / physics-alone real-time factor: {rtf_med / base_rtf:.2f}")
+    # issue 12's aim, on wall time (as printed above) and on this process's CPU (load-proof)
+    print(
+        f"aim (issue 12): lockstep tick without the camera >= {RTF_AIM:.0f}x real time over UDP: "
+        f"{'met' if rtf_med >= RTF_AIM else 'missed'} on the wall ({rtf_med:.1f}x), "
+        f"{'met' if 0.01 / sitl_cpu >= RTF_AIM else 'missed'} on the SITL's CPU ({0.01 / sitl_cpu:.1f}x: "
+        f"{sitl_cpu * 1e6:.0f} us a tick against {0.01 / RTF_AIM * 1e6:.0f})"
+    )
     rts = udp_round_trip()
     rt = statistics.median(rts)
     phys = statistics.median(base_ticks)
