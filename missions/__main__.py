@@ -67,7 +67,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     summary = score_run(out, wall_s=result.wall_s)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    figures = draw_figures(out)
+    figures = [] if args.no_figures else draw_figures(out)
     print(_headline(summary, result.wall_s), file=sys.stderr)
     print(f"[missions] run folder: {out} ({len(figures)} figures)", file=sys.stderr)
     return 0 if summary["passed"] else 1
@@ -254,6 +254,11 @@ def main(argv: list[str] | None = None) -> int:
         "--unsigned",
         action="store_true",
         help="no per-run signing key (for third-party tools such as QGroundControl or MAVProxy)",
+    )
+    r.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="skip Figs. 4-9 (drawing them costs more CPU than the flight; `missions report` draws them later)",
     )
     r.set_defaults(func=cmd_run)
     p = sub.add_parser("report", help="rescore a run folder and redraw its figures")

@@ -26,8 +26,12 @@ FIGURES = ("fig4_path.png", "fig5_errors.png", "fig6_speeds.png", "fig7_adaptive
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
 
-def fly(name: str, out: Path, *extra: str) -> dict:
-    """``python -m missions run MISSION --out DIR``: the README's first command, minus the install."""
+def fly(name: str, out: Path, *extra: str, figures: bool = False) -> dict:
+    """``python -m missions run MISSION --out DIR``: the README's first command, minus the install.
+
+    Figures only where a test looks at them (``figures=True``): drawing them costs more CPU than
+    the flight."""
+    extra = extra if figures else (*extra, "--no-figures")
     proc = subprocess.run(
         [sys.executable, "-m", "missions", "run", str(MISSIONS / f"{name}.toml"), "--out", str(out), *extra],
         cwd=ROOT, capture_output=True, text=True, timeout=360,
@@ -40,7 +44,7 @@ def fly(name: str, out: Path, *extra: str) -> dict:
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory):
     out = tmp_path_factory.mktemp("paper") / "run"
-    return out, fly("paper", out)
+    return out, fly("paper", out, figures=True)
 
 
 @pytest.fixture(scope="module")
@@ -103,6 +107,9 @@ def test_same_mission_and_seed_give_identical_runs(paper, paper_again):
     }
     assert (a / "truth.csv").read_bytes() == (b / "truth.csv").read_bytes()
     assert setpoints(a / "flight.tlog") == setpoints(b / "flight.tlog")
+    assert not list(b.glob("*.png")), (
+        "--no-figures drew figures"
+    )  # and the figures are not part of the flight
 
 
 def setpoints(tlog: Path) -> list[tuple]:
