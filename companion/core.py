@@ -22,6 +22,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion import descentparams as dp
 from companion import inputs as inp
+from companion import loopdelay as ld
 from companion import sequencer as sq
 from companion.flight import (
     FLIGHT_KEYS,
@@ -106,11 +107,12 @@ class CompanionConfig:
     freshness: inp.Freshness = field(default_factory=inp.Freshness)
     flight: FlightConfig = field(default_factory=FlightConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
+    loop_delay: ld.LoopDelayConfig = field(default_factory=ld.LoopDelayConfig)
 
 
 # keys of [companion] that other binders own: the flight core's (controller, mass_kg and its
 # sub-tables, from the flight binder itself) and the daemon's and the vision's sub-tables
-OTHERS = FLIGHT_KEYS | {"vision", "link", "sequencer", "freshness"}
+OTHERS = FLIGHT_KEYS | {"vision", "link", "sequencer", "freshness", "loop_delay"}
 
 
 def load_companion_config(mission: Mission | None) -> CompanionConfig:
@@ -127,6 +129,7 @@ def load_companion_config(mission: Mission | None) -> CompanionConfig:
         freshness=bind(mission, "companion.freshness", inp.Freshness),
         flight=load_flight_config(mission),
         vision=load_vision_config(mission),
+        loop_delay=bind(mission, "companion.loop_delay", ld.LoopDelayConfig),
     )
 
 
@@ -141,6 +144,8 @@ class CompanionCore:
         self.flight_output: FlightOutput | None = None
         self.flight_cfg: FlightConfig | None = None  # cfg.flight with the scheduled gains (innerloop.py)
         self.link_latency_s: float | None = None  # measured from the command round trips
+        self.delay = ld.DelayEstimator()  # the loop delay in flight (TIMESYNC probes, loopdelay.py)
+        self.governor: ld.Governor | None = None  # re-schedules the gains on it, once flying
         self.vision = VisionFrontEnd(cfg.vision, defer_frames=True)
         self.ticked = False  # the last message handled was a control tick (then run background())
         self.on_step = on_step
@@ -190,6 +195,9 @@ class CompanionCore:
         if kind == "COMMAND_ACK" and src == inp.AUTOPILOT and _for_us(msg):
             self.seq = sq.on_ack(self.cfg.sequencer, self.seq, self.inputs.t_s, msg.command, msg.result)
             return []
+        if kind == "TIMESYNC" and src == inp.AUTOPILOT and msg.tc1 != 0:
+            self.delay = ld.answered(self.delay, msg.ts1, msg.tc1)
+            return []
         if kind == "ATTITUDE" and src == inp.AUTOPILOT:
             self.ticked = True
             return self._tick(msg.time_boot_ms)
@@ -238,8 +246,51 @@ class CompanionCore:
         out.extend(self._statustexts())
         if self.seq.outcome is not None and self._done_t_s is None:
             self._done_t_s = t
+        out.extend(self._delay_probe(t, time_boot_ms))
         out.append(attitude_target(time_boot_ms, thrust_norm, rates))
         return out
+
+    def _governing(self) -> bool:
+        return self.cfg.loop_delay.enabled and self.cfg.flight.inner_loop.schedule
+
+    def _delay_probe(self, t_s: float, time_boot_ms: int) -> list:
+        """A TIMESYNC request stamped with this tick's sample, sent with its setpoint (G6)."""
+        ldc = self.cfg.loop_delay
+        if (
+            not self._governing()
+            or self.inputs.heartbeat_t_s is None
+            or not ld.probe_due(ldc, self.delay, t_s)
+        ):
+            return []
+        ts1_ns = time_boot_ms * 1_000_000
+        self.delay = ld.sent(ldc, self.delay, t_s, ts1_ns)
+        return [mavlink.MAVLink_timesync_message(0, ts1_ns)]
+
+    def _scheduled(self, latency_s: float | None) -> FlightConfig:
+        """cfg.flight with the gains of (G1)-(G5) for ``latency_s`` (None: the configured or the
+        start-up one), adapted to a gimbal mount."""
+        flight = self.cfg.flight
+        if latency_s is not None:
+            flight = replace(flight, inner_loop=replace(flight.inner_loop, link_latency_s=latency_s))
+        scheduled = schedule_gains(flight, self.link_latency_s)
+        if self.vision.mount is Mount.GIMBAL:  # held down: the paper's vertical pole; or along the pole
+            scheduled = flight_config_for_mount(scheduled, self.vision.mount, self.cfg.vision.gimbal_pointing)
+        return scheduled
+
+    def _govern(self, t_s: float) -> None:
+        """(G7)/(G8): the in-flight estimate moves the schedule beyond its band, slewed."""
+        g = self.governor
+        if g is None:
+            return
+        ldc = self.cfg.loop_delay
+        d = ld.loop_delay_s(ldc, self.delay, t_s)
+        est = None if d is None else ld.equivalent_latency_s(d, self.cfg.flight.inner_loop.control_rate_hz)
+        self.governor, why = ld.govern(ldc, g, t_s, est)
+        if why is not None:
+            k3 = self._scheduled(self.governor.target_s).homing.k3_1_s
+            self.transitions.append(f"{why} (k3 {k3:.2f}, slewed at {ldc.slew_s_per_s:g} s/s)")
+        if self.governor.scheduled_s != g.scheduled_s:
+            self.flight_cfg = self._scheduled(self.governor.scheduled_s)
 
     def _control(self, t_s: float) -> tuple[float, tuple[float, float, float]]:
         hover = self.inputs.hover_thrust or self.cfg.table.hover_thrust
@@ -253,15 +304,11 @@ class CompanionCore:
             if self.flight_state is None:
                 tick_s = 1.0 / self.cfg.flight.inner_loop.control_rate_hz
                 self.link_latency_s = latency_from_round_trips(self.seq.round_trips_s, tick_s)
-                self.flight_cfg = schedule_gains(self.cfg.flight, self.link_latency_s)
-                if (
-                    self.vision.mount is Mount.GIMBAL
-                ):  # held down: the paper's vertical pole; or along the pole
-                    pointing = self.cfg.vision.gimbal_pointing
-                    self.flight_cfg = flight_config_for_mount(self.flight_cfg, self.vision.mount, pointing)
+                self.flight_cfg = self._scheduled(None)
+                if self.vision.mount is Mount.GIMBAL:
                     how = (
                         "view pole vertical"
-                        if pointing is GimbalPointing.DOWN
+                        if self.cfg.vision.gimbal_pointing is GimbalPointing.DOWN
                         else "pointed along the view pole"
                     )
                     self.transitions.append(f"camera on the gimbal 1/{self.vision.gimbal_compid}: {how}")
@@ -271,6 +318,15 @@ class CompanionCore:
                     f"gains for link latency {self.link_latency_s or 0.0:.3f} s: k3 {h.k3_1_s:.2f}, "
                     f"K_mu {h.k_mu_1_s[0]:.2f}/{h.k_mu_1_s[2]:.2f}, k1 {h.k1_1_s:.2f}"
                 )
+                if self._governing():
+                    loop = self.cfg.flight.inner_loop
+                    floor = max(0.0, loop.link_latency_s)
+                    start = (
+                        loop.link_latency_s if loop.link_latency_s >= 0.0 else (self.link_latency_s or 0.0)
+                    )
+                    self.governor = ld.start(start, floor, t_s)
+            else:
+                self._govern(t_s)
             assert self.flight_cfg is not None
             self.flight_state, out = flight_step(self.flight_cfg, self.flight_state, fi)
         except FlightInputError as exc:

@@ -56,6 +56,9 @@ class NetemConfig:
       (datagrams sent after it overtake it), in [0, 1].
     - ``reorder_hold_s``: how long a reordered datagram is held back, s (default 15 ms: more
       than one 100 Hz tick, so the next tick's datagrams pass it).
+    - ``latency_steps``: a latency schedule ``[[t_s, latency_s], ...]``: from sim time ``t_s`` on
+      (times strictly increasing, >= 0) a datagram submitted is delayed ``latency_s`` (in [0, 10])
+      instead of ``latency_s`` (:func:`latency_at`); a step down lets later datagrams overtake.
     """
 
     latency_s: float = 0.0
@@ -64,8 +67,10 @@ class NetemConfig:
     duplicate_probability: float = 0.0
     reorder_probability: float = 0.0
     reorder_hold_s: float = 0.015
+    latency_steps: tuple[tuple[float, float], ...] = ()
 
     def __post_init__(self) -> None:
+        _check_steps(self.latency_steps)
         for key in ("latency_s", "jitter_s", "reorder_hold_s"):
             value = getattr(self, key)
             _check(
@@ -86,11 +91,36 @@ class NetemConfig:
         """False when the link is perfect (the SITL then bypasses the model entirely)."""
         return bool(
             self.latency_s
+            or self.latency_steps
             or self.jitter_s
             or self.loss_probability
             or self.duplicate_probability
             or self.reorder_probability
         )
+
+
+def _check_steps(steps: tuple[tuple[float, float], ...]) -> None:
+    last = -1.0
+    for i, step in enumerate(steps):
+        key = f"latency_steps[{i}]"
+        _check(len(step) == 2, key, f"must be [t_s, latency_s] (got {step!r})")
+        t, lat = step
+        _check(math.isfinite(t) and t > last, key, f"t_s must be >= 0 and after the step before (got {t!r})")
+        _check(
+            math.isfinite(lat) and 0.0 <= lat <= 10.0, key, f"latency_s must be in [0, 10] s (got {lat!r})"
+        )
+        last = t
+
+
+def latency_at(cfg: NetemConfig, now_us: int) -> float:
+    """The one-way latency of a datagram submitted at sim time ``now_us``: ``latency_s`` before
+    the first of ``latency_steps``, then the latest step's."""
+    lat = cfg.latency_s
+    for t_s, step_lat in cfg.latency_steps:
+        if now_us < round(t_s * 1e6):
+            break
+        lat = step_lat
+    return lat
 
 
 #: The ``[link]`` keys that belong to :class:`NetemConfig` (the rest are the sockets').
@@ -115,15 +145,16 @@ class Fate:
         return not self.delays_us
 
 
-def _delay_us(cfg: NetemConfig, u_jitter: float, held: bool) -> int:
-    d = cfg.latency_s + cfg.jitter_s * (2.0 * u_jitter - 1.0)
+def _delay_us(cfg: NetemConfig, latency_s: float, u_jitter: float, held: bool) -> int:
+    d = latency_s + cfg.jitter_s * (2.0 * u_jitter - 1.0)
     if held:
         d += cfg.reorder_hold_s
     return max(0, round(d * 1e6))
 
 
-def fate(cfg: NetemConfig, u: Sequence[float]) -> Fate:
-    """The fate of one datagram from :data:`UNIFORMS_PER_DATAGRAM` uniforms in [0, 1).
+def fate(cfg: NetemConfig, u: Sequence[float], now_us: int = 0) -> Fate:
+    """The fate of one datagram submitted at sim time ``now_us`` from
+    :data:`UNIFORMS_PER_DATAGRAM` uniforms in [0, 1).
 
     ``u[0]`` loss, ``u[1]`` duplication, ``u[2]`` reordering, ``u[3]`` / ``u[4]`` the jitter
     of the first / second copy.
@@ -131,9 +162,10 @@ def fate(cfg: NetemConfig, u: Sequence[float]) -> Fate:
     if u[0] < cfg.loss_probability:
         return Fate(())
     held = u[2] < cfg.reorder_probability
-    first = _delay_us(cfg, u[3], held)
+    lat = latency_at(cfg, now_us)
+    first = _delay_us(cfg, lat, u[3], held)
     if u[1] < cfg.duplicate_probability:
-        return Fate((first, _delay_us(cfg, u[4], held)))
+        return Fate((first, _delay_us(cfg, lat, u[4], held)))
     return Fate((first,))
 
 
@@ -217,7 +249,7 @@ class NetemPath:
         self.counters = NetemCounters()
 
     def submit(self, now_us: int, payload: Any, tag: Any = None) -> None:
-        f = fate(self.cfg, self._rng.random(UNIFORMS_PER_DATAGRAM).tolist())
+        f = fate(self.cfg, self._rng.random(UNIFORMS_PER_DATAGRAM).tolist(), now_us)
         self.counters.submitted += 1
         if f.lost:
             self.counters.lost += 1
