@@ -15,11 +15,12 @@ are on the autopilot's clock, so no clock synchronisation is needed, and
 
 is the loop's transport delay: from the autopilot's sample to the answer's arrival, i.e. the
 link both ways plus the companion's own time, which is what (G1)'s ``2 latency`` stands for.
-A probe not yet answered is a lower bound on its D: it is overdue once its age exceeds the
-median of the answered ones, and counts with its age (a delay that grows is seen before the late
-answers come back); one unanswered for ``probe_timeout_s`` is taken as lost and dropped. The
-estimate is the median over the last ``window`` probes answered or overdue, so a lone outlier,
-late or lost, does not move it.
+A probe not yet answered is a lower bound on its D: sent after the newest answered probe, it is
+overdue once its age exceeds the median of the answered ones, and counts with its age (a delay
+that grows makes every probe after the step overdue, and is seen before the late answers come
+back; a lost probe is followed by answered ones and stops counting); one unanswered for
+``probe_timeout_s`` is dropped. The estimate is the median over the last ``window`` probes
+answered or overdue, so a lone outlier, late or lost, does not move it.
 
 **Equivalent latency**: the one-way latency of (G1) that stands for D, as the start-up rule
 reads its round trips (a setpoint handled up to one tick after the sample):
@@ -52,7 +53,7 @@ class LoopDelayConfig:
     probe_timeout_s: float = 1.0  # a probe unanswered this long is lost
     band_s: float = 0.015  # hysteresis on the equivalent one-way latency (G8)
     fall_hold_s: float = 5.0  # below the band this long before the gains may rise again
-    slew_s_per_s: float = 0.5  # the scheduled latency moves at most this fast (s per s)
+    slew_s_per_s: float = 0.25  # the scheduled latency moves at most this fast (s per s)
     max_latency_s: float = 0.5  # the schedule goes no further (k3 0.62 with PX4's figures)
 
     def __post_init__(self) -> None:
@@ -126,19 +127,17 @@ def _median(xs: list[float]) -> float:
 
 def loop_delay_s(cfg: LoopDelayConfig, est: DelayEstimator, t_s: float) -> float | None:
     """The windowed median of (G6) at autopilot time ``t_s``: over the last ``window`` probes
-    that are answered or overdue (pending for longer than the answered ones' median, counted
-    with their age, a lower bound). None before any answer."""
+    answered, and the overdue ones sent after the newest answered one (pending for longer than
+    the answered ones' median, counted with their age, a lower bound). A pending probe older than
+    an answered one is lost or late, not a sign of delay. None before any answer."""
     probes = _live(cfg, est.probes, t_s)
-    done = [p.delay_s for p in probes if p.delay_s is not None][-cfg.window :]
-    if not done:
+    answered_at = [i for i, p in enumerate(probes) if p.delay_s is not None]
+    if not answered_at:
         return None
+    done = [d for p in probes if (d := p.delay_s) is not None][-cfg.window :]
     m0 = _median(done)
-    values = [
-        p.delay_s if p.delay_s is not None else t_s - p.sent_ns * 1e-9
-        for p in probes
-        if p.delay_s is not None or t_s - p.sent_ns * 1e-9 > m0
-    ]
-    return _median(values[-cfg.window :])
+    ages = [t_s - p.sent_ns * 1e-9 for p in probes[answered_at[-1] + 1 :]]
+    return _median((done + [a for a in ages if a > m0])[-cfg.window :])
 
 
 def equivalent_latency_s(loop_delay: float, control_rate_hz: float) -> float:

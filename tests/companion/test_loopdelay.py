@@ -9,7 +9,7 @@ import pytest
 
 from companion import loopdelay as ld
 
-CFG = ld.LoopDelayConfig()  # 20 Hz probes, window 7, band 15 ms, 5 s fall hold, 0.5 s/s slew
+CFG = ld.LoopDelayConfig()  # 20 Hz probes, window 7, band 15 ms, 5 s fall hold, 0.25 s/s slew
 TICK_S = 0.01
 
 
@@ -69,6 +69,12 @@ def test_lone_outliers_late_or_lost_do_not_move_the_median():
     assert all(d == pytest.approx(0.05) for t, d in out if t > 0.1)
 
 
+def test_scattered_loss_is_not_read_as_delay():
+    # every third probe lost (33 %): each lost one is followed by an answered one
+    out, _ = fly_probes(lambda t: None if round(t / 0.05) % 3 == 0 else 0.04, 5.0)
+    assert all(d == pytest.approx(0.04) for t, d in out if t > 0.2)
+
+
 def test_a_lost_probe_is_dropped_after_its_time_out():
     out, est = fly_probes(lambda t: None if t < 0.001 else 0.03, 2.0)
     assert all(p.sent_ns != 0 for p in est.probes), "the probe at t = 0 was never answered"
@@ -104,7 +110,7 @@ def test_a_rise_beyond_the_band_reschedules_at_once_and_slews_without_a_step():
     assert len(whys) == 1 and whys[0][0] == pytest.approx(1.0) and "up" in whys[0][1]
     sched = [g.scheduled_s for _, g, _ in log]
     steps = [b - a for a, b in itertools.pairwise(sched)]
-    assert max(steps) == pytest.approx(CFG.slew_s_per_s * TICK_S)  # 5 ms of latency per tick
+    assert max(steps) == pytest.approx(CFG.slew_s_per_s * TICK_S)  # 2.5 ms of latency per tick
     t_done = next(t for t, g, _ in log if g.scheduled_s == 0.1)
     assert t_done == pytest.approx(1.0 + 0.1 / CFG.slew_s_per_s, abs=TICK_S + 1e-9)
 
@@ -126,7 +132,8 @@ def test_a_rise_inside_the_hold_restarts_it():
     log = run_governor(lambda t: 0.1 if t < 1.0 or 3.0 <= t < 3.1 else 0.0, 8.05, start_s=0.1)
     assert all(why is None for _, _, why in log), "back inside the band at 3 s: the hold starts again"
     assert log[-1][1].target_s == 0.1
-    log = run_governor(lambda t: 0.1 if t < 1.0 or 3.0 <= t < 3.1 else 0.0, 8.35, start_s=0.1)
+    t_end = 8.1 + 0.1 / CFG.slew_s_per_s + 0.05  # the hold ends at 8.1 s, then the slew
+    log = run_governor(lambda t: 0.1 if t < 1.0 or 3.0 <= t < 3.1 else 0.0, t_end, start_s=0.1)
     assert log[-1][1].target_s == 0.0 and log[-1][1].scheduled_s == pytest.approx(0.0)
 
 
@@ -140,7 +147,7 @@ def test_the_schedule_stays_between_the_configured_floor_and_its_ceiling():
 def test_no_estimate_keeps_the_schedule_and_finishes_the_slew():
     g = ld.replace(ld.start(0.0, 0.0, 0.0), target_s=0.1)
     g, why = ld.govern(CFG, g, 0.1, None)
-    assert why is None and g.scheduled_s == pytest.approx(0.05)
+    assert why is None and g.scheduled_s == pytest.approx(0.1 * CFG.slew_s_per_s)
 
 
 @pytest.mark.parametrize(

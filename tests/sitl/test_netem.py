@@ -17,6 +17,7 @@ from sitl.netem import (
     NetemQueue,
     enqueue,
     fate,
+    latency_at,
     release,
 )
 
@@ -48,6 +49,20 @@ def test_a_perfect_link_delivers_everything_at_once_in_order() -> None:
 def test_latency_holds_each_datagram_exactly_that_long_in_sim_time() -> None:
     out = run_path(NetemConfig(latency_s=0.05), 100)
     assert out == [(i * 10_000 + 50_000, i) for i in range(100)]
+
+
+def test_a_latency_schedule_delays_each_datagram_by_the_step_in_force_when_it_was_sent() -> None:
+    cfg = NetemConfig(latency_steps=((0.1, 0.05), (0.2, 0.0)))
+    assert cfg.active and [latency_at(cfg, t) for t in (0, 99_999, 100_000, 199_999, 200_000)] == [
+        0.0, 0.0, 0.05, 0.05, 0.0,
+    ]  # fmt: skip
+    out = run_path(cfg, 30)
+    sent = {i: i * 10_000 for i in range(30)}
+    delays = {i: t - sent[i] for t, i in out}
+    assert [delays[i] for i in range(30)] == [0] * 10 + [50_000] * 10 + [0] * 10
+    # the step down lets the datagrams sent after it overtake the held ones
+    order = [i for _, i in out]
+    assert order.index(20) < order.index(19)
 
 
 def test_latency_between_releases_is_rounded_up_to_the_next_release() -> None:
@@ -135,6 +150,12 @@ def test_the_queue_releases_by_delivery_time_then_submission_order() -> None:
         ("latency_s = -0.01", "latency_s: must be a time in [0, 10] s"),
         ("jitter_s = 11.0", "jitter_s: must be a time in [0, 10] s"),
         ("latncy_s = 0.05", "[link] latncy_s: unknown key (known keys: bind_host"),
+        ("latency_steps = [[5.0]]", "latency_steps[0]: must have 2 elements (got 1)"),
+        ("latency_steps = [[5.0, 0.1], [5.0, 0.0]]", "latency_steps[1]: t_s must be >= 0 and after the step"),
+        ("latency_steps = [[-1.0, 0.1]]", "latency_steps[0]: t_s must be >= 0"),
+        ("latency_steps = [[5.0, 12.0]]", "latency_steps[0]: latency_s must be in [0, 10] s (got 12.0)"),
+        ('latency_steps = [[5.0, "x"]]', "latency_steps[0][1]: must be a number"),
+        ("latency_steps = 0.1", "latency_steps: must be an array"),
     ],
 )
 def test_bad_impairment_keys_are_refused_naming_the_file_and_the_key(text: str, needle: str) -> None:
