@@ -146,6 +146,7 @@ class CompanionCore:
         self.link_latency_s: float | None = None  # measured from the command round trips
         self.delay = ld.DelayEstimator()  # the loop delay in flight (TIMESYNC probes, loopdelay.py)
         self.governor: ld.Governor | None = None  # re-schedules the gains on it, once flying
+        self._swings = ld.SwingDetector()  # the rate commands' oscillation guard (G9)
         self.vision = VisionFrontEnd(cfg.vision, defer_frames=True)
         self.ticked = False  # the last message handled was a control tick (then run background())
         self.on_step = on_step
@@ -286,6 +287,11 @@ class CompanionCore:
         d = ld.loop_delay_s(ldc, self.delay, t_s)
         est = None if d is None else ld.equivalent_latency_s(d, self.cfg.flight.inner_loop.control_rate_hz)
         self.governor, why = ld.govern(ldc, g, t_s, est)
+        if self.flight_output is not None:
+            r = self.flight_output.rate_frd_rad_s
+            self._swings, swinging = ld.swings(ldc, self._swings, t_s, (r[0], r[1]))
+            if swinging:
+                self.governor, why = ld.oscillation(ldc, self.governor)
         if why is not None:
             k3 = self._scheduled(self.governor.target_s).homing.k3_1_s
             self.transitions.append(f"{why} (k3 {k3:.2f}, slewed at {ldc.slew_s_per_s:g} s/s)")

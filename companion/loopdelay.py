@@ -35,6 +35,11 @@ the gains are scheduled for (``scheduled``) slews to the target at ``slew_s_per_
 the gains, and with them the commanded rates, change without a step. The gain rule itself only
 ever lowers the configured gains (innerloop.py).
 
+**Guard** (G9, off unless ``guard_swings`` > 0): a delay the probe cannot see (an inner loop
+slower than configured) shows as rate commands that swing from beyond +``guard_rate_rad_s`` to
+beyond -``guard_rate_rad_s`` and back at the loop's crossover; ``guard_swings`` swings within
+``guard_window_s`` raise the schedule's latency by ``guard_step_s`` for the rest of the flight.
+
 Pure: frozen state, changed with ``dataclasses.replace``; the caller passes the autopilot time.
 """
 
@@ -55,6 +60,10 @@ class LoopDelayConfig:
     fall_hold_s: float = 5.0  # below the band this long before the gains may rise again
     slew_s_per_s: float = 0.25  # the scheduled latency moves at most this fast (s per s)
     max_latency_s: float = 0.5  # the schedule goes no further (k3 0.62 with PX4's figures)
+    guard_swings: int = 0  # (G9): this many full swings of a rate command within guard_window_s; 0: off
+    guard_rate_rad_s: float = 1.5  # a swing goes from beyond +this to beyond -this, or back
+    guard_window_s: float = 3.0
+    guard_step_s: float = 0.05  # each oscillation raises the scheduled latency by this much, for good
 
     def __post_init__(self) -> None:
         for name in ("probe_period_s", "probe_timeout_s", "slew_s_per_s", "max_latency_s"):
@@ -65,6 +74,11 @@ class LoopDelayConfig:
             raise ValueError(f"band_s must be in [0, 1] s (got {self.band_s})")
         if not self.fall_hold_s >= 0.0:
             raise ValueError(f"fall_hold_s must be >= 0 s (got {self.fall_hold_s})")
+        if not 0 <= self.guard_swings <= 100:
+            raise ValueError(f"guard_swings must be 0 (off) .. 100 (got {self.guard_swings})")
+        for name in ("guard_rate_rad_s", "guard_window_s", "guard_step_s"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} must be > 0 (got {getattr(self, name)})")
         if not 1 <= self.window <= 101:
             raise ValueError(f"window must be 1..101 probes (got {self.window})")
         if self.probe_timeout_s <= self.probe_period_s:
@@ -195,3 +209,42 @@ def govern(
     err = g.target_s - g.scheduled_s
     scheduled = g.target_s if abs(err) <= step else g.scheduled_s + (step if err > 0 else -step)
     return replace(g, scheduled_s=scheduled, t_s=t_s), why
+
+
+@dataclass(frozen=True, slots=True)
+class SwingDetector:
+    """(G9) per rate axis (roll, pitch): the sign of the last command beyond the threshold and
+    the times of the swings (from beyond one threshold to beyond the other) in the window."""
+
+    signs: tuple[int, int] = (0, 0)
+    swings_s: tuple[tuple[float, ...], tuple[float, ...]] = ((), ())
+
+
+def swings(
+    cfg: LoopDelayConfig, det: SwingDetector, t_s: float, rate_rad_s: tuple[float, float]
+) -> tuple[SwingDetector, bool]:
+    """(G9): one commanded roll/pitch rate sample; True when an axis has swung ``guard_swings``
+    times within ``guard_window_s``: a loop near its stability limit, whose commands alternate at
+    full amplitude about its crossover. A manoeuvre swings once or twice; noise never reaches the
+    threshold. The history is cleared when it says so (fresh evidence for the next step)."""
+    if cfg.guard_swings == 0:
+        return det, False
+    signs, hist = list(det.signs), [list(h) for h in det.swings_s]
+    for i, r in enumerate(rate_rad_s):
+        sign = 1 if r >= cfg.guard_rate_rad_s else (-1 if r <= -cfg.guard_rate_rad_s else 0)
+        if sign != 0 and sign != signs[i]:
+            if signs[i] != 0:
+                hist[i].append(t_s)
+            signs[i] = sign
+        hist[i] = [t for t in hist[i] if t_s - t < cfg.guard_window_s]
+    if any(len(h) >= cfg.guard_swings for h in hist):
+        return SwingDetector(signs=(0, 0)), True
+    return SwingDetector(signs=(signs[0], signs[1]), swings_s=(tuple(hist[0]), tuple(hist[1]))), False
+
+
+def oscillation(cfg: LoopDelayConfig, g: Governor) -> tuple[Governor, str]:
+    """(G9)'s action: the target latency ``guard_step_s`` higher (k3 lower, by (G2)), kept as the
+    floor for the rest of the flight, so that the fall of (G8) cannot bring the gains back."""
+    new = min(cfg.max_latency_s, g.target_s + cfg.guard_step_s)
+    why = f"rate commands oscillate: gains rescheduled for {new:.3f} s"
+    return replace(g, target_s=new, floor_s=max(g.floor_s, new), below_since_s=None, below_peak_s=0.0), why

@@ -165,3 +165,50 @@ def test_no_estimate_keeps_the_schedule_and_finishes_the_slew():
 def test_unusable_settings_are_refused_by_name(kw):
     with pytest.raises(ValueError, match=next(iter(kw))):
         ld.LoopDelayConfig(**kw)
+
+
+GUARD = ld.LoopDelayConfig(guard_swings=4)  # 4 swings beyond +-1.5 rad/s within 3 s
+
+
+def swing_run(rate_of, t_end_s: float, cfg: ld.LoopDelayConfig = GUARD) -> list[float]:
+    det, said = ld.SwingDetector(), []
+    for k in range(round(t_end_s / TICK_S)):
+        t = k * TICK_S
+        det, hit = ld.swings(cfg, det, t, (rate_of(t), 0.1))
+        if hit:
+            said.append(t)
+    return said
+
+
+def test_the_guard_sees_a_rate_command_swinging_at_full_amplitude():
+    import math
+
+    # 0.8 Hz (the crossover of k3 = 4.66 at 5 deg of margin) at 3 rad/s: a swing every 0.625 s
+    said = swing_run(lambda t: 3.0 * math.sin(2 * math.pi * 0.8 * t), 10.0)
+    assert said, "an oscillation at the stability limit is seen"
+    first = said[0]
+    # the 4th swing: 4 half periods after the command first passed the threshold (0.1 s)
+    assert first == pytest.approx(0.104 + 4 * 0.625, abs=0.02)
+    assert len(said) >= 2, "the history clears: the next call needs 4 fresh swings"
+
+
+def test_the_guard_ignores_noise_below_the_threshold_and_a_single_manoeuvre():
+    import math
+
+    assert swing_run(lambda t: 1.4 * math.sin(2 * math.pi * 0.8 * t), 10.0) == []
+    assert swing_run(lambda t: 3.0 if 1.0 < t < 1.5 else (-3.0 if 1.5 <= t < 2.0 else 0.0), 10.0) == []
+    assert swing_run(lambda t: 3.0 * math.sin(2 * math.pi * 0.1 * t), 30.0) == [], (
+        "slow: one swing in 3 s at most"
+    )
+    assert swing_run(lambda t: 3.0 * math.sin(2 * math.pi * 0.8 * t), 10.0, CFG) == [], "off by default"
+
+
+def test_an_oscillation_raises_the_schedule_for_good():
+    g = ld.start(0.0, 0.0, 0.0)
+    g, why = ld.oscillation(GUARD, g)
+    assert g.target_s == GUARD.guard_step_s and g.floor_s == GUARD.guard_step_s and "oscillate" in why
+    log = run_governor(lambda t: 0.0, 10.0)  # a direct link measured: the fall of (G8) ...
+    g2 = g
+    for t, _, _ in log:
+        g2, _ = ld.govern(GUARD, g2, t, 0.0)
+    assert g2.target_s == GUARD.guard_step_s  # ... stops at the guard's floor
