@@ -54,12 +54,12 @@ class LoopDelayConfig:
 
     enabled: bool = True  # false: the start-up schedule only (no probes, no re-scheduling)
     probe_period_s: float = 0.05  # a TIMESYNC request this often (autopilot time)
-    window: int = 7  # the median runs over the last this many probes
+    window: int = 7  # the median runs over the last this many probes answered or overdue
     probe_timeout_s: float = 1.0  # a probe unanswered this long is lost
     band_s: float = 0.015  # hysteresis on the equivalent one-way latency (G8)
     fall_hold_s: float = 5.0  # below the band this long before the gains may rise again
     slew_s_per_s: float = 0.25  # the scheduled latency moves at most this fast (s per s)
-    max_latency_s: float = 0.5  # the schedule goes no further (k3 0.62 with PX4's figures)
+    max_latency_s: float = 0.5  # the schedule goes no further (k3 0.49 with PX4's figures)
     guard_swings: int = 0  # (G9): this many full swings of a rate command within guard_window_s; 0: off
     guard_rate_rad_s: float = 1.5  # a swing goes from beyond +this to beyond -this, or back
     guard_window_s: float = 3.0
