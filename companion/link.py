@@ -20,7 +20,9 @@
 :class:`AnswerCache` (pure bookkeeping, no I/O) makes the answer to a control tick idempotent:
 the lockstep SITL sends an ATTITUDE again when its answer is late or lost, and a lossy or
 duplicating link can deliver one twice; the companion then answers the same ``time_boot_ms``
-with the same messages, without running the flight core a second time.
+with the same messages, without running the flight core a second time.  A TIMESYNC request of
+the autopilot is answered at once (:func:`timesync_answer`): over an impaired link the lockstep
+SITL ends each tick with one, and its answer tells it that everything sent before was read.
 """
 
 from __future__ import annotations
@@ -233,6 +235,11 @@ class AnswerCache:
             )
         ]
 
+    @property
+    def latest_ms(self) -> int | None:
+        """The newest ``time_boot_ms`` answered (None before the first)."""
+        return self._latest_ms
+
     def store(self, time_boot_ms: int, msgs: list) -> None:
         self._answers[time_boot_ms] = list(msgs)
         self._latest_ms = time_boot_ms
@@ -240,11 +247,22 @@ class AnswerCache:
             del self._answers[next(iter(self._answers))]
 
 
+def timesync_answer(request: Any, latest_ms: int | None) -> Any:
+    """The answer to a TIMESYNC request (``tc1 = 0``): ``ts1`` echoed, ``tc1`` our time in ns,
+    which is autopilot time (the latest ATTITUDE answered; never 0, which reads as a request)."""
+    return mavlink.MAVLink_timesync_message(max(1, (latest_ms or 0) * 1_000_000), request.ts1)
+
+
 def handle_tick_once(core: Any, cache: AnswerCache, msg: Any) -> list:
     """``core.handle(msg)``, but a repeated or overtaken ATTITUDE of the autopilot (1/1) is
     answered from ``cache`` without running the core (the daemon and replay both use this, so
-    a replayed tlog with repeats reproduces every setpoint)."""
-    if msg.get_type() == "ATTITUDE" and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1):
+    a replayed tlog with repeats reproduces every setpoint); the autopilot's TIMESYNC request is
+    answered (:func:`timesync_answer`), the core not run."""
+    mtype = msg.get_type()
+    if mtype == "TIMESYNC" and msg.tc1 == 0 and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1):
+        core.ticked = False
+        return [timesync_answer(msg, cache.latest_ms)]
+    if mtype == "ATTITUDE" and (msg.get_srcSystem(), msg.get_srcComponent()) == (1, 1):
         cached = cache.lookup(msg.time_boot_ms)
         if cached is not None:
             core.ticked = False  # nothing new to process in the background

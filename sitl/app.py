@@ -70,7 +70,10 @@ from sitl.clock import (
     LockstepTimeout,
     RealTimePacer,
     WallDeadline,
+    barrier_token,
     gate_attitude_sent,
+    gate_barrier_answered,
+    gate_barrier_sent,
     gate_offboard_message,
     time_boot_ms,
 )
@@ -197,6 +200,9 @@ class SitlApp:
         self.lockstep_resends = 0
         self.duplicate_answers = 0
         self._last_answered_ms = -1
+        self._newest_left_ms = -1  # the newest ATTITUDE that left, awaited or not
+        self._barrier_attempt = 0  # barriers sent at this tick (sitl/clock.py)
+        self.barrier_resends = 0
         self.schedules = {
             LinkName.OFFBOARD: tm.default_schedule(tm.LinkKind.ONBOARD),
             LinkName.GCS: tm.default_schedule(tm.LinkKind.NORMAL),
@@ -222,6 +228,8 @@ class SitlApp:
             else None
         )
         self.links: dict[LinkName, UdpLink] = {}
+        #: lockstep over impaired links: each tick ends with a barrier (sitl/clock.py)
+        self._barrier = lockstep and self.shell.netem.active
 
         def open_link(name: LinkName, bind_port: int, port: int, link_id: int) -> None:
             self.links[name] = UdpLink(
@@ -255,7 +263,8 @@ class SitlApp:
             self.links,
             now_us=lambda: self.t_us,
             tag_of=lambda: self._attitude_out,
-            on_tagged_left=lambda tag: self._attitude_left(*tag),
+            on_tagged_left=lambda tag, overtaken: self._attitude_left(*tag, overtaken=overtaken),
+            at_tick_end=self._barrier,
         )
         self.truth = TruthLog(out_dir) if out_dir is not None else None
         self._event(0.0, "BOOT", mode=self.state.mode.px4_name, clock=self.clock_mode.value, seed=seed)
@@ -314,6 +323,7 @@ class SitlApp:
                 max_lateness_s=round(self.max_lateness_s, 6),
                 realtime_resyncs=self.realtime_resyncs,
                 lockstep_resends=self.lockstep_resends,
+                **({"barrier_resends": self.barrier_resends} if self._barrier else {}),
                 duplicate_answers=self.duplicate_answers,
                 sensor_faults={
                     "gps_fixes_lost": self.control.gps_fixes_lost,
@@ -364,7 +374,8 @@ class SitlApp:
                 m = built[msg_id] = tm.build(msg_id, frame)
             return m
 
-        self.impairment.release_outgoing()  # impaired datagrams whose sim-time delay ends now go first
+        if not self._barrier:  # impaired datagrams whose sim-time delay ends now go first
+            self.impairment.release_outgoing()
         own_platform_link = LinkName.PLATFORM in self.links
         for name, link in self.links.items():
             ids: tuple[int, ...] = ()
@@ -396,6 +407,10 @@ class SitlApp:
                 if link.egress is None:  # unimpaired: it left now
                     self._attitude_left(*self._attitude_out)
                 self._attitude_out = None
+        if self._barrier:  # what is due leaves together, then the barrier that ends the tick
+            self.impairment.release_outgoing()
+            self._barrier_attempt = 0
+            self._send_barrier()
 
         # the truth row of t_k (after the sends: it overlaps the client's turn in lockstep)
         self._log_row(t_s, plat)
@@ -453,6 +468,13 @@ class SitlApp:
         delays or loses has arrived.  A datagram lost outside (a relay, a full buffer) is
         covered by resending the unanswered ATTITUDE every ``lockstep_resend_s``; the client
         answers a repeat with the same setpoint.
+
+        With impairment the tick also waits for its barrier (sitl/clock.py).  An ATTITUDE still
+        unanswered when the barrier's answer is in was lost or refused on the way (the answer came
+        after everything the client read before): it is sent again at once, with a new barrier,
+        so that this does not hang on the wall clock; a barrier lost is sent again (a new one)
+        every ``lockstep_resend_s``.  Neither changes state: the client answers a repeat from its
+        cache, and answers to a barrier not awaited are dropped.
         """
         self._release_incoming()
         deadline = WallDeadline(self.shell.sitl.lockstep_timeout_s, self._monotonic)
@@ -465,13 +487,25 @@ class SitlApp:
                 return
             remaining = deadline.remaining()
             if remaining <= 0.0:
+                waited = (
+                    f"SET_ATTITUDE_TARGET answering ATTITUDE time_boot_ms={self.gate.awaiting_ms}"
+                    if self.gate.awaiting
+                    else f"TIMESYNC answering the lockstep barrier ts1={self.gate.barrier}"
+                )
                 raise LockstepTimeout(
-                    f"lockstep: no SET_ATTITUDE_TARGET answering ATTITUDE time_boot_ms={self.gate.awaiting_ms} "
+                    f"lockstep: no {waited} "
                     f"within {self.shell.sitl.lockstep_timeout_s} s of wall time; the companion must answer every "
                     "ATTITUDE on the offboard link (docs/CONTRACTS.md 'Lockstep'). Stopping."
                 )
+            if self._barrier and self.gate.barrier is None and self._barrier_attempt == 1:
+                self._resend_unanswered(wall=False)
+                self._send_barrier()
+                resend.restart()
             if resend.expired:
                 self._resend_unanswered()
+                if self._barrier:
+                    self._send_barrier()
+                    self.barrier_resends += 1
                 resend.restart()
             if self._monotonic() < spin_until:
                 self._poll(0.0)  # poll without sleeping: the answer usually comes within microseconds
@@ -532,22 +566,44 @@ class SitlApp:
         if not frames:
             return
         if name is LinkName.OFFBOARD and self.clock_mode is ClockMode.LOCKSTEP:
+            if self._barrier:
+                frames = self._take_barrier_answers(frames)
+                if not frames:
+                    return
+                if all(rx.msg.get_type() == "HEARTBEAT" for rx in frames):
+                    # the client's wall-clock discovery beacon: the shell's, past the impairment
+                    # (where it falls among the client's datagrams is the wall clock's)
+                    self.gate = gate_offboard_message(self.gate, "HEARTBEAT", None)
+                    self._pending.extend(frames)
+                    return
             before = gate = self.gate
+            newest_answer = -1
             has_answer = False
             for rx in frames:
                 mtype = rx.msg.get_type()
-                gate = gate_offboard_message(gate, mtype, getattr(rx.msg, "time_boot_ms", None))
-                has_answer = has_answer or mtype == "SET_ATTITUDE_TARGET"
-            if has_answer and gate.awaiting == before.awaiting:
-                # an answer to nothing awaited: a second answer to a tick answered already (to a
-                # resend that crossed the first answer, to a duplicated copy), or one to an
-                # ATTITUDE that was not awaited (overtaken): dropped whole, so that nothing in it
-                # acts at a tick that depends on when it happened to arrive
+                stamp = getattr(rx.msg, "time_boot_ms", None)
+                gate = gate_offboard_message(gate, mtype, stamp)
+                if mtype == "SET_ATTITUDE_TARGET":
+                    has_answer = True
+                    newest_answer = max(newest_answer, stamp)
+            # Without a barrier an answer to nothing awaited is a second answer to a tick answered
+            # already (to a resend that crossed the first answer, to a duplicated copy), or one to
+            # an ATTITUDE not awaited (overtaken): dropped whole, so that nothing in it acts at a
+            # tick that depends on when it happened to arrive.  With a barrier where an answer is
+            # read is fixed, so only one to a tick answered already (a repeat, an overtaken
+            # ATTITUDE's stale answer) is dropped.
+            if self._barrier:
+                repeat = newest_answer <= self._last_answered_ms
+            else:
+                repeat = gate.awaiting == before.awaiting
+            if has_answer and repeat:
                 self.duplicate_answers += 1
                 return
             answered = set(before.awaiting) - set(gate.awaiting)  # the ticks (not the stamps) answered
             if answered:
                 self._last_answered_ms = max(self._last_answered_ms, *answered)
+            if self._barrier:
+                self._last_answered_ms = max(self._last_answered_ms, newest_answer)
             self.gate = gate
             if not gate.awaiting:
                 self._unanswered.clear()
@@ -556,30 +612,55 @@ class SitlApp:
     def _release_incoming(self) -> None:
         self._pending.extend(self.impairment.release_incoming())
 
-    def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message) -> None:
+    def _attitude_left(self, ms: int, msg: mavlink.MAVLink_message, overtaken: bool = False) -> None:
         """An ATTITUDE went out on the offboard socket: in lockstep, await its answer.
 
-        A copy of one awaited or answered already, or one overtaken by a later one (impairment:
-        duplication, reordering), is not awaited: its answer, if any, is a duplicate answer.
+        A copy of one that left already (awaited, answered, or not: impairment duplication), or
+        one overtaken by a datagram packed after it (reordering, jitter: a signing peer refuses
+        it), is not awaited: its answer, if any, is a duplicate answer.
         """
         if self.clock_mode is ClockMode.LOCKSTEP:
-            newest = max(self._last_answered_ms, max(self.gate.awaiting, default=-1))
-            if ms > newest:
+            newest = max(self._last_answered_ms, self._newest_left_ms, max(self.gate.awaiting, default=-1))
+            self._newest_left_ms = max(self._newest_left_ms, ms)
+            if ms > newest and not overtaken:
                 self.gate = gate_attitude_sent(self.gate, ms)
                 self._unanswered[ms] = msg
 
-    def _resend_unanswered(self) -> None:
-        """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside)."""
+    def _send_barrier(self) -> None:
+        """End the tick with a barrier (sitl/clock.py): a TIMESYNC request past the impairment."""
+        token = barrier_token(self.t_us, self._barrier_attempt)
+        self._barrier_attempt += 1
+        self.gate = gate_barrier_sent(self.gate, token)
+        barrier = mavlink.MAVLink_timesync_message(0, token)
+        self.links[LinkName.OFFBOARD].send_groups([([barrier], *_AUTOPILOT)], direct=True)
+
+    def _take_barrier_answers(self, frames: list[Received]) -> list[Received]:
+        """The frames but the TIMESYNC answers, which are the barrier's (never acted on)."""
+        rest = []
+        for rx in frames:
+            m = rx.msg
+            if m.get_type() == "TIMESYNC" and m.tc1 != 0:
+                self.gate = gate_barrier_answered(self.gate, m.ts1)
+            else:
+                rest.append(rx)
+        return rest
+
+    def _resend_unanswered(self, wall: bool = True) -> None:
+        """Send the unanswered ATTITUDEs again, past the impairment model (a loss outside;
+        ``wall``: after ``lockstep_resend_s`` of wall time, else on the barrier's answer)."""
+        if not self.gate.awaiting:
+            return
         link = self.links[LinkName.OFFBOARD]
         for ms in sorted(set(self.gate.awaiting)):
             msg = self._unanswered.get(ms)
             if msg is not None:
                 link.send_groups([([msg], *_AUTOPILOT)], direct=True)
         self.lockstep_resends += 1
-        log.warning(
-            "lockstep: no answer to ATTITUDE time_boot_ms=%s after %.2f s; sent it again",
+        log.log(
+            logging.WARNING if wall else logging.INFO,
+            "lockstep: no answer to ATTITUDE time_boot_ms=%s %s; sent it again",
             self.gate.awaiting_ms,
-            self.shell.sitl.lockstep_resend_s,
+            f"after {self.shell.sitl.lockstep_resend_s:.2f} s" if wall else "when the barrier's answer came",
         )
 
     # ------------------------------------------------------------------ message handling

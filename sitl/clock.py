@@ -15,6 +15,15 @@ What differs between the clocks is only *when* the loop may advance:
   wait: after ``[sitl] lockstep_resend_s`` without an answer the SITL sends the ATTITUDE again
   (a datagram lost outside the SITL), after ``[sitl] lockstep_timeout_s`` it stops with
   :class:`LockstepTimeout`.
+
+With link impairment (sitl/netem.py) the ATTITUDE alone cannot pace the loop: a tick may put out
+several, or none, and a client that is still reading one tick's datagrams while the SITL runs on
+would read the next tick's (on a second socket: the platform's own link) at a moment set by the
+wall clock.  So each tick then ends with a **barrier**: a TIMESYNC request (``tc1 = 0``, ``ts1``
+the token :func:`barrier_token`) sent last, past the impairment; the client answers it in order
+after everything it read before, and the loop advances once that answer (``ts1`` echoed) has
+arrived and every awaited ATTITUDE is answered.  Where a tick ends is then fixed by what was sent
+and answered, never by when it was read.
 """
 
 from __future__ import annotations
@@ -22,7 +31,7 @@ from __future__ import annotations
 import enum
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 
 class ClockMode(enum.Enum):
@@ -50,6 +59,8 @@ class LockstepGate:
 
     client_seen: bool = False
     awaiting: tuple[int, ...] = ()
+    #: the token of the barrier sent at this tick and not answered yet (impaired links only)
+    barrier: int | None = None
 
     @property
     def awaiting_ms(self) -> int | None:
@@ -64,12 +75,32 @@ class LockstepGate:
     @property
     def may_advance(self) -> bool:
         """True when the loop may integrate to the next tick."""
-        return self.client_seen and not self.awaiting
+        return self.client_seen and not self.awaiting and self.barrier is None
 
 
 def gate_attitude_sent(gate: LockstepGate, time_boot_ms_k: int) -> LockstepGate:
     """ATTITUDE with ``time_boot_ms = k`` went out on the offboard socket: await its answer."""
-    return LockstepGate(gate.client_seen, (*gate.awaiting, time_boot_ms_k))
+    return replace(gate, awaiting=(*gate.awaiting, time_boot_ms_k))
+
+
+#: Barrier attempts per tick that a token can tell apart (the token counts them in its last digits).
+BARRIER_ATTEMPTS = 1000
+
+
+def barrier_token(t_us: int, attempt: int) -> int:
+    """The ``ts1`` of the barrier of the tick at ``t_us``, ``attempt``-th of that tick (0, 1, ...):
+    the tick's sim time in ns plus the attempt, so that an answer to an earlier one never counts."""
+    return t_us * 1000 + attempt % BARRIER_ATTEMPTS
+
+
+def gate_barrier_sent(gate: LockstepGate, token: int) -> LockstepGate:
+    """A barrier with ``token`` went out (the tick's last datagram): await its answer."""
+    return replace(gate, barrier=token)
+
+
+def gate_barrier_answered(gate: LockstepGate, token: int) -> LockstepGate:
+    """A TIMESYNC answer echoing ``token`` arrived: the barrier awaited is passed if it is that one."""
+    return replace(gate, barrier=None) if gate.barrier == token else gate
 
 
 def gate_offboard_message(gate: LockstepGate, msg_type: str, msg_time_boot_ms: int | None) -> LockstepGate:
@@ -80,7 +111,7 @@ def gate_offboard_message(gate: LockstepGate, msg_type: str, msg_time_boot_ms: i
     an answer older than every awaited ATTITUDE answers none.
     """
     if msg_type == "HEARTBEAT" and not gate.client_seen:
-        return LockstepGate(True, gate.awaiting)
+        return replace(gate, client_seen=True)
     if msg_type == "SET_ATTITUDE_TARGET" and gate.awaiting and msg_time_boot_ms is not None:
         aw = gate.awaiting
         if msg_time_boot_ms in aw:
@@ -90,7 +121,7 @@ def gate_offboard_message(gate: LockstepGate, msg_type: str, msg_time_boot_ms: i
             if not older:
                 return gate
             i = min(older, key=lambda j: aw[j])
-        return LockstepGate(gate.client_seen, aw[:i] + aw[i + 1 :])
+        return replace(gate, awaiting=aw[:i] + aw[i + 1 :])
     return gate
 
 

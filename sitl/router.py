@@ -108,10 +108,16 @@ class Impairment:
 
     Outgoing: the impaired links hand each packed datagram to their ``egress``, which holds it
     until its delay ends; the last datagram of a send may carry a tag (``tag_of()``: the
-    offboard ATTITUDE that ends the tick), and ``on_tagged_left(tag)`` is called when that
-    datagram reaches the socket, unless a datagram packed after it left first (a signing peer
-    would refuse it).  Incoming: :meth:`arrived` takes a datagram's frames and returns those
-    due now.  Without ``[link]`` impairment it holds nothing and passes everything on.
+    offboard ATTITUDE that ends the tick), and ``on_tagged_left(tag, overtaken)`` is called when
+    that datagram reaches the socket, ``overtaken`` if a datagram packed after it left first (a
+    signing peer would refuse it).  Incoming: :meth:`arrived` takes a datagram's frames and
+    returns those due now.  Without ``[link]`` impairment it holds nothing and passes everything on.
+
+    ``at_tick_end`` (the lockstep with a barrier, sitl/clock.py): what is sent leaves only at
+    :meth:`release_outgoing`, which the loop calls once a tick after its sends, so that a tick's
+    datagrams leave together, the platform link's before the offboard link's (a client reads its
+    platform connection before each autopilot datagram), and nothing leaves while the loop reads.
+    Otherwise a datagram whose delay is zero leaves as it is sent.
     """
 
     def __init__(
@@ -121,9 +127,11 @@ class Impairment:
         links: Mapping[LinkName, UdpLink],
         now_us: Callable[[], int],
         tag_of: Callable[[], Any],
-        on_tagged_left: Callable[[Any], None],
+        on_tagged_left: Callable[[Any, bool], None],
+        at_tick_end: bool = False,
     ) -> None:
         self._links = links
+        self._at_tick_end = at_tick_end
         self._now_us = now_us
         self._tag_of = tag_of
         self._on_tagged_left = on_tagged_left
@@ -144,14 +152,17 @@ class Impairment:
         def egress(data: bytes, final: bool) -> None:
             tag = self._tag_of() if final and name is LinkName.OFFBOARD else None
             path.submit(self._now_us(), data, tag)
-            self._flush_out(name)
+            if not self._at_tick_end:
+                self._flush_out(name)
 
         return egress
 
     def release_outgoing(self) -> None:
-        """Send the held datagrams whose delay has ended."""
-        for name in self._out:
-            self._flush_out(name)
+        """Send the held datagrams whose delay has ended, link by link in the links' order (the
+        platform's own link first)."""
+        for name in self._links:
+            if name in self._out:
+                self._flush_out(name)
 
     def _flush_out(self, name: LinkName) -> None:
         link = self._links[name]
@@ -160,8 +171,8 @@ class Impairment:
             latest = self._released_order.get(name, -1)
             overtaken = held.order < latest
             self._released_order[name] = max(held.order, latest)
-            if held.tag is not None and not overtaken:
-                self._on_tagged_left(held.tag)
+            if held.tag is not None:
+                self._on_tagged_left(held.tag, overtaken)
 
     def arrived(self, name: LinkName, frames: Iterable[Received]) -> list[Received]:
         """One datagram's frames arrived now: those due now (all of them on a perfect link)."""

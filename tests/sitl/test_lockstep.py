@@ -23,13 +23,16 @@ pytestmark = pytest.mark.timeout(60)
 
 
 def next_attitude(client: Client, timeout: float = 2.0) -> tuple[mavlink.MAVLink_message | None, list]:
-    """(the next ATTITUDE from 1/1, the messages before it)."""
+    """(the next ATTITUDE from 1/1, the messages before it); a TIMESYNC request of 1/1 (the
+    lockstep barrier over an impaired link) is answered as it is read, as the companion does."""
     before = []
     end = time.monotonic() + timeout
     while (left := end - time.monotonic()) > 0:
         for m in client.recv(left):
             if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1:
                 return m, before
+            if m.get_type() == "TIMESYNC" and m.tc1 == 0 and m.get_srcSystem() == 1:
+                client.send(mavlink.MAVLink_timesync_message(1, m.ts1))
             before.append(m)
     return None, before
 

@@ -101,7 +101,7 @@ def offboard_pair():
 def test_without_impairment_nothing_is_held(offboard_pair) -> None:
     link, _peer = offboard_pair
     imp = router.Impairment(
-        NetemConfig(), 1, {LinkName.OFFBOARD: link}, lambda: 0, lambda: None, lambda tag: None
+        NetemConfig(), 1, {LinkName.OFFBOARD: link}, lambda: 0, lambda: None, lambda tag, overtaken: None
     )
     assert link.egress is None and imp.counters() == {}
     frames = [Received(LinkName.OFFBOARD, received(mavlink.MAVLink_timesync_message(0, 1)))]
@@ -118,7 +118,7 @@ def test_a_delayed_datagram_leaves_when_the_sim_clock_says_and_its_tag_with_it(o
         {LinkName.OFFBOARD: link},
         lambda: now[0],
         lambda: "tick-0",
-        left.append,
+        lambda tag, overtaken: left.append(tag),
     )
     link.send([mavlink.MAVLink_timesync_message(0, 1)])
     peer.settimeout(0.05)
@@ -144,7 +144,7 @@ def test_a_received_datagram_is_acted_on_after_its_delay(offboard_pair) -> None:
         {LinkName.OFFBOARD: link},
         lambda: now[0],
         lambda: None,
-        lambda tag: None,
+        lambda tag, overtaken: None,
     )
     frames = [Received(LinkName.OFFBOARD, received(mavlink.MAVLink_timesync_message(0, 1)))]
     assert imp.arrived(LinkName.OFFBOARD, frames) == []
