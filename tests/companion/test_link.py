@@ -11,7 +11,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink
 
 from companion.core import attitude_target, heartbeat
-from companion.link import AnswerCache, PeerLink, parse_v2_datagram, split_v2_frames
+from companion.link import AnswerCache, PeerLink, handle_tick_once, parse_v2_datagram, split_v2_frames
 from mavsign import SigningGuard
 from mavsign.core import timestamp_at
 
@@ -31,6 +31,44 @@ def test_a_new_tick_is_not_cached_a_repeat_is_and_an_overtaken_one_gets_the_late
     for k in (130, 140, 150):
         cache.store(k, [attitude_target(k, 0.5, (0.0, 0.0, 0.0))])
     assert cache.lookup(100)[0].time_boot_ms == 100, "evicted: answered as overtaken, never re-run"
+
+
+class _Core:
+    """Counts what reaches the flight core (handle_tick_once decides what does)."""
+
+    def __init__(self) -> None:
+        self.handled: list[str] = []
+        self.ticked = True
+
+    def handle(self, msg) -> list:
+        self.handled.append(msg.get_type())
+        return (
+            [attitude_target(msg.time_boot_ms, 0.5, (0.0, 0.0, 0.0))] if msg.get_type() == "ATTITUDE" else []
+        )
+
+
+def _from_autopilot(msg):
+    return mavlink.MAVLink(None).decode(bytearray(msg.pack(mavlink.MAVLink(None, 1, 1))))
+
+
+def test_the_autopilots_timesync_request_is_answered_at_once_and_never_reaches_the_core() -> None:
+    """The lockstep barrier over an impaired link (docs/CONTRACTS.md "Lockstep"): ts1 echoed,
+    tc1 the companion's time (autopilot time, ns, never 0), the core untouched; an answer and a
+    stranger's request are the core's business."""
+    core, cache = _Core(), AnswerCache()
+    request = _from_autopilot(mavlink.MAVLink_timesync_message(0, 50_000_001))
+    (early,) = handle_tick_once(core, cache, request)
+    assert (early.tc1, early.ts1) == (1, 50_000_001) and core.handled == [] and not core.ticked
+    attitude = _from_autopilot(mavlink.MAVLink_attitude_message(40, 0, 0, 0, 0, 0, 0))
+    handle_tick_once(core, cache, attitude)
+    (late,) = handle_tick_once(core, cache, request)
+    assert (late.tc1, late.ts1) == (40_000_000, 50_000_001) and core.handled == ["ATTITUDE"]
+    answer = _from_autopilot(mavlink.MAVLink_timesync_message(7, 50_000_001))
+    stranger = mavlink.MAVLink(None).decode(
+        bytearray(mavlink.MAVLink_timesync_message(0, 3).pack(mavlink.MAVLink(None, 255, 190)))
+    )
+    assert handle_tick_once(core, cache, answer) == [] and handle_tick_once(core, cache, stranger) == []
+    assert core.handled == ["ATTITUDE", "TIMESYNC", "TIMESYNC"]
 
 
 def test_each_datagram_is_parsed_alone_and_the_peer_is_locked_on_its_first_heartbeat() -> None:

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import json
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -64,3 +66,40 @@ def test_the_platform_on_its_own_connection_lands_like_the_shared_link(tmp_path:
     assert s["outcome"] == "LANDED" and s["pad_distance_m"] <= 0.15, s
     stop = json.loads((tmp_path / "own" / "events.jsonl").read_text().splitlines()[-1])
     assert stop["links"]["platform"]["frames_out"] > 0
+
+
+@pytest.mark.timeout(2400)  # two 62 s flights, one beside a busy loop, on a shared machine
+def test_a_long_lockstep_run_over_a_jittery_duplicating_reordering_lossy_link_is_exactly_reproducible(
+    tmp_path: Path,
+) -> None:
+    """62 s of sim over jitter + duplication + reordering + loss, the platform on its own link,
+    the second run beside a busy loop: truth, controller and events identical to the byte. (Before
+    the tick barrier, docs/CONTRACTS.md "Lockstep", two such runs parted at about 10 s: the
+    companion read the platform's datagrams of ticks the SITL had run on to meanwhile.)"""
+    link = (
+        "latency_s = 0.05\njitter_s = 0.01\nloss_probability = 0.05\n"
+        "duplicate_probability = 0.02\nreorder_probability = 0.02"
+    )
+    mission = overlay(tmp_path, "jdrl", link, duration_s=62.0)
+    text, n = re.subn(r"(?m)^auth_schedule = .*$", "auth_schedule = [[0.0, 0]]", mission.read_text(), count=1)
+    assert n == 1  # never authorised: the vehicle orbits for the whole run
+    mission.write_text(text)
+    _s1, truth1 = fly(mission, tmp_path / "a", platform_link=True)
+    hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        _s2, truth2 = fly(mission, tmp_path / "b", platform_link=True)
+    finally:
+        hog.kill()
+        hog.wait(timeout=10)
+    rows = truth1.splitlines()
+    assert len(rows) > 6000 and float(rows[-1].split(",")[0]) >= 61.9, "every tick to duration_s"
+    assert ",OFFBOARD," in truth1
+    assert truth1 == truth2
+    assert (tmp_path / "a" / "controller.csv").read_bytes() == (
+        tmp_path / "b" / "controller.csv"
+    ).read_bytes()
+    events = [(tmp_path / d / "events.jsonl").read_text().splitlines() for d in "ab"]
+    assert events[0][:-1] == events[1][:-1], "the events but STOP (its counters count wall-clock resends)"
+    netem = json.loads(events[0][-1])["netem"]
+    for path in ("offboard_out", "offboard_in", "platform_out"):
+        assert netem[path]["lost"] > 0 and netem[path]["duplicated"] > 0, netem

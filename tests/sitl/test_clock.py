@@ -6,7 +6,10 @@ from sitl.clock import (
     LockstepGate,
     RealTimePacer,
     WallDeadline,
+    barrier_token,
     gate_attitude_sent,
+    gate_barrier_answered,
+    gate_barrier_sent,
     gate_offboard_message,
     time_boot_ms,
 )
@@ -35,6 +38,22 @@ def test_waits_for_the_answer_to_the_latest_attitude() -> None:
     g = gate_attitude_sent(g, 130)
     g = gate_offboard_message(g, "SET_ATTITUDE_TARGET", 999)  # later than k also answers
     assert g.may_advance
+
+
+def test_a_barrier_holds_the_tick_until_its_own_answer_and_the_attitudes_answers_are_in() -> None:
+    g = gate_offboard_message(LockstepGate(), "HEARTBEAT", None)
+    first, second = barrier_token(120_000, 0), barrier_token(120_000, 1)
+    assert first == 120_000_000 and second == first + 1, "the tick's sim time in ns, plus the attempt"
+    g = gate_barrier_sent(gate_attitude_sent(g, 110), first)
+    g = gate_offboard_message(g, "SET_ATTITUDE_TARGET", 110)
+    assert not g.may_advance and g.barrier == first, "answered, but the client has not read all yet"
+    g = gate_barrier_sent(g, second)  # sent again (a new token): the first one's answer is late
+    g = gate_barrier_answered(g, first)
+    assert not g.may_advance, "an answer to an earlier barrier passes nothing"
+    g = gate_barrier_answered(g, second)
+    assert g.may_advance
+    g = gate_barrier_answered(gate_attitude_sent(g, 120), barrier_token(130_000, 0))
+    assert not g.may_advance and g.awaiting == (120,), "the barrier passed, the ATTITUDE still awaited"
 
 
 def test_time_boot_ms_rounds_sim_time() -> None:

@@ -414,3 +414,59 @@ def test_with_latency_the_sitl_runs_ahead_and_a_command_takes_the_round_trip(tmp
     assert first_row_with(truth_l, ",OFFBOARD,") == pytest.approx(t0 + 0.1)
     truth_l2, _ = scripted_flight(tmp_path / "late2", netem=NetemConfig(latency_s=0.05))
     assert truth_l2 == truth_l
+
+
+def test_over_an_impaired_link_each_tick_waits_for_its_barrier_whatever_it_sent(tmp_path: Path) -> None:
+    """With 50 ms of latency ticks 0-40 ms put out no ATTITUDE; each still ends with a barrier (a
+    TIMESYNC request, docs/CONTRACTS.md "Lockstep") and waits for its answer. One not answered is
+    sent again with a new token after lockstep_resend_s, the SITL staying put; an answer to the
+    earlier token passes nothing and acts on nothing. An ATTITUDE still unanswered when the
+    barrier after it is answered is sent again at once, not on the wall clock."""
+    off = Client()
+    shell = ShellConfig(
+        link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
+        sitl=SitlConfig(duration_s=0.2, lockstep_resend_s=0.2),
+        netem=NetemConfig(latency_s=0.05),
+    )
+    app = SitlApp(None, lockstep=True, shell=shell, out_dir=tmp_path)
+    errors: list[BaseException] = []
+    th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
+
+    def next_barrier(timeout: float = 2.0) -> mavlink.MAVLink_message | None:
+        return off.wait(lambda m: m.get_type() == "TIMESYNC" and m.get_srcSystem() == 1, timeout)
+
+    th.start()
+    try:
+        off.connect()
+        first = next_barrier()
+        assert first is not None and (first.tc1, first.ts1) == (0, 0) and app.t_us == 0
+        again = next_barrier()
+        assert again is not None and again.ts1 == 1 and app.t_us == 0, "a new token, the tick unmoved"
+        off.send(mavlink.MAVLink_timesync_message(1, 0))  # the answer to the first: too late
+        assert next_barrier(0.1) is None and app.t_us == 0
+        off.send(mavlink.MAVLink_timesync_message(1, 1))
+        tick = next_barrier()
+        assert tick is not None and tick.ts1 == 10_000_000, "the next tick's barrier"
+        off.send(mavlink.MAVLink_timesync_message(1, tick.ts1))
+        att, before = next_attitude(off)  # answers the barriers of ticks 20-50 ms as they come
+        assert att is not None and att.time_boot_ms == 0 and app.t_us == 50_000
+        assert [m.time_boot_ms for m in before if m.get_type() == "SYSTEM_TIME"] == [0]
+        # unanswered when its tick's barrier is answered: lost on the way, sent again at once
+        again_att, between = next_attitude(off)
+        assert again_att is not None and again_att.time_boot_ms == 0 and app.t_us == 50_000
+        assert [m.get_type() for m in between] == ["TIMESYNC"], "the barrier it crossed, nothing else"
+        off.setpoint(0.0, time_boot_ms=0)
+        while th.is_alive():
+            att, _ = next_attitude(off, 0.5)
+            if att is not None:
+                off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
+        th.join(timeout=5)
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+    assert not errors, errors
+    stop = stop_event((tmp_path / "events.jsonl").read_text())
+    assert stop["barrier_resends"] == 1 and stop["lockstep_resends"] == 1
+    assert not [k for k in stop["bad_input"] if "TIMESYNC" in k], "barrier answers are never handled"

@@ -151,3 +151,44 @@ def test_a_received_datagram_is_acted_on_after_its_delay(offboard_pair) -> None:
     now[0] = 11_000
     assert imp.release_incoming() == frames
     assert imp.release_incoming() == []
+
+
+def test_at_the_tick_end_what_is_sent_leaves_only_on_release_the_platform_link_first() -> None:
+    """Lockstep with a barrier: nothing leaves while the loop sends or reads; at the release,
+    the platform's own link goes before the offboard link (a client reads its platform
+    connection before each autopilot datagram)."""
+    client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    client.bind(("127.0.0.1", 0))
+    client.settimeout(1.0)
+    links = {
+        name: UdpLink(name, ("127.0.0.1", 0), client.getsockname())
+        for name in (LinkName.PLATFORM, LinkName.OFFBOARD)
+    }
+    try:
+        imp = router.Impairment(
+            NetemConfig(jitter_s=0.001),  # delays of 0..1 ms: many of them clipped to 0
+            1,
+            links,
+            lambda: 0,
+            lambda: None,
+            lambda tag, overtaken: None,
+            at_tick_end=True,
+        )
+        for i in range(20):
+            links[LinkName.OFFBOARD].send([mavlink.MAVLink_timesync_message(0, i)])
+            links[LinkName.PLATFORM].send([mavlink.MAVLink_timesync_message(0, 100 + i)], 2, 1)
+        client.setblocking(False)
+        with pytest.raises(BlockingIOError):
+            client.recvfrom(2048)  # held, delay 0 or not
+        client.setblocking(True)
+        imp.release_outgoing()
+        due = imp.counters()["offboard_out"]["delivered"] + imp.counters()["platform_out"]["delivered"]
+        assert due > 0
+        parser = mavlink.MAVLink(None)
+        got = [parser.decode(bytearray(client.recvfrom(2048)[0])) for _ in range(due)]
+        systems = [m.get_srcSystem() for m in got]
+        assert systems == sorted(systems, reverse=True), "the platform's (2) before the autopilot's (1)"
+    finally:
+        for link in links.values():
+            link.close()
+        client.close()
