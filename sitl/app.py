@@ -23,7 +23,8 @@ One control tick (``[sitl] control_rate_hz``, 100 Hz) at sim time t_k:
    unanswered ATTITUDE after ``[sitl] lockstep_resend_s``; in real time, read every tick
    however late it runs (late ticks counted), then until the tick's wall deadline.  With link
    impairment (``[link] latency_s`` ..., sitl/netem.py) what arrives is acted on when its
-   sim-time delay ends, and what is sent leaves when its delay ends.  Commands, setpoints,
+   sim-time delay ends, and what is sent leaves when its delay ends; in lockstep the tick then
+   ends with a barrier that the client answers (sitl/clock.py).  Commands, setpoints,
    parameter, mission and time-sync requests are answered at once;
 4. control: the mode decides the controller (offboard rate setpoint, or internal position
    control for TAKEOFF / Hold / POSCTL / LAND) -> rate controller -> mixer -> rotor commands,
@@ -408,9 +409,13 @@ class SitlApp:
                     self._attitude_left(*self._attitude_out)
                 self._attitude_out = None
         if self._barrier:  # what is due leaves together, then the barrier that ends the tick
-            self.impairment.release_outgoing()
             self._barrier_attempt = 0
-            self._send_barrier()
+            last = self.impairment.release_outgoing().get(LinkName.OFFBOARD)
+            # not needed when nothing left on the offboard link (the client has nothing new to
+            # read or answer), nor when the last datagram out is an ATTITUDE awaited (its answer
+            # comes after everything the client read before: a barrier of its own)
+            if last is not None and not (last.tag is not None and last.tag[0] in self.gate.awaiting):
+                self._send_barrier()
 
         # the truth row of t_k (after the sends: it overlaps the client's turn in lockstep)
         self._log_row(t_s, plat)
@@ -585,7 +590,7 @@ class SitlApp:
                 gate = gate_offboard_message(gate, mtype, stamp)
                 if mtype == "SET_ATTITUDE_TARGET":
                     has_answer = True
-                    newest_answer = max(newest_answer, stamp)
+                    newest_answer = max(newest_answer, rx.msg.time_boot_ms)
             # Without a barrier an answer to nothing awaited is a second answer to a tick answered
             # already (to a resend that crossed the first answer, to a duplicated copy), or one to
             # an ATTITUDE not awaited (overtaken): dropped whole, so that nothing in it acts at a

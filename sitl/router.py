@@ -30,7 +30,7 @@ from typing import Any
 from sitl.effects import Event, bad_input
 from sitl.link import LinkName, Received, UdpLink
 from sitl.mav import mavlink
-from sitl.netem import Direction, NetemConfig, NetemPath
+from sitl.netem import Direction, Held, NetemConfig, NetemPath
 from sitl.platform_system import PlatformSystem
 
 #: This system's id (the autopilot is 1/1; the camera 1/100).
@@ -157,15 +157,20 @@ class Impairment:
 
         return egress
 
-    def release_outgoing(self) -> None:
+    def release_outgoing(self) -> dict[LinkName, Held]:
         """Send the held datagrams whose delay has ended, link by link in the links' order (the
-        platform's own link first)."""
+        platform's own link first); the last one each link sent (none: not in the dict)."""
+        last: dict[LinkName, Held] = {}
         for name in self._links:
             if name in self._out:
-                self._flush_out(name)
+                held = self._flush_out(name)
+                if held is not None:
+                    last[name] = held
+        return last
 
-    def _flush_out(self, name: LinkName) -> None:
+    def _flush_out(self, name: LinkName) -> Held | None:
         link = self._links[name]
+        held = None
         for held in self._out[name].due(self._now_us()):
             link.transmit(held.payload)
             latest = self._released_order.get(name, -1)
@@ -173,6 +178,7 @@ class Impairment:
             self._released_order[name] = max(held.order, latest)
             if held.tag is not None:
                 self._on_tagged_left(held.tag, overtaken)
+        return held
 
     def arrived(self, name: LinkName, frames: Iterable[Received]) -> list[Received]:
         """One datagram's frames arrived now: those due now (all of them on a perfect link)."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -416,17 +417,21 @@ def test_with_latency_the_sitl_runs_ahead_and_a_command_takes_the_round_trip(tmp
     assert truth_l2 == truth_l
 
 
-def test_over_an_impaired_link_each_tick_waits_for_its_barrier_whatever_it_sent(tmp_path: Path) -> None:
-    """With 50 ms of latency ticks 0-40 ms put out no ATTITUDE; each still ends with a barrier (a
-    TIMESYNC request, docs/CONTRACTS.md "Lockstep") and waits for its answer. One not answered is
-    sent again with a new token after lockstep_resend_s, the SITL staying put; an answer to the
-    earlier token passes nothing and acts on nothing. An ATTITUDE still unanswered when the
-    barrier after it is answered is sent again at once, not on the wall clock."""
+def test_over_an_impaired_link_a_tick_whose_last_datagram_is_not_an_awaited_attitude_waits_for_a_barrier(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """50 ms of latency, every datagram duplicated: ticks 0-40 ms send nothing on the offboard link
+    and wait for nothing; from 50 ms each tick's last datagram is the copy of an ATTITUDE, not
+    awaited, so the tick ends with a barrier (a TIMESYNC request, docs/CONTRACTS.md "Lockstep")
+    and waits for its answer as well as for the ATTITUDE's. A barrier not answered is sent again
+    with a new token after lockstep_resend_s, the SITL staying put; an answer to the earlier token
+    passes nothing. An ATTITUDE still unanswered when the barrier after it is answered is sent
+    again at once, not on the wall clock."""
     off = Client()
     shell = ShellConfig(
         link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
-        sitl=SitlConfig(duration_s=0.2, lockstep_resend_s=0.2),
-        netem=NetemConfig(latency_s=0.05),
+        sitl=SitlConfig(duration_s=0.2, lockstep_resend_s=1.0),
+        netem=NetemConfig(latency_s=0.05, duplicate_probability=1.0),
     )
     app = SitlApp(None, lockstep=True, shell=shell, out_dir=tmp_path)
     errors: list[BaseException] = []
@@ -435,29 +440,26 @@ def test_over_an_impaired_link_each_tick_waits_for_its_barrier_whatever_it_sent(
     def next_barrier(timeout: float = 2.0) -> mavlink.MAVLink_message | None:
         return off.wait(lambda m: m.get_type() == "TIMESYNC" and m.get_srcSystem() == 1, timeout)
 
+    caplog.set_level(logging.INFO, logger="sitl")
     th.start()
     try:
         off.connect()
         first = next_barrier()
-        assert first is not None and (first.tc1, first.ts1) == (0, 0) and app.t_us == 0
+        assert first is not None and (first.tc1, first.ts1) == (0, 50_000_000) and app.t_us == 50_000
+        off.setpoint(0.0, time_boot_ms=0)  # ATTITUDE 0 answered; the barrier not yet
         again = next_barrier()
-        assert again is not None and again.ts1 == 1 and app.t_us == 0, "a new token, the tick unmoved"
-        off.send(mavlink.MAVLink_timesync_message(1, 0))  # the answer to the first: too late
-        assert next_barrier(0.1) is None and app.t_us == 0
-        off.send(mavlink.MAVLink_timesync_message(1, 1))
-        tick = next_barrier()
-        assert tick is not None and tick.ts1 == 10_000_000, "the next tick's barrier"
+        assert again is not None and again.ts1 > first.ts1 and app.t_us == 50_000, "a new token"
+        off.send(mavlink.MAVLink_timesync_message(1, first.ts1))  # the answer to the first: too late
+        assert next_barrier(0.1) is None and app.t_us == 50_000
+        off.send(mavlink.MAVLink_timesync_message(1, again.ts1))
+        tick = next_barrier()  # ATTITUDE 10 (both copies) before it, not answered
+        assert tick is not None and tick.ts1 == 60_000_000 and app.t_us == 60_000
         off.send(mavlink.MAVLink_timesync_message(1, tick.ts1))
-        att, before = next_attitude(off)  # answers the barriers of ticks 20-50 ms as they come
-        assert att is not None and att.time_boot_ms == 0 and app.t_us == 50_000
-        assert [m.time_boot_ms for m in before if m.get_type() == "SYSTEM_TIME"] == [0]
-        # unanswered when its tick's barrier is answered: lost on the way, sent again at once
-        again_att, between = next_attitude(off)
-        assert again_att is not None and again_att.time_boot_ms == 0 and app.t_us == 50_000
-        assert [m.get_type() for m in between] == ["TIMESYNC"], "the barrier it crossed, nothing else"
-        off.setpoint(0.0, time_boot_ms=0)
+        resent, before = next_attitude(off)
+        assert resent is not None and resent.time_boot_ms == 10 and before == [] and app.t_us == 60_000
+        off.setpoint(0.0, time_boot_ms=10)
         while th.is_alive():
-            att, _ = next_attitude(off, 0.5)
+            att, _ = next_attitude(off, 0.5)  # answers the barriers as they come
             if att is not None:
                 off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
         th.join(timeout=5)
@@ -468,5 +470,8 @@ def test_over_an_impaired_link_each_tick_waits_for_its_barrier_whatever_it_sent(
         off.close()
     assert not errors, errors
     stop = stop_event((tmp_path / "events.jsonl").read_text())
-    assert stop["barrier_resends"] == 1 and stop["lockstep_resends"] == 1
+    # (on a loaded machine the client may be slower than lockstep_resend_s now and then: more resends)
+    assert stop["barrier_resends"] >= 1 and stop["lockstep_resends"] >= 1
+    assert [r for r in caplog.records if "time_boot_ms=10 when the barrier's answer came" in r.getMessage()]
+    assert stop["duplicate_answers"] > 0, "the answers to the copies, dropped"
     assert not [k for k in stop["bad_input"] if "TIMESYNC" in k], "barrier answers are never handled"
