@@ -264,7 +264,7 @@ class SitlApp:
             self.links,
             now_us=lambda: self.t_us,
             tag_of=lambda: self._attitude_out,
-            on_tagged_left=lambda tag, overtaken: self._attitude_left(*tag, overtaken=overtaken),
+            on_tagged_left=lambda tag, overtaken: self._attitude_left(tag[0], tag[1], overtaken),
             at_tick_end=self._barrier,
         )
         self.truth = TruthLog(out_dir) if out_dir is not None else None

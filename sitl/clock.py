@@ -19,7 +19,8 @@ What differs between the clocks is only *when* the loop may advance:
 With link impairment (sitl/netem.py) the ATTITUDE alone cannot pace the loop: a tick may put out
 several, or none, and a client that is still reading one tick's datagrams while the SITL runs on
 would read the next tick's (on a second socket: the platform's own link) at a moment set by the
-wall clock.  So each tick then ends with a **barrier**: a TIMESYNC request (``tc1 = 0``, ``ts1``
+wall clock.  So a tick then ends with a **barrier** (unless it sent nothing on the offboard link,
+or its last datagram out is an ATTITUDE awaited, whose answer does the same): a TIMESYNC request (``tc1 = 0``, ``ts1``
 the token :func:`barrier_token`) sent last, past the impairment; the client answers it in order
 after everything it read before, and the loop advances once that answer (``ts1`` echoed) has
 arrived and every awaited ATTITUDE is answered.  Where a tick ends is then fixed by what was sent
