@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from collections.abc import Callable, Iterable
@@ -23,13 +24,16 @@ pytestmark = pytest.mark.timeout(60)
 
 
 def next_attitude(client: Client, timeout: float = 2.0) -> tuple[mavlink.MAVLink_message | None, list]:
-    """(the next ATTITUDE from 1/1, the messages before it)."""
+    """(the next ATTITUDE from 1/1, the messages before it); a TIMESYNC request of 1/1 (the
+    lockstep barrier over an impaired link) is answered as it is read, as the companion does."""
     before = []
     end = time.monotonic() + timeout
     while (left := end - time.monotonic()) > 0:
         for m in client.recv(left):
             if m.get_type() == "ATTITUDE" and m.get_srcSystem() == 1:
                 return m, before
+            if m.get_type() == "TIMESYNC" and m.tc1 == 0 and m.get_srcSystem() == 1:
+                client.send(mavlink.MAVLink_timesync_message(1, m.ts1))
             before.append(m)
     return None, before
 
@@ -411,3 +415,63 @@ def test_with_latency_the_sitl_runs_ahead_and_a_command_takes_the_round_trip(tmp
     assert first_row_with(truth_l, ",OFFBOARD,") == pytest.approx(t0 + 0.1)
     truth_l2, _ = scripted_flight(tmp_path / "late2", netem=NetemConfig(latency_s=0.05))
     assert truth_l2 == truth_l
+
+
+def test_over_an_impaired_link_a_tick_whose_last_datagram_is_not_an_awaited_attitude_waits_for_a_barrier(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """50 ms of latency, every datagram duplicated: ticks 0-40 ms send nothing on the offboard link
+    and wait for nothing; from 50 ms each tick's last datagram is the copy of an ATTITUDE, not
+    awaited, so the tick ends with a barrier (a TIMESYNC request, docs/CONTRACTS.md "Lockstep")
+    and waits for its answer as well as for the ATTITUDE's. A barrier not answered is sent again
+    with a new token after lockstep_resend_s, the SITL staying put; an answer to the earlier token
+    passes nothing. An ATTITUDE still unanswered when the barrier after it is answered is sent
+    again at once, not on the wall clock."""
+    off = Client()
+    shell = ShellConfig(
+        link=LinkConfig(offboard_port=off.port, gcs_enabled=False, offboard_bind_port=0),
+        sitl=SitlConfig(duration_s=0.2, lockstep_resend_s=1.0),
+        netem=NetemConfig(latency_s=0.05, duplicate_probability=1.0),
+    )
+    app = SitlApp(None, lockstep=True, shell=shell, out_dir=tmp_path)
+    errors: list[BaseException] = []
+    th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
+
+    def next_barrier(timeout: float = 2.0) -> mavlink.MAVLink_message | None:
+        return off.wait(lambda m: m.get_type() == "TIMESYNC" and m.get_srcSystem() == 1, timeout)
+
+    caplog.set_level(logging.INFO, logger="sitl")
+    th.start()
+    try:
+        off.connect()
+        first = next_barrier()
+        assert first is not None and (first.tc1, first.ts1) == (0, 50_000_000) and app.t_us == 50_000
+        off.setpoint(0.0, time_boot_ms=0)  # ATTITUDE 0 answered; the barrier not yet
+        again = next_barrier()
+        assert again is not None and again.ts1 > first.ts1 and app.t_us == 50_000, "a new token"
+        off.send(mavlink.MAVLink_timesync_message(1, first.ts1))  # the answer to the first: too late
+        assert next_barrier(0.1) is None and app.t_us == 50_000
+        off.send(mavlink.MAVLink_timesync_message(1, again.ts1))
+        tick = next_barrier()  # ATTITUDE 10 (both copies) before it, not answered
+        assert tick is not None and tick.ts1 == 60_000_000 and app.t_us == 60_000
+        off.send(mavlink.MAVLink_timesync_message(1, tick.ts1))
+        resent, before = next_attitude(off)
+        assert resent is not None and resent.time_boot_ms == 10 and before == [] and app.t_us == 60_000
+        off.setpoint(0.0, time_boot_ms=10)
+        while th.is_alive():
+            att, _ = next_attitude(off, 0.5)  # answers the barriers as they come
+            if att is not None:
+                off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
+        th.join(timeout=5)
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
+    assert not errors, errors
+    stop = stop_event((tmp_path / "events.jsonl").read_text())
+    # (on a loaded machine the client may be slower than lockstep_resend_s now and then: more resends)
+    assert stop["barrier_resends"] >= 1 and stop["lockstep_resends"] >= 1
+    assert [r for r in caplog.records if "time_boot_ms=10 when the barrier's answer came" in r.getMessage()]
+    assert stop["duplicate_answers"] > 0, "the answers to the copies, dropped"
+    assert not [k for k in stop["bad_input"] if "TIMESYNC" in k], "barrier answers are never handled"
