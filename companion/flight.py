@@ -26,6 +26,7 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from companion.baseline import BaselineConfig, BaselineState, baseline_start, baseline_step
+from companion.disturbance import DOB_IDLE, DisturbanceConfig, DobState, RateModel, dob_step
 from companion.entry import EntryConfig, envelope
 from companion.guards import GuardConfig, GuardState, GuardView, guards_step
 from companion.guidance import (
@@ -58,7 +59,7 @@ from companion.homing import (
     homing_step,
     paper_literal_homing,
 )
-from companion.innerloop import InnerLoopConfig, scheduled_baseline, scheduled_homing
+from companion.innerloop import InnerLoopConfig, rate_model, scheduled_baseline, scheduled_homing
 from companion.intercept import InterceptConfig, drag_acceleration, intercept_velocity, lead_limited, slewed
 from companion.mathutil import Vec3, frozen_maker, lowpass_gain, rotation_zyx
 from companion.measurements import VisionFix
@@ -130,6 +131,9 @@ class FlightConfig:
     guards: GuardConfig = field(default_factory=GuardConfig)
     intercept: InterceptConfig = field(default_factory=InterceptConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
+    disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
+    #: the rate loop and link the disturbance observer models, (G7): set by schedule_gains
+    rate_model: RateModel = field(default_factory=RateModel)
 
 
 def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> FlightConfig:
@@ -138,6 +142,7 @@ def schedule_gains(cfg: FlightConfig, measured_latency_s: float | None) -> Fligh
     one, else 0."""
     loop = cfg.inner_loop
     lat = loop.link_latency_s if loop.link_latency_s >= 0.0 else (measured_latency_s or 0.0)
+    cfg = replace(cfg, rate_model=rate_model(loop, lat))
     if not loop.schedule:
         return cfg
     return replace(
@@ -156,6 +161,7 @@ def paper_literal_config() -> FlightConfig:
         entry=EntryConfig(ramp_s=0.0),  # as printed: no entry envelope, no guards, no gain rule
         guards=GuardConfig(enabled=False),
         inner_loop=InnerLoopConfig(schedule=False),
+        disturbance=DisturbanceConfig(enabled=False),
     )
 
 
@@ -182,6 +188,7 @@ _MINE = {  # the [companion.<block>] tables this binder owns (companion/core.py 
     "guards": GuardConfig,
     "intercept": InterceptConfig,
     "turn": TurnConfig,
+    "disturbance": DisturbanceConfig,
 }
 
 
@@ -345,6 +352,7 @@ class FlightState:
     view_error_m: float = 0.0  # low-passed |p_e| of the orbit and descent (guidance.view_geometry)
     turn: TurnState = TURN_START  # the platform's turn rate (companion/turnrate.py)
     intercept_v_h_m_s: tuple[float, float] | None = None  # the last intercept command (slew-limited)
+    dob: DobState = DOB_IDLE  # the rate disturbance observer (companion/disturbance.py)
 
 
 def initial_flight_state(cfg: FlightConfig, inputs: FlightInputs) -> FlightState:
@@ -394,7 +402,8 @@ def flight_step(
     platform's acceleration and heading) -> :func:`view_stage` (view pole, sphere geometry) ->
     :func:`sphere_stage` (guidance state on the phase transitions) -> :func:`target_stage`
     (p_e and the feed-forward of (2)/(3) or (48), the intercept) -> :func:`controller_stage`
-    ((17)-(43) or the baseline) -> :func:`touchdown_stage` (thrust ramp) -> :func:`output_stage`
+    ((17)-(43) or the baseline) -> :func:`touchdown_stage` (thrust ramp) -> :func:`dob_stage` (the
+    rate disturbance observer (G6)-(G8)) -> :func:`output_stage`
     (the guidance ODEs advance, the next state, the diagnostics).
     """
     m = measurement_stage(state, inputs)
@@ -424,6 +433,7 @@ def flight_step(
     thrust, rate_sp = touchdown_stage(
         cfg.supervisor, inputs, obs, plat.a_r_ned_m_s2, m.t_s - sup.t_phase_s, phase, cmd, touchdown_thrust
     )
+    dob, rate_sp = dob_stage(cfg, state.dob, inputs, m.t_s, phase, rate_sp)
     guid, p_e_norm, view_err, rel_speed = advance_stage(
         cfg, gcfg, state, inputs, m, phase, guid, blind, target
     )
@@ -449,6 +459,7 @@ def flight_step(
         view_error_m=view_err,
         turn=plat.turn,
         intercept_v_h_m_s=target.intercept_v_h_m_s,
+        dob=dob,
     )
     out = _make_output(
         thrust_n=thrust,
@@ -834,6 +845,20 @@ def touchdown_stage(
     if phase is Phase.LANDED:
         return 0.0, (0.0, 0.0, 0.0)
     return cmd.thrust_n, cmd.rate_frd_rad_s
+
+
+def dob_stage(
+    cfg: FlightConfig, st: DobState, inputs: FlightInputs, t_s: float, phase: Phase, rate_sp: Vec3
+) -> tuple[DobState, Vec3]:
+    """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint, in the air only
+    (not in TOUCHDOWN or LANDED, nor while the autopilot reports the vehicle on the ground)."""
+    airborne = (
+        cfg.controller is not ControllerKind.BASELINE
+        and phase is not Phase.TOUCHDOWN
+        and phase is not Phase.LANDED
+        and not inputs.landed
+    )
+    return dob_step(cfg.disturbance, cfg.rate_model, st, t_s, airborne, rate_sp, inputs.rate_frd_rad_s)
 
 
 def advance_stage(

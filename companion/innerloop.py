@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, replace
 
 from companion.baseline import BaselineConfig
+from companion.disturbance import RateModel
 from companion.homing import HomingConfig
 
 C_ATT = 0.55  # rad: k T at crossover, (G2)
@@ -119,6 +120,12 @@ def scheduled_baseline(cfg: BaselineConfig, loop: InnerLoopConfig, latency_s: fl
     return replace(
         cfg, att_p_rp_1_s=k_att, att_p_yaw_1_s=k_yaw, vel_p_xy_1_s=k_vel, pos_p_xy_1_s=k_pos, vel_p_z_1_s=k_vz
     )
+
+
+def rate_model(loop: InnerLoopConfig, latency_s: float) -> RateModel:
+    """(G7) of companion/disturbance.py: the roll/pitch rate loop's dead time plus the link's round
+    trip, and its lag (whether or not the gains are scheduled)."""
+    return RateModel(delay_s=loop.rate_delay_s + 2.0 * max(latency_s, 0.0), lag_s=loop.rate_lag_s)
 
 
 def latency_from_round_trips(round_trips_s: tuple[float, ...], tick_s: float) -> float | None:
