@@ -158,10 +158,11 @@ def _expect(mission: Path) -> str:
 
 
 CASES = [(p.stem, seed) for p in MISSIONS for seed in SEEDS]
-#: measured misses at 50 ms (docs/GAINS.md, "px4-sih at 50 ms"), open in issue 8: flown and reported every run
-KNOWN_MISSES_50 = {
-    "paper-tv": "the 0.5 Hz disturbance torque through PX4's slower rate loop: tilt RMS 3.6 deg, |v_h| 0.37 m/s",
-}
+#: measured misses at 50 ms, open in issue 8: flown and reported every run. None since the rate
+#: disturbance observer (docs/GAINS.md "px4-sih at 50 ms: a rate disturbance observer"): paper-tv's
+#: 0.5 Hz disturbance torque through PX4's slower rate loop was a 3.3-3.6 deg RMS wobble and landed
+#: at |v_h| 0.36-0.40 m/s on seeds 2-3
+KNOWN_MISSES_50: dict[str, str] = {}
 
 
 def with_known_misses(misses: dict[str, str]) -> list:
