@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import cmath
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -140,3 +141,22 @@ def test_a_bad_mission_value_names_the_file_and_the_table():
         load_flight_config(mission)
     cfg = load_flight_config(loads("[companion.disturbance]\nenabled = false\n", "m.toml"))
     assert cfg.disturbance.enabled is False
+
+
+def test_the_flight_core_runs_it_in_the_air_with_the_paper_controller_only():
+    from companion.flight import ControllerKind, FlightConfig, FlightInputs, dob_stage, schedule_gains
+    from companion.supervisor import Phase
+
+    cfg = schedule_gains(FlightConfig(), 0.05)
+    assert cfg.rate_model.delay_s == pytest.approx(0.145)  # the round trip is in the model
+    inputs = FlightInputs(0.0, (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.2, 0.1, 0.0))
+    st, u = dob_stage(cfg, DOB_IDLE, inputs, 0.0, Phase.ORBIT, (0.0, 0.0, 0.0))
+    assert st.history  # started: the model at the measured rate
+    for phase, c, landed in (
+        (Phase.TOUCHDOWN, cfg, False),
+        (Phase.LANDED, cfg, False),
+        (Phase.DESCENT, cfg, True),  # the autopilot reports the vehicle on the ground
+        (Phase.ORBIT, replace(cfg, controller=ControllerKind.BASELINE), False),
+    ):
+        idle, u = dob_stage(c, st, replace(inputs, landed=landed), 0.01, phase, (0.1, 0.2, 0.3))
+        assert idle == DOB_IDLE and u == (0.1, 0.2, 0.3), phase
