@@ -850,14 +850,11 @@ def touchdown_stage(
 def dob_stage(
     cfg: FlightConfig, st: DobState, inputs: FlightInputs, t_s: float, phase: Phase, rate_sp: Vec3
 ) -> tuple[DobState, Vec3]:
-    """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint, in the air only
-    (not in TOUCHDOWN or LANDED, nor while the autopilot reports the vehicle on the ground)."""
-    airborne = (
-        cfg.controller is not ControllerKind.BASELINE
-        and phase is not Phase.TOUCHDOWN
-        and phase is not Phase.LANDED
-        and not inputs.landed
-    )
+    """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint while it tracks
+    the deck (HOMING, ORBIT, DESCENT), in the air (not while the autopilot reports the vehicle on the
+    ground). Not in SEARCH: the chase flies at the tilt limit, where the rate loop's allocation
+    saturates and departs from the linear model (docs/GAINS.md)."""
+    airborne = cfg.controller is not ControllerKind.BASELINE and phase in _VISION_PHASES and not inputs.landed
     return dob_step(cfg.disturbance, cfg.rate_model, st, t_s, airborne, rate_sp, inputs.rate_frd_rad_s)
 
 

@@ -143,7 +143,7 @@ def test_a_bad_mission_value_names_the_file_and_the_table():
     assert cfg.disturbance.enabled is False
 
 
-def test_the_flight_core_runs_it_in_the_air_with_the_paper_controller_only():
+def test_the_flight_core_runs_it_while_tracking_the_deck_with_the_paper_controller_only():
     from companion.flight import ControllerKind, FlightConfig, FlightInputs, dob_stage, schedule_gains
     from companion.supervisor import Phase
 
@@ -153,6 +153,7 @@ def test_the_flight_core_runs_it_in_the_air_with_the_paper_controller_only():
     st, u = dob_stage(cfg, DOB_IDLE, inputs, 0.0, Phase.ORBIT, (0.0, 0.0, 0.0))
     assert st.history  # started: the model at the measured rate
     for phase, c, landed in (
+        (Phase.SEARCH, cfg, False),  # the chase at the tilt limit: the rate loop is not linear there
         (Phase.TOUCHDOWN, cfg, False),
         (Phase.LANDED, cfg, False),
         (Phase.DESCENT, cfg, True),  # the autopilot reports the vehicle on the ground
