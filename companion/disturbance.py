@@ -21,9 +21,11 @@ observer adds it also predicts) and the disturbance is left as (1 - G Q) d, smal
 delay is short against its period. Roll and pitch only: the yaw loop's 128 ms + 308 ms (docs/
 GAINS.md) leaves little to gain at the frequencies that tilt the vehicle.
 
-Only in the air: in TOUCHDOWN and LANDED (and whenever the autopilot reports the vehicle on the
-ground) the deck holds the rates at zero whatever is commanded, which the model would read as a
-disturbance; there the observer passes the setpoint through and starts afresh next time.
+The flight core runs it while the paper controller tracks the deck (HOMING, ORBIT, DESCENT; not
+while the autopilot reports the vehicle on the ground, where the deck holds the rates whatever is
+commanded, nor in SEARCH's chase at the tilt limit, where the allocation saturates and the rate
+loop is not the linear model: companion/flight.py ``dob_stage``); elsewhere the observer passes
+the setpoint through and starts afresh next time.
 
 Pure: :func:`dob_step` returns the new state and the setpoint to send.
 """
