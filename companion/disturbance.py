@@ -21,11 +21,12 @@ observer adds it also predicts) and the disturbance is left as (1 - G Q) d, smal
 delay is short against its period. Roll and pitch only: the yaw loop's 128 ms + 308 ms (docs/
 GAINS.md) leaves little to gain at the frequencies that tilt the vehicle.
 
-The flight core runs it while the paper controller tracks the deck (HOMING, ORBIT, DESCENT; not
-while the autopilot reports the vehicle on the ground, where the deck holds the rates whatever is
-commanded, nor in SEARCH's chase at the tilt limit, where the allocation saturates and the rate
-loop is not the linear model: companion/flight.py ``dob_stage``); elsewhere the observer passes
-the setpoint through and starts afresh next time.
+The flight core runs it with the paper controller in the air (not in TOUCHDOWN or LANDED, nor
+while the autopilot reports the vehicle on the ground: the deck holds the rates whatever is
+commanded, which the model would read as a disturbance), and holds d_hat while the controller is at
+a limit (at the tilt limit the rate loop's allocation saturates and is not the linear model):
+companion/flight.py ``dob_stage``. Elsewhere the observer passes the setpoint through and starts
+afresh next time.
 
 Pure: :func:`dob_step` returns the new state and the setpoint to send.
 """
@@ -116,8 +117,10 @@ def dob_step(
     airborne: bool,
     setpoint_frd_rad_s: Vec3,
     rate_frd_rad_s: Vec3,
+    hold: bool = False,
 ) -> tuple[DobState, Vec3]:
-    """One sample (G6)-(G8): the new state and the setpoint to send.
+    """One sample (G6)-(G8): the new state and the setpoint to send. ``hold``: d_hat kept as it is
+    (the model (G7) advances), while the controller is at a limit.
 
     Not ``airborne`` or disabled: the setpoint as it is, the observer idle. Starting (or after a
     stop): the model is set to the measured rate and the history to it, so d_hat starts at 0. A
@@ -137,7 +140,7 @@ def dob_step(
             u0, u1 = delayed_setpoint(hist, t_s - model.delay_s)
             gm = 1.0 - math.exp(-dt / model.lag_s) if model.lag_s > 0.0 else 1.0
             m0, m1 = m0 + (u0 - m0) * gm, m1 + (u1 - m1) * gm  # (G7)
-            gq = 1.0 - math.exp(-dt / cfg.q_tau_s)
+            gq = 0.0 if hold else 1.0 - math.exp(-dt / cfg.q_tau_s)
             d0, d1 = d0 + ((w0 - m0) - d0) * gq, d1 + ((w1 - m1) - d1) * gq  # (G8)
     lim = cfg.max_rad_s
     out = (

@@ -433,7 +433,7 @@ def flight_step(
     thrust, rate_sp = touchdown_stage(
         cfg.supervisor, inputs, obs, plat.a_r_ned_m_s2, m.t_s - sup.t_phase_s, phase, cmd, touchdown_thrust
     )
-    dob, rate_sp = dob_stage(cfg, state.dob, inputs, m.t_s, phase, rate_sp)
+    dob, rate_sp = dob_stage(cfg, state.dob, inputs, m.t_s, phase, rate_sp, cmd.saturated)
     guid, p_e_norm, view_err, rel_speed = advance_stage(
         cfg, gcfg, state, inputs, m, phase, guid, blind, target
     )
@@ -848,14 +848,27 @@ def touchdown_stage(
 
 
 def dob_stage(
-    cfg: FlightConfig, st: DobState, inputs: FlightInputs, t_s: float, phase: Phase, rate_sp: Vec3
+    cfg: FlightConfig,
+    st: DobState,
+    inputs: FlightInputs,
+    t_s: float,
+    phase: Phase,
+    rate_sp: Vec3,
+    saturated: bool = False,
 ) -> tuple[DobState, Vec3]:
-    """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint while it tracks
-    the deck (HOMING, ORBIT, DESCENT), in the air (not while the autopilot reports the vehicle on the
-    ground). Not in SEARCH: the chase flies at the tilt limit, where the rate loop's allocation
-    saturates and departs from the linear model (docs/GAINS.md)."""
-    airborne = cfg.controller is not ControllerKind.BASELINE and phase in _VISION_PHASES and not inputs.landed
-    return dob_step(cfg.disturbance, cfg.rate_model, st, t_s, airborne, rate_sp, inputs.rate_frd_rad_s)
+    """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint, in the air (not in
+    TOUCHDOWN or LANDED, nor while the autopilot reports the vehicle on the ground); its estimate
+    held while the controller is at a limit (``saturated``: at the tilt limit the rate loop's
+    allocation saturates and departs from the linear model, docs/GAINS.md)."""
+    airborne = (
+        cfg.controller is not ControllerKind.BASELINE
+        and phase is not Phase.TOUCHDOWN
+        and phase is not Phase.LANDED
+        and not inputs.landed
+    )
+    return dob_step(
+        cfg.disturbance, cfg.rate_model, st, t_s, airborne, rate_sp, inputs.rate_frd_rad_s, hold=saturated
+    )
 
 
 def advance_stage(

@@ -143,7 +143,7 @@ def test_a_bad_mission_value_names_the_file_and_the_table():
     assert cfg.disturbance.enabled is False
 
 
-def test_the_flight_core_runs_it_while_tracking_the_deck_with_the_paper_controller_only():
+def test_the_flight_core_runs_it_in_the_air_with_the_paper_controller_only():
     from companion.flight import ControllerKind, FlightConfig, FlightInputs, dob_stage, schedule_gains
     from companion.supervisor import Phase
 
@@ -153,7 +153,6 @@ def test_the_flight_core_runs_it_while_tracking_the_deck_with_the_paper_controll
     st, u = dob_stage(cfg, DOB_IDLE, inputs, 0.0, Phase.ORBIT, (0.0, 0.0, 0.0))
     assert st.history  # started: the model at the measured rate
     for phase, c, landed in (
-        (Phase.SEARCH, cfg, False),  # the chase at the tilt limit: the rate loop is not linear there
         (Phase.TOUCHDOWN, cfg, False),
         (Phase.LANDED, cfg, False),
         (Phase.DESCENT, cfg, True),  # the autopilot reports the vehicle on the ground
@@ -161,3 +160,12 @@ def test_the_flight_core_runs_it_while_tracking_the_deck_with_the_paper_controll
     ):
         idle, u = dob_stage(c, st, replace(inputs, landed=landed), 0.01, phase, (0.1, 0.2, 0.3))
         assert idle == DOB_IDLE and u == (0.1, 0.2, 0.3), phase
+
+
+def test_at_a_limit_the_estimate_is_held_and_the_model_goes_on():
+    cfg = DisturbanceConfig()
+    st, _ = dob_step(cfg, MODEL, DOB_IDLE, 0.0, True, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    st, _ = dob_step(cfg, MODEL, st, 0.01, True, (0.0, 0.0, 0.0), (0.4, 0.0, 0.0))
+    held, u = dob_step(cfg, MODEL, st, 0.02, True, (0.5, 0.0, 0.0), (0.9, 0.0, 0.0), hold=True)
+    assert held.d_hat == st.d_hat and u[0] == pytest.approx(0.5 - st.d_hat[0])
+    assert held.history[-1] == (0.02, u[0], u[1])  # what was sent is what the model will see
