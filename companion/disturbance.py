@@ -23,10 +23,11 @@ GAINS.md) leaves little to gain at the frequencies that tilt the vehicle.
 
 The flight core runs it with the paper controller in the air (not in TOUCHDOWN or LANDED, nor
 while the autopilot reports the vehicle on the ground: the deck holds the rates whatever is
-commanded, which the model would read as a disturbance), and holds d_hat while the controller is at
-a limit (at the tilt limit the rate loop's allocation saturates and is not the linear model):
-companion/flight.py ``dob_stage``. Elsewhere the observer passes the setpoint through and starts
-afresh next time.
+commanded, which the model would read as a disturbance), holds d_hat while the controller is at a
+limit (at the tilt limit the rate loop's allocation saturates and is not the linear model), and
+feeds it forward while the vehicle tracks the deck (HOMING, ORBIT, DESCENT; not in SEARCH's chase
+at the tilt limit): companion/flight.py ``dob_stage``. Elsewhere the observer passes the setpoint
+through and starts afresh next time.
 
 Pure: :func:`dob_step` returns the new state and the setpoint to send.
 """
@@ -118,9 +119,11 @@ def dob_step(
     setpoint_frd_rad_s: Vec3,
     rate_frd_rad_s: Vec3,
     hold: bool = False,
+    feed: bool = True,
 ) -> tuple[DobState, Vec3]:
     """One sample (G6)-(G8): the new state and the setpoint to send. ``hold``: d_hat kept as it is
-    (the model (G7) advances), while the controller is at a limit.
+    (the model (G7) advances), while the controller is at a limit. ``feed`` False: d_hat estimated
+    but not fed forward (the setpoint is sent as it is, and the model sees it so).
 
     Not ``airborne`` or disabled: the setpoint as it is, the observer idle. Starting (or after a
     stop): the model is set to the measured rate and the history to it, so d_hat starts at 0. A
@@ -142,7 +145,7 @@ def dob_step(
             m0, m1 = m0 + (u0 - m0) * gm, m1 + (u1 - m1) * gm  # (G7)
             gq = 0.0 if hold else 1.0 - math.exp(-dt / cfg.q_tau_s)
             d0, d1 = d0 + ((w0 - m0) - d0) * gq, d1 + ((w1 - m1) - d1) * gq  # (G8)
-    lim = cfg.max_rad_s
+    lim = cfg.max_rad_s if feed else 0.0
     out = (
         setpoint_frd_rad_s[0] - _clip(d0, lim),
         setpoint_frd_rad_s[1] - _clip(d1, lim),

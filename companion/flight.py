@@ -859,7 +859,8 @@ def dob_stage(
     """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint, in the air (not in
     TOUCHDOWN or LANDED, nor while the autopilot reports the vehicle on the ground); its estimate
     held while the controller is at a limit (``saturated``: at the tilt limit the rate loop's
-    allocation saturates and departs from the linear model, docs/GAINS.md)."""
+    allocation saturates and departs from the linear model, docs/GAINS.md), and fed forward while
+    tracking the deck (HOMING, ORBIT, DESCENT: not in the chase of SEARCH, at the tilt limit)."""
     airborne = (
         cfg.controller is not ControllerKind.BASELINE
         and phase is not Phase.TOUCHDOWN
@@ -867,7 +868,15 @@ def dob_stage(
         and not inputs.landed
     )
     return dob_step(
-        cfg.disturbance, cfg.rate_model, st, t_s, airborne, rate_sp, inputs.rate_frd_rad_s, hold=saturated
+        cfg.disturbance,
+        cfg.rate_model,
+        st,
+        t_s,
+        airborne,
+        rate_sp,
+        inputs.rate_frd_rad_s,
+        hold=saturated,
+        feed=phase in _VISION_PHASES,
     )
 
 

@@ -169,3 +169,15 @@ def test_at_a_limit_the_estimate_is_held_and_the_model_goes_on():
     held, u = dob_step(cfg, MODEL, st, 0.02, True, (0.5, 0.0, 0.0), (0.9, 0.0, 0.0), hold=True)
     assert held.d_hat == st.d_hat and u[0] == pytest.approx(0.5 - st.d_hat[0])
     assert held.history[-1] == (0.02, u[0], u[1])  # what was sent is what the model will see
+
+
+def test_estimated_but_not_fed_forward_the_setpoint_goes_out_as_it_is():
+    """SEARCH (companion/flight.py): the estimate converges all the same, for the HOMING that follows."""
+    st = DOB_IDLE
+    for k in range(300):
+        w = 0.0 if k == 0 else 0.2 + 0.5  # the rate settled on the setpoint, plus the disturbance
+        st, u = dob_step(
+            DisturbanceConfig(), MODEL, st, k * DT, True, (0.2, 0.0, 0.0), (w, 0.0, 0.0), feed=False
+        )
+        assert u == (0.2, 0.0, 0.0)
+    assert st.d_hat[0] == pytest.approx(0.5, abs=1e-3)
