@@ -20,6 +20,7 @@ from pathlib import Path
 
 import pytest
 
+from companion.disturbance import DisturbanceConfig
 from companion.entry import EntryConfig
 from companion.flight import (
     ControllerKind,
@@ -505,13 +506,15 @@ def test_malformed_inputs_are_refused_cleanly():
 def test_the_printed_cross_term_of_37_destabilises_behind_a_real_rate_loop():
     """Documents cross_term_gain = 0: the (T/m) mu_e term of (37) at its printed gain flips the
     vehicle when the autopilot's rate loop (not a perfect one) tracks the rates."""
-    # without the OFFBOARD-entry envelope and the divergence guards (companion/entry.py, guards.py),
-    # which would otherwise hide the law's own behaviour for the first seconds
+    # without the OFFBOARD-entry envelope, the divergence guards and the rate disturbance observer
+    # (companion/entry.py, guards.py, disturbance.py), which would otherwise hide the law's own
+    # behaviour for the first seconds (with the observer it peaks at 53 deg)
     printed = replace(
         FlightConfig(),
         homing=replace(FlightConfig().homing, cross_term_gain=1.0, cross_term_max_rad_s=1e9),
         entry=EntryConfig(ramp_s=0.0),
         guards=GuardConfig(enabled=False),
+        disturbance=DisturbanceConfig(enabled=False),
     )
     f = fly(printed, duration_s=4.0, abort_tilt_deg=90.0)
     # with the gain rule's k3 (companion/innerloop.py) it peaks at 60-90 deg rather than flipping
