@@ -9,9 +9,9 @@ model the gain rule uses ([companion.inner_loop], (G1)) predicts what the measur
 would be without a disturbance; the difference is the rate disturbance the autopilot's loop
 leaves, and subtracting it from the rate setpoint cancels it (a disturbance observer):
 
-    u(t)      = alpha_hat(t) - clip(d_hat(t), +-max_rad_s)                      (G6)
-    m(t)      : lag_s dm/dt + m = u(t - delay_s),  delay_s = rate_delay + 2 latency   (G7)
-    d_hat(t)  : q_tau_s dd_hat/dt + d_hat = omega_measured(t) - m(t)            (G8)
+    u(t)      = alpha_hat(t) - clip(d_hat(t), +-max_rad_s)                      (G10)
+    m(t)      : lag_s dm/dt + m = u(t - delay_s),  delay_s = rate_delay + 2 latency   (G11)
+    d_hat(t)  : q_tau_s dd_hat/dt + d_hat = omega_measured(t) - m(t)            (G12)
 
 alpha_hat is the controller's setpoint (35), u what is sent; t is the sample's autopilot time, so
 a setpoint answered at sample time t reaches the autopilot one latency after the companion saw that
@@ -42,11 +42,11 @@ from companion.mathutil import Vec3
 
 @dataclass(frozen=True, slots=True)
 class DisturbanceConfig:
-    """``[companion.disturbance]``: the rate disturbance observer (G6)-(G8)."""
+    """``[companion.disturbance]``: the rate disturbance observer (G10)-(G12)."""
 
     enabled: bool = True
-    q_tau_s: float = 0.02  # (G8): the observer's low-pass, as the DSC filter kappa2 of (35)
-    max_rad_s: float = 1.0  # (G6): |d_hat| per axis fed forward at most
+    q_tau_s: float = 0.02  # (G12): the observer's low-pass, as the DSC filter kappa2 of (35)
+    max_rad_s: float = 1.0  # (G10): |d_hat| per axis fed forward at most
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.q_tau_s) and 0.0 < self.q_tau_s <= 5.0):
@@ -57,7 +57,7 @@ class DisturbanceConfig:
 
 @dataclass(frozen=True, slots=True)
 class RateModel:
-    """The model of (G7): dead time (the rate loop's delay plus the link's round trip) and lag (s).
+    """The model of (G11): dead time (the rate loop's delay plus the link's round trip) and lag (s).
 
     Set by ``schedule_gains`` (companion/flight.py) from [companion.inner_loop] and the link latency."""
 
@@ -74,7 +74,7 @@ class RateModel:
 @dataclass(frozen=True, slots=True)
 class DobState:
     """``history``: (t, p, q) of the setpoints sent, oldest first, back to one dead time ago;
-    ``model``: m of (G7); ``d_hat``: (G8). ``history`` empty: not started (the next step starts it)."""
+    ``model``: m of (G11); ``d_hat``: (G12). ``history`` empty: not started (the next step starts it)."""
 
     history: tuple[tuple[float, float, float], ...] = ()
     model: tuple[float, float] = (0.0, 0.0)
@@ -121,8 +121,8 @@ def dob_step(
     hold: bool = False,
     feed: bool = True,
 ) -> tuple[DobState, Vec3]:
-    """One sample (G6)-(G8): the new state and the setpoint to send. ``hold``: d_hat kept as it is
-    (the model (G7) advances), while the controller is at a limit. ``feed`` False: d_hat estimated
+    """One sample (G10)-(G12): the new state and the setpoint to send. ``hold``: d_hat kept as it is
+    (the model (G11) advances), while the controller is at a limit. ``feed`` False: d_hat estimated
     but not fed forward (the setpoint is sent as it is, and the model sees it so).
 
     Not ``airborne`` or disabled: the setpoint as it is, the observer idle. Starting (or after a
@@ -142,15 +142,15 @@ def dob_step(
         if dt > 0.0:
             u0, u1 = delayed_setpoint(hist, t_s - model.delay_s)
             gm = 1.0 - math.exp(-dt / model.lag_s) if model.lag_s > 0.0 else 1.0
-            m0, m1 = m0 + (u0 - m0) * gm, m1 + (u1 - m1) * gm  # (G7)
+            m0, m1 = m0 + (u0 - m0) * gm, m1 + (u1 - m1) * gm  # (G11)
             gq = 0.0 if hold else 1.0 - math.exp(-dt / cfg.q_tau_s)
-            d0, d1 = d0 + ((w0 - m0) - d0) * gq, d1 + ((w1 - m1) - d1) * gq  # (G8)
+            d0, d1 = d0 + ((w0 - m0) - d0) * gq, d1 + ((w1 - m1) - d1) * gq  # (G12)
     lim = cfg.max_rad_s if feed else 0.0
     out = (
         setpoint_frd_rad_s[0] - _clip(d0, lim),
         setpoint_frd_rad_s[1] - _clip(d1, lim),
         setpoint_frd_rad_s[2],
-    )  # (G6)
+    )  # (G10)
     if t_s > st.t_s or not st.history:
         hist = _trim((*hist, (t_s, out[0], out[1])), t_s - model.delay_s)
     return DobState(hist, (m0, m1), (d0, d1), max(t_s, st.t_s)), out

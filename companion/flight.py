@@ -132,7 +132,7 @@ class FlightConfig:
     intercept: InterceptConfig = field(default_factory=InterceptConfig)
     turn: TurnConfig = field(default_factory=TurnConfig)
     disturbance: DisturbanceConfig = field(default_factory=DisturbanceConfig)
-    #: the rate loop and link the disturbance observer models, (G7): set by schedule_gains
+    #: the rate loop and link the disturbance observer models, (G11): set by schedule_gains
     rate_model: RateModel = field(default_factory=RateModel)
 
 
@@ -403,7 +403,7 @@ def flight_step(
     :func:`sphere_stage` (guidance state on the phase transitions) -> :func:`target_stage`
     (p_e and the feed-forward of (2)/(3) or (48), the intercept) -> :func:`controller_stage`
     ((17)-(43) or the baseline) -> :func:`touchdown_stage` (thrust ramp) -> :func:`dob_stage` (the
-    rate disturbance observer (G6)-(G8)) -> :func:`output_stage`
+    rate disturbance observer (G10)-(G12)) -> :func:`output_stage`
     (the guidance ODEs advance, the next state, the diagnostics).
     """
     m = measurement_stage(state, inputs)
@@ -856,7 +856,7 @@ def dob_stage(
     rate_sp: Vec3,
     saturated: bool = False,
 ) -> tuple[DobState, Vec3]:
-    """The rate disturbance observer (G6)-(G8) on the paper controller's setpoint, in the air (not in
+    """The rate disturbance observer (G10)-(G12) on the paper controller's setpoint, in the air (not in
     TOUCHDOWN or LANDED, nor while the autopilot reports the vehicle on the ground); its estimate
     held while the controller is at a limit (``saturated``: at the tilt limit the rate loop's
     allocation saturates and departs from the linear model, docs/GAINS.md), and fed forward while

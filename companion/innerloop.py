@@ -123,7 +123,7 @@ def scheduled_baseline(cfg: BaselineConfig, loop: InnerLoopConfig, latency_s: fl
 
 
 def rate_model(loop: InnerLoopConfig, latency_s: float) -> RateModel:
-    """(G7) of companion/disturbance.py: the roll/pitch rate loop's dead time plus the link's round
+    """(G11) of companion/disturbance.py: the roll/pitch rate loop's dead time plus the link's round
     trip, and its lag (whether or not the gains are scheduled)."""
     return RateModel(delay_s=loop.rate_delay_s + 2.0 * max(latency_s, 0.0), lag_s=loop.rate_lag_s)
 

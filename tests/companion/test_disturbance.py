@@ -1,4 +1,4 @@
-"""The rate disturbance observer (G6)-(G8) (companion/disturbance.py, docs/GAINS.md).
+"""The rate disturbance observer (G10)-(G12) (companion/disturbance.py, docs/GAINS.md).
 
 The plant in these tests is the observer's own model made real: a body rate that follows the
 setpoint sent ``delay`` earlier through a first-order lag, plus a disturbance on the rate. Against
@@ -62,7 +62,7 @@ def test_a_constant_rate_disturbance_is_cancelled():
 
 @pytest.mark.parametrize(("omega", "left_at_most"), [(1.0, 0.25), (math.pi, 0.7), (6.0, 1.2)])
 def test_a_sinusoid_is_left_as_one_minus_g_q_of_itself(omega, left_at_most):
-    """(G6)-(G8) with the model exact: omega_meas = (1 - G Q) d, G = e^{-s D} / (1 + s lag),
+    """(G10)-(G12) with the model exact: omega_meas = (1 - G Q) d, G = e^{-s D} / (1 + s lag),
     Q = 1 / (1 + s q_tau): most of a slow disturbance cancelled, 0.5 Hz (paper-tv's) left at 0.66
     through 50 ms of latency, and above about 5 rad/s (the round trip's half period) amplified."""
     cfg = DisturbanceConfig(q_tau_s=0.02)
