@@ -214,10 +214,11 @@ class CompanionCore:
         if fix is not None:
             self._fix = fix
 
-    def stop_messages(self) -> list:
-        """What to send before exiting on SIGTERM: put the vehicle in Hold if it is flying."""
+    def stop_messages(self, confirmation: int = 0) -> list:
+        """What to send before exiting on SIGTERM: put the vehicle in Hold if it is flying
+        (``confirmation``: 0 the first time, counted up on each resend, as MAVLink asks)."""
         if self.inputs.armed and self.inputs.mode not in ("LOITER", "LAND"):
-            return [sq.command_long(sq.set_mode("LOITER", True), 0)]
+            return [sq.command_long(sq.set_mode("LOITER", True), min(confirmation, 255))]
         return []
 
     # ------------------------------------------------------------------ tick

@@ -72,6 +72,7 @@ class DaemonOptions:
     diag_csv: Path | None = None
     discovery_heartbeat_s: float = 1.0
     goodbye_timeout_s: float = 2.0
+    goodbye_resend_s: float = 0.5  # the Hold request is sent again until acknowledged
 
 
 class Daemon:
@@ -208,7 +209,11 @@ class Daemon:
         log("stopping: asking the autopilot for Hold")
         deadline = self.clock() + self.opts.goodbye_timeout_s
         self.send_all(msgs)
+        attempt, resend_at = 1, self.clock() + self.opts.goodbye_resend_s
         while self.clock() < deadline:
+            if self.clock() >= resend_at:  # not answered yet (lost, or a busy autopilot): again
+                self.send_all(self.core.stop_messages(attempt) or msgs)
+                attempt, resend_at = attempt + 1, self.clock() + self.opts.goodbye_resend_s
             if not self.link.wait(0.1):
                 continue
             for ack in self.link.receive():

@@ -80,7 +80,8 @@ def test_sigterm_leaves_the_flying_vehicle_in_hold(rig):
     assert rig.wait_mode("OFFBOARD", 40.0), "the companion takes the vehicle into OFFBOARD"
     rig.companion.terminate()
     assert rig.companion.wait(timeout=10) == 0
-    assert rig.wait_mode("LOITER", 5.0), "after SIGTERM the autopilot is in Hold"
+    # 15 s: the observer reads the telemetry that queued on its socket meanwhile, in order
+    assert rig.wait_mode("LOITER", 15.0), "after SIGTERM the autopilot is in Hold"
     out = rig.companion.stdout.read()
     assert "asking the autopilot for Hold" in out
 
