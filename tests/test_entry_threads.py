@@ -22,8 +22,14 @@ PROBE = (
 )
 
 
+#: what else caps BLAS threads: Dask's in-process nanny (the campaign tests' LocalCluster) sets
+#: OMP_NUM_THREADS = MKL_NUM_THREADS = 1 in the test process ("distributed.nanny.pre-spawn-environ"),
+#: and OpenBLAS honours OMP_NUM_THREADS, so the probes start from an environment without them
+THREAD_CAPS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS", "GOTO_NUM_THREADS")
+
+
 def _probe(entry: str, **env: str) -> tuple[str, int]:
-    base = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    base = {k: v for k, v in os.environ.items() if k not in THREAD_CAPS}
     out = subprocess.run(
         [sys.executable, "-c", PROBE.format(entry=entry)],
         cwd=ROOT,
