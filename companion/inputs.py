@@ -15,7 +15,7 @@ are not ours. Freshness limits decide when a source is stale (then it reads None
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import pymap3d
 from pymavlink import mavutil
@@ -23,6 +23,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from companion.descentparams import NAMES as MANAGED_PARAMS
 from companion.descentparams import decode_value
+from companion.mathutil import frozen_replacer
 
 AUTOPILOT = (1, 1)
 CAMERA = (1, 100)
@@ -83,6 +84,9 @@ class InputState:
     params: tuple[tuple[str, float], ...] = ()  # PARAM_VALUEs of the parameters the companion manages
 
 
+_evolve = frozen_replacer(InputState)  # dataclasses.replace, a sixth of its cost: one call per message
+
+
 def _time_of(msg) -> float | None:
     """Autopilot time carried by a message, if it carries one."""
     t_ms = getattr(msg, "time_boot_ms", None)
@@ -101,12 +105,12 @@ def fold(s: InputState, msg) -> InputState:
     if src == AUTOPILOT:
         t = _time_of(msg)
         if t is not None and t > s.t_s:
-            s = replace(s, t_s=t)
+            s = _evolve(s, t_s=t)
         return _fold_autopilot(s, kind, msg)
     if src[0] == PLATFORM_SYSID:
         return _fold_platform(s, kind, msg)
     if src == CAMERA and kind == "HEARTBEAT":
-        return replace(s, camera_heartbeat_t_s=s.t_s)
+        return _evolve(s, camera_heartbeat_t_s=s.t_s)
     return s
 
 
@@ -120,19 +124,19 @@ def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:  # noqa: C901 
         w = (msg.rollspeed, msg.pitchspeed, msg.yawspeed)
         if not _finite(*e, *w):
             return s
-        return replace(s, euler_rad=e, rate_frd_rad_s=w, attitude_t_s=msg.time_boot_ms / 1000.0)
+        return _evolve(s, euler_rad=e, rate_frd_rad_s=w, attitude_t_s=msg.time_boot_ms / 1000.0)
     if kind == "LOCAL_POSITION_NED":
         p = (msg.x, msg.y, msg.z)
         v = (msg.vx, msg.vy, msg.vz)
         if not _finite(*p, *v):
             return s
-        return replace(s, p_ned_m=p, v_ned_m_s=v, position_t_s=msg.time_boot_ms / 1000.0)
+        return _evolve(s, p_ned_m=p, v_ned_m_s=v, position_t_s=msg.time_boot_ms / 1000.0)
     if kind == "GLOBAL_POSITION_INT":
-        return replace(s, vehicle_fix=_fix(s.t_s, msg))
+        return _evolve(s, vehicle_fix=_fix(s.t_s, msg))
     if kind == "HEARTBEAT":
         if msg.autopilot != mavlink.MAV_AUTOPILOT_PX4:
             return s
-        return replace(
+        return _evolve(
             s,
             heartbeat_t_s=s.t_s,
             armed=bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED),
@@ -141,24 +145,24 @@ def _fold_autopilot(s: InputState, kind: str, msg) -> InputState:  # noqa: C901 
             custom_mode=msg.custom_mode,
         )
     if kind == "EXTENDED_SYS_STATE":
-        return replace(s, landed_state=msg.landed_state)
+        return _evolve(s, landed_state=msg.landed_state)
     if kind == "SYS_STATUS":
-        return replace(s, prearm_ok=bool(msg.onboard_control_sensors_health & PREARM_BIT))
+        return _evolve(s, prearm_ok=bool(msg.onboard_control_sensors_health & PREARM_BIT))
     if kind == "DISTANCE_SENSOR":
         if msg.orientation != mavlink.MAV_SENSOR_ROTATION_PITCH_270:
             return s
         d_m = msg.current_distance / 100.0
         if not (msg.min_distance <= msg.current_distance <= msg.max_distance):
-            return replace(s, height_m=None, range_t_s=s.t_s)
+            return _evolve(s, height_m=None, range_t_s=s.t_s)
         roll, pitch, _ = s.euler_rad
-        return replace(s, height_m=d_m * math.cos(roll) * math.cos(pitch), range_t_s=s.t_s)
+        return _evolve(s, height_m=d_m * math.cos(roll) * math.cos(pitch), range_t_s=s.t_s)
     if kind == "PARAM_VALUE" and msg.param_id == "MPC_THR_HOVER" and 0.0 < msg.param_value < 1.0:
-        return replace(s, hover_thrust=float(msg.param_value))
+        return _evolve(s, hover_thrust=float(msg.param_value))
     if kind == "PARAM_VALUE" and msg.param_id in MANAGED_PARAMS:
         value = decode_value(msg)
         if math.isfinite(value):
             kept = tuple(p for p in s.params if p[0] != msg.param_id)
-            return replace(s, params=(*kept, (msg.param_id, value)))
+            return _evolve(s, params=(*kept, (msg.param_id, value)))
     return s
 
 
@@ -174,11 +178,11 @@ def _fix(t_s: float, msg) -> Fix:
 
 def _fold_platform(s: InputState, kind: str, msg) -> InputState:
     if kind == "GLOBAL_POSITION_INT":
-        return replace(s, platform_fix=_fix(s.t_s, msg))
+        return _evolve(s, platform_fix=_fix(s.t_s, msg))
     if kind == "NAMED_VALUE_INT" and msg.name == "LAND_AUTH":
-        return replace(s, chi=msg.value == 1, land_auth_t_s=s.t_s)
+        return _evolve(s, chi=msg.value == 1, land_auth_t_s=s.t_s)
     if kind == "HEARTBEAT":
-        return replace(s, platform_heartbeat_t_s=s.t_s)
+        return _evolve(s, platform_heartbeat_t_s=s.t_s)
     return s
 
 

@@ -116,3 +116,43 @@ def frozen_maker(cls: type[T], *, keywords: bool = False) -> Callable[..., T]:
     exec(f"def make({args}):\n{body}    return _o\n", env)
     make: Callable[..., T] = env["make"]
     return make
+
+
+class _Keep:
+    """The default of a :func:`frozen_replacer` keyword: keep the source object's value."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "<keep>"
+
+
+_KEEP = _Keep()
+
+
+def frozen_replacer(cls: type[T]) -> Callable[..., T]:
+    """``dataclasses.replace`` for one frozen, slotted dataclass, at a fraction of its cost.
+
+    ``evolve = frozen_replacer(InputState)``; ``evolve(s, t_s=1.0)`` builds the same object as
+    ``dataclasses.replace(s, t_s=1.0)``: every field keyword-only, defaulting to the source's value.
+    ``replace`` walks ``fields()`` and calls the frozen ``__init__`` with every field as a keyword
+    (a dict call past 15 keywords, then ``object.__setattr__`` per field); this stores the fields as
+    :func:`frozen_maker` does. An unknown field is a TypeError, as with ``replace``. For the state
+    folded once per received message (companion/inputs.py). Same limits as :func:`frozen_maker`:
+    no ``__post_init__``, and every field an ``__init__`` field.
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise TypeError(f"{cls!r} is not a dataclass")
+    fields = dataclasses.fields(cls)
+    if hasattr(cls, "__post_init__"):
+        raise TypeError(f"{cls.__name__} validates in __post_init__: use dataclasses.replace")
+    if not all(f.init for f in fields):
+        raise TypeError(f"{cls.__name__} has fields outside __init__: use dataclasses.replace")
+    names = [f.name for f in fields]
+    make = frozen_maker(cls)
+    env: dict[str, Any] = {"_make": make, "_K": _KEEP}
+    params = ", ".join(f"{n}=_K" for n in names)
+    values = ", ".join(f"_src.{n} if {n} is _K else {n}" for n in names)
+    exec(f"def evolve(_src, /, *, {params}):\n    return _make({values})\n", env)
+    evolve: Callable[..., T] = env["evolve"]
+    return evolve

@@ -164,7 +164,9 @@ def flown_mission(spec: FlightSpec) -> dict[str, Any]:
 
 def _archive(folder: Path) -> bytes:
     buf = io.BytesIO()
-    with tarfile.open(fileobj=buf, mode="w:gz", compresslevel=3) as tar:
+    with tarfile.open(
+        fileobj=buf, mode="w:gz", compresslevel=1
+    ) as tar:  # the tlog is JPEG: 1 packs it as well as 3
         for p in sorted(folder.iterdir()):
             tar.add(p, arcname=p.name)
     return buf.getvalue()
@@ -185,7 +187,9 @@ def fly_one(
     """Fly, score and pack one flight (the task of a worker, local or Dask).
 
     The run folder is made under ``workdir`` (default: a fresh temporary folder, removed after
-    packing).  A failure of the runner itself is recorded as outcome ERROR with its traceback.
+    packing), and the flights of one ``workdir`` share a bytecode cache in it (``pycache/``,
+    :func:`missions.runner.child_env`).  A failure of the runner itself is recorded as outcome
+    ERROR with its traceback.
     """
     import tomli_w
 
@@ -205,7 +209,7 @@ def fly_one(
         opts = RunOptions(
             mission=mission_path, out=run_dir, seed=spec.seed, realtime=spec.realtime,
             wall_timeout_s=spec.wall_timeout_s, progress=False, controller=spec.controller, hooks=spec.hooks,
-            signed=spec.signed,
+            signed=spec.signed, bytecode_cache=Path(workdir) / "pycache" if workdir else None,
         )  # fmt: skip
         r = run(opts, stop_requested=stop_requested)
         summary = score_run(run_dir, wall_s=r.wall_s)

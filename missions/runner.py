@@ -24,7 +24,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -101,6 +101,7 @@ class RunOptions:
     platform_link: bool = False  # True: the platform system on its own port (as behind a router)
     hooks: FaultHooks = field(default_factory=FaultHooks)
     signed: bool = True  # MAVLink 2 signing with a fresh key per run (False: the mission's own setting)
+    bytecode_cache: Path | None = None  # the children write and read their bytecode here (see child_env)
 
 
 @dataclass(frozen=True, slots=True)
@@ -132,12 +133,29 @@ def free_udp_ports(n: int) -> list[int]:
     return ports
 
 
+def child_env(environ: Mapping[str, str], bytecode_cache: Path | None) -> dict[str, str] | None:
+    """The environment of a flight's children: the runner's own (None), or with a bytecode cache.
+
+    Python compiles every module it imports whose bytecode it may not write
+    (``PYTHONDONTWRITEBYTECODE``, as this project's machines set): about 0.07 CPU-s of the
+    project's own modules per child start, twice a flight (docs/RESULTS.md, session 6). With a
+    cache the children write their bytecode under ``bytecode_cache`` (``PYTHONPYCACHEPREFIX``,
+    outside the source tree) and the next flight's children load it; Python checks each entry
+    against its source's size and time, so an edited module is compiled again.
+    """
+    if bytecode_cache is None:
+        return None
+    env = {k: v for k, v in environ.items() if k != "PYTHONDONTWRITEBYTECODE"}
+    env["PYTHONPYCACHEPREFIX"] = str(bytecode_cache)
+    return env
+
+
 class Child:
     """A child process reaped with ``os.wait4`` so that its CPU time is known exactly."""
 
-    def __init__(self, name: str, cmd: list[str], log) -> None:
+    def __init__(self, name: str, cmd: list[str], log, env: Mapping[str, str] | None = None) -> None:
         self.name = name
-        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
         self.cpu_s: float | None = None
 
     @property
@@ -347,8 +365,9 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
         try:
             for i in range(hooks.cpu_hogs):
                 children.append(Child(f"cpu_hog_{i}", _hog_cmd(), subprocess.DEVNULL))
-            comp = Child("companion", comp_cmd(1), comp_log)
-            sitl = Child("sitl", sitl_cmd, sitl_log)
+            env = child_env(os.environ, opts.bytecode_cache)
+            comp = Child("companion", comp_cmd(1), comp_log, env)
+            sitl = Child("sitl", sitl_cmd, sitl_log, env)
             children += [comp, sitl]
             _write_pids(out, children)
             last_print = last_stop_check = 0.0
@@ -421,7 +440,7 @@ def _fly(opts: RunOptions, scenario, mission_copy: Path, ports: PortBlock, stop_
                     and now - killed_at_wall >= hooks.restart_companion_after_s
                 ):
                     restarts = 1
-                    comp = Child("companion_2", comp_cmd(2), comp_log)
+                    comp = Child("companion_2", comp_cmd(2), comp_log, env)
                     children.append(comp)
                     hook_events.append({"hook": "companion_restarted", "t_s": sim_s, "pid": comp.pid})
                     _write_pids(out, children)

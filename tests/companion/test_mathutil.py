@@ -1,4 +1,5 @@
-"""companion.mathutil.frozen_maker: the fast constructors build the very objects __init__ builds."""
+"""companion.mathutil.frozen_maker and frozen_replacer: the fast constructors build the very objects
+__init__ and dataclasses.replace build."""
 
 from __future__ import annotations
 
@@ -8,7 +9,8 @@ import pickle
 import pytest
 
 from companion.flight import FlightDiag, FlightState
-from companion.mathutil import frozen_maker
+from companion.inputs import Fix, InputState
+from companion.mathutil import frozen_maker, frozen_replacer
 
 
 def _values(cls: type) -> dict[str, object]:
@@ -50,3 +52,50 @@ def test_a_slotted_subclass_falls_back_to_the_slot_descriptors():
 
     obj = frozen_maker(Child, keywords=True)(a=1.0, b=2.0)
     assert type(obj) is Child and obj == Child(1.0, 2.0)
+
+
+@pytest.mark.parametrize("cls", [InputState, FlightState, FlightDiag])
+def test_the_replacer_builds_what_dataclasses_replace_builds(cls):
+    src = cls(**_values(cls)) if cls is not InputState else InputState()
+    evolve = frozen_replacer(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    changes = [{}, *({n: (i, "x")} for i, n in enumerate(names)), {n: 7.5 for n in names[::3]}]
+    for change in changes:
+        got, ref = evolve(src, **change), dataclasses.replace(src, **change)
+        assert type(got) is cls and got == ref and repr(got) == repr(ref)
+        assert pickle.loads(pickle.dumps(got)) == ref
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            setattr(got, names[0], 1.0)
+    assert evolve(src) is not src and evolve(src) == src  # a new object, as replace gives
+
+
+def test_the_replacer_keeps_shared_values_and_refuses_unknown_or_positional_fields():
+    fix = Fix(t_s=1.0, lat_deg=45.0, lon_deg=5.0, alt_amsl_m=300.0, v_ned_m_s=(0.0, 0.0, 0.0))
+    src = InputState(vehicle_fix=fix)
+    evolve = frozen_replacer(InputState)
+    assert evolve(src, t_s=2.0).vehicle_fix is fix  # the same value object, as replace keeps it
+    with pytest.raises(TypeError, match="tilt"):
+        evolve(src, tilt=1.0)
+    with pytest.raises(TypeError):
+        evolve(src, 1.0)  # every field is keyword-only
+
+
+def test_the_replacer_refuses_classes_it_cannot_mirror():
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Checked:
+        a: float
+
+        def __post_init__(self) -> None:
+            if self.a < 0:
+                raise ValueError("a < 0")
+
+    @dataclasses.dataclass(frozen=True, slots=True)
+    class Derived:
+        a: float
+        b: float = dataclasses.field(init=False, default=0.0)
+
+    for cls in (Checked, Derived):
+        with pytest.raises(TypeError, match=r"dataclasses\.replace"):
+            frozen_replacer(cls)
+    with pytest.raises(TypeError, match="not a dataclass"):
+        frozen_replacer(int)

@@ -208,3 +208,27 @@ def test_port_blocks_never_overlap_and_are_held_across_processes():
     # released when the holder leaves: the same start now gets the block back
     with port_block(start=a.index) as again:
         assert again.index == a.index
+
+
+def test_a_bytecode_cache_lifts_the_no_bytecode_setting_for_the_children_only():
+    from missions.runner import child_env
+
+    environ = {"PATH": "/bin", "PYTHONDONTWRITEBYTECODE": "1", "PYTHONPATH": "/src"}
+    assert child_env(environ, None) is None, "no cache: the children inherit the runner's environment"
+    env = child_env(environ, Path("/tmp/cache"))
+    assert env == {"PATH": "/bin", "PYTHONPATH": "/src", "PYTHONPYCACHEPREFIX": "/tmp/cache"}
+    assert environ["PYTHONDONTWRITEBYTECODE"] == "1", "the runner's own environment is left alone"
+
+
+@pytest.mark.slow
+def test_the_flights_of_a_pool_workdir_share_one_bytecode_cache(short_mission, tmp_path):
+    from missions.campaign import fly_one
+
+    (spec,) = flight_specs([mission_ref(short_mission)], ["paper"], [1])
+    work = tmp_path / "work"
+    rec = fly_one(spec, str(work))
+    assert rec.summary["outcome"] == "TIMEOUT" and rec.summary["sim_time_s"] >= 4.9
+    cache = work / "pycache"
+    for module in ("companion/core", "companion/homing", "sitl/app", "sitl/dynamics"):
+        assert list(cache.glob(f"**/{module}.cpython-*.pyc")), f"{module} was compiled into the cache"
+    assert not (work / spec.key).exists(), "the run folder went back in the record, and was removed"
