@@ -13,7 +13,8 @@ Results (written after every flight, so an interrupted campaign leaves valid fil
 ``campaign.csv`` (one row per flight, :data:`CSV_SCORES`), ``campaign.json`` (success rate with a
 95 % Wilson interval, median / p95 / max of each score per mission and controller, a paper vs
 cascade Mann-Whitney U per mission), ``campaign_pad_error.png`` and
-``campaign_touchdown_speeds.png`` (empirical CDFs).
+``campaign_touchdown_speeds.png`` (empirical CDFs).  A resumed campaign's files cover every finished
+flight of the folder, requested or not (:func:`run_campaign`).
 """
 
 from __future__ import annotations
@@ -398,7 +399,7 @@ def _row(summary: dict[str, Any], condition_names: Sequence[str], run_dir: str) 
         "controller": summary.get("controller"),
         "seed": summary.get("seed"),
     }
-    conds = summary.get("conditions") or {}
+    conds = _conditions(summary)
     for name in condition_names:
         row[name] = conds.get(name)
     row["outcome"] = summary.get("outcome")
@@ -445,12 +446,18 @@ def _group(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
             "outcomes": outcomes, "scores": scores}  # fmt: skip
 
 
+def group_name(summary: dict[str, Any]) -> str:
+    """The aggregate group of a flight: ``mission:controller`` (``mission/scenario:controller``)."""
+    s = summary
+    name = s.get("mission") if not s.get("scenario") else f"{s.get('mission')}/{s.get('scenario')}"
+    return f"{name}:{s.get('controller')}"
+
+
 def aggregate(summaries: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """campaign.json: per mission and controller, overall, and paper vs baseline per mission."""
     groups: dict[str, list[dict[str, Any]]] = {}
     for s in summaries:
-        name = s.get("mission") if not s.get("scenario") else f"{s.get('mission')}/{s.get('scenario')}"
-        groups.setdefault(f"{name}:{s.get('controller')}", []).append(s)
+        groups.setdefault(group_name(s), []).append(s)
     out: dict[str, Any] = {
         "flights": len(summaries),
         "overall": _group(summaries),
@@ -522,23 +529,99 @@ def draw_cdfs(out: Path, summaries: Sequence[dict[str, Any]]) -> list[Path]:
 @dataclass(frozen=True, slots=True)
 class CampaignResult:
     out: Path
-    summaries: tuple[dict[str, Any], ...]
+    summaries: tuple[dict[str, Any], ...]  # the requested flights that are finished, in their order
     flown: int  # flights flown by this call (the rest were finished before: --resume)
     wall_s: float
-    aggregates: dict[str, Any]
+    aggregates: dict[str, Any]  # over summaries and kept (campaign.json)
+    kept: tuple[dict[str, Any], ...] = ()  # finished flights of the folder outside the requested set
 
 
 class CampaignExistsError(RuntimeError):
     pass
 
 
-def _finished(out: Path, spec: FlightSpec) -> dict[str, Any] | None:
-    p = out / "flights" / spec.key / "summary.json"
+def _write_json(path: Path, doc: dict[str, Any]) -> None:
+    """Write atomically, like :func:`write_csv`."""
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
+    tmp.replace(path)
+
+
+def _finished_summary(folder: Path) -> dict[str, Any] | None:
+    """The summary of the flight in ``folder`` if it finished (None: absent, unreadable, unfinished)."""
     try:
-        s = json.loads(p.read_text())
+        s = json.loads((folder / "summary.json").read_text())
     except (OSError, ValueError):
         return None
-    return None if s.get("outcome") in UNFINISHED else s
+    if not isinstance(s, dict) or s.get("outcome") in UNFINISHED:
+        return None
+    return s
+
+
+def _finished(out: Path, spec: FlightSpec) -> dict[str, Any] | None:
+    return _finished_summary(out / "flights" / spec.key)
+
+
+def _seed_order(summary: dict[str, Any]) -> tuple[str, str, str, int]:
+    seed = summary.get("seed")
+    return (str(summary.get("mission")), str(summary.get("scenario") or ""), str(summary.get("controller")),
+            seed if isinstance(seed, int) else 0)  # fmt: skip
+
+
+def kept_flights(out: Path, requested: Iterable[str]) -> dict[str, dict[str, Any]]:
+    """The finished flights of ``out/flights/`` whose keys are not ``requested``, by key.
+
+    Ordered by mission, scenario, controller and seed (the order :func:`flight_specs` makes).
+    """
+    flights_dir = Path(out) / "flights"
+    if not flights_dir.is_dir():
+        return {}
+    skip = set(requested)
+    found = []
+    for folder in sorted(flights_dir.iterdir()):
+        if folder.name in skip or not folder.is_dir():
+            continue
+        s = _finished_summary(folder)
+        if s is not None:
+            found.append((_seed_order(s), folder.name, s))
+    return {key: s for _, key, s in sorted(found, key=lambda t: (t[0], t[1]))}
+
+
+def _conditions(summary: dict[str, Any]) -> dict[str, Any]:
+    conds = summary.get("conditions")
+    return conds if isinstance(conds, dict) else {}
+
+
+def provenance(requested: Sequence[str], flown_now: Sequence[str], finished_before: Sequence[str],
+               kept: dict[str, dict[str, Any]]) -> dict[str, Any]:  # fmt: skip
+    """campaign.json's ``provenance``: which rows this call flew, found finished, or kept (by key),
+    and how many kept flights each aggregate group holds."""
+    kept_groups: dict[str, int] = {}
+    for s in kept.values():
+        kept_groups[group_name(s)] = kept_groups.get(group_name(s), 0) + 1
+    return {"requested": list(requested), "flown_now": list(flown_now),
+            "finished_before": list(finished_before), "kept": list(kept),
+            "kept_groups": dict(sorted(kept_groups.items()))}  # fmt: skip
+
+
+def _stream(
+    todo: Sequence[FlightSpec], scheduler: Any, workers: int | None, workdir: Path
+) -> Iterable[FlightRecord]:
+    """The records of ``todo`` as they finish: on the Dask cluster, in a local pool, or none."""
+    if not todo:
+        return ()  # no pool started for nothing
+    if scheduler is not None:
+        return _iter_dask(todo, scheduler)
+    return _iter_local(todo, workers or os.cpu_count() or 1, workdir)
+
+
+def _store(rec: FlightRecord, dest: Path) -> None:
+    """A record's run folder into ``dest`` (a record without one: its summary alone)."""
+    if rec.archive:
+        unpack(rec, dest)
+    else:
+        dest.mkdir(parents=True, exist_ok=True)
+        (dest / "summary.json").write_text(json.dumps(rec.summary, indent=2) + "\n")
 
 
 def run_campaign(
@@ -555,6 +638,16 @@ def run_campaign(
 
     ``scheduler``: a Dask scheduler address (``tcp://host:8786``) or a ``distributed`` cluster
     object; None flies in a local process pool of ``workers`` (default: the number of cores).
+
+    The tables describe the folder, not the request: with ``resume``, the finished flights of
+    ``out/flights/`` outside ``specs`` (another mission, controller or seed of an earlier call)
+    are *kept*: their rows follow the requested ones in campaign.csv (whose condition columns are
+    the union over every row), the aggregates of campaign.json and the figures cover them too, and
+    campaign.json's ``provenance`` names, by key, the flights requested, flown now, finished
+    before and kept.  So a resume with a subset of the missions writes the same table as a resume
+    with all of them.  An unfinished flight (ERROR, STOPPED) outside ``specs`` is left in its
+    folder, untabulated, until a resume that requests it flies it again.  The tables are rewritten
+    after every flight, so an interrupted call leaves them valid, kept rows included.
     """
     out = Path(out)
     keys = [s.key for s in specs]
@@ -564,24 +657,30 @@ def run_campaign(
     if flights_dir.exists() and any(flights_dir.iterdir()) and not resume:
         raise CampaignExistsError(f"{out} already holds a campaign: --resume to finish it, or another --out")
     flights_dir.mkdir(parents=True, exist_ok=True)
-    done: dict[str, dict[str, Any]] = {}
-    todo = []
-    for s in specs:
-        prev = _finished(out, s) if resume else None
-        if prev is not None:
-            done[s.key] = prev
-        else:
-            todo.append(s)
-    cond_names = sorted({n for s in specs for n, _ in s.conditions})
+    done = {s.key: prev for s in specs if resume and (prev := _finished(out, s)) is not None}
+    todo = [s for s in specs if s.key not in done]
+    kept = kept_flights(out, keys) if resume else {}
+    finished_before = [k for k in keys if k in done]
+    flown_now: list[str] = []
+    # the union of every row's condition columns (each mission's [campaign] draws its own)
+    cond_names = sorted(
+        {n for s in specs for n, _ in s.conditions} | {n for s in kept.values() for n in _conditions(s)}
+    )
+
+    def tabled() -> list[tuple[str, dict[str, Any]]]:
+        """(key, summary) of every row: the requested flights finished, then the kept ones."""
+        return [(k, done[k]) for k in keys if k in done] + list(kept.items())
+
+    def aggregates(rows: list[tuple[str, dict[str, Any]]]) -> dict[str, Any]:
+        agg = aggregate([s for _, s in rows])
+        agg["provenance"] = provenance(keys, flown_now, finished_before, kept)
+        return agg
 
     def write_tables() -> None:
-        summaries = [done[k] for k in keys if k in done]
-        rows = [_row(done[k], cond_names, str(Path("flights") / k)) for k in keys if k in done]
-        write_csv(out / "campaign.csv", rows, csv_columns(cond_names))
-        agg = aggregate(summaries)
-        tmp = out / "campaign.json.tmp"
-        tmp.write_text(json.dumps(agg, indent=2, sort_keys=True) + "\n")
-        tmp.replace(out / "campaign.json")
+        rows = tabled()
+        write_csv(out / "campaign.csv", [_row(s, cond_names, str(Path("flights") / k)) for k, s in rows],
+                  csv_columns(cond_names))  # fmt: skip
+        _write_json(out / "campaign.json", aggregates(rows))
 
     t0 = time.monotonic()
     bar = None
@@ -590,22 +689,13 @@ def run_campaign(
 
         bar = tqdm(total=len(specs), initial=len(done), unit="flight", file=sys.stderr, dynamic_ncols=True)
     write_tables()
-    flown = 0
-    if scheduler is not None:
-        stream = _iter_dask(todo, scheduler)
-    else:
-        stream = _iter_local(todo, workers or os.cpu_count() or 1, out / ".work")
     try:
-        for rec in stream:
+        for rec in _stream(todo, scheduler, workers, out / ".work"):
             if rec.summary.get("outcome") == "STOPPED":
                 continue
-            if rec.archive:
-                unpack(rec, flights_dir / rec.key)
-            else:
-                (flights_dir / rec.key).mkdir(parents=True, exist_ok=True)
-                (flights_dir / rec.key / "summary.json").write_text(json.dumps(rec.summary, indent=2) + "\n")
+            _store(rec, flights_dir / rec.key)
             done[rec.key] = rec.summary
-            flown += 1
+            flown_now.append(rec.key)
             write_tables()
             if bar is not None:
                 ok = sum(1 for s in done.values() if s.get("passed"))
@@ -615,16 +705,18 @@ def run_campaign(
         if bar is not None:
             bar.close()
         shutil.rmtree(out / ".work", ignore_errors=True)
-    summaries = tuple(done[k] for k in keys if k in done)
-    agg = aggregate(summaries)
+    rows = tabled()
+    agg = aggregates(rows)
     wall_s = time.monotonic() - t0
     agg["wall_time_s"] = wall_s
+    flown = len(flown_now)
     agg["flights_flown_now"] = flown
     agg["flights_per_minute"] = 60.0 * flown / wall_s if wall_s > 0 and flown else None
-    (out / "campaign.json").write_text(json.dumps(agg, indent=2, sort_keys=True) + "\n")
+    _write_json(out / "campaign.json", agg)
     if figures:
-        draw_cdfs(out, summaries)
-    return CampaignResult(out, summaries, flown, wall_s, agg)
+        draw_cdfs(out, [s for _, s in rows])
+    summaries = tuple(done[k] for k in keys if k in done)
+    return CampaignResult(out, summaries, flown, wall_s, agg, tuple(kept.values()))
 
 
 def format_aggregates(agg: dict[str, Any]) -> str:
@@ -655,6 +747,14 @@ def format_aggregates(agg: dict[str, Any]) -> str:
                 parts.append(f"{key} U = {t['u']:.0f}, p = {t['p_value']:.3g}")
         if parts:
             lines.append(f"{mission}: paper vs baseline (Mann-Whitney U): " + "; ".join(parts))
+    prov = agg.get("provenance")
+    if prov:
+        line = f"flights: {len(prov['flown_now'])} flown now, {len(prov['finished_before'])} finished before"
+        if prov["kept"]:
+            groups = ", ".join(f"{g} ({n})" for g, n in prov["kept_groups"].items())
+            line += (f", {len(prov['kept'])} kept from outside the requested set (in the table and the rates "
+                     f"above): {groups}")  # fmt: skip
+        lines.append(line)
     return "\n".join(lines)
 
 

@@ -2,12 +2,15 @@
 
 The flights are real (SITL + companion over loopback UDP, lockstep) but short: a 5 s mission,
 so every run ends as a TIMEOUT in the air with the conditions drawn from its ``[campaign]``.
+The tables of a resume with a subset of a folder's missions are checked on folders built from
+summaries (no flight flown).
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import json
 import os
 import signal
@@ -208,3 +211,126 @@ def test_port_blocks_never_overlap_and_are_held_across_processes():
     # released when the holder leaves: the same start now gets the block back
     with port_block(start=a.index) as again:
         assert again.index == a.index
+
+
+# ------------------------------------------------- resume with a subset of the folder's missions
+# These build the campaign folder from summaries (the files fly_one leaves in flights/KEY/), so
+# no flight is flown: a resume whose requested flights are all finished flies nothing.
+def _mission_file(folder: Path, name: str, campaign: str) -> Path:
+    p = folder / f"{name}.toml"
+    p.write_text(f'[mission]\nname = "{name}"\nduration_s = 5.0\n\n[campaign]\n{campaign}\n')
+    return p
+
+
+@pytest.fixture
+def three_missions(tmp_path) -> list[Path]:
+    """Three missions whose ``[campaign]`` tables draw different conditions (different CSV columns)."""
+    return [
+        _mission_file(tmp_path, "alpha", "wind_speed_m_s = { uniform = [0.0, 4.0] }"),
+        _mission_file(tmp_path, "bravo", "disturbance_force_n = { uniform = [0.5, 2.0] }"),
+        _mission_file(tmp_path, "charlie", "camera_latency_s = { uniform = [0.0, 0.1] }"),
+    ]
+
+
+def _finish(out: Path, spec, *, passed: bool, pad_m: float) -> dict:
+    """The summary.json of a finished flight of ``spec`` in ``out/flights/KEY/``."""
+    s = {"mission": spec.mission, "controller": spec.controller, "seed": spec.seed, "scenario": spec.scenario,
+         "conditions": dict(spec.conditions), "outcome": "LANDED" if passed else "CRASHED", "passed": passed,
+         "ended_by": "landed", "pad_distance_m": pad_m, "touchdown_v_z_m_s": -0.2}  # fmt: skip
+    folder = out / "flights" / spec.key
+    folder.mkdir(parents=True)
+    (folder / "summary.json").write_text(json.dumps(s, indent=2, sort_keys=True) + "\n")
+    return s
+
+
+def _finished_folder(out: Path, missions: list[Path]) -> list:
+    """A campaign folder of 2 seeds of each mission, every flight finished; 5 of the 6 passed."""
+    specs = flight_specs([mission_ref(m) for m in missions], ["paper"], [1, 2])
+    for i, spec in enumerate(specs):
+        _finish(out, spec, passed=i != 3, pad_m=0.01 * (i + 1))
+    return specs
+
+
+def _rows(out: Path) -> tuple[list[str], list[dict]]:
+    with open(out / "campaign.csv") as f:
+        reader = csv.DictReader(f)
+        return list(reader.fieldnames or []), list(reader)
+
+
+def test_a_resume_of_a_subset_keeps_the_rows_of_the_other_finished_flights(three_missions, tmp_path):
+    out = tmp_path / "c"
+    specs = _finished_folder(out, three_missions)
+    full = run_campaign(specs, out, workers=1, resume=True, progress=False, figures=False)
+    assert full.flown == 0
+    cols_full, rows_full = _rows(out)
+
+    alpha = [s for s in specs if s.mission == "alpha"]
+    sub = run_campaign(alpha, out, workers=1, resume=True, progress=False, figures=False)
+    assert sub.flown == 0
+    cols, rows = _rows(out)
+    # the table is the folder's: the same header (every mission's condition columns) and rows as
+    # a resume of the full set writes
+    assert cols == cols_full
+    assert {"wind_speed_m_s", "disturbance_force_n", "camera_latency_s"} <= set(cols)
+    assert rows == rows_full
+    assert [r["run_dir"] for r in rows] == [str(Path("flights") / s.key) for s in specs]
+    bravo = next(r for r in rows if r["mission"] == "bravo")
+    assert bravo["wind_speed_m_s"] == "" and 0.5 <= float(bravo["disturbance_force_n"]) <= 2.0
+    # the result's summaries are the requested flights; the kept ones are beside them
+    assert [s["mission"] for s in sub.summaries] == ["alpha", "alpha"]
+    assert [s["mission"] for s in sub.kept] == ["bravo", "bravo", "charlie", "charlie"]
+
+
+def test_the_aggregates_of_a_subset_resume_cover_the_folder_and_name_the_kept_flights(
+    three_missions, tmp_path
+):
+    out = tmp_path / "c"
+    specs = _finished_folder(out, three_missions)
+    alpha = [s for s in specs if s.mission == "alpha"]
+    run_campaign(alpha, out, workers=1, resume=True, progress=False, figures=False)
+    agg = json.loads((out / "campaign.json").read_text())
+    assert agg["flights"] == 6
+    assert agg["overall"]["passed"] == 5 and agg["overall"]["success_rate"] == pytest.approx(5 / 6)
+    assert set(agg["groups"]) == {"alpha:paper", "bravo:paper", "charlie:paper"}
+    assert agg["groups"]["bravo:paper"]["passed"] == 1, "the 4th flight (bravo seed 2) crashed"
+    assert agg["provenance"] == {
+        "requested": [s.key for s in alpha],
+        "flown_now": [],
+        "finished_before": [s.key for s in alpha],
+        "kept": [s.key for s in specs if s.mission != "alpha"],
+        "kept_groups": {"bravo:paper": 2, "charlie:paper": 2},
+    }
+
+
+@pytest.mark.slow  # a pool worker process (the flight is refused before any SITL starts)
+def test_a_flight_flown_in_a_subset_resume_joins_the_kept_rows(three_missions, tmp_path):
+    """The table rewritten after each flight (what Ctrl-C leaves) holds the kept rows too."""
+    out = tmp_path / "c"
+    specs = _finished_folder(out, three_missions)
+    # a third alpha flight, refused by the runner (a mass it cannot fly): ERROR at once, no SITL
+    extra = dataclasses.replace(
+        flight_specs([mission_ref(three_missions[0])], ["paper"], [3])[0],
+        patch={"vehicle": {"mass_kg": -1.0}},
+    )
+    r = run_campaign([extra], out, workers=1, resume=True, progress=False, figures=False)
+    assert r.flown == 1 and r.summaries[0]["outcome"] == "ERROR"
+    _, rows = _rows(out)
+    assert [row["run_dir"] for row in rows] == [
+        str(Path("flights") / k) for k in [extra.key, *(s.key for s in specs)]
+    ]
+    agg = json.loads((out / "campaign.json").read_text())
+    assert agg["flights"] == 7 and agg["provenance"]["flown_now"] == [extra.key]
+    assert len(agg["provenance"]["kept"]) == 6
+
+
+def test_the_printed_aggregates_say_which_flights_were_kept(three_missions, tmp_path):
+    out = tmp_path / "c"
+    _finished_folder(out, three_missions)
+    p = subprocess.run(
+        [sys.executable, "-m", "missions", "campaign", str(three_missions[0]), "--seeds", "2",
+         "--controller", "paper", "--out", str(out), "--resume", "--no-progress"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    assert "bravo:paper" in p.stdout and "charlie:paper" in p.stdout
+    assert "0 flown now, 2 finished before, 4 kept from outside the requested set" in p.stdout
