@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 import threading
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 
 import pytest
@@ -36,6 +37,29 @@ def next_attitude(client: Client, timeout: float = 2.0) -> tuple[mavlink.MAVLink
                 client.send(mavlink.MAVLink_timesync_message(1, m.ts1))
             before.append(m)
     return None, before
+
+
+def _run_catching(app: SitlApp, out: list[BaseException]) -> None:
+    try:
+        app.run()
+    except BaseException as exc:
+        out.append(exc)
+
+
+@contextlib.contextmanager
+def lockstep_rig(app: SitlApp, off: Client) -> Iterator[tuple[threading.Thread, list[BaseException]]]:
+    """``app`` run in a thread: yields (the thread, what its run raised); on leaving, however the
+    body ends, the app is stopped, the thread joined (5 s at most) and the app and ``off`` closed."""
+    errors: list[BaseException] = []
+    th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
+    th.start()
+    try:
+        yield th, errors
+    finally:
+        app.stop()
+        th.join(timeout=5)
+        app.close()
+        off.close()
 
 
 def test_holds_at_zero_until_a_client_heartbeat() -> None:
@@ -88,27 +112,12 @@ def test_a_silent_client_ends_the_run_with_a_clear_error() -> None:
         sitl=SitlConfig(lockstep_timeout_s=0.5),
     )
     app = SitlApp(None, lockstep=True, shell=shell)
-    result: list[BaseException] = []
-    th = threading.Thread(target=lambda: _run_catching(app, result), daemon=True)
-    th.start()
-    try:
+    with lockstep_rig(app, off) as (th, result):
         off.connect()
         th.join(timeout=5)
         assert not th.is_alive()
         assert len(result) == 1 and isinstance(result[0], LockstepTimeout)
         assert "time_boot_ms=0" in str(result[0]) and "SET_ATTITUDE_TARGET" in str(result[0])
-    finally:
-        app.stop()
-        th.join(timeout=5)
-        app.close()
-        off.close()
-
-
-def _run_catching(app: SitlApp, out: list[BaseException]) -> None:
-    try:
-        app.run()
-    except BaseException as exc:
-        out.append(exc)
 
 
 def scripted_flight(
@@ -147,12 +156,9 @@ def scripted_flight(
         netem=netem or NetemConfig(),
     )
     app = SitlApp(None, lockstep=True, shell=shell, out_dir=out_dir, seed=seed)
-    errors: list[BaseException] = []
-    th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
     deaf, mute = set(deaf_at), set(mute_at)
     seen: set[int] = set()
-    th.start()
-    try:
+    with lockstep_rig(app, off) as (th, errors):
         off.connect()
         while th.is_alive():
             att, _ = next_attitude(off, 0.5)
@@ -177,11 +183,6 @@ def scripted_flight(
             thrust = 0.62 if 1500 <= t_ms < 3000 else 0.47
             off.setpoint(thrust, rates=(0.05 if 2500 <= t_ms < 2700 else 0.0, 0.0, 0.0), time_boot_ms=t_ms)
         th.join(timeout=10)
-    finally:
-        app.stop()
-        th.join(timeout=5)
-        app.close()
-        off.close()
     assert not errors, errors
     return (out_dir / "truth.csv").read_text(), (out_dir / "events.jsonl").read_text()
 
@@ -434,15 +435,12 @@ def test_over_an_impaired_link_a_tick_whose_last_datagram_is_not_an_awaited_atti
         netem=NetemConfig(latency_s=0.05, duplicate_probability=1.0),
     )
     app = SitlApp(None, lockstep=True, shell=shell, out_dir=tmp_path)
-    errors: list[BaseException] = []
-    th = threading.Thread(target=lambda: _run_catching(app, errors), daemon=True)
 
     def next_barrier(timeout: float = 2.0) -> mavlink.MAVLink_message | None:
         return off.wait(lambda m: m.get_type() == "TIMESYNC" and m.get_srcSystem() == 1, timeout)
 
     caplog.set_level(logging.INFO, logger="sitl")
-    th.start()
-    try:
+    with lockstep_rig(app, off) as (th, errors):
         off.connect()
         first = next_barrier()
         assert first is not None and (first.tc1, first.ts1) == (0, 50_000_000) and app.t_us == 50_000
@@ -463,11 +461,6 @@ def test_over_an_impaired_link_a_tick_whose_last_datagram_is_not_an_awaited_atti
             if att is not None:
                 off.setpoint(0.0, time_boot_ms=att.time_boot_ms)
         th.join(timeout=5)
-    finally:
-        app.stop()
-        th.join(timeout=5)
-        app.close()
-        off.close()
     assert not errors, errors
     stop = stop_event((tmp_path / "events.jsonl").read_text())
     # (on a loaded machine the client may be slower than lockstep_resend_s now and then: more resends)
