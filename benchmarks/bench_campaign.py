@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import sys
 import tempfile
@@ -22,9 +23,22 @@ from missions.stats import wilson_interval
 ROOT = Path(__file__).resolve().parents[1]
 
 
+def _cpu_s() -> float:
+    """CPU of this process and of every reaped descendant: the pool's workers (reaped at its
+    shutdown) carry their flights' SITL and companion (reaped by wait4) in their own counts."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def campaign(mission: Path, flights: int, workers: int, out: Path) -> tuple[float, list[dict]]:
     specs = flight_specs([mission_ref(mission)], None, range(1, flights + 1))
+    cpu0 = _cpu_s()
     r = run_campaign(specs, out, workers=workers, progress=True, figures=False)
+    total = _cpu_s() - cpu0
+    flown = sum(s.get("cpu_time_s") or 0.0 for s in r.summaries)
+    print(f"all CPU of the campaign (this process, the pool and the flights): {total:.0f} CPU-s = "
+          f"{total / max(1, len(r.summaries)):.2f} per flight, of which the pool's and this process's own "
+          f"work (scoring, archives, tables, start-up) {(total - flown) / max(1, len(r.summaries)):.2f}")  # fmt: skip
     return r.wall_s, list(r.summaries)
 
 
@@ -38,6 +52,14 @@ def report(tag: str, workers: int, wall_s: float, summaries: list[dict]) -> floa
     print(f"{tag}: {n} flights on {workers} worker(s) in {wall_s:.1f} s wall = {fpm:.2f} flights/min; "
           f"per flight wall median {statistics.median(walls):.1f} s, p99 {p99:.1f} s; "
           f"success {ok}/{n} = {100.0 * ok / n:.1f} % (95 % Wilson [{100 * lo:.1f}, {100 * hi:.1f}] %)")  # fmt: skip
+    cpus = sorted(s["cpu_time_s"] for s in summaries if s.get("cpu_time_s"))
+    if cpus:
+        cores = os.cpu_count() or 1
+        budget = 300.0 * cores / 100
+        print(f"{tag}: flight processes' CPU (SITL + companion, from wait4) per flight median {statistics.median(cpus):.2f} s, "
+              f"p99 {cpus[min(len(cpus) - 1, round(0.99 * (len(cpus) - 1)))]:.2f} s; all flights {sum(cpus):.0f} CPU-s "
+              f"= {100.0 * sum(cpus) / (wall_s * cores):.0f} % of {cores} cores over the wall time; "
+              f"100 flights in 5 min on {cores} cores allow {budget:.1f} CPU-s per flight, the pool's own work included")  # fmt: skip
     return fpm
 
 
