@@ -4,7 +4,7 @@ wall-clock real-time factor; median, p99 and max over several runs.
 
     python benchmarks/bench_mission.py [--runs 3] [--mission missions/paper.toml]
                                        [--baseline-repo DIR] [--baseline-mission FILE]
-                                       [--camera-only] [--seed N]
+                                       [--camera-only] [--seed N] [--bytecode-cache]
 
 The headline figure is **CPU-s per simulated second** (user + system time of each child process,
 from the ``os.wait4`` rusage the runner reaps it with, start-up included, divided by the
@@ -27,7 +27,10 @@ working directory, so ``python -m sitl`` imports that checkout's packages first.
 ``--baseline-repo``): e.g. the same mission with another ``[camera] jpeg_quality``, to weigh a
 configuration change against what the vision makes of it (frames and fixes are printed per
 flight, and the touchdown distance from the pad centre). ``--camera-only`` skips the camera-off
-flights.
+flights. ``--bytecode-cache``: every flight's children share one bytecode cache, filled by a first
+flight of each variant that is not counted (missions/runner.py ``child_env``, as a campaign's
+flights do): the start-up of an installed deployment, where this machine's
+PYTHONDONTWRITEBYTECODE would otherwise make each child compile the project's modules again.
 """
 
 from __future__ import annotations
@@ -103,9 +106,14 @@ def working_directory(path: Path) -> Iterator[None]:
         os.chdir(old)
 
 
-def fly_once(mission: Path, out: Path, repo: Path, camera: bool, seed: int | None = None) -> Flight:
+def fly_once(
+    mission: Path, out: Path, repo: Path, camera: bool, seed: int | None = None, pycache: Path | None = None
+) -> Flight:
     with working_directory(repo):
-        r = run(RunOptions(mission=mission, out=out, progress=False, camera=camera, seed=seed))
+        opts = RunOptions(
+            mission=mission, out=out, progress=False, camera=camera, seed=seed, bytecode_cache=pycache
+        )
+        r = run(opts)
     s = score_run(out, wall_s=r.wall_s)
     by = dict(r.cpu_s_by_process)
     missing = [p for p in PROCESSES if p not in by]
@@ -187,6 +195,11 @@ def main() -> int:
     )
     ap.add_argument("--camera-only", action="store_true", help="skip the camera-off flights")
     ap.add_argument("--seed", type=int, default=None, help="fly this seed (default: the mission's)")
+    ap.add_argument(
+        "--bytecode-cache",
+        action="store_true",
+        help="the children of every flight share a bytecode cache (as a campaign's do): start-up as deployed",
+    )
     args = ap.parse_args()
     mission = args.mission.resolve()
     missions = {"this": mission}
@@ -198,10 +211,16 @@ def main() -> int:
     results: dict[tuple[str, bool], list[Flight]] = {(v, c): [] for v, _ in variants for c in cameras}
     load0 = os.getloadavg()[0]
     with tempfile.TemporaryDirectory() as d:
+        pycache = Path(d) / "pycache" if args.bytecode_cache else None
+        if pycache is not None:  # one flight of each variant first, to fill the cache
+            for tag, repo in variants:
+                fly_once(missions[tag], Path(d) / f"{tag}-warm", repo, cameras[0], args.seed, pycache)
         for i in range(args.runs):
             for camera in cameras:
                 for tag, repo in variants:
-                    fl = fly_once(missions[tag], Path(d) / f"{tag}-{camera}-{i}", repo, camera, args.seed)
+                    fl = fly_once(
+                        missions[tag], Path(d) / f"{tag}-{camera}-{i}", repo, camera, args.seed, pycache
+                    )
                     results[(tag, camera)].append(fl)
                     print(
                         f"  #{i} {tag:4s} camera {'on ' if camera else 'off'}: {fl.sim_s:.1f} sim-s, wall {fl.wall_s:.1f} s "
@@ -213,6 +232,7 @@ def main() -> int:
     print(
         f"{' vs '.join(sorted({m.name for m in missions.values()}))}, lockstep, {args.runs} runs each; 1-min load average {load0:.1f} -> {load1:.1f} "
         f"on {os.cpu_count()} CPUs (wall figures are only as good as the machine was idle)"
+        + ("; children with a shared bytecode cache" if args.bytecode_cache else "")
     )
     for camera in cameras:
         label = "camera 640x480@30Hz" if camera else "camera off         "
