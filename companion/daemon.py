@@ -125,14 +125,20 @@ class Daemon:
         signal.signal(signal.SIGINT, self.request_stop)
         last_rx = self.clock()
         last_hb = -1e9
+        beacon_blind = True  # the last beacon left before the autopilot's address was known
         heard = False
         try:
             while not self._stop:
                 now = self.clock()
                 ticking = self.core.inputs.attitude_t_s is not None
                 platform_unheard = self.platform is not None and self.platform.peer_address is None
-                if (not ticking or platform_unheard) and now - last_hb >= self.opts.discovery_heartbeat_s:
+                peer_known = self.link.peer_address is not None
+                # a beacon sent before the autopilot was heard went nowhere (udpin): the first
+                # one it can hear goes out as soon as its address is known, not a period later
+                due = now - last_hb >= self.opts.discovery_heartbeat_s or (beacon_blind and peer_known)
+                if (not ticking or platform_unheard) and due:
                     last_hb = now
+                    beacon_blind = not peer_known
                     self._send_discovery_heartbeat(autopilot=not ticking)
                 msgs = self._receive(0.05)
                 if not msgs:

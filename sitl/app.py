@@ -446,19 +446,21 @@ class SitlApp:
 
     # ------------------------------------------------------------------ receive phases
     def _hold_for_client(self) -> None:
-        """Lockstep: hold at t = 0 until a HEARTBEAT arrives on the offboard link."""
+        """Lockstep: hold at t = 0 until a HEARTBEAT arrives on the offboard link, sending ours
+        every ``[sitl] lockstep_hold_heartbeat_s`` of wall time meanwhile."""
         last_hb = -math.inf
         frame = None
+        period_s = self.shell.sitl.lockstep_hold_heartbeat_s
         while not self._stop.is_set() and self.gate.holding:
             now = self._monotonic()
-            if now - last_hb >= 1.0:
+            if now - last_hb >= period_s:
                 last_hb = now
                 est = self.control.estimate(0, self.vehicle, self.landed, self.rng)
                 frame = self._frame(0, est, self._nav(est))
                 for name, link in self.links.items():  # discovery on the wall clock: past the impairment
                     if name is not LinkName.PLATFORM:
                         link.send_groups([([tm.heartbeat(frame)], *_AUTOPILOT)], direct=True)
-            self._poll(0.1)
+            self._poll(min(0.1, period_s))
             self._release_incoming()
             while self._pending and self.gate.holding:
                 rx = self._pending.popleft()

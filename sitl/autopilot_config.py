@@ -212,6 +212,10 @@ class SitlConfig:
     - ``lockstep_spin_us``: poll for the answer without sleeping for this long before blocking
       (0: block at once).  Process wakeups cost 50-200 us on small VMs; spinning trades CPU
       for real-time factor when the client answers quickly.
+    - ``lockstep_hold_heartbeat_s``: in lockstep, the wall-clock period of the HEARTBEATs sent
+      while holding at t = 0 for a client (before the sim clock starts, so no flight sees it).
+      A client started at the same moment may not be listening for the first one; at PX4's 1 Hz
+      each start would idle up to a second (0.9 s of every campaign flight, docs/RESULTS.md).
     - ``duration_s``: sim time after which the SITL stops by itself (0 = run until stopped).
     """
 
@@ -221,6 +225,7 @@ class SitlConfig:
     lockstep_resend_s: float = 0.5
     lockstep_spin_us: int = 0
     realtime_resync_s: float = 0.05
+    lockstep_hold_heartbeat_s: float = 0.1
     duration_s: float = 0.0
 
     def __post_init__(self) -> None:
@@ -251,7 +256,7 @@ class SitlConfig:
             "lockstep_timeout_s",
             f"must be > 0 (got {self.lockstep_timeout_s})",
         )
-        for key in ("lockstep_resend_s", "realtime_resync_s"):
+        for key in ("lockstep_resend_s", "realtime_resync_s", "lockstep_hold_heartbeat_s"):
             value = getattr(self, key)
             _finite(key, value)
             _check(0.0 < value <= 60.0, key, f"must be in (0, 60] s (got {value})")

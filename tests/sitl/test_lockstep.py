@@ -73,6 +73,22 @@ def test_holds_at_zero_until_a_client_heartbeat() -> None:
         assert att is not None and att.time_boot_ms == 0
 
 
+def test_the_hold_beacons_at_its_configured_wall_period() -> None:
+    """A client that comes up a moment after the SITL is found within the hold's period, not
+    PX4's 1 s: the hold is before t = 0, so no flight sees how often it beacons."""
+    with running_app(lockstep=True, sitl=SitlConfig(lockstep_hold_heartbeat_s=0.05)) as (app, off, _gcs):
+        msgs = off.collect(1.0)
+        beats = [m for _, m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == 1]
+        assert len(beats) >= 4, f"{len(beats)} HEARTBEATs in 1 s of hold at a 0.05 s period (1 Hz gives 1-2)"
+        assert app.t_us == 0 and not [m for _, m in msgs if m.get_type() == "ATTITUDE"]
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, 61.0, float("nan")])
+def test_a_hold_period_out_of_range_is_refused_with_its_key(bad: float) -> None:
+    with pytest.raises(ValueError, match="lockstep_hold_heartbeat_s"):
+        SitlConfig(lockstep_hold_heartbeat_s=bad)
+
+
 def test_each_tick_waits_for_the_answer_to_its_attitude() -> None:
     with running_app(lockstep=True) as (app, off, _gcs):
         off.connect()
