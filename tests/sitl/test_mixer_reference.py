@@ -49,11 +49,12 @@ def reference_mix(thrust_n: float, torque_frd_n_m, prm: DynamicsParams):
     u = c + scale * roll_pitch
     # yaw: the largest fraction in [0, 1] that keeps every rotor within [0, hi]
     k = 1.0
-    for ui, yi in zip(u, yaw, strict=True):
-        if yi > 0.0:
-            k = min(k, (hi - ui) / yi)
-        elif yi < 0.0:
-            k = min(k, ui / -yi)
+    with np.errstate(over="ignore"):  # a subnormal yaw share gives inf: no limit, as intended
+        for ui, yi in zip(u, yaw, strict=True):
+            if yi > 0.0:
+                k = min(k, (hi - ui) / yi)
+            elif yi < 0.0:
+                k = min(k, ui / -yi)
     u = np.clip(u + max(k, 0.0) * yaw, 0.0, hi)
     achieved = b @ u
     demanded = np.array([thrust_n, *torque_frd_n_m])
