@@ -30,6 +30,11 @@ def _cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def _p99(xs: list[float]) -> float:
+    """The p99 of sorted ``xs`` (the sample at 99 % of the way from the first to the last)."""
+    return xs[min(len(xs) - 1, round(0.99 * (len(xs) - 1)))] if xs else float("nan")
+
+
 def campaign(mission: Path, flights: int, workers: int, out: Path) -> tuple[float, list[dict]]:
     specs = flight_specs([mission_ref(mission)], None, range(1, flights + 1))
     cpu0 = _cpu_s()
@@ -47,7 +52,7 @@ def report(tag: str, workers: int, wall_s: float, summaries: list[dict]) -> floa
     ok = sum(1 for s in summaries if s.get("passed"))
     lo, hi = wilson_interval(ok, n)
     walls = sorted(s["wall_time_s"] for s in summaries if s.get("wall_time_s"))
-    p99 = walls[min(len(walls) - 1, round(0.99 * (len(walls) - 1)))] if walls else float("nan")
+    p99 = _p99(walls)
     fpm = 60.0 * n / wall_s
     print(f"{tag}: {n} flights on {workers} worker(s) in {wall_s:.1f} s wall = {fpm:.2f} flights/min; "
           f"per flight wall median {statistics.median(walls):.1f} s, p99 {p99:.1f} s; "
@@ -57,7 +62,7 @@ def report(tag: str, workers: int, wall_s: float, summaries: list[dict]) -> floa
         cores = os.cpu_count() or 1
         budget = 300.0 * cores / 100
         print(f"{tag}: flight processes' CPU (SITL + companion, from wait4) per flight median {statistics.median(cpus):.2f} s, "
-              f"p99 {cpus[min(len(cpus) - 1, round(0.99 * (len(cpus) - 1)))]:.2f} s; all flights {sum(cpus):.0f} CPU-s "
+              f"p99 {_p99(cpus):.2f} s; all flights {sum(cpus):.0f} CPU-s "
               f"= {100.0 * sum(cpus) / (wall_s * cores):.0f} % of {cores} cores over the wall time; "
               f"100 flights in 5 min on {cores} cores allow {budget:.1f} CPU-s per flight, the pool's own work included")  # fmt: skip
     return fpm

@@ -46,6 +46,7 @@ Pure: frozen state, changed with ``dataclasses.replace``; the caller passes the 
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
+from statistics import median
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,12 +134,6 @@ def answered(est: DelayEstimator, ts1_ns: int, tc1_ns: int) -> DelayEstimator:
     return est
 
 
-def _median(xs: list[float]) -> float:
-    xs = sorted(xs)
-    n = len(xs)
-    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
-
-
 def loop_delay_s(cfg: LoopDelayConfig, est: DelayEstimator, t_s: float) -> float | None:
     """The windowed median of (G6) at autopilot time ``t_s``: over the last ``window`` probes
     answered, and the overdue ones sent after the newest answered one (pending for longer than
@@ -149,9 +144,9 @@ def loop_delay_s(cfg: LoopDelayConfig, est: DelayEstimator, t_s: float) -> float
     if not answered_at:
         return None
     done = [d for p in probes if (d := p.delay_s) is not None][-cfg.window :]
-    m0 = _median(done)
+    m0 = median(done)
     ages = [t_s - p.sent_ns * 1e-9 for p in probes[answered_at[-1] + 1 :]]
-    return _median((done + [a for a in ages if a > m0])[-cfg.window :])
+    return median((done + [a for a in ages if a > m0])[-cfg.window :])
 
 
 def equivalent_latency_s(loop_delay: float, control_rate_hz: float) -> float:
