@@ -63,7 +63,7 @@ from missionfile import Mission
 from sitl import autopilot as ap
 from sitl import commandservice, missionservice, paramservice, router, timesync
 from sitl import telemetry as tm
-from sitl.autopilot_config import ShellConfig, load_shell
+from sitl.autopilot_config import PhysicsKernel, ShellConfig, load_shell
 from sitl.battery import battery_at
 from sitl.clock import (
     ClockMode,
@@ -185,7 +185,13 @@ class SitlApp:
         self.params: ParamStore = make_store(sitl_param_specs(self.shell.autopilot, cfg))
         self.settings = ap.settings_from(self.shell.autopilot, self.params)
         self.state = ap.AutopilotState(home_alt_amsl_m=self.home_geo[2])
-        self.control = FlightControl(cfg, self.shell.autopilot, self.params, seed)
+        self.control = FlightControl(
+            cfg,
+            self.shell.autopilot,
+            self.params,
+            seed,
+            compiled=self.shell.sitl.physics_kernel is PhysicsKernel.COMPILED,
+        )
         self.rng = np.random.default_rng([seed, 1])
 
         self.tick_us = self.shell.sitl.tick_us

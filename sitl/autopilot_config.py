@@ -35,6 +35,13 @@ class RateControllerKind(enum.Enum):
     PAPER46 = "paper46"  # the paper's torque law (46)
 
 
+class PhysicsKernel(enum.Enum):
+    """``[sitl] physics_kernel``: how the free-flight physics steps run; the floats are the same."""
+
+    COMPILED = "compiled"  # numba (sitl/kernel.py): ~10x faster a tick, ~0.4 CPU-s more a start
+    INTERPRETED = "interpreted"  # plain Python (no numba import)
+
+
 def _check(cond: bool, key: str, reason: str) -> None:
     if not cond:
         raise ValueError(f"{key}: {reason}")
@@ -217,6 +224,11 @@ class SitlConfig:
       A client started at the same moment may not be listening for the first one; at PX4's 1 Hz
       each start would idle up to a second (0.9 s of every campaign flight, docs/RESULTS.md).
     - ``duration_s``: sim time after which the SITL stops by itself (0 = run until stopped).
+    - ``physics_kernel``: "compiled" (numba, sitl/kernel.py) or "interpreted": the physics
+      steps in free flight as one compiled call per tick, or in Python.  Both give the same
+      floats bit for bit (a flight is byte-identical); compiled costs about 0.4 CPU-s more
+      at start (``import numba``, the cached kernels) and saves about 0.2 ms a tick, so it pays
+      after about 20 simulated seconds (docs/RESULTS.md).
     """
 
     physics_rate_hz: int = 1000
@@ -227,6 +239,7 @@ class SitlConfig:
     realtime_resync_s: float = 0.05
     lockstep_hold_heartbeat_s: float = 0.1
     duration_s: float = 0.0
+    physics_kernel: PhysicsKernel = PhysicsKernel.COMPILED
 
     def __post_init__(self) -> None:
         _check(

@@ -296,17 +296,46 @@ def step(
     """Advance the rigid body by ``dt_s`` with the rotor command held (RK4, exact motor lag).
 
     ``rotor_cmd_n`` are the per-rotor thrust commands (N), clamped to [0, T_max/4];
-    ``wrench`` is the disturbance (f_D, tau_w, held over the step).
+    ``wrench`` is the disturbance (f_D, tau_w, held over the step).  The arithmetic is
+    :func:`rk4_step`'s, which the compiled tick (sitl/kernel.py) runs too.
     """
     c1, c2, c3, c4 = rotor_cmd_n
     if (c1 - c1) or (c2 - c2) or (c3 - c3) or (c4 - c4):  # x - x is nan for nan and +-inf
         clamp_rotor_command(rotor_cmd_n, params)  # raises ValueError naming the rotor
-    (m_inv, g, kx, ky, kz, ijx, ijy, ijz, wnx, wny, wnz, cd1, cd2, a, k, hi, tau_m, kdw) = params.hot
+    p, v, q, w, t = rk4_step(
+        params.hot, rotor_cmd_n, state.rotor_thrust_n, wrench.force_frd_n, wrench.torque_frd_n_m,
+        wrench.force_ned_n, state.p_ned_m, state.v_ned_m_s, state.q, state.rate_frd_rad_s, dt_s,
+    )  # fmt: skip
+    return _new_state(p, v, q, w, t)
+
+
+def rk4_step(
+    hot: tuple[float, ...],
+    rotor_cmd_n: Rotor4,
+    rotor_thrust_n: Rotor4,
+    force_frd_n: Vec3,
+    torque_frd_n_m: Vec3,
+    force_ned_n: Vec3,
+    p: Vec3,
+    v: Vec3,
+    q: Quat,
+    w: Vec3,
+    dt_s: float,
+) -> tuple[Vec3, Vec3, Quat, Vec3, Rotor4]:
+    """One RK4 step of (11)-(12) on plain floats: (p, v, q, omega, rotor thrusts) after ``dt_s``.
+
+    ``hot`` is :attr:`DynamicsParams.hot`; the command is clamped to [0, T_max/4] here, and must
+    be finite (:func:`step` checks).  The four stages are written out (no loops, no arrays):
+    this is the 1 kHz path, interpreted by :func:`step` and compiled, unchanged, by
+    sitl/kernel.py, so both give the same floats bit for bit.
+    """
+    c1, c2, c3, c4 = rotor_cmd_n
+    (m_inv, g, kx, ky, kz, ijx, ijy, ijz, wnx, wny, wnz, cd1, cd2, a, k, hi, tau_m, kdw) = hot
     c1 = 0.0 if c1 < 0.0 else (hi if c1 > hi else c1)
     c2 = 0.0 if c2 < 0.0 else (hi if c2 > hi else c2)
     c3 = 0.0 if c3 < 0.0 else (hi if c3 > hi else c3)
     c4 = 0.0 if c4 < 0.0 else (hi if c4 > hi else c4)
-    t1, t2, t3, t4 = state.rotor_thrust_n
+    t1, t2, t3, t4 = rotor_thrust_n
     # rotor wrench of the command (the lag's target) and its offset at the start of the step
     cT = c1 + c2 + c3 + c4
     cL = a * (-c1 + c2 + c3 - c4)
@@ -318,14 +347,14 @@ def step(
     oN = k * (t1 + t2 - t3 - t4) - cN
     eh = math.exp(-0.5 * dt_s / tau_m)
     e1 = eh * eh
-    fx, fy, fz0 = wrench.force_frd_n
-    dlx, dly, dlz = wrench.torque_frd_n_m
-    gnx, gny, gnz = wrench.force_ned_n
+    fx, fy, fz0 = force_frd_n
+    dlx, dly, dlz = torque_frd_n_m
+    gnx, gny, gnz = force_ned_n
 
-    px, py, pz = state.p_ned_m
-    vx, vy, vz = state.v_ned_m_s
-    qw, qx, qy, qz = state.q
-    wx, wy, wz = state.rate_frd_rad_s
+    px, py, pz = p
+    vx, vy, vz = v
+    qw, qx, qy, qz = q
+    wx, wy, wz = w
 
     h = dt_s
     hh = 0.5 * dt_s
@@ -466,7 +495,7 @@ def step(
     nqy = qy + s * (d1_5 + 2.0 * (d2_5 + d3_5) + d4_5)
     nqz = qz + s * (d1_6 + 2.0 * (d2_6 + d3_6) + d4_6)
     n = 1.0 / math.sqrt(nqw * nqw + nqx * nqx + nqy * nqy + nqz * nqz)
-    return _new_state(
+    return (
         (npx, npy, npz),
         (nvx, nvy, nvz),
         (nqw * n, nqx * n, nqy * n, nqz * n),

@@ -94,11 +94,18 @@ class FlightControl:
     IMU_PERIOD_US = 20_000  # accelerometer and baro at 50 Hz
 
     def __init__(
-        self, physics: PhysicsConfig, autopilot_cfg: AutopilotConfig, params: ParamStore, seed: int = 1
+        self,
+        physics: PhysicsConfig,
+        autopilot_cfg: AutopilotConfig,
+        params: ParamStore,
+        seed: int = 1,
+        *,
+        compiled: bool = False,
     ) -> None:
+        """``compiled``: free-flight physics steps in one numba call a tick (sitl/kernel.py)."""
         self.physics = physics
         self.autopilot_cfg = autopilot_cfg
-        self.world = make_world(physics)
+        self.world = make_world(physics, compiled=compiled)
         self.params = params
         self._gps_period_us = round(1e6 / physics.sensors.gps_rate_hz)
         self._next_gps_us = 0

@@ -66,14 +66,33 @@ def _new_result(rotors: Rotor4, thrust: float, torque: Vec3, deficit: Vec3, satu
 def mix(thrust_n: float, torque_frd_n_m: Vec3, params: DynamicsParams) -> MixerResult:
     """Rotor thrusts for a collective thrust and body torque, desaturated as described above.
 
-    Non-finite inputs raise ``ValueError`` (the caller should refuse the setpoint).
+    Non-finite inputs raise ``ValueError`` (the caller should refuse the setpoint).  The
+    arithmetic is :func:`mix_floats`'s, which the compiled tick (sitl/kernel.py) runs too.
     """
     L, M, N = torque_frd_n_m
     if (thrust_n - thrust_n) or (L - L) or (M - M) or (N - N):  # x - x is nan for nan and +-inf
         raise ValueError(f"mixer input is not finite (thrust {thrust_n!r} N, torque {torque_frd_n_m!r} N m)")
-    hi = params.rotor_max_n
-    a4 = 4.0 * params.arm_length_m * _SQRT_HALF
-    k4 = 4.0 * params.yaw_moment_per_thrust_m
+    u1, u2, u3, u4, t_ach, l_ach, m_ach, n_ach, saturated = mix_floats(
+        thrust_n, L, M, N, params.rotor_max_n, params.arm_length_m, params.yaw_moment_per_thrust_m
+    )
+    return _new_result(
+        (u1, u2, u3, u4), t_ach, (l_ach, m_ach, n_ach), (L - l_ach, M - m_ach, N - n_ach), saturated
+    )
+
+
+def mix_floats(
+    thrust_n: float,
+    L: float,
+    M: float,
+    N: float,
+    hi: float,
+    arm_length_m: float,
+    yaw_moment_per_thrust_m: float,
+) -> tuple[float, float, float, float, float, float, float, float, bool]:
+    """:func:`mix` on plain finite floats: (u1..u4, achieved T, L, M, N, saturated); ``hi`` is
+    the rotor limit T_max/4.  Interpreted by :func:`mix`, compiled unchanged by sitl/kernel.py."""
+    a4 = 4.0 * arm_length_m * _SQRT_HALF
+    k4 = 4.0 * yaw_moment_per_thrust_m
     lo_ = L / a4
     mo_ = M / a4
     # roll/pitch part per rotor: sL = (-1, 1, 1, -1), sM = (1, -1, 1, -1)
@@ -117,16 +136,14 @@ def mix(thrust_n: float, torque_frd_n_m: Vec3, params: DynamicsParams) -> MixerR
     u2 = 0.0 if u2 < 0.0 else (hi if u2 > hi else u2)
     u3 = 0.0 if u3 < 0.0 else (hi if u3 > hi else u3)
     u4 = 0.0 if u4 < 0.0 else (hi if u4 > hi else u4)
-    a = params.arm_length_m * _SQRT_HALF
-    k = params.yaw_moment_per_thrust_m
+    a = arm_length_m * _SQRT_HALF
+    k = yaw_moment_per_thrust_m
     t_ach = u1 + u2 + u3 + u4
     l_ach = a * (-u1 + u2 + u3 - u4)
     m_ach = a * (u1 - u2 + u3 - u4)
     n_ach = k * (u1 + u2 - u3 - u4)
     saturated = s < 1.0 or sy < 1.0 or c != c_dem
-    return _new_result(
-        (u1, u2, u3, u4), t_ach, (l_ach, m_ach, n_ach), (L - l_ach, M - m_ach, N - n_ach), saturated
-    )
+    return u1, u2, u3, u4, t_ach, l_ach, m_ach, n_ach, saturated
 
 
 # ------------------------------------------------------------------ PX4 control allocation

@@ -231,28 +231,60 @@ def _sp_derivative(sp: Vec3, sp_filt: Vec3 | None, tau: float, dt: float) -> tup
 def _pid(
     ctl: RateController, st: RateControlState, sp: Vec3, meas: Vec3, dt: float, deficit: Vec3
 ) -> tuple[RateControlState, Vec3]:
-    """The PID law (unrolled over the three axes: this runs at 1 kHz)."""
+    """The PID law: :func:`pid_floats` (which the compiled tick, sitl/kernel.py, runs too)."""
     cfg = ctl.pid
-    j0, j1, j2 = ctl.inertia_kg_m2
+    sp_filt = st.sp_filt_rad_s
+    integral, d_filt, f, torque = pid_floats(
+        cfg.kp_s, cfg.ki_s2, cfg.kd_s, cfg.kff, cfg.integrator_limit_n_m, cfg.d_cutoff_hz, cfg.ff_tau_s,
+        cfg.gyroscopic, ctl.inertia_kg_m2, st.integral_rad, st.d_filt_rad_s2,
+        st.prev_meas_rad_s if st.prev_meas_rad_s is not None else meas,
+        sp_filt is not None, sp_filt if sp_filt is not None else _ZERO3, sp, meas, dt, deficit,
+    )  # fmt: skip
+    return _new_state(integral, d_filt, meas, f, st.tau_hat_n_m), torque
+
+
+def pid_floats(
+    kp: Vec3,
+    ki_s2: Vec3,
+    kd: Vec3,
+    kff: Vec3,
+    i_lim: Vec3,
+    d_cutoff_hz: float,
+    ff_tau_s: float,
+    gyroscopic: bool,
+    inertia_kg_m2: Vec3,
+    st_i: Vec3,
+    st_d: Vec3,
+    prev: Vec3,
+    has_filt: bool,
+    sp_filt: Vec3,
+    sp: Vec3,
+    meas: Vec3,
+    dt: float,
+    deficit: Vec3,
+) -> tuple[Vec3, Vec3, Vec3, Vec3]:
+    """One step of the PID law on plain floats: (integral, filtered derivative, filtered
+    setpoint, torque).  ``prev`` is the previous measured rate (``meas`` on the first step);
+    ``sp_filt`` the reference model's state, used when ``has_filt``.  Unrolled over the three
+    axes (this runs at 1 kHz); interpreted by :func:`_pid`, compiled unchanged by sitl/kernel.py.
+    """
+    j0, j1, j2 = inertia_kg_m2
     m0, m1, m2 = meas
-    p0, p1, p2 = st.prev_meas_rad_s if st.prev_meas_rad_s is not None else meas
+    p0, p1, p2 = prev
     inv_dt = 1.0 / dt
-    tau = cfg.ff_tau_s
+    tau = ff_tau_s
     inv_tau = 1.0 / tau
-    if st.sp_filt_rad_s is None:
+    if not has_filt:
         f0, f1, f2 = sp
     else:
         a = 1.0 - math.exp(-dt * inv_tau)
-        q0, q1, q2 = st.sp_filt_rad_s
+        q0, q1, q2 = sp_filt
         f0, f1, f2 = q0 + a * (sp[0] - q0), q1 + a * (sp[1] - q1), q2 + a * (sp[2] - q2)
-    alpha = 1.0 - math.exp(-2.0 * math.pi * cfg.d_cutoff_hz * dt)
-    if cfg.gyroscopic:
+    alpha = 1.0 - math.exp(-2.0 * math.pi * d_cutoff_hz * dt)
+    if gyroscopic:
         g0, g1, g2 = (j2 - j1) * m1 * m2, (j0 - j2) * m2 * m0, (j1 - j0) * m0 * m1
     else:
         g0 = g1 = g2 = 0.0
-    st_i = st.integral_rad
-    st_d = st.d_filt_rad_s2
-    kp, ki_s2, kd, kff, i_lim = cfg.kp_s, cfg.ki_s2, cfg.kd_s, cfg.kff, cfg.integrator_limit_n_m
     # axis 0
     e0 = f0 - m0  # error against the reference model (the filtered setpoint)
     d0 = st_d[0] + alpha * ((m0 - p0) * inv_dt - st_d[0])
@@ -286,7 +318,7 @@ def _pid(
         lim = i_lim[2] / (j2 * ki)
         i2 = -lim if i2 < -lim else (lim if i2 > lim else i2)
     t2 = j2 * (kp[2] * e2 + ki * i2 - kd[2] * d2 + kff[2] * (sp[2] - f2) * inv_tau) + g2
-    return _new_state((i0, i1, i2), (d0, d1, d2), meas, (f0, f1, f2), st.tau_hat_n_m), (t0, t1, t2)
+    return (i0, i1, i2), (d0, d1, d2), (f0, f1, f2), (t0, t1, t2)
 
 
 def _paper46(

@@ -113,10 +113,15 @@ class Landed:
 
 @dataclass(frozen=True, slots=True)
 class World:
-    """Everything the contact and the physics loop need (build with :func:`make_world`)."""
+    """Everything the contact and the physics loop need (build with :func:`make_world`).
+
+    ``compiled``: the free-flight steps of :func:`advance_rate_controlled` run as one compiled
+    call (sitl/kernel.py; the same floats as the interpreted loop, bit for bit).
+    """
 
     cfg: PhysicsConfig
     params: DynamicsParams
+    compiled: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -129,8 +134,8 @@ class Advance:
     events: tuple[tuple[float, ContactEvent], ...]  # (t_s, event)
 
 
-def make_world(cfg: PhysicsConfig) -> World:
-    return World(cfg=cfg, params=dynamics_params(cfg.vehicle, cfg.world))
+def make_world(cfg: PhysicsConfig, *, compiled: bool = False) -> World:
+    return World(cfg=cfg, params=dynamics_params(cfg.vehicle, cfg.world), compiled=compiled)
 
 
 def deck_top_z_m(world: World, plat: PlatformState) -> float:
@@ -355,9 +360,13 @@ def advance_rate_controlled(
     (``[sensors] gyro_sigma_rad_s``, drawn from ``rng`` in one batch), the rate controller,
     the mixer (collective ``thrust_n`` held), one RK4 step and the contact check.
     ``deficit_frd_n_m`` is the previous call's ``mixer.torque_deficit_frd_n_m`` (anti-windup)."""
+    if ctl.law is RateLaw.PX4:
+        thrust_norm = thrust_n / world.params.thrust_max_n
+        return advance_px4(
+            world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt_s
+        )
     sigma = world.cfg.sensors.gyro_sigma_rad_s
-    if ctl.law is not RateLaw.PX4:
-        noise = rng.normal(0.0, sigma, (n, 3)).tolist() if sigma > 0.0 else [(0.0, 0.0, 0.0)] * n
+    noise_rows = rng.normal(0.0, sigma, (n, 3)) if sigma > 0.0 else None
     params = world.params
     plat_cfg = world.cfg.platform
     events: list[tuple[float, ContactEvent]] = []
@@ -365,12 +374,20 @@ def advance_rate_controlled(
     m: MixerResult | None = None
     wrench_at = _disturbance_source(world)
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
-    if ctl.law is RateLaw.PX4:
-        thrust_norm = thrust_n / world.params.thrust_max_n
-        return advance_px4(
-            world, state, landed, ctl, ctl_state, rate_sp_frd_rad_s, thrust_norm, t_s, rng, n, dt_s
+    start = 0
+    if world.compiled and landed is None and ctl.law is RateLaw.PID:
+        from sitl import kernel  # numba is imported only for a compiled world
+
+        start, contact, state, ctl_state, deficit, m = kernel.pid_free_flight(
+            world, state, ctl, ctl_state, rate_sp_frd_rad_s, thrust_n, noise_rows, t_s, n, dt_s, deficit
         )
-    for k in range(n):
+        if contact:
+            t1 = t_s + (start - 1) * dt_s + dt_s
+            state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
+            if ev is not None:
+                events.append((t1, ev))
+    noise = noise_rows.tolist() if noise_rows is not None else [(0.0, 0.0, 0.0)] * n
+    for k in range(start, n):
         t0 = t_s + k * dt_s
         t1 = t0 + dt_s
         w = state.rate_frd_rad_s
@@ -467,8 +484,9 @@ def advance_px4(
     mo = pst.motor if pst.started else tuple(x / hi for x in state.rotor_thrust_n)
     cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
     j = 0
-    for step_i in range(n):
-        t0 = t_s + step_i * dt_s
+    table = None  # the compiled steps' disturbances, tabled once a tick
+    step_i = 0
+    while step_i < n:
         if countdown == 0:
             w = state.rate_frd_rad_s
             if noise is not None:
@@ -488,13 +506,33 @@ def advance_px4(
             )  # fmt: skip
             cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
             countdown = every
-        countdown -= 1
-        state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
-        if landed is None and _clear_above(state, feet_m, top_z):
-            continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s)
-        if ev is not None:
-            events.append((t0 + dt_s, ev))
+        run = min(countdown, n - step_i)  # the steps that hold this command
+        done = 0
+        if world.compiled and landed is None:
+            from sitl import kernel  # numba is imported only for a compiled world
+
+            if table is None:
+                table = kernel.wrench_table(world, t_s, n, dt_s)
+            done, contact, state = kernel.held_free_flight(
+                world, motor_params, state, cmd, table[step_i : step_i + run], dt_s
+            )
+            if contact:
+                t1 = t_s + (step_i + done - 1) * dt_s + dt_s
+                state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
+                if ev is not None:
+                    events.append((t1, ev))
+        for i in range(step_i + done, step_i + run):
+            t0 = t_s + i * dt_s
+            state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
+            if landed is None and _clear_above(state, feet_m, top_z):
+                continue
+            state, ev, landed = resolve_contact(
+                world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s
+            )
+            if ev is not None:
+                events.append((t0 + dt_s, ev))
+        countdown -= run
+        step_i += run
     pst = Px4LoopState(
         pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
         pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started, pst.motor,

@@ -26,14 +26,15 @@ FIGURES = ("fig4_path.png", "fig5_errors.png", "fig6_speeds.png", "fig7_adaptive
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
 
-def fly(name: str, out: Path, *extra: str, figures: bool = False) -> dict:
+def fly(name: str | Path, out: Path, *extra: str, figures: bool = False) -> dict:
     """``python -m missions run MISSION --out DIR``: the README's first command, minus the install.
 
-    Figures only where a test looks at them (``figures=True``): drawing them costs more CPU than
-    the flight."""
+    ``name``: a bundled mission, or a mission file.  Figures only where a test looks at them
+    (``figures=True``): drawing them costs more CPU than the flight."""
     extra = extra if figures else (*extra, "--no-figures")
+    mission = name if isinstance(name, Path) else MISSIONS / f"{name}.toml"
     proc = subprocess.run(
-        [sys.executable, "-m", "missions", "run", str(MISSIONS / f"{name}.toml"), "--out", str(out), *extra],
+        [sys.executable, "-m", "missions", "run", str(mission), "--out", str(out), *extra],
         cwd=ROOT, capture_output=True, text=True, timeout=360,
     )  # fmt: skip
     summary_path = out / "summary.json"
@@ -49,8 +50,15 @@ def paper(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def paper_again(tmp_path_factory):
-    out = tmp_path_factory.mktemp("paper2") / "run"
-    return out, fly("paper", out)
+    """The paper mission again, its physics interpreted (``[sitl] physics_kernel``): the first
+    flight's is compiled, so the two runs compare the kernels over a whole flight too."""
+    folder = tmp_path_factory.mktemp("paper2")
+    text = (MISSIONS / "paper.toml").read_text()
+    mission = folder / "paper.toml"
+    mission.write_text(text.replace("\n[sitl]", '\n[sitl]\nphysics_kernel = "interpreted"', 1))
+    assert 'physics_kernel = "interpreted"' in mission.read_text()
+    out = folder / "run"
+    return out, fly(mission, out)
 
 
 def assert_landed_within_the_acceptance_bounds(s: dict) -> None:
@@ -100,6 +108,7 @@ def test_authorisation_withdrawn_during_descent_climbs_back_then_lands_when_gran
 
 
 def test_same_mission_and_seed_give_identical_runs(paper, paper_again):
+    """... whether the physics steps are compiled or interpreted (sitl/kernel.py)."""
     (a, sa), (b, sb) = paper, paper_again
     volatile = {"wall_time_s", "real_time_factor", "lockstep_resends"}  # resends follow wall-clock timeouts
     assert {k: v for k, v in sa.items() if k not in volatile} == {

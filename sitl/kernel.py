@@ -1,0 +1,275 @@
+"""The compiled physics tick: the free-flight steps of the inner loop as one numba call.
+
+The SITL integrates 10 physics steps per 10 ms control tick, and on each of them the pid law
+(sitl/ratecontrol.py :func:`~sitl.ratecontrol.pid_floats`), the mixer
+(sitl/mixer.py :func:`~sitl.mixer.mix_floats`) and the RK4 step of (11)-(12)
+(sitl/dynamics.py :func:`~sitl.dynamics.rk4_step`); the px4 law holds its motor command between
+its 250 Hz samples, so there the steps between two samples are RK4 alone.  Interpreted, that is
+about 240 us a tick, half the SITL's tick (docs/RESULTS.md).  This module compiles those same
+functions, unchanged, with numba (``njit``, no fastmath: IEEE operations in the source's order,
+libm's ``exp`` and ``sqrt``), so a compiled step gives the interpreted step's floats bit for bit
+and a flight is byte-identical either way (tests/sitl/test_kernel.py checks both, step by step
+and over whole flights).
+
+Only free flight is compiled: a kernel stops after the first step that ends with the CoG or
+the feet at or below the deck top's height (``sitl.world._clear_above``), before any step whose
+inputs are not finite, and hands the rest of the tick back to the interpreted loop in
+sitl/world.py, which resolves contact and raises the errors it always raised.
+
+Compiled code is cached on disk (numba's ``cache=True``: ``__pycache__`` beside the sources,
+or numba's user-wide cache when that is read-only), so a SITL start after the first pays
+``import numba`` and the cache load: about 0.5 CPU-s (docs/RESULTS.md), which a flight earns back
+after about 20 simulated seconds.  ``[sitl] physics_kernel = "interpreted"`` skips both.
+"""
+
+from __future__ import annotations
+
+import sys
+
+import numba
+import numpy as np
+
+from sitl.config import DisturbanceConfig, DisturbanceKind
+from sitl.disturbances import disturbance_at
+from sitl.dynamics import DynamicsParams, Rotor4, Vec3, VehicleState, _new_state, rk4_step
+from sitl.mixer import MixerResult, _new_result, mix_floats
+from sitl.ratecontrol import RateController, RateControlState, pid_floats
+from sitl.ratecontrol import _new_state as _new_ctl_state
+from sitl.world import World, lowest_deck_top_z_m
+
+
+def _load_numba_cpu_target() -> None:
+    """Load numba's array support without its BLAS probe.
+
+    At its first compilation or cache load numba imports ``numba.np.arraymath``, which probes for
+    BLAS by importing ``scipy.linalg`` (0.39 CPU-s measured, more than the cache load itself).
+    These kernels use no linear algebra and the SITL imports no scipy, so the probe is answered
+    "not installed" while that module loads (an import of a ``None`` entry in ``sys.modules``
+    fails at once), and the entry is removed again: a later ``import scipy.linalg`` is normal.
+    """
+    probe = "scipy.linalg.cython_blas"
+    if probe in sys.modules or "numba.np.arraymath" in sys.modules:
+        return
+    sys.modules[probe] = None  # type: ignore[assignment]
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        del sys.modules[probe]
+
+
+_load_numba_cpu_target()
+_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_rk4 = _jit(rk4_step)
+_mix = _jit(mix_floats)
+_pid = _jit(pid_floats)
+
+
+@_jit
+def _finite3(a: tuple[float, float, float]) -> bool:
+    return (a[0] - a[0]) == 0.0 and (a[1] - a[1]) == 0.0 and (a[2] - a[2]) == 0.0
+
+
+@_jit
+def _clear(p, q, feet_m, top_z):
+    """sitl.world._clear_above on the state's floats."""
+    pz = p[2]
+    return pz < top_z and pz + feet_m * (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])) < top_z
+
+
+@_jit
+def pid_steps(
+    hot, kp, ki_s2, kd, kff, i_lim, d_cutoff_hz, ff_tau_s, gyroscopic, inertia,
+    st_i, st_d, prev, has_prev, has_filt, sp_filt, sp, thrust_n, deficit,
+    hi, arm_m, yaw_k, noise, wrench, p, v, q, w, t, feet_m, top_z, dt,
+):  # fmt: skip
+    """Up to ``len(noise)`` steps of sitl.world.advance_rate_controlled's pid loop in free flight.
+
+    ``prev`` is the previous step's measured rate when ``has_prev``, ``sp_filt`` the reference
+    model's state when ``has_filt``.  ``noise[k]`` is step k's gyro noise, ``wrench[k]`` its disturbance (f_D FRD, tau_w, f_D NED).
+    Returns (steps done, contact due after the last of them, p, v, q, w, t, integral,
+    filtered derivative, previous measurement, filtered setpoint, has_filt, deficit, and the
+    last step's mixer outputs: u1..u4, T, L, M, N achieved, saturated).
+    """
+    n = noise.shape[0]
+    done = 0
+    contact = False
+    mixed = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+    if not (_finite3(sp) and (thrust_n - thrust_n) == 0.0):
+        n = 0
+    for k in range(n):
+        meas = (w[0] + noise[k, 0], w[1] + noise[k, 1], w[2] + noise[k, 2])
+        if not _finite3(meas):
+            break
+        if not has_prev:
+            prev = meas  # the first step's derivative is zero
+        st_i, st_d, f, torque = _pid(
+            kp, ki_s2, kd, kff, i_lim, d_cutoff_hz, ff_tau_s, gyroscopic, inertia,
+            st_i, st_d, prev, has_filt, sp_filt, sp, meas, dt, deficit,
+        )  # fmt: skip
+        if not _finite3(torque):
+            break  # the interpreted step raises the mixer's error
+        prev, sp_filt, has_prev, has_filt = meas, f, True, True
+        mixed = _mix(thrust_n, torque[0], torque[1], torque[2], hi, arm_m, yaw_k)
+        u = (mixed[0], mixed[1], mixed[2], mixed[3])
+        deficit = (torque[0] - mixed[5], torque[1] - mixed[6], torque[2] - mixed[7])
+        wr = wrench[k]
+        p, v, q, w, t = _rk4(
+            hot, u, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
+        )
+        done = k + 1
+        if not _clear(p, q, feet_m, top_z):
+            contact = True
+            break
+    return done, contact, p, v, q, w, t, st_i, st_d, prev, sp_filt, has_filt, deficit, mixed
+
+
+@_jit
+def held_steps(hot, cmd, wrench, p, v, q, w, t, feet_m, top_z, dt):
+    """Up to ``len(wrench)`` RK4 steps with the rotor command ``cmd`` held, in free flight.
+
+    Returns (steps done, contact due after the last of them, p, v, q, w, t).
+    """
+    done = 0
+    contact = False
+    for k in range(wrench.shape[0]):
+        wr = wrench[k]
+        p, v, q, w, t = _rk4(
+            hot, cmd, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
+        )
+        done = k + 1
+        if not _clear(p, q, feet_m, top_z):
+            contact = True
+            break
+    return done, contact, p, v, q, w, t
+
+
+def wrench_table(world: World, t_s: float, n: int, dt_s: float) -> np.ndarray:
+    """The (n, 9) disturbances of a tick's steps at their midpoints ``t_s + k dt_s + dt_s / 2``,
+    as the interpreted loop evaluates them: f_D FRD, tau_w, f_D NED.  A disturbance that does not
+    depend on t is tabled once per configuration."""
+    cfg = world.cfg.disturbances
+    if cfg.kind is DisturbanceKind.SINUSOIDAL:
+        rows = [disturbance_at(cfg, t_s + k * dt_s + 0.5 * dt_s) for k in range(n)]
+        return np.array([(*x.force_frd_n, *x.torque_frd_n_m, *x.force_ned_n) for x in rows], dtype=np.float64)
+    key = (id(cfg), n)
+    hit = _CONSTANT_TABLES.get(key)
+    if hit is None or hit[0] is not cfg:
+        x = disturbance_at(cfg, 0.0)
+        table = np.tile(
+            np.array((*x.force_frd_n, *x.torque_frd_n_m, *x.force_ned_n), dtype=np.float64), (n, 1)
+        )
+        hit = _CONSTANT_TABLES[key] = (cfg, table)
+    return hit[1]
+
+
+_CONSTANT_TABLES: dict[tuple[int, int], tuple[DisturbanceConfig, np.ndarray]] = {}
+_ZERO_NOISE: dict[int, np.ndarray] = {}
+_PID_CONSTS: dict[tuple[int, int], tuple[RateController, World, tuple]] = {}
+
+
+def _f3(x: tuple[float, float, float]) -> tuple[float, float, float]:
+    return (float(x[0]), float(x[1]), float(x[2]))
+
+
+def _f4(x: tuple[float, float, float, float]) -> tuple[float, float, float, float]:
+    return (float(x[0]), float(x[1]), float(x[2]), float(x[3]))
+
+
+def _pid_consts(ctl: RateController, world: World) -> tuple:
+    """pid_steps' constant arguments as floats (a mission's integers would compile anew)."""
+    key = (id(ctl), id(world))
+    hit = _PID_CONSTS.get(key)
+    if hit is None or hit[0] is not ctl or hit[1] is not world:
+        cfg, prm = ctl.pid, world.params
+        consts = (
+            tuple(float(x) for x in prm.hot), _f3(cfg.kp_s), _f3(cfg.ki_s2), _f3(cfg.kd_s), _f3(cfg.kff),
+            _f3(cfg.integrator_limit_n_m), float(cfg.d_cutoff_hz), float(cfg.ff_tau_s), bool(cfg.gyroscopic),
+            _f3(ctl.inertia_kg_m2), float(prm.rotor_max_n), float(prm.arm_length_m),
+            float(prm.yaw_moment_per_thrust_m), float(world.cfg.vehicle.feet_below_cog_m),
+            float(lowest_deck_top_z_m(world)),
+        )  # fmt: skip
+        if len(_PID_CONSTS) > 64:
+            _PID_CONSTS.clear()
+        hit = _PID_CONSTS[key] = (ctl, world, consts)
+    return hit[2]
+
+
+def pid_free_flight(
+    world: World,
+    state: VehicleState,
+    ctl: RateController,
+    ctl_state: RateControlState,
+    rate_sp_frd_rad_s: Vec3,
+    thrust_n: float,
+    noise: np.ndarray | None,
+    t_s: float,
+    n: int,
+    dt_s: float,
+    deficit: Vec3,
+) -> tuple[int, bool, VehicleState, RateControlState, Vec3, MixerResult | None]:
+    """:func:`pid_steps` on the inner loop's objects, for a tick of ``n`` steps from ``t_s``:
+    (steps done, contact due after the last, state, controller state, mixer deficit, the last
+    step's mixer result or None if none ran).  ``noise``: the tick's (n, 3) gyro noise, or None.
+    """
+    if noise is None:
+        noise = _ZERO_NOISE.get(n)
+        if noise is None:
+            noise = _ZERO_NOISE.setdefault(n, np.zeros((n, 3)))
+    hot, kp, ki, kd, kff, i_lim, d_hz, ff_tau, gyro, inertia, hi, arm, yaw_k, feet_m, top_z = _pid_consts(
+        ctl, world
+    )
+    prev = ctl_state.prev_meas_rad_s
+    sp_filt = ctl_state.sp_filt_rad_s
+    (done, contact, p, v, q, w, t, st_i, st_d, prev, sp_filt, _, deficit, mixed) = pid_steps(
+        hot, kp, ki, kd, kff, i_lim, d_hz, ff_tau, gyro, inertia,
+        _f3(ctl_state.integral_rad), _f3(ctl_state.d_filt_rad_s2), _f3(prev) if prev is not None else _ZERO3,
+        prev is not None, sp_filt is not None, _f3(sp_filt) if sp_filt is not None else _ZERO3,
+        _f3(rate_sp_frd_rad_s), float(thrust_n), _f3(deficit), hi, arm, yaw_k,
+        noise, wrench_table(world, t_s, n, dt_s), _f3(state.p_ned_m), _f3(state.v_ned_m_s), _f4(state.q),
+        _f3(state.rate_frd_rad_s), _f4(state.rotor_thrust_n), feet_m, top_z, float(dt_s),
+    )  # fmt: skip
+    if done == 0:
+        return 0, False, state, ctl_state, deficit, None
+    u1, u2, u3, u4, t_ach, l_ach, m_ach, n_ach, saturated = mixed
+    return (
+        done,
+        contact,
+        _new_state(p, v, q, w, t),
+        _new_ctl_state(st_i, st_d, prev, sp_filt, ctl_state.tau_hat_n_m),
+        deficit,
+        _new_result((u1, u2, u3, u4), t_ach, (l_ach, m_ach, n_ach), deficit, saturated),
+    )
+
+
+_ZERO3 = (0.0, 0.0, 0.0)
+_HELD_CONSTS: dict[tuple[int, int], tuple[DynamicsParams, World, tuple]] = {}
+
+
+def held_free_flight(
+    world: World, params: DynamicsParams, state: VehicleState, cmd: Rotor4, wrench: np.ndarray, dt_s: float
+) -> tuple[int, bool, VehicleState]:
+    """:func:`held_steps` on the inner loop's objects: ``len(wrench)`` steps at most with the
+    rotor command ``cmd`` (N) held, under ``params`` (the px4 loop's instant motors):
+    (steps done, contact due after the last, state)."""
+    key = (id(params), id(world))
+    hit = _HELD_CONSTS.get(key)
+    if hit is None or hit[0] is not params or hit[1] is not world:
+        consts = (
+            tuple(float(x) for x in params.hot),
+            float(world.cfg.vehicle.feet_below_cog_m),
+            float(lowest_deck_top_z_m(world)),
+        )
+        if len(_HELD_CONSTS) > 64:
+            _HELD_CONSTS.clear()
+        hit = _HELD_CONSTS[key] = (params, world, consts)
+    hot, feet_m, top_z = hit[2]
+    c1, c2, c3, c4 = cmd
+    if (c1 - c1) or (c2 - c2) or (c3 - c3) or (c4 - c4):
+        return 0, False, state  # the interpreted step raises, naming the rotor
+    done, contact, p, v, q, w, t = held_steps(
+        hot, _f4(cmd), wrench, _f3(state.p_ned_m), _f3(state.v_ned_m_s), _f4(state.q),
+        _f3(state.rate_frd_rad_s), _f4(state.rotor_thrust_n), feet_m, top_z, float(dt_s),
+    )  # fmt: skip
+    if done == 0:
+        return 0, False, state
+    return done, contact, _new_state(p, v, q, w, t)
