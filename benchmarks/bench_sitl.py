@@ -11,8 +11,8 @@ own cost stays small next to the SITL's.
 
 Printed: per-tick wall time (median, p99) and real-time factor of each run, their median, and the
 same for the baseline measured in this process: the SITL's physics alone (one control tick of
-``FlightControl.advance``: 10 RK4 steps with contact, the 1 kHz rate loop, the mixer), with the
-ratio of the two; then the floor set by the machine: a UDP round trip to an echo process, which
+``FlightControl.advance``: 10 RK4 steps with contact, the 1 kHz rate loop, the mixer),
+interpreted and compiled (sitl/kernel.py), with the ratio of the two; then the floor set by the machine: a UDP round trip to an echo process, which
 a lockstep tick pays on top of its physics (a SITL with zero shell cost would still be capped at
 0.01 s / (physics + round trip)).
 """
@@ -200,8 +200,9 @@ def udp_round_trip(n: int = 2000) -> list[float]:
         sock.close()
 
 
-def physics_baseline(sim_s: float) -> tuple[list[float], float]:
-    """The SITL's physics alone: FlightControl.advance of hover ticks, timed in this process."""
+def physics_baseline(sim_s: float, compiled: bool = False) -> tuple[list[float], float]:
+    """The SITL's physics alone: FlightControl.advance of hover ticks, timed in this process
+    (``compiled``: the free-flight steps in sitl/kernel.py's compiled call, as the SITL runs them)."""
     import numpy as np
 
     from sitl import autopilot as ap
@@ -212,7 +213,9 @@ def physics_baseline(sim_s: float) -> tuple[list[float], float]:
     from sitl.params import make_store, sitl_param_specs
 
     phys = load_physics(None)
-    fc = FlightControl(phys, AutopilotConfig(), make_store(sitl_param_specs(AutopilotConfig(), phys)))
+    fc = FlightControl(
+        phys, AutopilotConfig(), make_store(sitl_param_specs(AutopilotConfig(), phys)), compiled=compiled
+    )
     rng = np.random.default_rng(1)
     v = replace(initial_state(phys.vehicle), p_ned_m=(-4.0, -2.0, -1.0))
     landed = None
@@ -221,12 +224,17 @@ def physics_baseline(sim_s: float) -> tuple[list[float], float]:
     demand = ap.ControlDemand(ap.DemandKind.RATES, (0.0, 0.0, 0.0), hover)
     ticks = []
     n = round(sim_s * 100)
+    v0 = v
     t0 = time.perf_counter()
     for k in range(n):
+        if k % 100 == 0:
+            v, landed = v0, None  # back to 1 m above the deck: free flight (held, it drifts down and crashes)
         a = time.perf_counter()
         r = fc.advance(k * 10_000, 10_000, 10, v, landed, demand, est, rng)
         v, landed = r.state, r.landed
         ticks.append(time.perf_counter() - a)
+    if landed is not None:
+        raise RuntimeError("bench_sitl: the physics baseline touched down: it must time free flight")
     return ticks, sim_s / (time.perf_counter() - t0)
 
 
@@ -252,6 +260,8 @@ def main() -> None:
     if args.pin_cpu is not None:
         os.sched_setaffinity(0, {args.pin_cpu})  # inherited by the subprocesses
     base_ticks, base_rtf = physics_baseline(args.sim_s)
+    physics_baseline(0.1, compiled=True)  # numba's import and cache load, not timed
+    kern_ticks, kern_rtf = physics_baseline(args.sim_s, compiled=True)
     rtfs, all_ticks, sitl_cpus, client_cpus = [], [], [], []
     for i in range(args.runs):
         ticks, rtf, sitl_cpu, client_cpu = one_run(args.sim_s, args.spin_us, args.sitl_repo.resolve())
@@ -276,6 +286,12 @@ def main() -> None:
         f"baseline, physics alone (10 RK4 steps + contact + 1 kHz rate loop + mixer per tick): "
         f"tick median {statistics.median(base_ticks) * 1e6:.1f} us, p99 {_percentile(base_ticks, 0.99) * 1e6:.1f} us, "
         f"real-time factor {base_rtf:.1f}x"
+    )
+    print(
+        f"the same, compiled (sitl/kernel.py, the SITL's default): tick median "
+        f"{statistics.median(kern_ticks) * 1e6:.1f} us, p99 {_percentile(kern_ticks, 0.99) * 1e6:.1f} us, "
+        f"real-time factor {kern_rtf:.1f}x ({statistics.median(base_ticks) / statistics.median(kern_ticks):.1f}x "
+        "faster a tick)"
     )
     sitl_cpu = statistics.median(sitl_cpus)
     print(

@@ -106,6 +106,10 @@ class FlightControl:
         self.physics = physics
         self.autopilot_cfg = autopilot_cfg
         self.world = make_world(physics, compiled=compiled)
+        if compiled:
+            from sitl import kernel  # numba: imported only when the physics is compiled
+
+            kernel.warm_up()  # at start-up (in lockstep, while the client starts), not mid-flight
         self.params = params
         self._gps_period_us = round(1e6 / physics.sensors.gps_rate_hz)
         self._next_gps_us = 0

@@ -273,3 +273,15 @@ def held_free_flight(
     if done == 0:
         return 0, False, state
     return done, contact, _new_state(p, v, q, w, t)
+
+
+def warm_up() -> None:
+    """Load (or, the first time on a machine, compile and cache) both kernels for the argument
+    types the SITL calls them with, so that the cost falls at start-up, not in the first ticks."""
+    z3, hot = (0.0, 0.0, 0.0), (1.0,) * 18
+    rows = np.zeros((1, 9))
+    pid_steps(
+        hot, z3, z3, z3, z3, z3, 1.0, 1.0, True, (1.0, 1.0, 1.0), z3, z3, z3, False, False, z3, z3, 0.0, z3,
+        1.0, 1.0, 1.0, np.zeros((1, 3)), rows, z3, z3, (1.0, 0.0, 0.0, 0.0), z3, (0.0,) * 4, 0.0, 1.0, 0.001,
+    )  # fmt: skip
+    held_steps(hot, (0.0,) * 4, rows, z3, z3, (1.0, 0.0, 0.0, 0.0), z3, (0.0,) * 4, 0.0, 1.0, 0.001)
