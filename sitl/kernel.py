@@ -24,6 +24,8 @@ after about 20 simulated seconds.  ``[sitl] physics_kernel = "interpreted"`` ski
 
 from __future__ import annotations
 
+import hashlib
+import marshal
 import sys
 
 import numba
@@ -76,71 +78,104 @@ def _clear(p, q, feet_m, top_z):
     return pz < top_z and pz + feet_m * (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])) < top_z
 
 
-@_jit
-def pid_steps(
-    hot, kp, ki_s2, kd, kff, i_lim, d_cutoff_hz, ff_tau_s, gyroscopic, inertia,
-    st_i, st_d, prev, has_prev, has_filt, sp_filt, sp, thrust_n, deficit,
-    hi, arm_m, yaw_k, noise, wrench, p, v, q, w, t, feet_m, top_z, dt,
-):  # fmt: skip
-    """Up to ``len(noise)`` steps of sitl.world.advance_rate_controlled's pid loop in free flight.
+def _compile(callees: str):
+    """The two kernels, as closures over ``callees``, the fingerprint of the code they call.
 
-    ``prev`` is the previous step's measured rate when ``has_prev``, ``sp_filt`` the reference
-    model's state when ``has_filt``.  ``noise[k]`` is step k's gyro noise, ``wrench[k]`` its disturbance (f_D FRD, tau_w, f_D NED).
-    Returns (steps done, contact due after the last of them, p, v, q, w, t, integral,
-    filtered derivative, previous measurement, filtered setpoint, has_filt, deficit, and the
-    last step's mixer outputs: u1..u4, T, L, M, N achieved, saturated).
+    numba's cache key for a function is its own bytecode, closure cells and this file's
+    timestamp: a change to :func:`~sitl.dynamics.rk4_step` (another file) would leave a kernel
+    that inlined the old one valid in the cache.  The fingerprint in a closure cell makes it part
+    of the key, so such a change compiles the kernels anew.
     """
-    n = noise.shape[0]
-    done = 0
-    contact = False
-    mixed = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
-    if not (_finite3(sp) and (thrust_n - thrust_n) == 0.0):
-        n = 0
-    for k in range(n):
-        meas = (w[0] + noise[k, 0], w[1] + noise[k, 1], w[2] + noise[k, 2])
-        if not _finite3(meas):
-            break
-        if not has_prev:
-            prev = meas  # the first step's derivative is zero
-        st_i, st_d, f, torque = _pid(
-            kp, ki_s2, kd, kff, i_lim, d_cutoff_hz, ff_tau_s, gyroscopic, inertia,
-            st_i, st_d, prev, has_filt, sp_filt, sp, meas, dt, deficit,
-        )  # fmt: skip
-        if not _finite3(torque):
-            break  # the interpreted step raises the mixer's error
-        prev, sp_filt, has_prev, has_filt = meas, f, True, True
-        mixed = _mix(thrust_n, torque[0], torque[1], torque[2], hi, arm_m, yaw_k)
-        u = (mixed[0], mixed[1], mixed[2], mixed[3])
-        deficit = (torque[0] - mixed[5], torque[1] - mixed[6], torque[2] - mixed[7])
-        wr = wrench[k]
-        p, v, q, w, t = _rk4(
-            hot, u, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
-        )
-        done = k + 1
-        if not _clear(p, q, feet_m, top_z):
-            contact = True
-            break
-    return done, contact, p, v, q, w, t, st_i, st_d, prev, sp_filt, has_filt, deficit, mixed
+
+    @_jit
+    def pid_steps(
+        hot, kp, ki_s2, kd, kff, i_lim, d_cutoff_hz, ff_tau_s, gyroscopic, inertia,
+        st_i, st_d, prev, has_prev, has_filt, sp_filt, sp, thrust_n, deficit,
+        hi, arm_m, yaw_k, noise, wrench, p, v, q, w, t, feet_m, top_z, dt,
+    ):  # fmt: skip
+        """Up to ``len(noise)`` steps of sitl.world.advance_rate_controlled's pid loop in free flight.
+
+        ``prev`` is the previous step's measured rate when ``has_prev``, ``sp_filt`` the reference
+        model's state when ``has_filt``.  ``noise[k]`` is step k's gyro noise, ``wrench[k]`` its disturbance (f_D FRD, tau_w, f_D NED).
+        Returns (steps done, contact due after the last of them, p, v, q, w, t, integral,
+        filtered derivative, previous measurement, filtered setpoint, has_filt, deficit, and the
+        last step's mixer outputs: u1..u4, T, L, M, N achieved, saturated).
+        """
+        callees  # noqa: B018 (a closure cell: part of numba's cache key, see _compile)
+        n = noise.shape[0]
+        done = 0
+        contact = False
+        mixed = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False)
+        if not (_finite3(sp) and (thrust_n - thrust_n) == 0.0):
+            n = 0
+        for k in range(n):
+            meas = (w[0] + noise[k, 0], w[1] + noise[k, 1], w[2] + noise[k, 2])
+            if not _finite3(meas):
+                break
+            if not has_prev:
+                prev = meas  # the first step's derivative is zero
+            st_i, st_d, f, torque = _pid(
+                kp, ki_s2, kd, kff, i_lim, d_cutoff_hz, ff_tau_s, gyroscopic, inertia,
+                st_i, st_d, prev, has_filt, sp_filt, sp, meas, dt, deficit,
+            )  # fmt: skip
+            if not _finite3(torque):
+                break  # the interpreted step raises the mixer's error
+            prev, sp_filt, has_prev, has_filt = meas, f, True, True
+            mixed = _mix(thrust_n, torque[0], torque[1], torque[2], hi, arm_m, yaw_k)
+            u = (mixed[0], mixed[1], mixed[2], mixed[3])
+            deficit = (torque[0] - mixed[5], torque[1] - mixed[6], torque[2] - mixed[7])
+            wr = wrench[k]
+            p, v, q, w, t = _rk4(
+                hot, u, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
+            )
+            done = k + 1
+            if not _clear(p, q, feet_m, top_z):
+                contact = True
+                break
+        return done, contact, p, v, q, w, t, st_i, st_d, prev, sp_filt, has_filt, deficit, mixed
+
+    @_jit
+    def held_steps(hot, cmd, wrench, p, v, q, w, t, feet_m, top_z, dt):
+        """Up to ``len(wrench)`` RK4 steps with the rotor command ``cmd`` held, in free flight.
+
+        Returns (steps done, contact due after the last of them, p, v, q, w, t).
+        """
+        callees  # noqa: B018
+        done = 0
+        contact = False
+        for k in range(wrench.shape[0]):
+            wr = wrench[k]
+            p, v, q, w, t = _rk4(
+                hot,
+                cmd,
+                t,
+                (wr[0], wr[1], wr[2]),
+                (wr[3], wr[4], wr[5]),
+                (wr[6], wr[7], wr[8]),
+                p,
+                v,
+                q,
+                w,
+                dt,
+            )
+            done = k + 1
+            if not _clear(p, q, feet_m, top_z):
+                contact = True
+                break
+        return done, contact, p, v, q, w, t
+
+    return pid_steps, held_steps
 
 
-@_jit
-def held_steps(hot, cmd, wrench, p, v, q, w, t, feet_m, top_z, dt):
-    """Up to ``len(wrench)`` RK4 steps with the rotor command ``cmd`` held, in free flight.
+def _fingerprint(*funcs: object) -> str:
+    """SHA-256 of the functions' code objects (bytecode, constants, names, line table)."""
+    h = hashlib.sha256()
+    for f in funcs:
+        h.update(marshal.dumps(f.__code__))  # type: ignore[attr-defined]
+    return h.hexdigest()
 
-    Returns (steps done, contact due after the last of them, p, v, q, w, t).
-    """
-    done = 0
-    contact = False
-    for k in range(wrench.shape[0]):
-        wr = wrench[k]
-        p, v, q, w, t = _rk4(
-            hot, cmd, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
-        )
-        done = k + 1
-        if not _clear(p, q, feet_m, top_z):
-            contact = True
-            break
-    return done, contact, p, v, q, w, t
+
+pid_steps, held_steps = _compile(_fingerprint(rk4_step, mix_floats, pid_floats))
 
 
 def wrench_table(world: World, t_s: float, n: int, dt_s: float) -> np.ndarray:
