@@ -7,7 +7,8 @@ Times, each over ``samples`` (default 10,000) individually timed repetitions:
    step alone;
 2. one 10 ms control tick: sitl.world.advance_rate_controlled with n = 10 (per step: gyro noise,
    PID rate controller, mixer, disturbance, RK4, platform, contact); and the same tick with the
-   px4 law (rate loop + PX4 allocation every 4th step, SIH motor lag);
+   px4 law (rate loop + PX4 allocation every 4th step, SIH motor lag); each interpreted and
+   compiled (sitl/kernel.py, the SITL's default: the same floats);
 3. the baseline measured in the same run: a naive numpy implementation of the same derivative
    (3-vectors, 3x3 rotation matrix, quaternion as arrays) integrated by the same RK4 scheme.
 
@@ -88,6 +89,24 @@ def numpy_step(state: VehicleState, rotor_cmd: np.ndarray, wrench: Wrench, prm, 
     return VehicleState(tuple(x[0:3]), tuple(x[3:6]), tuple(q), tuple(x[10:13]), tuple(thrust))
 
 
+def _tick_times(world, ctl, s0: VehicleState, hover: float, samples: int) -> tuple[float, float]:
+    """Median and p99 (us) of ``samples`` 10-step control ticks, back at ``s0`` every 100."""
+    clock = time.perf_counter_ns
+    rng = np.random.default_rng(1)
+    advance_rate_controlled(world, s0, None, ctl, ctl.initial_state(), (0.0, 0.0, 0.0), hover, 0.0, rng, 10)
+    cs = ctl.initial_state()
+    s, t_s = s0, 0.0
+    times = []
+    for k in range(samples):
+        start = clock()
+        r = advance_rate_controlled(world, s, None, ctl, cs, (0.0, 0.0, 0.0), hover, t_s, rng, 10)
+        times.append(clock() - start)
+        s, cs, t_s = r.state, r.ctl_state, r.t_s
+        if k % 100 == 99:
+            s, cs = s0, ctl.initial_state()
+    return _percentiles(times)
+
+
 def main(samples: int = 10_000) -> None:
     world = make_world(PhysicsConfig())
     prm = world.params
@@ -126,34 +145,19 @@ def main(samples: int = 10_000) -> None:
             s = s0
     rk4_med, rk4_p99 = _percentiles(times)
 
-    # 2. control tick: 10 x (gyro noise + rate PID + mixer + disturbance + RK4 + platform + contact)
-    ctl = make_rate_controller("pid", prm.inertia_kg_m2)
-    cs = ctl.initial_state()
-    rng = np.random.default_rng(1)
-    s, t_s = s0, 0.0
-    times = []
-    for k in range(samples):
-        start = clock()
-        r = advance_rate_controlled(world, s, None, ctl, cs, (0.0, 0.0, 0.0), hover, t_s, rng, 10)
-        times.append(clock() - start)
-        s, cs, t_s = r.state, r.ctl_state, r.t_s
-        if k % 100 == 99:
-            s, cs = s0, ctl.initial_state()
-    tick_med, tick_p99 = _percentiles(times)
-
-    # 2b. the same tick with the px4 law (250 Hz rate loop + PX4 allocation + SIH motor lag)
-    ctl = make_rate_controller("px4", prm.inertia_kg_m2, px4=px4_rate_config_for(world.cfg))
-    cs = ctl.initial_state()
-    s, t_s = s0, 0.0
-    times = []
-    for k in range(samples):
-        start = clock()
-        r = advance_rate_controlled(world, s, None, ctl, cs, (0.0, 0.0, 0.0), hover, t_s, rng, 10)
-        times.append(clock() - start)
-        s, cs, t_s = r.state, r.ctl_state, r.t_s
-        if k % 100 == 99:
-            s, cs = s0, ctl.initial_state()
-    px4_med, px4_p99 = _percentiles(times)
+    # 2. control tick: 10 x (gyro noise + rate PID + mixer + disturbance + RK4 + platform + contact),
+    # 2b. the same tick with the px4 law (250 Hz rate loop + PX4 allocation + SIH motor lag); each
+    # interpreted and compiled (sitl/kernel.py: the free-flight steps in one numba call)
+    pid = make_rate_controller("pid", prm.inertia_kg_m2)
+    px4 = make_rate_controller("px4", prm.inertia_kg_m2, px4=px4_rate_config_for(world.cfg))
+    compiled = make_world(world.cfg, compiled=True)
+    ticks = {}
+    for label, w, ctl in (
+        ("pid", world, pid), ("pid compiled", compiled, pid), ("px4", world, px4), ("px4 compiled", compiled, px4)
+    ):  # fmt: skip
+        ticks[label] = _tick_times(w, ctl, s0, hover, samples)
+    tick_med, tick_p99 = ticks["pid"]
+    px4_med, px4_p99 = ticks["px4"]
 
     # 3. baseline: naive numpy derivative in the same RK4
     cmd = np.array(m.rotor_thrust_n)
@@ -187,6 +191,12 @@ def main(samples: int = 10_000) -> None:
         f"control tick (10 x RK4 + contact, px4 law at 250 Hz): median {px4_med:7.1f} us  p99 {px4_p99:7.1f} us"
         f"  (ratio px4 / pid tick {px4_med / tick_med:4.2f}x)"
     )
+    for law in ("pid", "px4"):
+        med, p99 = ticks[f"{law} compiled"]
+        print(
+            f"control tick, {law} law, compiled (sitl/kernel.py): median {med:7.1f} us  p99 {p99:7.1f} us"
+            f"  (interpreted / compiled {ticks[law][0] / med:4.1f}x, real-time factor {10_000.0 / med:6.1f}x)"
+        )
     print(f"RK4 step alone (plain floats):        median {rk4_med:7.2f} us  p99 {rk4_p99:7.2f} us")
     print(f"numpy baseline step (RK4 only):       median {base_med:7.2f} us  p99 {base_p99:7.2f} us")
     print(f"real-time factor: physics {1000.0 / step_med:6.1f}x, control tick {10_000.0 / tick_med:6.1f}x")

@@ -109,7 +109,7 @@ class FlightControl:
         if compiled:
             from sitl import kernel  # numba: imported only when the physics is compiled
 
-            kernel.warm_up()  # at start-up (in lockstep, while the client starts), not mid-flight
+            kernel.warm_up(self.world)  # at start-up (in lockstep, while the client starts), not mid-flight
         self.params = params
         self._gps_period_us = round(1e6 / physics.sensors.gps_rate_hz)
         self._next_gps_us = 0

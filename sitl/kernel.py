@@ -29,13 +29,22 @@ import marshal
 import sys
 
 import numba
+import numba.extending
 import numpy as np
 
+from sitl import mixer, ratecontrol
 from sitl.config import DisturbanceConfig, DisturbanceKind
 from sitl.disturbances import disturbance_at
 from sitl.dynamics import DynamicsParams, Rotor4, Vec3, VehicleState, _new_state, rk4_step
-from sitl.mixer import MixerResult, _new_result, mix_floats
-from sitl.ratecontrol import RateController, RateControlState, pid_floats
+from sitl.mixer import MixerResult, Px4Allocation, _new_result, allocate_px4_floats, mix_floats
+from sitl.ratecontrol import (
+    Px4Coeffs,
+    Px4LoopState,
+    RateController,
+    RateControlState,
+    pid_floats,
+    px4_rate_floats,
+)
 from sitl.ratecontrol import _new_state as _new_ctl_state
 from sitl.world import World, lowest_deck_top_z_m
 
@@ -61,9 +70,15 @@ def _load_numba_cpu_target() -> None:
 
 _load_numba_cpu_target()
 _jit = numba.njit(cache=True, fastmath=False, nogil=True)
+# the helpers the px4 functions call by name: compiled where jitted code calls them, left as they
+# are for the interpreted callers (numba's register_jitable)
+for _helper in (ratecontrol._px4_integrated, mixer._desaturated, mixer._desat_gain):
+    numba.extending.register_jitable(_helper)
 _rk4 = _jit(rk4_step)
 _mix = _jit(mix_floats)
 _pid = _jit(pid_floats)
+_px4_rate = _jit(px4_rate_floats)
+_alloc = _jit(allocate_px4_floats)
 
 
 @_jit
@@ -78,8 +93,8 @@ def _clear(p, q, feet_m, top_z):
     return pz < top_z and pz + feet_m * (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])) < top_z
 
 
-def _compile(callees: str):
-    """The two kernels, as closures over ``callees``, the fingerprint of the code they call.
+def _pid_kernel(callees: str):
+    """The pid kernel: a closure over ``callees``, the fingerprint of the code it calls.
 
     numba's cache key for a function is its own bytecode, closure cells and this file's
     timestamp: a change to :func:`~sitl.dynamics.rk4_step` (another file) would leave a kernel
@@ -134,6 +149,12 @@ def _compile(callees: str):
                 break
         return done, contact, p, v, q, w, t, st_i, st_d, prev, sp_filt, has_filt, deficit, mixed
 
+    return pid_steps
+
+
+def _held_kernel(callees: str):
+    """The held-command kernel, a closure over ``callees`` (see :func:`_pid_kernel`)."""
+
     @_jit
     def held_steps(hot, cmd, wrench, p, v, q, w, t, feet_m, top_z, dt):
         """Up to ``len(wrench)`` RK4 steps with the rotor command ``cmd`` held, in free flight.
@@ -164,7 +185,83 @@ def _compile(callees: str):
                 break
         return done, contact, p, v, q, w, t
 
-    return pid_steps, held_steps
+    return held_steps
+
+
+def _px4_kernel(callees: str):
+    """The px4 kernel, a closure over ``callees`` (see :func:`_pid_kernel`)."""
+
+    @_jit
+    def px4_steps(
+        hot, dt_rate, has_lpf, lpf, alpha_d, alpha_yaw, kp, ki, kd, kff, int_lim, mix, effect,
+        d, rate_filt, acc, integral, yaw, sat_pos, sat_neg, actuator, started, mo, cmd,
+        countdown, every, has_noise, noise, sp, thrust_norm, is_landed, hi, alpha_m,
+        wrench, p, v, q, w, t, feet_m, top_z, dt,
+    ):  # fmt: skip
+        """sitl.world.advance_px4's loop in free flight: a gyro sample through the px4 rate step and
+        PX4's allocation whenever ``countdown`` reaches 0, the motors' discrete lag, RK4 steps with
+        the command held.  Stops after the first step that reaches the deck height, or before a
+        sample whose torque or thrust is not finite (the interpreted loop then raises).
+
+        Returns (steps done, contact due after the last, p, v, q, w, t, the loop state: d,
+        rate_filt, acc, integral, yaw, sat_pos, sat_neg, actuator, started, mo, cmd, countdown,
+        gyro samples used).
+        """
+        callees  # noqa: B018
+        n = wrench.shape[0]
+        step_i = 0
+        j = 0
+        contact = False
+        while step_i < n:
+            if countdown == 0:
+                g = w
+                if has_noise:
+                    g = (w[0] + noise[j, 0], w[1] + noise[j, 1], w[2] + noise[j, 2])
+                d2, rate2, acc2, int2, yaw2, torque = _px4_rate(
+                    dt_rate, has_lpf, lpf, alpha_d, alpha_yaw, kp, ki, kd, kff, int_lim, d, rate_filt, acc,
+                    integral, yaw, sat_pos, sat_neg, started, sp, g, is_landed,
+                )  # fmt: skip
+                if not (_finite3(torque) and (thrust_norm - thrust_norm) == 0.0):
+                    break  # the interpreted sample raises the allocation's error
+                j += 1
+                d, rate_filt, acc, integral, yaw, started = d2, rate2, acc2, int2, yaw2, True
+                u, unalloc = _alloc(mix, effect, thrust_norm, torque[0], torque[1], torque[2])
+                sat_pos = (unalloc[0] > 1e-6, unalloc[1] > 1e-6, unalloc[2] > 1e-6)
+                sat_neg = (unalloc[0] < -1e-6, unalloc[1] < -1e-6, unalloc[2] < -1e-6)
+                actuator = u
+                mo = (
+                    mo[0] + alpha_m * (u[0] - mo[0]),
+                    mo[1] + alpha_m * (u[1] - mo[1]),
+                    mo[2] + alpha_m * (u[2] - mo[2]),
+                    mo[3] + alpha_m * (u[3] - mo[3]),
+                )
+                cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
+                countdown = every
+            wr = wrench[step_i]
+            p, v, q, w, t = _rk4(
+                hot,
+                cmd,
+                t,
+                (wr[0], wr[1], wr[2]),
+                (wr[3], wr[4], wr[5]),
+                (wr[6], wr[7], wr[8]),
+                p,
+                v,
+                q,
+                w,
+                dt,
+            )
+            countdown -= 1
+            step_i += 1
+            if not _clear(p, q, feet_m, top_z):
+                contact = True
+                break
+        return (
+            step_i, contact, p, v, q, w, t, d, rate_filt, acc, integral, yaw, sat_pos, sat_neg, actuator,
+            started, mo, cmd, countdown, j,
+        )  # fmt: skip
+
+    return px4_steps
 
 
 def _fingerprint(*funcs: object) -> str:
@@ -175,7 +272,17 @@ def _fingerprint(*funcs: object) -> str:
     return h.hexdigest()
 
 
-pid_steps, held_steps = _compile(_fingerprint(rk4_step, mix_floats, pid_floats))
+_CALLEES = _fingerprint(
+    rk4_step,
+    mix_floats,
+    pid_floats,
+    px4_rate_floats,
+    ratecontrol._px4_integrated,
+    allocate_px4_floats,
+    mixer._desaturated,
+    mixer._desat_gain,
+)
+pid_steps, held_steps, px4_steps = _pid_kernel(_CALLEES), _held_kernel(_CALLEES), _px4_kernel(_CALLEES)
 
 
 def wrench_table(world: World, t_s: float, n: int, dt_s: float) -> np.ndarray:
@@ -310,13 +417,92 @@ def held_free_flight(
     return done, contact, _new_state(p, v, q, w, t)
 
 
-def warm_up() -> None:
-    """Load (or, the first time on a machine, compile and cache) both kernels for the argument
-    types the SITL calls them with, so that the cost falls at start-up, not in the first ticks."""
-    z3, hot = (0.0, 0.0, 0.0), (1.0,) * 18
-    rows = np.zeros((1, 9))
-    pid_steps(
-        hot, z3, z3, z3, z3, z3, 1.0, 1.0, True, (1.0, 1.0, 1.0), z3, z3, z3, False, False, z3, z3, 0.0, z3,
-        1.0, 1.0, 1.0, np.zeros((1, 3)), rows, z3, z3, (1.0, 0.0, 0.0, 0.0), z3, (0.0,) * 4, 0.0, 1.0, 0.001,
+_PX4_CONSTS: dict[tuple[int, int, int], tuple[Px4Coeffs, DynamicsParams, World, tuple]] = {}
+
+
+def _px4_consts(k: Px4Coeffs, params: DynamicsParams, world: World, alloc: Px4Allocation) -> tuple:
+    key = (id(k), id(params), id(world))
+    hit = _PX4_CONSTS.get(key)
+    if hit is None or hit[0] is not k or hit[1] is not params or hit[2] is not world:
+        lpf = k.lpf
+        consts = (
+            tuple(float(x) for x in params.hot), float(k.dt_s), lpf is not None,
+            tuple(float(x) for x in lpf) if lpf is not None else (0.0,) * 5, float(k.alpha_d),
+            float(k.alpha_yaw), _f3(k.kp), _f3(k.ki), _f3(k.kd), _f3(k.kff), _f3(k.int_lim),
+            tuple(_f4(r) for r in alloc.mix), tuple(_f4(r) for r in alloc.effect),
+            float(world.cfg.vehicle.feet_below_cog_m), float(lowest_deck_top_z_m(world)),
+        )  # fmt: skip
+        if len(_PX4_CONSTS) > 64:
+            _PX4_CONSTS.clear()
+        hit = _PX4_CONSTS[key] = (k, params, world, consts)
+    return hit[3]
+
+
+def px4_free_flight(
+    world: World,
+    params: DynamicsParams,
+    k: Px4Coeffs,
+    alloc: Px4Allocation,
+    pst: Px4LoopState,
+    state: VehicleState,
+    rate_sp_frd_rad_s: Vec3,
+    thrust_norm: float,
+    noise: np.ndarray | None,
+    wrench: np.ndarray,
+    countdown: int,
+    every: int,
+    mo: tuple[float, ...],
+    cmd: Rotor4,
+    is_landed: bool,
+    dt_s: float,
+) -> tuple[int, bool, VehicleState, Px4LoopState, int, int, tuple[float, ...], Rotor4]:
+    """:func:`px4_steps` on the inner loop's objects, ``params`` the instant-motor dynamics:
+    (steps done, contact due after the last, state, loop state, countdown, gyro samples used,
+    motor outputs, rotor command)."""
+    hot, dt_rate, has_lpf, lpf, alpha_d, alpha_yaw, kp, ki, kd, kff, int_lim, mix, effect, feet_m, top_z = (
+        _px4_consts(k, params, world, alloc)
+    )
+    has_noise = noise is not None
+    if noise is None:
+        noise = _ZERO_NOISE.get(1)
+        if noise is None:
+            noise = _ZERO_NOISE.setdefault(1, np.zeros((1, 3)))
+    sp = _f3(rate_sp_frd_rad_s)
+    (done, contact, p, v, q, w, t, d, rate_filt, acc, integral, yaw, sat_pos, sat_neg, actuator, started,
+     mo_out, cmd_out, countdown_out, used) = px4_steps(
+        hot, dt_rate, has_lpf, lpf, alpha_d, alpha_yaw, kp, ki, kd, kff, int_lim, mix, effect,
+        tuple(float(x) for x in pst.lpf_delay), _f3(pst.rate_filt_rad_s), _f3(pst.accel_filt_rad_s2),
+        _f3(pst.integral), float(pst.yaw_torque), tuple(bool(x) for x in pst.sat_positive),
+        tuple(bool(x) for x in pst.sat_negative), _f4(pst.actuator), bool(pst.started), tuple(float(x) for x in mo), _f4(cmd),
+        int(countdown), int(every), has_noise, noise, sp, float(thrust_norm), bool(is_landed),
+        float(params.rotor_max_n), float(min(1.0, k.dt_s / world.params.motor_time_constant_s)),
+        wrench, _f3(state.p_ned_m), _f3(state.v_ned_m_s), _f4(state.q), _f3(state.rate_frd_rad_s),
+        _f4(state.rotor_thrust_n), feet_m, top_z, float(dt_s),
     )  # fmt: skip
-    held_steps(hot, (0.0,) * 4, rows, z3, z3, (1.0, 0.0, 0.0, 0.0), z3, (0.0,) * 4, 0.0, 1.0, 0.001)
+    if done == 0:
+        return 0, False, state, pst, countdown, 0, mo, cmd
+    if used:
+        pst = Px4LoopState(d, rate_filt, acc, integral, yaw, sat_pos, sat_neg, actuator, 0, started, mo_out)
+    return done, contact, _new_state(p, v, q, w, t), pst, countdown_out, used, mo_out, cmd_out
+
+
+def warm_up(world: World) -> None:
+    """Load (or, the first time on a machine, compile and cache) the kernels for the argument types
+    the SITL calls them with: one tick of each rate law from a hover 10 m above the deck, on a
+    generator of its own, so that the cost falls at start-up, not in the first ticks."""
+    from sitl.ratecontrol import make_rate_controller
+    from sitl.world import advance_rate_controlled, px4_rate_config_for
+
+    top = lowest_deck_top_z_m(world)
+    hover = VehicleState(
+        (0.0, 0.0, top - 10.0), (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0,) * 4
+    )
+    inertia = world.params.inertia_kg_m2
+    for ctl in (
+        make_rate_controller("pid", inertia),
+        make_rate_controller("px4", inertia, px4=px4_rate_config_for(world.cfg)),
+    ):
+        advance_rate_controlled(
+            world, hover, None, ctl, ctl.initial_state(), (0.0, 0.0, 0.0), world.params.weight_n, 0.0,
+            np.random.default_rng(0), 10, 0.001,
+        )  # fmt: skip

@@ -201,11 +201,13 @@ def px4_allocation(rotors: tuple[tuple[float, float, float], ...] = PX4_QUAD_X_R
     )
 
 
-def _desat_gain(u: list[float], vec: tuple[float, ...]) -> float:
+def _desat_gain(u: Rotor4, vec: Rotor4) -> float:
     """PX4 computeDesaturationGain: k_min + k_max over the outputs outside [0, 1]."""
     k_min = 0.0
     k_max = 0.0
-    for ui, vi in zip(u, vec, strict=True):
+    for i in range(4):
+        ui = u[i]
+        vi = vec[i]
         if -1e-7 < vi < 1e-7:
             continue
         if ui < 0.0:
@@ -219,22 +221,21 @@ def _desat_gain(u: list[float], vec: tuple[float, ...]) -> float:
     return k_min + k_max
 
 
-def _desaturate(u: list[float], vec: tuple[float, ...], reduce_only: bool = False, hi: float = 1.0) -> None:
-    """PX4 desaturateActuators (in place): move along ``vec`` by the gain, then half the rest.
+def _desaturated(u: Rotor4, vec: Rotor4, reduce_only: bool, hi: float) -> Rotor4:
+    """PX4 desaturateActuators: ``u`` moved along ``vec`` by the gain, then by half the rest.
     ``reduce_only`` (the thrust vector, positive up here): never raise the outputs.  ``hi`` is
     the upper bound used (PX4 lets yaw see 1.15)."""
     if hi != 1.0:
-        u[:] = [x / hi for x in u]
-        vec = tuple(v / hi for v in vec)
+        u = (u[0] / hi, u[1] / hi, u[2] / hi, u[3] / hi)
+        vec = (vec[0] / hi, vec[1] / hi, vec[2] / hi, vec[3] / hi)
     g = _desat_gain(u, vec)
     if not (reduce_only and g > 0.0):
-        for i in range(4):
-            u[i] += g * vec[i]
+        u = (u[0] + g * vec[0], u[1] + g * vec[1], u[2] + g * vec[2], u[3] + g * vec[3])
         g = 0.5 * _desat_gain(u, vec)
-        for i in range(4):
-            u[i] += g * vec[i]
+        u = (u[0] + g * vec[0], u[1] + g * vec[1], u[2] + g * vec[2], u[3] + g * vec[3])
     if hi != 1.0:
-        u[:] = [x * hi for x in u]
+        u = (u[0] * hi, u[1] * hi, u[2] * hi, u[3] * hi)
+    return u
 
 
 def allocate_px4(
@@ -245,23 +246,45 @@ def allocate_px4(
     Mix roll, pitch and thrust; reduce thrust (never raise it) to fit; reduce roll, then pitch;
     add yaw, reduced to fit an upper bound of 1.15 (some yaw at full thrust); reduce thrust
     again; clip to [0, 1].  Returns the outputs u_i and the unallocated normalised torque
-    (setpoint - achieved), whose signs are the rate controller's saturation flags.
+    (setpoint - achieved), whose signs are the rate controller's saturation flags.  The
+    arithmetic is :func:`allocate_px4_floats`'s, which the compiled tick (sitl/kernel.py) runs.
     """
     L, M, N = torque_norm
     if (thrust_norm - thrust_norm) or (L - L) or (M - M) or (N - N):
         raise ValueError(f"allocation input is not finite (thrust {thrust_norm!r}, torque {torque_norm!r})")
-    mix = alloc.mix
-    u = [m[0] * L + m[1] * M + m[3] * thrust_norm for m in mix]
-    thrust_vec = tuple(m[3] for m in mix)
-    _desaturate(u, thrust_vec, reduce_only=True)
-    _desaturate(u, tuple(m[0] for m in mix))
-    _desaturate(u, tuple(m[1] for m in mix))
-    yaw_vec = tuple(m[2] for m in mix)
-    for i in range(4):
-        u[i] += yaw_vec[i] * N
-    _desaturate(u, yaw_vec, hi=1.15)
-    _desaturate(u, thrust_vec, reduce_only=True)
-    u0, u1, u2, u3 = (0.0 if x < 0.0 else (1.0 if x > 1.0 else x) for x in u)
-    e = alloc.effect
-    ach = tuple(r[0] * u0 + r[1] * u1 + r[2] * u2 + r[3] * u3 for r in e)
-    return (u0, u1, u2, u3), (L - ach[0], M - ach[1], N - ach[2])
+    return allocate_px4_floats(alloc.mix, alloc.effect, thrust_norm, L, M, N)
+
+
+def allocate_px4_floats(
+    mix: tuple[tuple[float, float, float, float], ...],
+    effect: tuple[tuple[float, float, float, float], ...],
+    thrust_norm: float,
+    L: float,
+    M: float,
+    N: float,
+) -> tuple[Rotor4, Vec3]:
+    """:func:`allocate_px4` on plain finite floats (``mix``: 4 rows, ``effect``: 3 rows)."""
+    m0, m1, m2, m3 = mix[0], mix[1], mix[2], mix[3]
+    u = (
+        m0[0] * L + m0[1] * M + m0[3] * thrust_norm,
+        m1[0] * L + m1[1] * M + m1[3] * thrust_norm,
+        m2[0] * L + m2[1] * M + m2[3] * thrust_norm,
+        m3[0] * L + m3[1] * M + m3[3] * thrust_norm,
+    )
+    thrust_vec = (m0[3], m1[3], m2[3], m3[3])
+    u = _desaturated(u, thrust_vec, True, 1.0)
+    u = _desaturated(u, (m0[0], m1[0], m2[0], m3[0]), False, 1.0)
+    u = _desaturated(u, (m0[1], m1[1], m2[1], m3[1]), False, 1.0)
+    yaw_vec = (m0[2], m1[2], m2[2], m3[2])
+    u = (u[0] + yaw_vec[0] * N, u[1] + yaw_vec[1] * N, u[2] + yaw_vec[2] * N, u[3] + yaw_vec[3] * N)
+    u = _desaturated(u, yaw_vec, False, 1.15)
+    u = _desaturated(u, thrust_vec, True, 1.0)
+    u0 = 0.0 if u[0] < 0.0 else (1.0 if u[0] > 1.0 else u[0])
+    u1 = 0.0 if u[1] < 0.0 else (1.0 if u[1] > 1.0 else u[1])
+    u2 = 0.0 if u[2] < 0.0 else (1.0 if u[2] > 1.0 else u[2])
+    u3 = 0.0 if u[3] < 0.0 else (1.0 if u[3] > 1.0 else u[3])
+    e0, e1, e2 = effect[0], effect[1], effect[2]
+    a0 = e0[0] * u0 + e0[1] * u1 + e0[2] * u2 + e0[3] * u3
+    a1 = e1[0] * u0 + e1[1] * u1 + e1[2] * u2 + e1[3] * u3
+    a2 = e2[0] * u0 + e2[1] * u1 + e2[2] * u2 + e2[3] * u3
+    return (u0, u1, u2, u3), (L - a0, M - a1, N - a2)

@@ -520,17 +520,70 @@ def px4_rate_step(
     The state's allocator fields (saturation, actuator, steps) are carried over unchanged.
     tests/sitl/test_px4_loop.py holds a readable per-axis restatement that this must equal.
     """
-    dt = k.dt_s
     lpf = k.lpf
-    d = st.lpf_delay
-    prev = st.rate_filt_rad_s
-    if not st.started:  # reset the filters to this sample (PX4 ResetFilters)
-        if lpf is not None:
-            b0, b1, b2, _, _ = lpf
+    d, rate, acc, integral, yaw, torque = px4_rate_floats(
+        k.dt_s, lpf is not None, lpf if lpf is not None else _NO_LPF, k.alpha_d, k.alpha_yaw, k.kp, k.ki, k.kd,
+        k.kff, k.int_lim, st.lpf_delay, st.rate_filt_rad_s, st.accel_filt_rad_s2, st.integral, st.yaw_torque,
+        st.sat_positive, st.sat_negative, st.started, sp, gyro, landed,
+    )  # fmt: skip
+    new = Px4LoopState(
+        d, rate, acc, integral, yaw, st.sat_positive, st.sat_negative, st.actuator, st.steps_to_sample, True,
+        st.motor,
+    )  # fmt: skip
+    return new, torque
+
+
+_NO_LPF = (0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def _px4_integrated(
+    i: float, e: float, sat_pos: bool, sat_neg: bool, ki: float, lim: float, dt: float
+) -> float:
+    """One axis of RateControl's integrator: e clipped to 0 towards a saturated side, the
+    i_factor, the bound MC_*R_INT_LIM."""
+    if sat_pos and e > 0.0:
+        e = 0.0
+    if sat_neg and e < 0.0:
+        e = 0.0
+    f = e / _I_FACTOR_RATE
+    f = 1.0 - f * f
+    v = i + (f if f > 0.0 else 0.0) * ki * e * dt
+    return -lim if v < -lim else (lim if v > lim else v)
+
+
+def px4_rate_floats(
+    dt: float,
+    has_lpf: bool,
+    lpf: tuple[float, float, float, float, float],
+    alpha_d: float,
+    alpha_yaw: float,
+    kp: Vec3,
+    ki: Vec3,
+    kd: Vec3,
+    kff: Vec3,
+    int_lim: Vec3,
+    d: tuple[float, ...],
+    prev: Vec3,
+    accel_prev: Vec3,
+    integral: Vec3,
+    yaw_prev: float,
+    sat_pos: tuple[bool, bool, bool],
+    sat_neg: tuple[bool, bool, bool],
+    started: bool,
+    sp: Vec3,
+    gyro: Vec3,
+    landed: bool,
+) -> tuple[tuple[float, ...], Vec3, Vec3, Vec3, float, Vec3]:
+    """:func:`px4_rate_step` on plain floats: (filter delays, filtered rate, angular acceleration,
+    integral, filtered yaw torque, normalised torque).  Interpreted by px4_rate_step, compiled
+    unchanged by sitl/kernel.py."""
+    if not started:  # reset the filters to this sample (PX4 ResetFilters)
+        if has_lpf:
+            b0, b1, b2 = lpf[0], lpf[1], lpf[2]
             s = b0 + b1 + b2
             d = (gyro[0] / s, gyro[0] / s, gyro[1] / s, gyro[1] / s, gyro[2] / s, gyro[2] / s)
         prev = gyro
-    if lpf is not None:
+    if has_lpf:
         b0, b1, b2, a1, a2 = lpf
         x0 = gyro[0] - d[0] * a1 - d[1] * a2
         x1 = gyro[1] - d[2] * a1 - d[3] * a2
@@ -541,46 +594,23 @@ def px4_rate_step(
         d = (x0, d[0], x1, d[2], x2, d[4])
     else:
         r0, r1, r2 = gyro
-    ad = k.alpha_d
+    ad = alpha_d
     inv_dt = 1.0 / dt
-    a0p, a1p, a2p = st.accel_filt_rad_s2
+    a0p, a1p, a2p = accel_prev
     acc0 = a0p + ad * ((r0 - prev[0]) * inv_dt - a0p)
     acc1 = a1p + ad * ((r1 - prev[1]) * inv_dt - a1p)
     acc2 = a2p + ad * ((r2 - prev[2]) * inv_dt - a2p)
     e0, e1, e2 = sp[0] - r0, sp[1] - r1, sp[2] - r2
-    kp, ki, kd, kff = k.kp, k.ki, k.kd, k.kff
-    i0, i1, i2 = st.integral
+    i0, i1, i2 = integral
     t0 = kp[0] * e0 + i0 - kd[0] * acc0 + kff[0] * sp[0]
     t1 = kp[1] * e1 + i1 - kd[1] * acc1 + kff[1] * sp[1]
     t2 = kp[2] * e2 + i2 - kd[2] * acc2 + kff[2] * sp[2]
     if not landed:
-        sp_pos, sp_neg, lim = st.sat_positive, st.sat_negative, k.int_lim
-        integ = [i0, i1, i2]
-        for ax, e in ((0, e0), (1, e1), (2, e2)):
-            if sp_pos[ax] and e > 0.0:
-                e = 0.0
-            if sp_neg[ax] and e < 0.0:
-                e = 0.0
-            f = e / _I_FACTOR_RATE
-            f = 1.0 - f * f
-            v = integ[ax] + (f if f > 0.0 else 0.0) * ki[ax] * e * dt
-            integ[ax] = -lim[ax] if v < -lim[ax] else (lim[ax] if v > lim[ax] else v)
-        i0, i1, i2 = integ
-    yaw = st.yaw_torque + k.alpha_yaw * (t2 - st.yaw_torque) if st.started else t2
-    new = Px4LoopState(
-        d,
-        (r0, r1, r2),
-        (acc0, acc1, acc2),
-        (i0, i1, i2),
-        yaw,
-        st.sat_positive,
-        st.sat_negative,
-        st.actuator,
-        st.steps_to_sample,
-        True,
-        st.motor,
-    )
-    return new, (t0, t1, yaw)
+        i0 = _px4_integrated(i0, e0, sat_pos[0], sat_neg[0], ki[0], int_lim[0], dt)
+        i1 = _px4_integrated(i1, e1, sat_pos[1], sat_neg[1], ki[1], int_lim[1], dt)
+        i2 = _px4_integrated(i2, e2, sat_pos[2], sat_neg[2], ki[2], int_lim[2], dt)
+    yaw = yaw_prev + alpha_yaw * (t2 - yaw_prev) if started else t2
+    return d, (r0, r1, r2), (acc0, acc1, acc2), (i0, i1, i2), yaw, (t0, t1, yaw)
 
 
 #: Angular acceleration (rad/s^2) that a normalised torque of 1 gives on PX4 SIH's default

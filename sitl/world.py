@@ -473,7 +473,7 @@ def advance_px4(
     sigma = world.cfg.sensors.gyro_sigma_rad_s
     countdown = pst.steps_to_sample
     n_samples = 0 if countdown >= n else 1 + (n - 1 - countdown) // every
-    noise = rng.normal(0.0, sigma, (n_samples, 3)).tolist() if sigma > 0.0 and n_samples else None
+    noise_rows = rng.normal(0.0, sigma, (n_samples, 3)) if sigma > 0.0 and n_samples else None
     plat_cfg = world.cfg.platform
     events: list[tuple[float, ContactEvent]] = []
     wrench_at = _disturbance_source(world)
@@ -486,6 +486,20 @@ def advance_px4(
     j = 0
     table = None  # the compiled steps' disturbances, tabled once a tick
     step_i = 0
+    if world.compiled and landed is None:
+        from sitl import kernel  # numba is imported only for a compiled world
+
+        table = kernel.wrench_table(world, t_s, n, dt_s)
+        step_i, contact, state, pst, countdown, j, mo, cmd = kernel.px4_free_flight(
+            world, motor_params, k, _PX4_ALLOC, pst, state, rate_sp_frd_rad_s, thrust_norm, noise_rows, table,
+            countdown, every, mo, cmd, is_landed, dt_s,
+        )  # fmt: skip
+        if contact:
+            t1 = t_s + (step_i - 1) * dt_s + dt_s
+            state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
+            if ev is not None:
+                events.append((t1, ev))
+    noise = noise_rows.tolist() if noise_rows is not None else None
     while step_i < n:
         if countdown == 0:
             w = state.rate_frd_rad_s

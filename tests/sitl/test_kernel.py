@@ -20,13 +20,13 @@ import numpy as np
 import pytest
 
 from missionfile import MissionFileError, loads
-from sitl import kernel
+from sitl import kernel, mixer, ratecontrol
 from sitl.autopilot_config import PhysicsKernel, load_shell
 from sitl.config import DisturbanceConfig, DisturbanceKind, PhysicsConfig, SensorConfig
 from sitl.dynamics import VehicleState, quat_from_euler, rk4_step, step
-from sitl.mixer import mix_floats
+from sitl.mixer import allocate_px4_floats, mix_floats
 from sitl.platform import platform_state
-from sitl.ratecontrol import RateLaw, make_rate_controller, pid_floats
+from sitl.ratecontrol import RateLaw, make_rate_controller, pid_floats, px4_rate_floats
 from sitl.world import advance_rate_controlled, lowest_deck_top_z_m, make_world, px4_rate_config_for
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -206,9 +206,15 @@ def test_physics_kernel_is_a_sitl_key():
 
 def test_the_kernels_cache_key_covers_the_code_they_inline():
     """numba keys a cached kernel on its own file; the callees' fingerprint is a closure cell (which
-    numba's key hashes), so an edit of rk4_step, mix_floats or pid_floats compiles them anew."""
-    fingerprint = kernel._fingerprint(rk4_step, mix_floats, pid_floats)
-    for compiled in (kernel.pid_steps, kernel.held_steps):
+    numba's key hashes), so an edit of any function they inline (in dynamics.py, mixer.py,
+    ratecontrol.py) compiles them anew."""
+    fingerprint = kernel._fingerprint(
+        rk4_step, mix_floats, pid_floats, px4_rate_floats, ratecontrol._px4_integrated, allocate_px4_floats,
+        mixer._desaturated, mixer._desat_gain,
+    )  # fmt: skip
+    for compiled in (kernel.pid_steps, kernel.held_steps, kernel.px4_steps):
         cells = [c.cell_contents for c in compiled.py_func.__closure__ or ()]
         assert fingerprint in cells
-    assert kernel._fingerprint(step, mix_floats, pid_floats) != fingerprint
+    assert kernel._fingerprint(step, mix_floats, pid_floats) != kernel._fingerprint(
+        rk4_step, mix_floats, pid_floats
+    )
