@@ -68,7 +68,7 @@ def _cpu_s(pid: int) -> float:
 
 
 def one_run(
-    sim_s: float, spin_us: int = 0, sitl_repo: Path = REPO
+    sim_s: float, spin_us: int = 0, sitl_repo: Path = REPO, physics_kernel: str = "compiled"
 ) -> tuple[list[float], float, float, float]:
     """Per-tick wall times (s), the run's real-time factor, and the SITL's and the client's CPU
     time per tick (s).  ``sitl_repo``: the checkout whose ``sitl`` package runs (A/B comparisons;
@@ -83,7 +83,9 @@ def one_run(
         text = text.replace(
             "gcs_port = 14550", "gcs_port = 9\ngcs_bind_port = 0"
         )  # discard port: nobody listens
-        text = text.replace("\n[sitl]", f"\n[sitl]\nlockstep_spin_us = {spin_us}", 1)
+        knows_kernel = "physics_kernel" in (sitl_repo / "sitl" / "autopilot_config.py").read_text()
+        kernel_key = f'\nphysics_kernel = "{physics_kernel}"' if knows_kernel else ""  # (older checkouts)
+        text = text.replace("\n[sitl]", f"\n[sitl]\nlockstep_spin_us = {spin_us}{kernel_key}", 1)
         if f"lockstep_spin_us = {spin_us}" not in text:
             raise SystemExit("bench_sitl: missions/paper.toml has no [sitl] table to set lockstep_spin_us in")
         mission = Path(tmp) / "bench.toml"
@@ -244,6 +246,13 @@ def main() -> None:
     ap_.add_argument("--sim-s", type=float, default=20.0)
     ap_.add_argument("--spin-us", type=int, default=0, help="[sitl] lockstep_spin_us of the SITL (default 0)")
     ap_.add_argument(
+        "--physics-kernel",
+        choices=("compiled", "interpreted", "auto"),
+        default="compiled",
+        help="[sitl] physics_kernel of the SITL (default compiled: the tick of a long run; not set for a "
+        "--sitl-repo that predates the key)",
+    )
+    ap_.add_argument(
         "--sitl-repo",
         type=Path,
         default=REPO,
@@ -264,7 +273,9 @@ def main() -> None:
     kern_ticks, kern_rtf = physics_baseline(args.sim_s, compiled=True)
     rtfs, all_ticks, sitl_cpus, client_cpus = [], [], [], []
     for i in range(args.runs):
-        ticks, rtf, sitl_cpu, client_cpu = one_run(args.sim_s, args.spin_us, args.sitl_repo.resolve())
+        ticks, rtf, sitl_cpu, client_cpu = one_run(
+            args.sim_s, args.spin_us, args.sitl_repo.resolve(), args.physics_kernel
+        )
         rtfs.append(rtf)
         all_ticks += ticks
         sitl_cpus.append(sitl_cpu)
@@ -278,7 +289,7 @@ def main() -> None:
     pinned = f"pinned to CPU {args.pin_cpu}" if args.pin_cpu is not None else "not pinned"
     print(
         f"SITL lockstep (physics + autopilot + telemetry over UDP, scripted hover client, no camera, "
-        f"spin {args.spin_us} us, {pinned}): "
+        f"spin {args.spin_us} us, {pinned}, physics {args.physics_kernel}): "
         f"tick median {statistics.median(all_ticks) * 1e6:.1f} us, p99 {_percentile(all_ticks, 0.99) * 1e6:.1f} us, "
         f"real-time factor median {rtf_med:.1f}x over {args.runs} runs"
     )

@@ -15,7 +15,9 @@ a. ``sitl/dynamics.py:step``: stage 3's drag computed from the stage-2 velocity;
 b. ``sitl/dynamics.py:step``: stage 4's motor lag taken at the mid-step value (stage 2/3's);
 c. ``companion/flight.py:flight_step``: two arguments of the ``FlightState`` it builds swapped
    (``last_p_e_norm_m`` and ``last_rel_speed_m_s``, both floats);
-d. ``companion/homing.py`` (``tilt_rates``, homing_step's (37) stage): one entry of R_hat's inverse in (37) wrong (R12 for R11).
+d. ``companion/homing.py`` (``tilt_rates``, homing_step's (37) stage): one entry of R_hat's inverse in (37) wrong (R12 for R11);
+e. ``sitl/kernel.py:pid_steps``: the first step's rate derivative not zeroed (the compiled tick
+   parts from the interpreted one only there: tests/sitl/test_kernel.py compares them bit for bit).
 """
 
 from __future__ import annotations
@@ -130,6 +132,13 @@ def homing_r_hat_inverse_transposed(src: str) -> str:
     return src.replace(old, "(r21 * bx_ - r12 * by_) / det")
 
 
+def kernel_first_derivative_not_zeroed(src: str) -> str:
+    old = "            if not has_prev:\n                prev = meas  # the first step's derivative is zero\n"
+    if src.count(old) != 1:
+        raise PlantError("sitl/kernel.py: pid_steps' first-step derivative lines not found")
+    return src.replace(old, "")
+
+
 DYNAMICS_TESTS = ("tests/sitl/test_dynamics_reference.py", "tests/sitl/test_dynamics.py")
 FLIGHT_TESTS = (
     "tests/companion/test_flight_state_reference.py",
@@ -161,6 +170,12 @@ FAULTS = (
         "companion/homing.py",
         homing_r_hat_inverse_transposed,
         ("tests/companion/test_homing_reference.py", "tests/companion/test_homing.py"),
+    ),
+    Fault(
+        "e: the compiled pid tick's first step without its zero derivative",
+        "sitl/kernel.py",
+        kernel_first_derivative_not_zeroed,
+        ("tests/sitl/test_kernel.py",),
     ),
 )
 

@@ -63,7 +63,7 @@ from missionfile import Mission
 from sitl import autopilot as ap
 from sitl import commandservice, missionservice, paramservice, router, timesync
 from sitl import telemetry as tm
-from sitl.autopilot_config import PhysicsKernel, ShellConfig, load_shell
+from sitl.autopilot_config import ShellConfig, load_shell, physics_compiled
 from sitl.battery import battery_at
 from sitl.clock import (
     ClockMode,
@@ -190,7 +190,7 @@ class SitlApp:
             self.shell.autopilot,
             self.params,
             seed,
-            compiled=self.shell.sitl.physics_kernel is PhysicsKernel.COMPILED,
+            compiled=physics_compiled(self.shell.sitl.physics_kernel, lockstep),
         )
         self.rng = np.random.default_rng([seed, 1])
 

@@ -38,8 +38,24 @@ class RateControllerKind(enum.Enum):
 class PhysicsKernel(enum.Enum):
     """``[sitl] physics_kernel``: how the free-flight physics steps run; the floats are the same."""
 
-    COMPILED = "compiled"  # numba (sitl/kernel.py): ~10x faster a tick, ~0.4 CPU-s more a start
+    AUTO = "auto"  # compiled in real time, interpreted in lockstep (:func:`physics_compiled`)
+    COMPILED = "compiled"  # numba (sitl/kernel.py): ~10x faster a tick, ~0.5-0.8 CPU-s more a start
     INTERPRETED = "interpreted"  # plain Python (no numba import)
+
+
+def physics_compiled(kernel: PhysicsKernel, lockstep: bool) -> bool:
+    """Whether the SITL compiles its physics steps (sitl/kernel.py).
+
+    "auto" compiles in real time and not in lockstep.  A compiled start costs 0.5-0.8 CPU-s more
+    (``import numba``, the cached kernels) and a tick about 0.2 ms less, so compiling pays after
+    about 30-40 simulated seconds (docs/RESULTS.md, session 7).  A real-time SITL runs for as long
+    as someone flies it, and a lighter tick is margin against a busy machine; a lockstep flight
+    of the bundled missions lands in 20-30 s, where the start costs more than the ticks save.
+    A long lockstep run (hours of sim time, the tick benchmark) asks for "compiled".
+    """
+    if kernel is PhysicsKernel.AUTO:
+        return not lockstep
+    return kernel is PhysicsKernel.COMPILED
 
 
 def _check(cond: bool, key: str, reason: str) -> None:
@@ -224,11 +240,10 @@ class SitlConfig:
       A client started at the same moment may not be listening for the first one; at PX4's 1 Hz
       each start would idle up to a second (0.9 s of every campaign flight, docs/RESULTS.md).
     - ``duration_s``: sim time after which the SITL stops by itself (0 = run until stopped).
-    - ``physics_kernel``: "compiled" (numba, sitl/kernel.py) or "interpreted": the physics
-      steps in free flight as one compiled call per tick, or in Python.  Both give the same
-      floats bit for bit (a flight is byte-identical); compiled costs about 0.4 CPU-s more
-      at start (``import numba``, the cached kernels) and saves about 0.2 ms a tick, so it pays
-      after about 20 simulated seconds (docs/RESULTS.md).
+    - ``physics_kernel``: "auto" (the default: compiled in real time, interpreted in lockstep,
+      :func:`physics_compiled`), "compiled" (numba, sitl/kernel.py) or "interpreted": the
+      physics steps in free flight as one compiled call per tick, or in Python.  Both give the
+      same floats bit for bit (a flight is byte-identical either way).
     """
 
     physics_rate_hz: int = 1000
@@ -239,7 +254,7 @@ class SitlConfig:
     realtime_resync_s: float = 0.05
     lockstep_hold_heartbeat_s: float = 0.1
     duration_s: float = 0.0
-    physics_kernel: PhysicsKernel = PhysicsKernel.COMPILED
+    physics_kernel: PhysicsKernel = PhysicsKernel.AUTO
 
     def __post_init__(self) -> None:
         _check(

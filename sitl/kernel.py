@@ -69,7 +69,9 @@ def _load_numba_cpu_target() -> None:
 
 
 _load_numba_cpu_target()
-_jit = numba.njit(cache=True, fastmath=False, nogil=True)
+_jit = numba.njit(
+    cache=True, fastmath=False
+)  # the GIL held: a release per tick would hand it to the camera thread
 # the helpers the px4 functions call by name: compiled where jitted code calls them, left as they
 # are for the interpreted callers (numba's register_jitable)
 for _helper in (ratecontrol._px4_integrated, mixer._desaturated, mixer._desat_gain):

@@ -66,3 +66,18 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if _is_slow(item) and "slow" not in item.keywords:
             item.add_marker(pytest.mark.slow)
+
+
+# ---------------------------------------------------------------- the compiled physics
+@pytest.fixture(scope="session", autouse=True)
+def _compiled_physics_in_the_cache():
+    """Compile sitl/kernel.py's kernels into numba's on-disk cache before any test starts a SITL.
+
+    A real-time SITL compiles its physics steps (``[sitl] physics_kernel = "auto"``); on a fresh
+    checkout the first such start compiles for seconds, which a test's bounded wait for the
+    first HEARTBEAT must not have to absorb. Later starts load the cache (~0.2 CPU-s)."""
+    from sitl import kernel
+    from sitl.config import PhysicsConfig
+    from sitl.world import make_world
+
+    kernel.warm_up(make_world(PhysicsConfig(), compiled=True))

@@ -23,4 +23,4 @@ def test_every_planted_fault_is_killed_by_the_tests():
         cwd=ROOT, capture_output=True, text=True, timeout=1400,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stdout + proc.stderr[-2000:]
-    assert proc.stdout.count("KILLED") == 4, proc.stdout
+    assert proc.stdout.count("KILLED") == 5, proc.stdout  # faults a-e

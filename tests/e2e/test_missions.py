@@ -50,13 +50,14 @@ def paper(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def paper_again(tmp_path_factory):
-    """The paper mission again, its physics interpreted (``[sitl] physics_kernel``): the first
-    flight's is compiled, so the two runs compare the kernels over a whole flight too."""
+    """The paper mission again, its physics compiled (``[sitl] physics_kernel``): the first
+    flight's is interpreted (lockstep's "auto"), so the two runs compare the kernels over a whole
+    flight too."""
     folder = tmp_path_factory.mktemp("paper2")
     text = (MISSIONS / "paper.toml").read_text()
     mission = folder / "paper.toml"
-    mission.write_text(text.replace("\n[sitl]", '\n[sitl]\nphysics_kernel = "interpreted"', 1))
-    assert 'physics_kernel = "interpreted"' in mission.read_text()
+    mission.write_text(text.replace("\n[sitl]", '\n[sitl]\nphysics_kernel = "compiled"', 1))
+    assert 'physics_kernel = "compiled"' in mission.read_text()
     out = folder / "run"
     return out, fly(mission, out)
 
@@ -108,7 +109,7 @@ def test_authorisation_withdrawn_during_descent_climbs_back_then_lands_when_gran
 
 
 def test_same_mission_and_seed_give_identical_runs(paper, paper_again):
-    """... whether the physics steps are compiled or interpreted (sitl/kernel.py)."""
+    """... whether the physics steps are interpreted or compiled (sitl/kernel.py)."""
     (a, sa), (b, sb) = paper, paper_again
     volatile = {"wall_time_s", "real_time_factor", "lockstep_resends"}  # resends follow wall-clock timeouts
     assert {k: v for k, v in sa.items() if k not in volatile} == {

@@ -21,7 +21,7 @@ import pytest
 
 from missionfile import MissionFileError, loads
 from sitl import kernel, mixer, ratecontrol
-from sitl.autopilot_config import PhysicsKernel, load_shell
+from sitl.autopilot_config import PhysicsKernel, load_shell, physics_compiled
 from sitl.config import DisturbanceConfig, DisturbanceKind, PhysicsConfig, SensorConfig
 from sitl.dynamics import VehicleState, quat_from_euler, rk4_step, step
 from sitl.mixer import allocate_px4_floats, mix_floats
@@ -196,7 +196,7 @@ def test_the_compiled_start_imports_no_scipy_linalg_and_leaves_it_importable():
 
 
 def test_physics_kernel_is_a_sitl_key():
-    assert load_shell(None).sitl.physics_kernel is PhysicsKernel.COMPILED
+    assert load_shell(None).sitl.physics_kernel is PhysicsKernel.AUTO
     shell = load_shell(loads('[sitl]\nphysics_kernel = "interpreted"', "k.toml"))
     assert shell.sitl.physics_kernel is PhysicsKernel.INTERPRETED
     with pytest.raises(MissionFileError) as info:
@@ -218,3 +218,18 @@ def test_the_kernels_cache_key_covers_the_code_they_inline():
     assert kernel._fingerprint(step, mix_floats, pid_floats) != kernel._fingerprint(
         rk4_step, mix_floats, pid_floats
     )
+
+
+@pytest.mark.parametrize(
+    ("kernel_key", "lockstep", "compiled"),
+    [
+        (PhysicsKernel.AUTO, False, True),  # real time: as long as someone flies
+        (PhysicsKernel.AUTO, True, False),  # lockstep: short flights, where the start costs more
+        (PhysicsKernel.COMPILED, True, True),
+        (PhysicsKernel.COMPILED, False, True),
+        (PhysicsKernel.INTERPRETED, False, False),
+        (PhysicsKernel.INTERPRETED, True, False),
+    ],
+)
+def test_auto_compiles_the_physics_in_real_time_only(kernel_key, lockstep, compiled):
+    assert physics_compiled(kernel_key, lockstep) is compiled
