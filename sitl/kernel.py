@@ -89,6 +89,14 @@ def _finite3(a: tuple[float, float, float]) -> bool:
 
 
 @_jit
+def _step_row(hot, cmd, t, wr, p, v, q, w, dt):
+    """One RK4 step under the disturbance row ``wr`` (f_D FRD, tau_w, f_D NED, as wrench_table lays it)."""
+    return _rk4(
+        hot, cmd, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
+    )
+
+
+@_jit
 def _clear(p, q, feet_m, top_z):
     """sitl.world._clear_above on the state's floats."""
     pz = p[2]
@@ -141,10 +149,7 @@ def _pid_kernel(callees: str):
             mixed = _mix(thrust_n, torque[0], torque[1], torque[2], hi, arm_m, yaw_k)
             u = (mixed[0], mixed[1], mixed[2], mixed[3])
             deficit = (torque[0] - mixed[5], torque[1] - mixed[6], torque[2] - mixed[7])
-            wr = wrench[k]
-            p, v, q, w, t = _rk4(
-                hot, u, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
-            )
+            p, v, q, w, t = _step_row(hot, u, t, wrench[k], p, v, q, w, dt)
             done = k + 1
             if not _clear(p, q, feet_m, top_z):
                 contact = True
@@ -168,19 +173,7 @@ def _held_kernel(callees: str):
         contact = False
         for k in range(wrench.shape[0]):
             wr = wrench[k]
-            p, v, q, w, t = _rk4(
-                hot,
-                cmd,
-                t,
-                (wr[0], wr[1], wr[2]),
-                (wr[3], wr[4], wr[5]),
-                (wr[6], wr[7], wr[8]),
-                p,
-                v,
-                q,
-                w,
-                dt,
-            )
+            p, v, q, w, t = _step_row(hot, cmd, t, wr, p, v, q, w, dt)
             done = k + 1
             if not _clear(p, q, feet_m, top_z):
                 contact = True
@@ -240,19 +233,7 @@ def _px4_kernel(callees: str):
                 cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
                 countdown = every
             wr = wrench[step_i]
-            p, v, q, w, t = _rk4(
-                hot,
-                cmd,
-                t,
-                (wr[0], wr[1], wr[2]),
-                (wr[3], wr[4], wr[5]),
-                (wr[6], wr[7], wr[8]),
-                p,
-                v,
-                q,
-                w,
-                dt,
-            )
+            p, v, q, w, t = _step_row(hot, cmd, t, wr, p, v, q, w, dt)
             countdown -= 1
             step_i += 1
             if not _clear(p, q, feet_m, top_z):
