@@ -25,8 +25,8 @@ after about 20 simulated seconds.  ``[sitl] physics_kernel = "interpreted"`` ski
 from __future__ import annotations
 
 import hashlib
-import marshal
 import sys
+import types
 
 import numba
 import numba.extending
@@ -248,10 +248,24 @@ def _px4_kernel(callees: str):
 
 
 def _fingerprint(*funcs: object) -> str:
-    """SHA-256 of the functions' code objects (bytecode, constants, names, line table)."""
+    """SHA-256 of what the functions compute: each code object's bytecode, names and constants
+    (nested code objects in turn).  Not ``marshal.dumps``, whose output follows reference counts,
+    and not line numbers: a kernel is compiled anew when a callee changes, not when it moves."""
     h = hashlib.sha256()
+
+    def feed(code: types.CodeType) -> None:
+        h.update(code.co_code)
+        h.update(repr((code.co_names, code.co_varnames, code.co_freevars)).encode())
+        for const in code.co_consts:
+            if isinstance(const, types.CodeType):
+                feed(const)
+            elif isinstance(const, frozenset):  # (its order follows the string hash seed)
+                h.update(repr(sorted(map(repr, const))).encode())
+            else:
+                h.update(repr(const).encode())
+
     for f in funcs:
-        h.update(marshal.dumps(f.__code__))  # type: ignore[attr-defined]
+        feed(f.__code__)  # type: ignore[attr-defined]
     return h.hexdigest()
 
 

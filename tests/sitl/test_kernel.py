@@ -233,3 +233,18 @@ def test_the_kernels_cache_key_covers_the_code_they_inline():
 )
 def test_auto_compiles_the_physics_in_real_time_only(kernel_key, lockstep, compiled):
     assert physics_compiled(kernel_key, lockstep) is compiled
+
+
+def test_the_fingerprint_is_the_same_in_every_process():
+    """The cache only hits if a new SITL process computes the same closure cell (string hashing
+    is randomised per process; marshal's output follows reference counts: neither may leak in)."""
+    code = "from sitl import kernel; print(kernel._CALLEES)"
+    seen = set()
+    for seed in ("1", "2", "random"):
+        proc = subprocess.run(
+            [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=120,
+            env={**os.environ, "PYTHONPATH": str(ROOT), "PYTHONHASHSEED": seed},
+        )  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        seen.add(proc.stdout.strip())
+    assert seen == {kernel._CALLEES}
