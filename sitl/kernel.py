@@ -1,11 +1,12 @@
 """The compiled physics tick: the free-flight steps of the inner loop as one numba call.
 
-The SITL integrates 10 physics steps per 10 ms control tick, and on each of them the pid law
-(sitl/ratecontrol.py :func:`~sitl.ratecontrol.pid_floats`), the mixer
+The SITL integrates 10 physics steps per 10 ms control tick.  With the pid law each step runs
+the law (sitl/ratecontrol.py :func:`~sitl.ratecontrol.pid_floats`), the mixer
 (sitl/mixer.py :func:`~sitl.mixer.mix_floats`) and the RK4 step of (11)-(12)
-(sitl/dynamics.py :func:`~sitl.dynamics.rk4_step`); the px4 law holds its motor command between
-its 250 Hz samples, so there the steps between two samples are RK4 alone.  Interpreted, that is
-about 240 us a tick, half the SITL's tick (docs/RESULTS.md).  This module compiles those same
+(sitl/dynamics.py :func:`~sitl.dynamics.rk4_step`); the px4 law samples the gyro at 250 Hz
+(:func:`~sitl.ratecontrol.px4_rate_floats`, :func:`~sitl.mixer.allocate_px4_floats`, SIH's motor
+lag) and holds its command over the RK4 steps between.  Interpreted, a tick is 200-240 us,
+half the SITL's tick without the camera (docs/RESULTS.md, session 7).  This module compiles those same
 functions, unchanged, with numba (``njit``, no fastmath: IEEE operations in the source's order,
 libm's ``exp`` and ``sqrt``), so a compiled step gives the interpreted step's floats bit for bit
 and a flight is byte-identical either way (tests/sitl/test_kernel.py checks both, step by step
@@ -17,9 +18,11 @@ inputs are not finite, and hands the rest of the tick back to the interpreted lo
 sitl/world.py, which resolves contact and raises the errors it always raised.
 
 Compiled code is cached on disk (numba's ``cache=True``: ``__pycache__`` beside the sources,
-or numba's user-wide cache when that is read-only), so a SITL start after the first pays
-``import numba`` and the cache load: about 0.5 CPU-s (docs/RESULTS.md), which a flight earns back
-after about 20 simulated seconds.  ``[sitl] physics_kernel = "interpreted"`` skips both.
+or numba's user-wide cache when that is read-only; the first compilation on a machine takes a few
+seconds).  A SITL start after the first pays ``import numba`` and the cache load, 0.5-0.8 CPU-s,
+which a flight earns back after 30-40 simulated seconds: so ``[sitl] physics_kernel = "auto"``
+compiles in real time and not in lockstep (sitl/autopilot_config.py ``physics_compiled``), and
+this module is imported only when the physics is compiled.
 """
 
 from __future__ import annotations
