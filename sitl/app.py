@@ -63,7 +63,7 @@ from missionfile import Mission
 from sitl import autopilot as ap
 from sitl import commandservice, missionservice, paramservice, router, timesync
 from sitl import telemetry as tm
-from sitl.autopilot_config import ShellConfig, load_shell, physics_compiled
+from sitl.autopilot_config import ShellConfig, load_shell
 from sitl.battery import battery_at
 from sitl.clock import (
     ClockMode,
@@ -81,7 +81,7 @@ from sitl.clock import (
 from sitl.config import PhysicsConfig, load_physics
 from sitl.dynamics import euler_from_quat, initial_state
 from sitl.effects import BAD_INPUT, Announcement, Effect
-from sitl.flightcontrol import FlightControl
+from sitl.flightcontrol import make_flight_control
 from sitl.link import PEER_TIMEOUT_S, BadInput, LinkName, Received, UdpLink
 from sitl.mav import mavlink
 from sitl.params import (
@@ -185,12 +185,8 @@ class SitlApp:
         self.params: ParamStore = make_store(sitl_param_specs(self.shell.autopilot, cfg))
         self.settings = ap.settings_from(self.shell.autopilot, self.params)
         self.state = ap.AutopilotState(home_alt_amsl_m=self.home_geo[2])
-        self.control = FlightControl(
-            cfg,
-            self.shell.autopilot,
-            self.params,
-            seed,
-            compiled=physics_compiled(self.shell.sitl.physics_kernel, lockstep),
+        self.control = make_flight_control(
+            cfg, self.shell.autopilot, self.params, seed, self.shell.sitl.physics_kernel, lockstep
         )
         self.rng = np.random.default_rng([seed, 1])
 

@@ -16,6 +16,7 @@ It holds the controllers' states and the held sensor samples; everything it call
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -23,7 +24,7 @@ import numpy as np
 from sitl import autopilot as ap
 from sitl import poscontrol as pc
 from sitl import sensors
-from sitl.autopilot_config import AutopilotConfig, rate_controller_for
+from sitl.autopilot_config import AutopilotConfig, PhysicsKernel, physics_compiled, rate_controller_for
 from sitl.config import PhysicsConfig
 from sitl.disturbances import disturbance_at
 from sitl.dynamics import VehicleState, acceleration_ned
@@ -73,6 +74,37 @@ class AdvanceResult:
     landed: Landed | None
     thrust_cmd_n: float
     events: tuple[tuple[float, ContactEvent], ...]
+
+
+log = logging.getLogger("sitl")
+
+
+def make_flight_control(
+    physics: PhysicsConfig,
+    autopilot_cfg: AutopilotConfig,
+    params: ParamStore,
+    seed: int,
+    kernel: PhysicsKernel,
+    lockstep: bool,
+) -> FlightControl:
+    """The SITL's :class:`FlightControl`, its physics compiled as ``[sitl] physics_kernel`` says.
+
+    If numba does not import here, "auto" runs the physics interpreted (the same floats) and says
+    so; an explicit "compiled" is refused with what to do.
+    """
+    compiled = physics_compiled(kernel, lockstep)
+    try:
+        return FlightControl(physics, autopilot_cfg, params, seed, compiled=compiled)
+    except ImportError as exc:
+        if not compiled:
+            raise
+        if kernel is PhysicsKernel.COMPILED:
+            raise RuntimeError(
+                f'[sitl] physics_kernel = "compiled" needs numba, which does not import here ({exc}): '
+                'install the project\'s dependencies (pip install -e .), or set "interpreted" or "auto"'
+            ) from exc
+        log.warning("numba does not import (%s): the physics steps run interpreted (the same floats)", exc)
+        return FlightControl(physics, autopilot_cfg, params, seed, compiled=False)
 
 
 _POS_MODE = {

@@ -248,3 +248,36 @@ def test_the_fingerprint_is_the_same_in_every_process():
         assert proc.returncode == 0, proc.stderr
         seen.add(proc.stdout.strip())
     assert seen == {kernel._CALLEES}
+
+
+_WITHOUT_NUMBA = (
+    "import logging, sys\n"
+    "sys.modules['numba'] = None  # as on a machine where numba does not import\n"
+    "logging.basicConfig(level=logging.WARNING)\n"
+    "from sitl.autopilot_config import AutopilotConfig, PhysicsKernel\n"
+    "from sitl.config import PhysicsConfig\n"
+    "from sitl.flightcontrol import make_flight_control\n"
+    "from sitl.params import make_store, sitl_param_specs\n"
+    "phys, cfg = PhysicsConfig(), AutopilotConfig()\n"
+    "store = make_store(sitl_param_specs(cfg, phys))\n"
+    "fc = make_flight_control(phys, cfg, store, 1, PhysicsKernel[sys.argv[1]], lockstep=False)\n"
+    "print('compiled' if fc.world.compiled else 'interpreted')\n"
+)
+
+
+@pytest.mark.parametrize(
+    ("kernel_name", "outcome"), [("AUTO", "interpreted"), ("INTERPRETED", "interpreted"), ("COMPILED", None)]
+)
+def test_without_numba_auto_runs_interpreted_and_compiled_is_refused(kernel_name, outcome):
+    proc = subprocess.run(
+        [sys.executable, "-c", _WITHOUT_NUMBA, kernel_name], cwd=ROOT, capture_output=True, text=True,
+        timeout=120, env={**os.environ, "PYTHONPATH": str(ROOT)},
+    )  # fmt: skip
+    if outcome is None:
+        assert proc.returncode != 0
+        assert 'physics_kernel = "compiled" needs numba' in proc.stderr
+        assert 'set "interpreted" or "auto"' in proc.stderr
+    else:
+        assert proc.returncode == 0, proc.stderr
+        assert proc.stdout.split() == [outcome]
+        assert ("numba does not import" in proc.stderr) is (kernel_name == "AUTO")
