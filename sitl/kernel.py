@@ -72,9 +72,9 @@ def _load_numba_cpu_target() -> None:
 
 
 _load_numba_cpu_target()
-_jit = numba.njit(
-    cache=True, fastmath=False
-)  # the GIL held: a release per tick would hand it to the camera thread
+# IEEE operations in the source's order; the GIL held (a release per call would offer it to the
+# camera's render thread in the middle of a tick)
+_jit = numba.njit(cache=True, fastmath=False)
 # the helpers the px4 functions call by name: compiled where jitted code calls them, left as they
 # are for the interpreted callers (numba's register_jitable)
 for _helper in (ratecontrol._px4_integrated, mixer._desaturated, mixer._desat_gain):
