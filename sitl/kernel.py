@@ -129,7 +129,7 @@ def _pid_kernel(callees: str):
         filtered derivative, previous measurement, filtered setpoint, has_filt, deficit, and the
         last step's mixer outputs: u1..u4, T, L, M, N achieved, saturated).
         """
-        callees  # noqa: B018 (a closure cell: part of numba's cache key, see _compile)
+        callees  # noqa: B018 (a closure cell: part of numba's cache key)
         n = noise.shape[0]
         done = 0
         contact = False
@@ -160,30 +160,6 @@ def _pid_kernel(callees: str):
         return done, contact, p, v, q, w, t, st_i, st_d, prev, sp_filt, has_filt, deficit, mixed
 
     return pid_steps
-
-
-def _held_kernel(callees: str):
-    """The held-command kernel, a closure over ``callees`` (see :func:`_pid_kernel`)."""
-
-    @_jit
-    def held_steps(hot, cmd, wrench, p, v, q, w, t, feet_m, top_z, dt):
-        """Up to ``len(wrench)`` RK4 steps with the rotor command ``cmd`` held, in free flight.
-
-        Returns (steps done, contact due after the last of them, p, v, q, w, t).
-        """
-        callees  # noqa: B018
-        done = 0
-        contact = False
-        for k in range(wrench.shape[0]):
-            wr = wrench[k]
-            p, v, q, w, t = _step_row(hot, cmd, t, wr, p, v, q, w, dt)
-            done = k + 1
-            if not _clear(p, q, feet_m, top_z):
-                contact = True
-                break
-        return done, contact, p, v, q, w, t
-
-    return held_steps
 
 
 def _px4_kernel(callees: str):
@@ -282,7 +258,7 @@ _CALLEES = _fingerprint(
     mixer._desaturated,
     mixer._desat_gain,
 )
-pid_steps, held_steps, px4_steps = _pid_kernel(_CALLEES), _held_kernel(_CALLEES), _px4_kernel(_CALLEES)
+pid_steps, px4_steps = _pid_kernel(_CALLEES), _px4_kernel(_CALLEES)
 
 
 def wrench_table(world: World, t_s: float, n: int, dt_s: float) -> np.ndarray:
@@ -384,37 +360,6 @@ def pid_free_flight(
 
 
 _ZERO3 = (0.0, 0.0, 0.0)
-_HELD_CONSTS: dict[tuple[int, int], tuple[DynamicsParams, World, tuple]] = {}
-
-
-def held_free_flight(
-    world: World, params: DynamicsParams, state: VehicleState, cmd: Rotor4, wrench: np.ndarray, dt_s: float
-) -> tuple[int, bool, VehicleState]:
-    """:func:`held_steps` on the inner loop's objects: ``len(wrench)`` steps at most with the
-    rotor command ``cmd`` (N) held, under ``params`` (the px4 loop's instant motors):
-    (steps done, contact due after the last, state)."""
-    key = (id(params), id(world))
-    hit = _HELD_CONSTS.get(key)
-    if hit is None or hit[0] is not params or hit[1] is not world:
-        consts = (
-            tuple(float(x) for x in params.hot),
-            float(world.cfg.vehicle.feet_below_cog_m),
-            float(lowest_deck_top_z_m(world)),
-        )
-        if len(_HELD_CONSTS) > 64:
-            _HELD_CONSTS.clear()
-        hit = _HELD_CONSTS[key] = (params, world, consts)
-    hot, feet_m, top_z = hit[2]
-    c1, c2, c3, c4 = cmd
-    if (c1 - c1) or (c2 - c2) or (c3 - c3) or (c4 - c4):
-        return 0, False, state  # the interpreted step raises, naming the rotor
-    done, contact, p, v, q, w, t = held_steps(
-        hot, _f4(cmd), wrench, _f3(state.p_ned_m), _f3(state.v_ned_m_s), _f4(state.q),
-        _f3(state.rate_frd_rad_s), _f4(state.rotor_thrust_n), feet_m, top_z, float(dt_s),
-    )  # fmt: skip
-    if done == 0:
-        return 0, False, state
-    return done, contact, _new_state(p, v, q, w, t)
 
 
 _PX4_CONSTS: dict[tuple[int, int, int], tuple[Px4Coeffs, DynamicsParams, World, tuple]] = {}

@@ -484,23 +484,23 @@ def advance_px4(
     mo = pst.motor if pst.started else tuple(x / hi for x in state.rotor_thrust_n)
     cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
     j = 0
-    table = None  # the compiled steps' disturbances, tabled once a tick
-    step_i = 0
+    start = 0
     if world.compiled and landed is None:
         from sitl import kernel  # numba is imported only for a compiled world
 
         table = kernel.wrench_table(world, t_s, n, dt_s)
-        step_i, contact, state, pst, countdown, j, mo, cmd = kernel.px4_free_flight(
+        start, contact, state, pst, countdown, j, mo, cmd = kernel.px4_free_flight(
             world, motor_params, k, _PX4_ALLOC, pst, state, rate_sp_frd_rad_s, thrust_norm, noise_rows, table,
             countdown, every, mo, cmd, is_landed, dt_s,
         )  # fmt: skip
         if contact:
-            t1 = t_s + (step_i - 1) * dt_s + dt_s
+            t1 = t_s + (start - 1) * dt_s + dt_s
             state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
             if ev is not None:
                 events.append((t1, ev))
     noise = noise_rows.tolist() if noise_rows is not None else None
-    while step_i < n:
+    for step_i in range(start, n):
+        t0 = t_s + step_i * dt_s
         if countdown == 0:
             w = state.rate_frd_rad_s
             if noise is not None:
@@ -520,33 +520,13 @@ def advance_px4(
             )  # fmt: skip
             cmd = (mo[0] * hi, mo[1] * hi, mo[2] * hi, mo[3] * hi)
             countdown = every
-        run = min(countdown, n - step_i)  # the steps that hold this command
-        done = 0
-        if world.compiled and landed is None:
-            from sitl import kernel  # numba is imported only for a compiled world
-
-            if table is None:
-                table = kernel.wrench_table(world, t_s, n, dt_s)
-            done, contact, state = kernel.held_free_flight(
-                world, motor_params, state, cmd, table[step_i : step_i + run], dt_s
-            )
-            if contact:
-                t1 = t_s + (step_i + done - 1) * dt_s + dt_s
-                state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
-                if ev is not None:
-                    events.append((t1, ev))
-        for i in range(step_i + done, step_i + run):
-            t0 = t_s + i * dt_s
-            state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
-            if landed is None and _clear_above(state, feet_m, top_z):
-                continue
-            state, ev, landed = resolve_contact(
-                world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s
-            )
-            if ev is not None:
-                events.append((t0 + dt_s, ev))
-        countdown -= run
-        step_i += run
+        countdown -= 1
+        state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
+        if landed is None and _clear_above(state, feet_m, top_z):
+            continue
+        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s)
+        if ev is not None:
+            events.append((t0 + dt_s, ev))
     pst = Px4LoopState(
         pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
         pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started, pst.motor,

@@ -212,7 +212,7 @@ def test_the_kernels_cache_key_covers_the_code_they_inline():
         rk4_step, mix_floats, pid_floats, px4_rate_floats, ratecontrol._px4_integrated, allocate_px4_floats,
         mixer._desaturated, mixer._desat_gain,
     )  # fmt: skip
-    for compiled in (kernel.pid_steps, kernel.held_steps, kernel.px4_steps):
+    for compiled in (kernel.pid_steps, kernel.px4_steps):
         cells = [c.cell_contents for c in compiled.py_func.__closure__ or ()]
         assert fingerprint in cells
     assert kernel._fingerprint(step, mix_floats, pid_floats) != kernel._fingerprint(
