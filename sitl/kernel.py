@@ -13,7 +13,7 @@ and a flight is byte-identical either way (tests/sitl/test_kernel.py checks both
 and over whole flights).
 
 Only free flight is compiled: a kernel stops after the first step that ends with the CoG or
-the feet at or below the deck top's height (``sitl.world._clear_above``), before any step whose
+the feet at or below the deck top's height (:func:`sitl.world._clear_above`), before any step whose
 inputs are not finite, and hands the rest of the tick back to the interpreted loop in
 sitl/world.py, which resolves contact and raises the errors it always raised.
 
@@ -49,7 +49,7 @@ from sitl.ratecontrol import (
     px4_rate_floats,
 )
 from sitl.ratecontrol import _new_state as _new_ctl_state
-from sitl.world import World, lowest_deck_top_z_m
+from sitl.world import World, _clear_above, lowest_deck_top_z_m
 
 
 def _load_numba_cpu_target() -> None:
@@ -84,6 +84,7 @@ _mix = _jit(mix_floats)
 _pid = _jit(pid_floats)
 _px4_rate = _jit(px4_rate_floats)
 _alloc = _jit(allocate_px4_floats)
+_clear = _jit(_clear_above)
 
 
 @_jit
@@ -97,13 +98,6 @@ def _step_row(hot, cmd, t, wr, p, v, q, w, dt):
     return _rk4(
         hot, cmd, t, (wr[0], wr[1], wr[2]), (wr[3], wr[4], wr[5]), (wr[6], wr[7], wr[8]), p, v, q, w, dt
     )
-
-
-@_jit
-def _clear(p, q, feet_m, top_z):
-    """sitl.world._clear_above on the state's floats."""
-    pz = p[2]
-    return pz < top_z and pz + feet_m * (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])) < top_z
 
 
 def _pid_kernel(callees: str):
@@ -257,6 +251,7 @@ _CALLEES = _fingerprint(
     allocate_px4_floats,
     mixer._desaturated,
     mixer._desat_gain,
+    _clear_above,
 )
 pid_steps, px4_steps = _pid_kernel(_CALLEES), _px4_kernel(_CALLEES)
 

@@ -284,11 +284,11 @@ def lowest_deck_top_z_m(world: World) -> float:
     return world.cfg.world.ground_z_m - plat.deck_height_m + z0
 
 
-def _clear_above(state: VehicleState, feet_m: float, top_z: float) -> bool:
-    """True when neither the CoG nor the feet can touch anything (both above the deck top)."""
-    pz = state.p_ned_m[2]
-    _, qx, qy, _ = state.q
-    return pz < top_z and pz + feet_m * (1.0 - 2.0 * (qx * qx + qy * qy)) < top_z
+def _clear_above(p: Vec3, q: tuple[float, float, float, float], feet_m: float, top_z: float) -> bool:
+    """True when neither the CoG (at ``p``, NED) nor the feet can touch anything (both above the
+    deck top).  Interpreted here, compiled unchanged by sitl/kernel.py."""
+    pz = p[2]
+    return pz < top_z and pz + feet_m * (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])) < top_z
 
 
 def _disturbance_source(world: World) -> Callable[[float], Wrench]:
@@ -322,7 +322,7 @@ def advance(
         t0 = t_s + k * dt_s
         t1 = t_s + (k + 1) * dt_s
         state = step(state, rotor_cmd_n, wrench_at(t0 + 0.5 * dt_s), params, dt_s)
-        if landed is None and _clear_above(state, feet_m, top_z):
+        if landed is None and _clear_above(state.p_ned_m, state.q, feet_m, top_z):
             continue
         state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
         if ev is not None:
@@ -398,7 +398,7 @@ def advance_rate_controlled(
         m = mix(thrust_n, torque, params)
         deficit = m.torque_deficit_frd_n_m
         state = step(state, m.rotor_thrust_n, wrench_at(t0 + 0.5 * dt_s), params, dt_s)
-        if landed is None and _clear_above(state, feet_m, top_z):
+        if landed is None and _clear_above(state.p_ned_m, state.q, feet_m, top_z):
             continue
         state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
         if ev is not None:
@@ -522,7 +522,7 @@ def advance_px4(
             countdown = every
         countdown -= 1
         state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
-        if landed is None and _clear_above(state, feet_m, top_z):
+        if landed is None and _clear_above(state.p_ned_m, state.q, feet_m, top_z):
             continue
         state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s)
         if ev is not None:

@@ -27,7 +27,13 @@ from sitl.dynamics import VehicleState, quat_from_euler, rk4_step, step
 from sitl.mixer import allocate_px4_floats, mix_floats
 from sitl.platform import platform_state
 from sitl.ratecontrol import RateLaw, make_rate_controller, pid_floats, px4_rate_floats
-from sitl.world import advance_rate_controlled, lowest_deck_top_z_m, make_world, px4_rate_config_for
+from sitl.world import (
+    _clear_above,
+    advance_rate_controlled,
+    lowest_deck_top_z_m,
+    make_world,
+    px4_rate_config_for,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -175,7 +181,7 @@ def test_the_compiled_start_imports_no_scipy_linalg_and_leaves_it_importable():
         "from sitl.config import PhysicsConfig\n"
         "from sitl.dynamics import VehicleState\n"
         "from sitl.ratecontrol import make_rate_controller\n"
-        "from sitl.world import advance_rate_controlled, make_world\n"
+        "from sitl.world import _clear_above, advance_rate_controlled, make_world\n"
         "phys = PhysicsConfig()\n"
         "w = make_world(phys, compiled=True)\n"
         "ctl = make_rate_controller('pid', phys.vehicle.inertia_kg_m2)\n"
@@ -210,7 +216,7 @@ def test_the_kernels_cache_key_covers_the_code_they_inline():
     ratecontrol.py) compiles them anew."""
     fingerprint = kernel._fingerprint(
         rk4_step, mix_floats, pid_floats, px4_rate_floats, ratecontrol._px4_integrated, allocate_px4_floats,
-        mixer._desaturated, mixer._desat_gain,
+        mixer._desaturated, mixer._desat_gain, _clear_above,
     )  # fmt: skip
     for compiled in (kernel.pid_steps, kernel.px4_steps):
         cells = [c.cell_contents for c in compiled.py_func.__closure__ or ()]
