@@ -27,9 +27,13 @@ this module is imported only when the physics is compiled.
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import operator
 import sys
 import types
+from collections.abc import Callable
+from typing import Any
 
 import numba
 import numba.extending
@@ -264,20 +268,33 @@ def wrench_table(world: World, t_s: float, n: int, dt_s: float) -> np.ndarray:
     if cfg.kind is DisturbanceKind.SINUSOIDAL:
         rows = [disturbance_at(cfg, t_s + k * dt_s + 0.5 * dt_s) for k in range(n)]
         return np.array([(*x.force_frd_n, *x.torque_frd_n_m, *x.force_ned_n) for x in rows], dtype=np.float64)
-    key = (id(cfg), n)
-    hit = _CONSTANT_TABLES.get(key)
-    if hit is None or hit[0] is not cfg:
-        x = disturbance_at(cfg, 0.0)
-        table = np.tile(
-            np.array((*x.force_frd_n, *x.torque_frd_n_m, *x.force_ned_n), dtype=np.float64), (n, 1)
-        )
-        hit = _CONSTANT_TABLES[key] = (cfg, table)
+    return _remembered(("wrench", n), (cfg,), lambda: _constant_table(cfg, n))
+
+
+def _constant_table(cfg: DisturbanceConfig, n: int) -> np.ndarray:
+    x = disturbance_at(cfg, 0.0)
+    return np.tile(np.array((*x.force_frd_n, *x.torque_frd_n_m, *x.force_ned_n), dtype=np.float64), (n, 1))
+
+
+_REMEMBERED: dict[tuple[object, ...], tuple[tuple[object, ...], Any]] = {}
+
+
+def _remembered(tag: tuple[object, ...], owners: tuple[object, ...], build: Callable[[], Any]) -> Any:
+    """``build()``, kept for these very ``owners`` (by identity: hashing the frozen configs every
+    tick would cost more than the call saves); ``tag`` tells the uses apart."""
+    key = (*tag, *map(id, owners))
+    hit = _REMEMBERED.get(key)
+    if hit is None or not all(map(operator.is_, hit[0], owners)):
+        if len(_REMEMBERED) > 64:
+            _REMEMBERED.clear()
+        hit = _REMEMBERED[key] = (owners, build())
     return hit[1]
 
 
-_CONSTANT_TABLES: dict[tuple[int, int], tuple[DisturbanceConfig, np.ndarray]] = {}
-_ZERO_NOISE: dict[int, np.ndarray] = {}
-_PID_CONSTS: dict[tuple[int, int], tuple[RateController, World, tuple]] = {}
+@functools.cache
+def _zero_noise(n: int) -> np.ndarray:
+    """The noise rows of a noiseless gyro (read only)."""
+    return np.zeros((n, 3))
 
 
 def _f3(x: tuple[float, float, float]) -> tuple[float, float, float]:
@@ -290,21 +307,18 @@ def _f4(x: tuple[float, float, float, float]) -> tuple[float, float, float, floa
 
 def _pid_consts(ctl: RateController, world: World) -> tuple:
     """pid_steps' constant arguments as floats (a mission's integers would compile anew)."""
-    key = (id(ctl), id(world))
-    hit = _PID_CONSTS.get(key)
-    if hit is None or hit[0] is not ctl or hit[1] is not world:
+
+    def build() -> tuple:
         cfg, prm = ctl.pid, world.params
-        consts = (
+        return (
             tuple(float(x) for x in prm.hot), _f3(cfg.kp_s), _f3(cfg.ki_s2), _f3(cfg.kd_s), _f3(cfg.kff),
             _f3(cfg.integrator_limit_n_m), float(cfg.d_cutoff_hz), float(cfg.ff_tau_s), bool(cfg.gyroscopic),
             _f3(ctl.inertia_kg_m2), float(prm.rotor_max_n), float(prm.arm_length_m),
             float(prm.yaw_moment_per_thrust_m), float(world.cfg.vehicle.feet_below_cog_m),
             float(lowest_deck_top_z_m(world)),
         )  # fmt: skip
-        if len(_PID_CONSTS) > 64:
-            _PID_CONSTS.clear()
-        hit = _PID_CONSTS[key] = (ctl, world, consts)
-    return hit[2]
+
+    return _remembered(("pid",), (ctl, world), build)
 
 
 def pid_free_flight(
@@ -325,9 +339,7 @@ def pid_free_flight(
     step's mixer result or None if none ran).  ``noise``: the tick's (n, 3) gyro noise, or None.
     """
     if noise is None:
-        noise = _ZERO_NOISE.get(n)
-        if noise is None:
-            noise = _ZERO_NOISE.setdefault(n, np.zeros((n, 3)))
+        noise = _zero_noise(n)
     hot, kp, ki, kd, kff, i_lim, d_hz, ff_tau, gyro, inertia, hi, arm, yaw_k, feet_m, top_z = _pid_consts(
         ctl, world
     )
@@ -357,25 +369,20 @@ def pid_free_flight(
 _ZERO3 = (0.0, 0.0, 0.0)
 
 
-_PX4_CONSTS: dict[tuple[int, int, int], tuple[Px4Coeffs, DynamicsParams, World, tuple]] = {}
-
-
 def _px4_consts(k: Px4Coeffs, params: DynamicsParams, world: World, alloc: Px4Allocation) -> tuple:
-    key = (id(k), id(params), id(world))
-    hit = _PX4_CONSTS.get(key)
-    if hit is None or hit[0] is not k or hit[1] is not params or hit[2] is not world:
+    """px4_steps' constant arguments as floats."""
+
+    def build() -> tuple:
         lpf = k.lpf
-        consts = (
+        return (
             tuple(float(x) for x in params.hot), float(k.dt_s), lpf is not None,
             tuple(float(x) for x in lpf) if lpf is not None else (0.0,) * 5, float(k.alpha_d),
             float(k.alpha_yaw), _f3(k.kp), _f3(k.ki), _f3(k.kd), _f3(k.kff), _f3(k.int_lim),
             tuple(_f4(r) for r in alloc.mix), tuple(_f4(r) for r in alloc.effect),
             float(world.cfg.vehicle.feet_below_cog_m), float(lowest_deck_top_z_m(world)),
         )  # fmt: skip
-        if len(_PX4_CONSTS) > 64:
-            _PX4_CONSTS.clear()
-        hit = _PX4_CONSTS[key] = (k, params, world, consts)
-    return hit[3]
+
+    return _remembered(("px4",), (k, params, world, alloc), build)
 
 
 def px4_free_flight(
@@ -404,9 +411,7 @@ def px4_free_flight(
     )
     has_noise = noise is not None
     if noise is None:
-        noise = _ZERO_NOISE.get(1)
-        if noise is None:
-            noise = _ZERO_NOISE.setdefault(1, np.zeros((1, 3)))
+        noise = _zero_noise(1)  # (not read: has_noise is False)
     sp = _f3(rate_sp_frd_rad_s)
     (done, contact, p, v, q, w, t, d, rate_filt, acc, integral, yaw, sat_pos, sat_neg, actuator, started,
      mo_out, cmd_out, countdown_out, used) = px4_steps(
