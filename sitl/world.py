@@ -291,6 +291,21 @@ def _clear_above(p: Vec3, q: tuple[float, float, float, float], feet_m: float, t
     return pz < top_z and pz + feet_m * (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])) < top_z
 
 
+def _contact(
+    world: World,
+    state: VehicleState,
+    t1: float,
+    landed: Landed | None,
+    dt_s: float,
+    events: list[tuple[float, ContactEvent]],
+) -> tuple[VehicleState, Landed | None]:
+    """:func:`resolve_contact` after a step that ends at ``t1``, its event (if any) appended."""
+    state, ev, landed = resolve_contact(world, state, platform_state(world.cfg.platform, t1), landed, dt_s)
+    if ev is not None:
+        events.append((t1, ev))
+    return state, landed
+
+
 def _disturbance_source(world: World) -> Callable[[float], Wrench]:
     """The disturbance as a function of t, evaluated once when it does not depend on t."""
     cfg = world.cfg.disturbances
@@ -315,7 +330,6 @@ def advance(
     """
     events: list[tuple[float, ContactEvent]] = []
     params = world.params
-    plat_cfg = world.cfg.platform
     wrench_at = _disturbance_source(world)
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
     for k in range(n):
@@ -324,9 +338,7 @@ def advance(
         state = step(state, rotor_cmd_n, wrench_at(t0 + 0.5 * dt_s), params, dt_s)
         if landed is None and _clear_above(state.p_ned_m, state.q, feet_m, top_z):
             continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
-        if ev is not None:
-            events.append((t1, ev))
+        state, landed = _contact(world, state, t1, landed, dt_s, events)
     return Advance(state=state, landed=landed, t_s=t_s + n * dt_s, events=tuple(events))
 
 
@@ -368,7 +380,6 @@ def advance_rate_controlled(
     sigma = world.cfg.sensors.gyro_sigma_rad_s
     noise_rows = rng.normal(0.0, sigma, (n, 3)) if sigma > 0.0 else None
     params = world.params
-    plat_cfg = world.cfg.platform
     events: list[tuple[float, ContactEvent]] = []
     deficit = deficit_frd_n_m
     m: MixerResult | None = None
@@ -383,9 +394,7 @@ def advance_rate_controlled(
         )
         if contact:
             t1 = t_s + (start - 1) * dt_s + dt_s
-            state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
-            if ev is not None:
-                events.append((t1, ev))
+            state, landed = _contact(world, state, t1, landed, dt_s, events)
     noise = noise_rows.tolist() if noise_rows is not None else [(0.0, 0.0, 0.0)] * n
     for k in range(start, n):
         t0 = t_s + k * dt_s
@@ -400,9 +409,7 @@ def advance_rate_controlled(
         state = step(state, m.rotor_thrust_n, wrench_at(t0 + 0.5 * dt_s), params, dt_s)
         if landed is None and _clear_above(state.p_ned_m, state.q, feet_m, top_z):
             continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
-        if ev is not None:
-            events.append((t1, ev))
+        state, landed = _contact(world, state, t1, landed, dt_s, events)
     if m is None:
         m = mix(thrust_n, (0.0, 0.0, 0.0), params)
     return RateLoopResult(state, landed, t_s + n * dt_s, tuple(events), ctl_state, m)
@@ -474,7 +481,6 @@ def advance_px4(
     countdown = pst.steps_to_sample
     n_samples = 0 if countdown >= n else 1 + (n - 1 - countdown) // every
     noise_rows = rng.normal(0.0, sigma, (n_samples, 3)) if sigma > 0.0 and n_samples else None
-    plat_cfg = world.cfg.platform
     events: list[tuple[float, ContactEvent]] = []
     wrench_at = _disturbance_source(world)
     feet_m, top_z = world.cfg.vehicle.feet_below_cog_m, lowest_deck_top_z_m(world)
@@ -495,9 +501,7 @@ def advance_px4(
         )  # fmt: skip
         if contact:
             t1 = t_s + (start - 1) * dt_s + dt_s
-            state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t1), landed, dt_s)
-            if ev is not None:
-                events.append((t1, ev))
+            state, landed = _contact(world, state, t1, landed, dt_s, events)
     noise = noise_rows.tolist() if noise_rows is not None else None
     for step_i in range(start, n):
         t0 = t_s + step_i * dt_s
@@ -524,9 +528,7 @@ def advance_px4(
         state = step(state, cmd, wrench_at(t0 + 0.5 * dt_s), motor_params, dt_s)
         if landed is None and _clear_above(state.p_ned_m, state.q, feet_m, top_z):
             continue
-        state, ev, landed = resolve_contact(world, state, platform_state(plat_cfg, t0 + dt_s), landed, dt_s)
-        if ev is not None:
-            events.append((t0 + dt_s, ev))
+        state, landed = _contact(world, state, t0 + dt_s, landed, dt_s, events)
     pst = Px4LoopState(
         pst.lpf_delay, pst.rate_filt_rad_s, pst.accel_filt_rad_s2, pst.integral, pst.yaw_torque,
         pst.sat_positive, pst.sat_negative, pst.actuator, countdown, pst.started, pst.motor,
