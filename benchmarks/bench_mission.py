@@ -61,7 +61,7 @@ PROCESSES = ("sitl", "companion")
 CPU_AIM = 0.15  # CPU-s per simulated second, both processes
 RTF_AIM = 10.0  # wall real-time factor
 #: what each process imports before its first tick (its fixed start-up cost)
-_IMPORTS = {
+PROCESS_IMPORTS = {
     "sitl": "import sitl.__main__, sitl.app, sitl.imagestream",
     "companion": "import companion.__main__, companion.daemon",
 }
@@ -143,7 +143,7 @@ def import_cpu_s(repo: Path, name: str, runs: int = 3) -> float:
     cpus = []
     for _ in range(runs):
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        subprocess.run([sys.executable, "-c", _IMPORTS[name]], cwd=repo, check=True)
+        subprocess.run([sys.executable, "-c", PROCESS_IMPORTS[name]], cwd=repo, check=True)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
     return statistics.median(cpus)
