@@ -38,7 +38,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
-import math
 import os
 import re
 import resource
@@ -52,6 +51,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
 
 from missions.runner import RunOptions, run  # noqa: E402
 from missions.score import score_run  # noqa: E402
@@ -88,12 +88,6 @@ class Flight:
     @property
     def rtf(self) -> float:
         return self.sim_s / self.wall_s
-
-
-def percentile(xs: list[float], q: float) -> float:
-    """Nearest-rank percentile (q in [0, 1]); with few runs p99 is the maximum."""
-    s = sorted(xs)
-    return s[min(len(s) - 1, max(0, math.ceil(q * len(s)) - 1))]
 
 
 @contextlib.contextmanager
@@ -152,7 +146,7 @@ def import_cpu_s(repo: Path, name: str, runs: int = 3) -> float:
 def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
     def stats(f) -> tuple[float, float, float]:
         xs = [f(x) for x in flights]
-        return statistics.median(xs), percentile(xs, 0.99), max(xs)
+        return statistics.median(xs), p99(xs), max(xs)
 
     cols = []
     for name, f in (

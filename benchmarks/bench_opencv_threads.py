@@ -28,6 +28,8 @@ import sys
 import time
 from pathlib import Path
 
+from benchstats import p99
+
 ROOT = Path(__file__).resolve().parents[1]
 
 
@@ -72,11 +74,6 @@ def child(threads: int | None, frames: int) -> dict:
     }
 
 
-def percentile(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, max(0, math.ceil(q * len(s)) - 1))]
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reps", type=int, default=5)
@@ -110,8 +107,8 @@ def main() -> int:
         base = [r[key] for r in res["default"]]
         one = [r[key] for r in res["1"]]
         print(
-            f"{label:40s} serial median {statistics.median(one):.2f} ms (p99 {percentile(one, 0.99):.2f}); "
-            f"pool median {statistics.median(base):.2f} ms (p99 {percentile(base, 0.99):.2f}); "
+            f"{label:40s} serial median {statistics.median(one):.2f} ms (p99 {p99(one):.2f}); "
+            f"pool median {statistics.median(base):.2f} ms (p99 {p99(base):.2f}); "
             f"ratio serial / pool {statistics.median(one) / statistics.median(base):.2f}"
         )
     same = len({r["output"] for s in settings for r in res[s]}) == 1

@@ -25,6 +25,7 @@ import sys
 import time
 
 import numpy as np
+from benchstats import p99
 
 from sitl.config import PhysicsConfig
 from sitl.dynamics import VehicleState, Wrench, step
@@ -35,10 +36,7 @@ from sitl.world import advance_rate_controlled, make_world, px4_rate_config_for,
 
 
 def _percentiles(samples_ns: list[int]) -> tuple[float, float]:
-    xs = sorted(samples_ns)
-    median = statistics.median(xs) / 1e3
-    p99 = xs[min(len(xs) - 1, math.ceil(0.99 * len(xs)) - 1)] / 1e3
-    return median, p99
+    return statistics.median(samples_ns) / 1e3, p99(samples_ns) / 1e3
 
 
 def numpy_step(state: VehicleState, rotor_cmd: np.ndarray, wrench: Wrench, prm, dt: float) -> VehicleState:

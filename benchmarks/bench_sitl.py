@@ -33,6 +33,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from benchstats import p99
 from pymavlink.dialects.v20 import common as mavlink
 
 REPO = Path(__file__).resolve().parents[1]
@@ -43,11 +44,6 @@ RTF_AIM = 40.0
 
 _ATT = struct.Struct("<Iffffff")
 _LPN = struct.Struct("<Iffffff")
-
-
-def _percentile(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(q * len(s)))]
 
 
 def _frames(data: bytes):
@@ -282,7 +278,7 @@ def main() -> None:
         client_cpus.append(client_cpu)
         print(
             f"run {i + 1}: {args.sim_s:.0f} s sim, tick median {statistics.median(ticks) * 1e6:7.1f} us, "
-            f"p99 {_percentile(ticks, 0.99) * 1e6:7.1f} us, real-time factor {rtf:5.1f}x; CPU per tick: "
+            f"p99 {p99(ticks) * 1e6:7.1f} us, real-time factor {rtf:5.1f}x; CPU per tick: "
             f"SITL {sitl_cpu * 1e6:6.1f} us, client {client_cpu * 1e6:6.1f} us"
         )
     rtf_med = statistics.median(rtfs)
@@ -290,17 +286,17 @@ def main() -> None:
     print(
         f"SITL lockstep (physics + autopilot + telemetry over UDP, scripted hover client, no camera, "
         f"spin {args.spin_us} us, {pinned}, physics {args.physics_kernel}): "
-        f"tick median {statistics.median(all_ticks) * 1e6:.1f} us, p99 {_percentile(all_ticks, 0.99) * 1e6:.1f} us, "
+        f"tick median {statistics.median(all_ticks) * 1e6:.1f} us, p99 {p99(all_ticks) * 1e6:.1f} us, "
         f"real-time factor median {rtf_med:.1f}x over {args.runs} runs"
     )
     print(
         f"baseline, physics alone (10 RK4 steps + contact + 1 kHz rate loop + mixer per tick): "
-        f"tick median {statistics.median(base_ticks) * 1e6:.1f} us, p99 {_percentile(base_ticks, 0.99) * 1e6:.1f} us, "
+        f"tick median {statistics.median(base_ticks) * 1e6:.1f} us, p99 {p99(base_ticks) * 1e6:.1f} us, "
         f"real-time factor {base_rtf:.1f}x"
     )
     print(
         f"the same, compiled (sitl/kernel.py, the SITL's default): tick median "
-        f"{statistics.median(kern_ticks) * 1e6:.1f} us, p99 {_percentile(kern_ticks, 0.99) * 1e6:.1f} us, "
+        f"{statistics.median(kern_ticks) * 1e6:.1f} us, p99 {p99(kern_ticks) * 1e6:.1f} us, "
         f"real-time factor {kern_rtf:.1f}x ({statistics.median(base_ticks) / statistics.median(kern_ticks):.1f}x "
         "faster a tick)"
     )
@@ -323,7 +319,7 @@ def main() -> None:
     phys = statistics.median(base_ticks)
     print(
         f"floor: UDP round trip between two processes median {rt * 1e6:.1f} us, p99 "
-        f"{_percentile(rts, 0.99) * 1e6:.1f} us; physics alone + one round trip per tick = "
+        f"{p99(rts) * 1e6:.1f} us; physics alone + one round trip per tick = "
         f"{0.01 / (phys + rt):.1f}x real time at best without spinning"
     )
     if not math.isfinite(rtf_med):

@@ -35,6 +35,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+from benchstats import p99
 from pymavlink.dialects.v20 import common as mavlink
 from scipy.spatial.transform import Rotation
 
@@ -52,7 +53,7 @@ clock = time.thread_time
 
 def stats(name: str, samples_s: list[float], baseline_s: list[float] | None = None) -> None:
     a = np.asarray(samples_s) * 1e3
-    line = f"{name:48s} median {np.median(a):6.3f} ms   p99 {np.percentile(a, 99):6.3f} ms"
+    line = f"{name:48s} median {np.median(a):6.3f} ms   p99 {p99(a):6.3f} ms"
     if baseline_s is not None:
         line += f"   ratio to baseline {np.median(a) / (np.median(baseline_s) * 1e3):5.2f}"
     print(line)
