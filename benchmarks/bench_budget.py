@@ -83,8 +83,11 @@ class Part:
     floor_s: float | None  # what the libraries alone cost for it (None: not separated)
 
 
-def median_of(reps: int, f: Callable[[], float]) -> float:
-    return statistics.median(f() for _ in range(reps))
+def interleaved(reps: int, *passes: Callable[[], float]) -> list[float]:
+    """The median of each pass over ``reps`` rounds, the passes taking turns in every round (so
+    that a shared machine's drift falls on all of them alike, and their differences hold)."""
+    rounds = [[f() for f in passes] for _ in range(reps)]
+    return [statistics.median(r[i] for r in rounds) for i in range(len(passes))]
 
 
 def tlog_frames(path: Path) -> list[bytes]:
@@ -159,10 +162,9 @@ def measure_link(reps: int, key: bytes | None, received: list[bytes]) -> tuple[l
         msgs = [mav.decode(f) for f in fs]
         return clock() - t0, msgs
 
-    plain = median_of(reps, lambda: decode(False)[0])
-    parts = [Part("companion", "pymavlink decode", plain, plain)]
     if key is None:
-        return parts, decode(False)[1]
+        (plain,) = interleaved(reps, lambda: decode(False)[0])
+        return [Part("companion", "pymavlink decode", plain, plain)], decode(False)[1]
 
     def sha() -> float:
         t0 = clock()
@@ -170,9 +172,11 @@ def measure_link(reps: int, key: bytes | None, received: list[bytes]) -> tuple[l
             hashlib.sha256(key + f[:-6]).digest()
         return clock() - t0
 
-    guarded = median_of(reps, lambda: decode(True)[0])
-    parts.append(Part("companion", "signature checks", guarded - plain, median_of(reps, sha)))
-    return parts, decode(True)[1]
+    plain, guarded, floor = interleaved(reps, lambda: decode(False)[0], lambda: decode(True)[0], sha)
+    return [
+        Part("companion", "pymavlink decode", plain, plain),
+        Part("companion", "signature checks", guarded - plain, floor),
+    ], decode(True)[1]
 
 
 def _kind(msg) -> str:
@@ -205,13 +209,16 @@ def measure_core(reps: int, mission, msgs: list, jpegs: list[bytes]) -> list[Par
             cv2.imdecode(np.frombuffer(j, np.uint8), cv2.IMREAD_GRAYSCALE)
         return clock() - t0
 
-    passes = [core_pass() for _ in range(reps)]
+    passes, floors = [], []
+    for _ in range(reps):
+        passes.append(core_pass())
+        floors.append(decode_grey())
     parts = [
         Part("companion", label, statistics.median(p[label] for p in passes), None)
         for label in ("control ticks (ATTITUDE)", "image chunks", "other messages")
     ]
     vision = statistics.median(p["vision"] for p in passes)
-    return [*parts, Part("companion", "vision (decode, detect, (6))", vision, median_of(reps, decode_grey))]
+    return [*parts, Part("companion", "vision (decode, detect, (6))", vision, statistics.median(floors))]
 
 
 def measure_camera(reps: int, mission, folder: Path) -> tuple[list[Part], list[bytes]]:
@@ -243,11 +250,14 @@ def measure_camera(reps: int, mission, folder: Path) -> tuple[list[Part], list[b
             cv2.imencode(".jpg", img, params)
         return clock() - t0
 
-    cams = [camera_pass() for _ in range(reps)]
+    cams, floors = [], []
+    for _ in range(reps):
+        cams.append(camera_pass())
+        floors.append(imencode())
     jpegs = [encode_jpeg(img, cfg.jpeg_quality, i, i) for i, img in enumerate(imgs)]
     return [
         Part("sitl", "camera render", statistics.median(c[0] for c in cams), None),
-        Part("sitl", "camera JPEG encode", statistics.median(c[1] for c in cams), median_of(reps, imencode)),
+        Part("sitl", "camera JPEG encode", statistics.median(c[1] for c in cams), statistics.median(floors)),
     ], jpegs
 
 
@@ -266,10 +276,12 @@ def imports_cpu_s(statement: str, reps: int, env: dict[str, str] | None) -> tupl
     importing only the third-party modules it loads; interleaved run by run (a shared machine
     drifts), after a first run that fills the bytecode cache."""
     libraries = library_imports(statement, env)
+    # as both processes' entry points set it before numpy loads (sitl/__main__.py, companion/__main__.py)
+    lib_env = {**(env if env is not None else os.environ), "OPENBLAS_NUM_THREADS": "1"}
     ours, libs = [], []
     for _ in range(reps):
         ours.append(_child_cpu_s(statement, env))
-        libs.append(_child_cpu_s(libraries, env))
+        libs.append(_child_cpu_s(libraries, lib_env))
     return statistics.median(ours), statistics.median(libs)
 
 
