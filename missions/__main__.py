@@ -45,7 +45,6 @@ def _default_out(mission: Path, seed: int | None, controller: str | None = None)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from missions.report import draw_figures
     from missions.runner import RunOptions, run
     from missions.score import score_run
 
@@ -67,7 +66,13 @@ def cmd_run(args: argparse.Namespace) -> int:
     )
     summary = score_run(out, wall_s=result.wall_s)
     (out / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
-    figures = [] if args.no_figures else draw_figures(out)
+    figures: list[Path] = []
+    if not args.no_figures:
+        # matplotlib is imported once the flight is over: not at all with --no-figures, and not
+        # while the flight's two processes start on the same cores (about 0.5-1 CPU-s)
+        from missions.report import draw_figures
+
+        figures = draw_figures(out)
     print(_headline(summary, result.wall_s), file=sys.stderr)
     print(f"[missions] run folder: {out} ({len(figures)} figures)", file=sys.stderr)
     return 0 if summary["passed"] else 1

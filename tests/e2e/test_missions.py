@@ -26,17 +26,22 @@ FIGURES = ("fig4_path.png", "fig5_errors.png", "fig6_speeds.png", "fig7_adaptive
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(400)]
 
 
-def fly(name: str | Path, out: Path, *extra: str, figures: bool = False) -> dict:
+def fly(
+    name: str | Path, out: Path, *extra: str, figures: bool = False, python: tuple[str, ...] = ()
+) -> dict:
     """``python -m missions run MISSION --out DIR``: the README's first command, minus the install.
 
     ``name``: a bundled mission, or a mission file.  Figures only where a test looks at them
-    (``figures=True``): drawing them costs more CPU than the flight."""
+    (``figures=True``): drawing them costs more CPU than the flight.  ``python``: options of the
+    runner's interpreter (its children's are their own); what the runner printed is kept beside
+    the run folder (``<out>.stderr``)."""
     extra = extra if figures else (*extra, "--no-figures")
     mission = name if isinstance(name, Path) else MISSIONS / f"{name}.toml"
     proc = subprocess.run(
-        [sys.executable, "-m", "missions", "run", str(mission), "--out", str(out), *extra],
+        [sys.executable, *python, "-m", "missions", "run", str(mission), "--out", str(out), *extra],
         cwd=ROOT, capture_output=True, text=True, timeout=360,
     )  # fmt: skip
+    out.with_name(out.name + ".stderr").write_text(proc.stderr)
     summary_path = out / "summary.json"
     assert summary_path.exists(), f"no summary.json; missions said:\n{proc.stderr[-4000:]}"
     return json.loads(summary_path.read_text())
@@ -59,7 +64,7 @@ def paper_again(tmp_path_factory):
     mission.write_text(text.replace("\n[sitl]", '\n[sitl]\nphysics_kernel = "compiled"', 1))
     assert 'physics_kernel = "compiled"' in mission.read_text()
     out = folder / "run"
-    return out, fly(mission, out)
+    return out, fly(mission, out, python=("-X", "importtime"))  # the import log: see the figures test
 
 
 def assert_landed_within_the_acceptance_bounds(s: dict) -> None:
@@ -120,6 +125,15 @@ def test_same_mission_and_seed_give_identical_runs(paper, paper_again):
     assert not list(b.glob("*.png")), (
         "--no-figures drew figures"
     )  # and the figures are not part of the flight
+
+
+def test_no_figures_means_no_matplotlib(paper_again):
+    """``missions run --no-figures`` never imports matplotlib (0.5-1 CPU-s), and a run that draws
+    imports it only after the flight, not while its two processes start on the same cores."""
+    out, _ = paper_again
+    imports = out.with_name(out.name + ".stderr").read_text()
+    assert "import time:" in imports and " missions.runner" in imports, "the runner's import log"
+    assert "matplotlib" not in imports
 
 
 def setpoints(tlog: Path) -> list[tuple]:
