@@ -17,6 +17,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+from benchstats import p99
+
 from missions.campaign import flight_specs, mission_ref, run_campaign
 from missions.stats import wilson_interval
 
@@ -28,11 +30,6 @@ def _cpu_s() -> float:
     shutdown) carry their flights' SITL and companion (reaped by wait4) in their own counts."""
     own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
-
-
-def _p99(xs: list[float]) -> float:
-    """The p99 of sorted ``xs`` (the sample at 99 % of the way from the first to the last)."""
-    return xs[min(len(xs) - 1, round(0.99 * (len(xs) - 1)))] if xs else float("nan")
 
 
 def campaign(mission: Path, flights: int, workers: int, out: Path) -> tuple[float, list[dict]]:
@@ -52,17 +49,17 @@ def report(tag: str, workers: int, wall_s: float, summaries: list[dict]) -> floa
     ok = sum(1 for s in summaries if s.get("passed"))
     lo, hi = wilson_interval(ok, n)
     walls = sorted(s["wall_time_s"] for s in summaries if s.get("wall_time_s"))
-    p99 = _p99(walls)
+    hi = p99(walls) if walls else float("nan")
     fpm = 60.0 * n / wall_s
     print(f"{tag}: {n} flights on {workers} worker(s) in {wall_s:.1f} s wall = {fpm:.2f} flights/min; "
-          f"per flight wall median {statistics.median(walls):.1f} s, p99 {p99:.1f} s; "
+          f"per flight wall median {statistics.median(walls):.1f} s, p99 {hi:.1f} s; "
           f"success {ok}/{n} = {100.0 * ok / n:.1f} % (95 % Wilson [{100 * lo:.1f}, {100 * hi:.1f}] %)")  # fmt: skip
     cpus = sorted(s["cpu_time_s"] for s in summaries if s.get("cpu_time_s"))
     if cpus:
         cores = os.cpu_count() or 1
         budget = 300.0 * cores / 100
         print(f"{tag}: flight processes' CPU (SITL + companion, from wait4) per flight median {statistics.median(cpus):.2f} s, "
-              f"p99 {_p99(cpus):.2f} s; all flights {sum(cpus):.0f} CPU-s "
+              f"p99 {p99(cpus):.2f} s; all flights {sum(cpus):.0f} CPU-s "
               f"= {100.0 * sum(cpus) / (wall_s * cores):.0f} % of {cores} cores over the wall time; "
               f"100 flights in 5 min on {cores} cores allow {budget:.1f} CPU-s per flight, the pool's own work included")  # fmt: skip
     return fpm

@@ -18,6 +18,8 @@ import statistics
 import time
 from dataclasses import replace
 
+from benchstats import p99
+
 from companion.flight import ControllerKind, FlightConfig, FlightInputs, flight_step, initial_flight_state
 from companion.measurements import VisionFix
 from sitl.config import PhysicsConfig
@@ -85,11 +87,6 @@ def time_steps(cfg: FlightConfig, inputs: list[FlightInputs], clock=time.perf_co
     return dts
 
 
-def pct(xs: list[float], q: float) -> float:
-    s = sorted(xs)
-    return s[min(len(s) - 1, int(q * len(s)))]
-
-
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=10_000)
@@ -108,15 +105,15 @@ def main() -> int:
             for name, cfg in (("paper", paper), ("baseline", base)):
                 d = time_steps(cfg, inputs, clock)
                 res[name][0].append(statistics.median(d))
-                res[name][1].append(pct(d, 0.99))
+                res[name][1].append(p99(d))
         med = {k: statistics.median(v[0]) for k, v in res.items()}
-        p99 = {k: statistics.median(v[1]) for k, v in res.items()}
+        hi = {k: statistics.median(v[1]) for k, v in res.items()}
         for k in ("paper", "baseline"):
-            print(f"  {clock_name:4s} {k:9s} median {med[k]:6.1f} us   p99 {p99[k]:6.1f} us   "
+            print(f"  {clock_name:4s} {k:9s} median {med[k]:6.1f} us   p99 {hi[k]:6.1f} us   "
                   f"(least disturbed repeat: {min(res[k][0]):.1f} / {min(res[k][1]):.1f} us)")  # fmt: skip
         print(f"  {clock_name:4s} ratio paper / baseline: median {med['paper'] / med['baseline']:.2f}, "
-              f"p99 {p99['paper'] / p99['baseline']:.2f}")  # fmt: skip
-        ok = med["paper"] <= 50.0 and p99["paper"] <= 150.0
+              f"p99 {hi['paper'] / hi['baseline']:.2f}")  # fmt: skip
+        ok = med["paper"] <= 50.0 and hi["paper"] <= 150.0
         print(f"  {clock_name:4s} aim for the paper controller (<= 50 us median, <= 150 us p99): "
               f"{'met' if ok else 'NOT met'}")  # fmt: skip
     return 0

@@ -52,6 +52,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchstats import p99  # noqa: E402
 
 from missions.runner import RunOptions, run  # noqa: E402
 from missions.score import score_run  # noqa: E402
@@ -154,11 +155,11 @@ def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
         ("companion", lambda x: x.cpu_per_sim_s("companion")),
         ("both", lambda x: x.total_cpu_per_sim_s),
     ):
-        med, p99, mx = stats(f)
+        med, hi, mx = stats(f)
         ratio = ""
         if base:
             ratio = f" ({med / statistics.median(f(x) for x in base):.2f}x base)"
-        cols.append(f"{name} {med:.3f} (p99 {p99:.3f}, max {mx:.3f}){ratio}")
+        cols.append(f"{name} {med:.3f} (p99 {hi:.3f}, max {mx:.3f}){ratio}")
     rtfs = [x.rtf for x in flights]
     rtf_ratio = (
         f" ({statistics.median(rtfs) / statistics.median(x.rtf for x in base):.2f}x base)" if base else ""

@@ -12,6 +12,8 @@ from __future__ import annotations
 import statistics
 import time
 
+from benchstats import p99
+
 from sitl.netem import Direction, NetemConfig, NetemPath
 
 TICK_US = 10_000
@@ -43,9 +45,9 @@ def main() -> None:
     }
     print(f"{'case':<40} {'median us':>10} {'p99 us':>8} {'per tick / 1 ms':>16}")
     for name, cfg in cases.items():
-        s = sorted(bench(cfg))
-        med, p99 = statistics.median(s), s[int(0.99 * len(s))]
-        print(f"{name:<40} {med:10.1f} {p99:8.1f} {med * PER_TICK / 1000:16.3f}")
+        s = bench(cfg)
+        med = statistics.median(s)
+        print(f"{name:<40} {med:10.1f} {p99(s):8.1f} {med * PER_TICK / 1000:16.3f}")
 
 
 if __name__ == "__main__":

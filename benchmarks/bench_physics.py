@@ -190,9 +190,9 @@ def main(samples: int = 10_000) -> None:
         f"  (ratio px4 / pid tick {px4_med / tick_med:4.2f}x)"
     )
     for law in ("pid", "px4"):
-        med, p99 = ticks[f"{law} compiled"]
+        med, hi = ticks[f"{law} compiled"]
         print(
-            f"control tick, {law} law, compiled (sitl/kernel.py): median {med:7.1f} us  p99 {p99:7.1f} us"
+            f"control tick, {law} law, compiled (sitl/kernel.py): median {med:7.1f} us  p99 {hi:7.1f} us"
             f"  (interpreted / compiled {ticks[law][0] / med:4.1f}x, real-time factor {10_000.0 / med:6.1f}x)"
         )
     print(f"RK4 step alone (plain floats):        median {rk4_med:7.2f} us  p99 {rk4_p99:7.2f} us")

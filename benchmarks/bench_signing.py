@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+from benchstats import p99
 from pymavlink.dialects.v20 import common as mavlink
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -76,8 +77,7 @@ def main() -> None:
         "signed, mavsign guard": per_frame_us(guarded, signed, args.repeats),
     }
     for name, c in rows.items():
-        p99 = sorted(c)[min(len(c) - 1, round(0.99 * (len(c) - 1)))]
-        print(f"{name:26s} median {statistics.median(c):6.2f} us/frame  p99 {p99:6.2f} us/frame")
+        print(f"{name:26s} median {statistics.median(c):6.2f} us/frame  p99 {p99(c):6.2f} us/frame")
     ratio = statistics.median(rows["signed, mavsign guard"]) / statistics.median(
         rows["signed, pymavlink check"]
     )
