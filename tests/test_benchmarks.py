@@ -1,0 +1,62 @@
+"""Every benchmark runs to its end on a tiny workload and prints its figures.
+
+Benchmarks are not timed here (their figures are read by people, docs/RESULTS.md); this only
+keeps them runnable: a benchmark is a script no other test imports, so a broken name in one
+(a shadowed ``p99``, session 8) would otherwise wait for the next person who measures.
+"""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+#: (script, arguments that make it small, a phrase its output must hold)
+QUICK = [
+    ("bench_physics.py", ["300"], "p99"),
+    ("bench_netem.py", [], "p99 us"),
+    ("bench_signing.py", ["--frames", "300", "--repeats", "1"], "p99"),
+    ("bench_flight.py", ["--steps", "200", "--repeats", "1"], "p99"),
+    ("bench_vision.py", ["--frames", "6"], "p99"),
+    ("bench_opencv_threads.py", ["--reps", "1", "--frames", "6"], "p99"),
+]
+#: the ones that fly missions or run a SITL (processes on loopback)
+FLYING = [
+    ("bench_mission.py", ["--runs", "1", "--camera-only"], "CPU-s per sim-s"),
+    ("bench_budget.py", ["--reps", "1", "--flights", "1"], "library floor"),
+    ("bench_sitl.py", ["--runs", "1", "--sim-s", "6"], "p99"),  # its client climbs from 1.5 s
+]
+
+
+def run_benchmark(script: str, args: list[str], phrase: str, timeout_s: float) -> None:
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "benchmarks" / script), *args],
+        cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
+    )  # fmt: skip
+    said = proc.stdout + proc.stderr
+    assert proc.returncode == 0, f"{script} {' '.join(args)} exited {proc.returncode}:\n{said[-3000:]}"
+    assert phrase in proc.stdout, f"{script} printed no {phrase!r}:\n{said[-3000:]}"
+
+
+@pytest.mark.parametrize(("script", "args", "phrase"), QUICK, ids=[q[0] for q in QUICK])
+def test_a_quick_benchmark_runs(script, args, phrase):
+    run_benchmark(script, args, phrase, timeout_s=240)
+
+
+@pytest.mark.slow
+@pytest.mark.timeout(600)
+@pytest.mark.parametrize(("script", "args", "phrase"), FLYING, ids=[f[0] for f in FLYING])
+def test_a_flying_benchmark_runs(script, args, phrase):
+    run_benchmark(script, args, phrase, timeout_s=540)
+
+
+def test_every_benchmark_is_listed():
+    listed = {s for s, _, _ in QUICK + FLYING}
+    scripts = {p.name for p in (ROOT / "benchmarks").glob("bench_*.py")}
+    assert scripts - listed == {"bench_campaign.py"}, (
+        "a new benchmark: list it here (campaigns: tests/missions)"
+    )
