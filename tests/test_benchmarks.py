@@ -7,6 +7,9 @@ keeps them runnable: a benchmark is a script no other test imports, so a broken 
 
 from __future__ import annotations
 
+import contextlib
+import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -33,13 +36,21 @@ FLYING = [
 
 
 def run_benchmark(script: str, args: list[str], phrase: str, timeout_s: float) -> None:
-    proc = subprocess.run(
+    """Run one benchmark in a session of its own; whatever it started is stopped with it (by its
+    process group, whose id is its PID), also when it overruns ``timeout_s``."""
+    proc = subprocess.Popen(
         [sys.executable, str(ROOT / "benchmarks" / script), *args],
-        cwd=ROOT, capture_output=True, text=True, timeout=timeout_s,
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True,
     )  # fmt: skip
-    said = proc.stdout + proc.stderr
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    said = out + err
     assert proc.returncode == 0, f"{script} {' '.join(args)} exited {proc.returncode}:\n{said[-3000:]}"
-    assert phrase in proc.stdout, f"{script} printed no {phrase!r}:\n{said[-3000:]}"
+    assert phrase in out, f"{script} printed no {phrase!r}:\n{said[-3000:]}"
 
 
 @pytest.mark.parametrize(("script", "args", "phrase"), QUICK, ids=[q[0] for q in QUICK])
