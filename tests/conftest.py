@@ -28,6 +28,7 @@ _PROCESS_FILES = (
     "tests/companion/test_daemon.py",
     "tests/sitl/test_mavsdk.py",
     "tests/missions/test_cli.py",
+    "tests/test_benchmarks.py",
     "tests/e2e/",
 )
 #: whole flights over the SITL's UDP links, in process (tests/sitl/test_lockstep.py)

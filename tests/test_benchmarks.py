@@ -27,7 +27,8 @@ QUICK = [
     ("bench_vision.py", ["--frames", "6"], "p99"),
     ("bench_opencv_threads.py", ["--reps", "1", "--frames", "6"], "p99"),
 ]
-#: the ones that fly missions or run a SITL (processes on loopback)
+#: the ones that fly missions or run a SITL (processes on loopback). All of these tests start
+#: processes, so tests/conftest.py puts the whole file in the slow lane.
 FLYING = [
     ("bench_mission.py", ["--runs", "1", "--camera-only"], "CPU-s per sim-s"),
     ("bench_budget.py", ["--reps", "1", "--flights", "1"], "library floor"),
@@ -55,14 +56,12 @@ def run_benchmark(script: str, args: list[str], phrase: str, timeout_s: float) -
 
 @pytest.mark.parametrize(("script", "args", "phrase"), QUICK, ids=[q[0] for q in QUICK])
 def test_a_quick_benchmark_runs(script, args, phrase):
-    run_benchmark(script, args, phrase, timeout_s=240)
+    run_benchmark(script, args, phrase, timeout_s=120)
 
 
-@pytest.mark.slow
-@pytest.mark.timeout(600)
 @pytest.mark.parametrize(("script", "args", "phrase"), FLYING, ids=[f[0] for f in FLYING])
 def test_a_flying_benchmark_runs(script, args, phrase):
-    run_benchmark(script, args, phrase, timeout_s=540)
+    run_benchmark(script, args, phrase, timeout_s=280)  # inside pytest's 300 s
 
 
 def test_every_benchmark_is_listed():
