@@ -69,7 +69,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     figures: list[Path] = []
     if not args.no_figures:
         # matplotlib is imported once the flight is over: not at all with --no-figures, and not
-        # while the flight's two processes start on the same cores (about 0.5-1 CPU-s)
+        # while the flight's two processes start on the same cores (0.3-0.5 CPU-s)
         from missions.report import draw_figures
 
         figures = draw_figures(out)
