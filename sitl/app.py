@@ -89,6 +89,7 @@ from sitl.params import (
     make_store,
     sitl_param_specs,
 )
+from sitl.perf import NO_PERF, NoPerf, TickPerf
 from sitl.platform import PlatformState, auth_at, platform_state
 from sitl.platform_system import PlatformSystem
 from sitl.router import Impairment
@@ -192,6 +193,9 @@ class SitlApp:
 
         self.tick_us = self.shell.sitl.tick_us
         self.tick_index = 0
+        self.perf: TickPerf | NoPerf = (
+            TickPerf(time.thread_time) if self.shell.sitl.perf_counters else NO_PERF
+        )
         self.gate = LockstepGate()
         # receive-loop bookkeeping: the ATTITUDEs out and unanswered (for the lockstep resend),
         # the one being packed (tags its datagram for the impairment queue), lateness counts
@@ -310,6 +314,13 @@ class SitlApp:
             ticks += 1
         return ExitReason.STOPPED
 
+    def _perf_report(self) -> dict[str, Any]:
+        """The STOP event's perf counters (``[sitl] perf_counters``), also logged; {} when off."""
+        if not isinstance(self.perf, TickPerf):
+            return {}
+        log.info(self.perf.describe())
+        return {"perf_ticks": self.perf.ticks, "perf_us_per_tick": self.perf.per_tick_us()}
+
     def close(self) -> None:
         """Close the sockets and flush the truth log (idempotent)."""
         counters = {name.value: link.counters.as_dict() for name, link in self.links.items()}
@@ -337,6 +348,7 @@ class SitlApp:
                 },
                 **({"netem": netem} if netem else {}),
                 **({"signing": self.signing.counts_dict()} if self.signing is not None else {}),
+                **self._perf_report(),
             )
             self.truth.close()
             self.truth = None
@@ -346,6 +358,8 @@ class SitlApp:
 
     # ------------------------------------------------------------------ the tick
     def _tick(self, pacer: RealTimePacer) -> None:  # noqa: C901 (complexity 17: to be split, issue 13)
+        perf = self.perf
+        perf.start()
         t_us = self.t_us
         t_s = t_us / 1e6
         plat = platform_state(self.physics.platform, t_s)
@@ -356,6 +370,7 @@ class SitlApp:
         est = self.control.estimate(t_us, self.vehicle, self.landed, self.rng, plat)
         nav = self._nav(est)
         self._apply(*ap.tick(self.settings, self.state, t_s, nav), t_s)
+        perf.lap("estimate and autopilot")
 
         # telemetry, participants, ATTITUDE last on the offboard link
         frame: tm.TelemetryFrame | None = None
@@ -418,15 +433,18 @@ class SitlApp:
             # comes after everything the client read before: a barrier of its own)
             if last is not None and not (last.tag is not None and last.tag[0] in self.gate.awaiting):
                 self._send_barrier()
+        perf.lap("telemetry and participants")
 
         # the truth row of t_k (after the sends: it overlaps the client's turn in lockstep)
         self._log_row(t_s, plat)
+        perf.lap("truth row")
 
         # receive
         if self.clock_mode is ClockMode.LOCKSTEP:
             self._lockstep_wait(t_s, nav)
         else:
             self._realtime_wait(pacer, t_s, nav)
+        perf.lap("receive")
 
         # control + physics to t_{k+1}
         nav = self._nav(est)
@@ -445,6 +463,8 @@ class SitlApp:
         for t_ev, ev in result.events:
             self._contact_event(t_ev, ev, nav)
         self.tick_index += 1
+        perf.lap("control and physics")
+        perf.end_tick()
 
     # ------------------------------------------------------------------ receive phases
     def _hold_for_client(self) -> None:

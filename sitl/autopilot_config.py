@@ -244,6 +244,10 @@ class SitlConfig:
       :func:`physics_compiled`), "compiled" (numba, sitl/kernel.py) or "interpreted": the
       physics steps in free flight as one compiled call per tick, or in Python.  Both give the
       same floats bit for bit (a flight is byte-identical either way).
+    - ``perf_counters``: time each phase of a tick on the main thread's CPU clock and report the
+      means per tick in the STOP event (events.jsonl ``perf_us_per_tick``) and the log at
+      ``-v`` (sitl/perf.py); off by default. It reads the clock six times a tick (a few us) and
+      changes nothing in the flight.
     """
 
     physics_rate_hz: int = 1000
@@ -255,6 +259,7 @@ class SitlConfig:
     lockstep_hold_heartbeat_s: float = 0.1
     duration_s: float = 0.0
     physics_kernel: PhysicsKernel = PhysicsKernel.AUTO
+    perf_counters: bool = False
 
     def __post_init__(self) -> None:
         _check(

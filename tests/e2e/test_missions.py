@@ -55,14 +55,17 @@ def paper(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def paper_again(tmp_path_factory):
-    """The paper mission again, its physics compiled (``[sitl] physics_kernel``): the first
-    flight's is interpreted (lockstep's "auto"), so the two runs compare the kernels over a whole
-    flight too."""
+    """The paper mission again, its physics compiled (``[sitl] physics_kernel``) and its tick
+    timed (``[sitl] perf_counters``): the first flight's is interpreted (lockstep's "auto") and
+    untimed, so the two runs compare the kernels over a whole flight too, and show that the perf
+    counters change nothing."""
     folder = tmp_path_factory.mktemp("paper2")
     text = (MISSIONS / "paper.toml").read_text()
     mission = folder / "paper.toml"
-    mission.write_text(text.replace("\n[sitl]", '\n[sitl]\nphysics_kernel = "compiled"', 1))
-    assert 'physics_kernel = "compiled"' in mission.read_text()
+    mission.write_text(
+        text.replace("\n[sitl]", '\n[sitl]\nphysics_kernel = "compiled"\nperf_counters = true', 1)
+    )
+    assert 'physics_kernel = "compiled"\nperf_counters = true' in mission.read_text()
     out = folder / "run"
     return out, fly(mission, out, python=("-X", "importtime"))  # the import log: see the figures test
 
@@ -125,6 +128,18 @@ def test_same_mission_and_seed_give_identical_runs(paper, paper_again):
     assert not list(b.glob("*.png")), (
         "--no-figures drew figures"
     )  # and the figures are not part of the flight
+
+
+def test_the_sitl_times_the_phases_of_its_ticks_when_asked(paper, paper_again):
+    def stop_event(run: Path) -> dict:
+        return json.loads((run / "events.jsonl").read_text().splitlines()[-1])
+
+    timed, untimed = stop_event(paper_again[0]), stop_event(paper[0])
+    assert "perf_us_per_tick" not in untimed
+    per = timed["perf_us_per_tick"]
+    assert timed["perf_ticks"] >= 2000 and per["total"] > 0.0
+    assert list(per) == ["estimate and autopilot", "telemetry and participants", "truth row", "receive",
+                         "control and physics", "total"]  # fmt: skip
 
 
 def test_no_figures_means_no_matplotlib(paper_again):
