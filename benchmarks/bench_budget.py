@@ -20,9 +20,11 @@ work in this process, on the flight's own data, timed with this thread's CPU clo
 - **SITL, camera**: ``sitl.camera.render`` and the JPEG encode of every exposure the flight's
   camera made (its truth.csv at the camera rate), whose floor is ``cv2.imencode``;
 - **the rest**: the flight's measured CPU (rusage of both processes) minus the parts above: the
-  SITL's tick (physics, autopilot, telemetry, framing and sending, receiving), the companion's
-  shell (sockets, tlog, controller log), and whatever two processes sharing two cores cost each
-  other (caches, the camera thread's contention) that a part timed alone does not see.
+  SITL's tick (physics, autopilot, telemetry, framing and sending, receiving; the flights run
+  with ``[sitl] perf_counters``, so the SITL's own timing of each phase of its ticks is printed
+  under it), the companion's shell (sockets, tlog, controller log), and whatever two processes
+  sharing two cores cost each other (caches, the camera thread's contention) that a part timed
+  alone does not see.
 
 The "library floor" column is what pymavlink, OpenCV, hashlib and the interpreter cost for the
 mission's work with none of the project's code around them: the part of the budget no
@@ -36,12 +38,14 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import resource
 import statistics
 import subprocess
 import sys
 import tempfile
 import time
+import tomllib
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -99,11 +103,32 @@ def tlog_frames(path: Path) -> list[bytes]:
     return out
 
 
+def with_perf_counters(mission: Path, tmp: Path) -> Path:
+    """A copy of ``mission`` whose SITL times the phases of its ticks (``[sitl] perf_counters``:
+    a few us a tick, the flight unchanged)."""
+    text = mission.read_text()
+    if "sitl" in tomllib.loads(text):
+        text = re.sub(r"(?m)^\[sitl\][^\n]*$", lambda m: m.group(0) + "\nperf_counters = true", text, count=1)
+    else:
+        text += "\n[sitl]\nperf_counters = true\n"
+    out = tmp / mission.name
+    out.write_text(text)
+    return out
+
+
+def sitl_phases(folder: Path) -> dict[str, float]:
+    """The SITL's main-thread CPU per phase of a tick, total s over the flight (its STOP event)."""
+    stop = json.loads((folder / "events.jsonl").read_text().splitlines()[-1])
+    per = stop.get("perf_us_per_tick", {})
+    return {phase: us * 1e-6 * stop["perf_ticks"] for phase, us in per.items() if phase != "total"}
+
+
 def flight_data(mission: Path, tmp: Path, flights: int) -> tuple[Path, float, dict[str, float]]:
     """(run folder of the last, simulated s, median CPU-s by process) of ``flights`` flights of
     ``mission`` (lockstep: the same flight each time), their children loading their bytecode
     from a cache that a first, uncounted flight filled (as deployed)."""
     pycache = tmp / "pycache"
+    mission = with_perf_counters(mission.resolve(), tmp)
     fly_once(mission.resolve(), tmp / "warm", ROOT, camera=True, pycache=pycache)
     done = []
     for i in range(flights):
@@ -134,7 +159,8 @@ def main() -> int:
         received = [f for f in frames if (f[5], f[6]) != (1, OUR_COMPONENT)]
         env = child_env(os.environ, Path(d) / "pycache")
         parts = measure(args.reps, mission, folder, key, received, env)
-    report(parts, sim_s, measured, len(received), len(frames) - len(received))
+        phases = sitl_phases(folder)
+    report(parts, sim_s, measured, len(received), len(frames) - len(received), phases)
     return 0
 
 
@@ -292,7 +318,14 @@ def _child_cpu_s(statement: str, env: dict[str, str] | None) -> float:
     return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
 
 
-def report(parts: list[Part], sim_s: float, measured: dict[str, float], n_in: int, n_out: int) -> None:
+def report(
+    parts: list[Part],
+    sim_s: float,
+    measured: dict[str, float],
+    n_in: int,
+    n_out: int,
+    phases: dict[str, float],
+) -> None:
     def per(x: float) -> float:
         return x / sim_s
 
@@ -315,6 +348,9 @@ def report(parts: list[Part], sim_s: float, measured: dict[str, float], n_in: in
         print(
             f"{p:10s} {'the rest (measured - parts)':34s} {per(rest):11.4f} {'-':>13s} {100 * per(rest) / CPU_AIM:7.1f}%"
         )
+        if p == "sitl" and phases:  # what the rest is: the tick, timed by the SITL itself
+            for phase, cpu_s in phases.items():
+                print(f"{'':10s} {'  tick: ' + phase:34s} {per(cpu_s):11.4f}")
     total = per(sum(measured.values()))
     floor = per(floor_total)
     room = CPU_AIM - floor
