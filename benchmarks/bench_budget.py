@@ -39,7 +39,6 @@ import hashlib
 import json
 import os
 import re
-import resource
 import statistics
 import subprocess
 import sys
@@ -56,7 +55,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-from bench_mission import CPU_AIM, PROCESS_IMPORTS, PROCESSES, fly_once  # noqa: E402
+from bench_mission import CPU_AIM, PROCESS_IMPORTS, PROCESSES, child_cpu_s, fly_once  # noqa: E402
 from bench_vision import flown_views  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
@@ -306,16 +305,9 @@ def imports_cpu_s(statement: str, reps: int, env: dict[str, str] | None) -> tupl
     lib_env = {**(env if env is not None else os.environ), "OPENBLAS_NUM_THREADS": "1"}
     ours, libs = [], []
     for _ in range(reps):
-        ours.append(_child_cpu_s(statement, env))
-        libs.append(_child_cpu_s(libraries, lib_env))
+        ours.append(child_cpu_s(statement, ROOT, env))
+        libs.append(child_cpu_s(libraries, ROOT, lib_env))
     return statistics.median(ours), statistics.median(libs)
-
-
-def _child_cpu_s(statement: str, env: dict[str, str] | None) -> float:
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    subprocess.run([sys.executable, "-c", statement], cwd=ROOT, env=env, check=True)
-    after = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
 
 
 def report(

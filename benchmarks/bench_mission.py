@@ -133,15 +133,17 @@ def vision_counts(log: Path) -> tuple[int, int]:
     return (int(m.group(1)), int(m.group(2))) if m else (0, 0)
 
 
+def child_cpu_s(statement: str, cwd: Path, env: dict[str, str] | None = None) -> float:
+    """CPU-s (user + system) of a fresh interpreter running ``statement`` in ``cwd``."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    subprocess.run([sys.executable, "-c", statement], cwd=cwd, env=env, check=True)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+
+
 def import_cpu_s(repo: Path, name: str, runs: int = 3) -> float:
-    """Median CPU-s (user + system) of a fresh interpreter importing what process ``name`` imports."""
-    cpus = []
-    for _ in range(runs):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        subprocess.run([sys.executable, "-c", PROCESS_IMPORTS[name]], cwd=repo, check=True)
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpus.append(after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
-    return statistics.median(cpus)
+    """Median CPU-s of a fresh interpreter importing what process ``name`` imports."""
+    return statistics.median(child_cpu_s(PROCESS_IMPORTS[name], repo) for _ in range(runs))
 
 
 def row(label: str, flights: list[Flight], base: list[Flight] | None) -> str:
